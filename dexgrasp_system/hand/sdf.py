@@ -1,0 +1,59 @@
+"""The signed distance from points to the hand, analytic over its collision primitives.
+
+phi(p) = min over primitives of the primitive's exact signed distance: negative inside, zero on
+the surface, positive outside, in metres. Differentiable in both the points and q (almost
+everywhere: box edges and the seams between primitives have kinks).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from dexgrasp_system.hand.kinematics import HandKinematics
+
+
+def box_sdf(p_SQ: torch.Tensor, half: torch.Tensor) -> torch.Tensor:
+    """Exact signed distance to an axis-aligned box with half extents ``half``, centred at S."""
+    d = p_SQ.abs() - half
+    outside = torch.linalg.vector_norm(torch.clamp(d, min=0.0), dim=-1)
+    inside = torch.clamp(d.max(dim=-1).values, max=0.0)
+    return outside + inside
+
+
+def sphere_sdf(p_SQ: torch.Tensor, radius: float) -> torch.Tensor:
+    return torch.linalg.vector_norm(p_SQ, dim=-1) - radius
+
+
+class HandSdf:
+    """Signed distance of points in H to the hand at joint angles q."""
+
+    def __init__(self, kin: HandKinematics):
+        self.kin = kin
+        shapes = kin.model.shapes
+        self._link_idx = torch.as_tensor([kin.link_index[s.link] for s in shapes], dtype=torch.long)
+        self._X_LS = torch.as_tensor(np.stack([s.X_LS for s in shapes]))
+        self._kinds = [s.kind for s in shapes]
+        self._sizes = [torch.as_tensor(s.size) for s in shapes]
+
+    def per_shape(self, q: torch.Tensor, p_HQ: torch.Tensor) -> torch.Tensor:
+        """q (B, 16), p_HQ (B, N, 3) -> (B, N, S) signed distances to every primitive."""
+        q = self.kin.check_q(q)
+        if p_HQ.ndim != 3 or p_HQ.shape[0] != q.shape[0] or p_HQ.shape[2] != 3:
+            raise ValueError(f"p_HQ must have shape (B={q.shape[0]}, N, 3), got {tuple(p_HQ.shape)}")
+        X_HS = self.kin.forward(q)[:, self._link_idx] @ self._X_LS.to(q)  # (B, S, 4, 4)
+        R_HS, p_HS = X_HS[..., :3, :3], X_HS[..., :3, 3]
+        # p_SQ = R_SH (p_HQ - p_HS), for every (point, shape) pair: (B, N, S, 3)
+        delta = p_HQ.to(q)[:, :, None, :] - p_HS[:, None, :, :]
+        p_SQ = torch.einsum("bsji,bnsj->bnsi", R_HS, delta)
+        out = []
+        for k, (kind, size) in enumerate(zip(self._kinds, self._sizes, strict=True)):
+            if kind == "sphere":
+                out.append(sphere_sdf(p_SQ[:, :, k], float(size[0])))
+            else:
+                out.append(box_sdf(p_SQ[:, :, k], size.to(q) / 2))
+        return torch.stack(out, dim=-1)
+
+    def __call__(self, q: torch.Tensor, p_HQ: torch.Tensor) -> torch.Tensor:
+        """q (B, 16), p_HQ (B, N, 3) -> phi (B, N), metres."""
+        return self.per_shape(q, p_HQ).min(dim=-1).values

@@ -1,0 +1,28 @@
+"""Where the project's files live. Every other module asks here instead of building paths."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+REPO_DIR = PACKAGE_DIR.parent
+MODELS_DIR = REPO_DIR / "models" / "franka_allegro"
+CONTROLLERS_DIR = REPO_DIR / "controllers"
+STATIONS_DIR = REPO_DIR / "stations"
+
+PANDA_URDF = MODELS_DIR / "panda_arm.urdf"
+ALLEGRO_URDF = MODELS_DIR / "allegro_hand_right.urdf"
+MOUNT_URDF = MODELS_DIR / "allegro_mount.urdf"
+TABLE_SDF = MODELS_DIR / "table.sdf"
+ROBOT_DIRECTIVES = MODELS_DIR / "panda_allegro.dmd.yaml"
+MODELS_PACKAGE_XML = MODELS_DIR / "package.xml"
+DEFAULT_GAINS = CONTROLLERS_DIR / "sim_gains.yaml"
+DEFAULT_STATION = STATIONS_DIR / "sim.yaml"
+
+
+def require_file(path: Path, what: str) -> Path:
+    """Returns ``path`` if it is a file, else raises FileNotFoundError naming ``what``."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} not found at '{path}'. Is this a complete checkout of dexgrasp_system?")
+    return path

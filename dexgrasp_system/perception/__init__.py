@@ -1,0 +1,1 @@
+"""Camera model, depth to clouds, segmentation, partial-view rendering and BPS."""

@@ -1,0 +1,162 @@
+"""``python -m dexgrasp_system.run_station``: run the station.
+
+At this stage of the project it builds the simulated station (Panda + mount + Allegro on a table,
+one object, one Azure Kinect), holds the home pose for ``--duration`` seconds under the controller
+gains, and prints a summary: joint errors, hand drift, and the points the camera sees. The
+pick-and-rotate trial (observe, plan, approach, close, lift, rotate, judge) replaces the hold once
+the planner and the trial supervisor exist; the command line already has its final shape.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dexgrasp_system import paths
+
+KNOWN_OBJECTS = ("box",)
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="python -m dexgrasp_system.run_station", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--station", default=str(paths.DEFAULT_STATION), help="scenario YAML (default: stations/sim.yaml)")
+    ap.add_argument("--object", default=None, help=f"object name (available now: {', '.join(KNOWN_OBJECTS)})")
+    ap.add_argument("--object-mesh", default=None, help="a user mesh file (OBJ/STL/PLY); lands with the objects issue")
+    ap.add_argument("--yaw", type=float, default=None, help="object yaw about W's z, degrees")
+    ap.add_argument("--method", default="dexs-bps-esr2", help="grasp planning method (used once the planner exists)")
+    ap.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
+    ap.add_argument("--duration", type=float, default=2.0, help="simulated seconds of the hold (default 2)")
+    ap.add_argument("--meshcat", action="store_true", help="serve the scene live on localhost")
+    ap.add_argument("--record", default=None, metavar="FILE.html", help="write a standalone HTML replay")
+    ap.add_argument("--json", action="store_true", help="print one JSON object instead of the text summary")
+    args = ap.parse_args(argv)
+    if args.object_mesh is not None:
+        ap.error("--object-mesh needs the object library (mesh import), which is not built yet")
+    if args.object is not None and args.object not in KNOWN_OBJECTS:
+        ap.error(f"unknown --object '{args.object}'; available now: {', '.join(KNOWN_OBJECTS)}")
+    if not args.duration > 0:
+        ap.error(f"--duration must be > 0, got {args.duration}")
+    if args.record is not None and not args.record.endswith(".html"):
+        ap.error(f"--record takes a .html file name, got '{args.record}'")
+    return args
+
+
+def show_cloud(meshcat, path: str, cloud, max_points: int = 20000, seed: int = 0) -> None:
+    """Adds a subsample of a Drake PointCloud (finite points only) to meshcat."""
+    from pydrake.perception import PointCloud
+
+    xyz = cloud.xyzs()
+    xyz = xyz[:, np.isfinite(xyz).all(axis=0)]
+    if xyz.shape[1] > max_points:
+        xyz = xyz[:, np.random.default_rng(seed).choice(xyz.shape[1], max_points, replace=False)]
+    pc = PointCloud(xyz.shape[1])
+    pc.mutable_xyzs()[:] = xyz
+    from pydrake.geometry import Rgba
+
+    meshcat.SetObject(path, pc, point_size=0.004, rgba=Rgba(0.1, 0.6, 1.0, 1.0))
+
+
+def run(args: argparse.Namespace) -> dict:
+    from pydrake.geometry import Meshcat, MeshcatParams
+    from pydrake.systems.analysis import Simulator
+
+    from dexgrasp_system import robot_models
+    from dexgrasp_system.station.scenario import load_scenario
+    from dexgrasp_system.station.sim_station import make_sim_station
+
+    scenario = load_scenario(args.station)
+    if args.yaw is not None:
+        scenario.object.yaw_deg = float(args.yaw)
+    if args.seed is not None:
+        scenario.random_seed = int(args.seed)
+    meshcat = None
+    if args.meshcat or args.record:
+        meshcat = Meshcat(MeshcatParams(host="localhost"))  # never bind beyond loopback
+    t0 = time.perf_counter()
+    station = make_sim_station(scenario, meshcat=meshcat)
+    diagram, plant = station.diagram, station.plant
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    q_panda, q_hand = np.array(scenario.q_home_panda), np.array(scenario.q_home_allegro)
+    diagram.GetInputPort("panda.position_commanded").FixValue(context, q_panda)
+    diagram.GetInputPort("allegro.position_commanded").FixValue(context, q_hand)
+    plant_ctx = plant.GetMyContextFromRoot(context)
+    hand_root = plant.GetFrameByName("hand_root", station.instances.allegro)
+    p_WH0 = plant.CalcRelativeTransform(plant_ctx, plant.world_frame(), hand_root).translation()
+    if meshcat is not None:
+        meshcat.SetCameraPose(camera_in_world=[1.5, -1.1, 0.9], target_in_world=[0.35, 0.0, 0.3])
+        if args.meshcat:
+            print(f"Meshcat: {meshcat.web_url()}", file=sys.stderr)
+            simulator.set_target_realtime_rate(1.0)
+        if args.record:
+            station.visualizer.StartRecording()
+    simulator.AdvanceTo(args.duration)
+    x_panda = diagram.GetOutputPort("panda.state_estimated").Eval(context)
+    x_hand = diagram.GetOutputPort("allegro.state_estimated").Eval(context)
+    p_WH = plant.CalcRelativeTransform(plant_ctx, plant.world_frame(), hand_root).translation()
+    cloud = diagram.GetOutputPort(f"{scenario.camera.name}.point_cloud").Eval(context)
+    xyz = cloud.xyzs()
+    finite = np.isfinite(xyz).all(axis=0)
+    X_WM = plant.EvalBodyPoseInWorld(plant_ctx, plant.GetBodyByName(scenario.object.name, station.object_instance))
+    p_MP = X_WM.inverse().multiply(xyz[:, finite])
+    on_object = np.all(np.abs(p_MP) <= np.asarray(scenario.object.size)[:, None] / 2 + 0.003, axis=0)
+    replay = None
+    if args.record:
+        station.visualizer.StopRecording()
+        station.visualizer.PublishRecording()
+        show_cloud(meshcat, f"{scenario.camera.name}/point_cloud_W", cloud)
+        replay = Path(args.record)
+        replay.parent.mkdir(parents=True, exist_ok=True)
+        replay.write_text(meshcat.StaticHtml())
+    summary = {
+        "success": None,
+        "failure_reason": "pick-and-rotate not implemented yet: this run holds the home pose",
+        "method": args.method,
+        "object": scenario.object.name,
+        "yaw_deg": scenario.object.yaw_deg,
+        "planner_ms": None,
+        "ik_ms": None,
+        "ik_attempts": 0,
+        "trial_wall_s": time.perf_counter() - t0,
+        "replay_path": str(replay) if replay else None,
+        "sim_time_s": args.duration,
+        "panda_max_joint_error_rad": float(np.max(np.abs(x_panda[:7] - q_panda))),
+        "allegro_max_joint_error_rad": float(np.max(np.abs(x_hand[:16] - q_hand))),
+        "hand_root_drift_mm": float(1000 * np.linalg.norm(p_WH - p_WH0)),
+        "camera_points": int(finite.sum()),
+        "camera_points_on_object": int(on_object.sum()),
+        "num_actuators": plant.num_actuators(),
+        "panda_joint_names": list(robot_models.PANDA_JOINT_NAMES),
+    }
+    if args.meshcat and sys.stdin.isatty():
+        input("Meshcat is serving the scene; press Enter to exit. ")
+    return summary
+
+
+def format_summary(s: dict) -> str:
+    return "\n".join([
+        f"station: simulated, object '{s['object']}' at yaw {s['yaw_deg']:.0f} deg, {s['num_actuators']} actuators",
+        f"held the home pose for {s['sim_time_s']:.1f} s (wall {s['trial_wall_s']:.1f} s)",
+        f"  Panda   max |q - q_home| = {s['panda_max_joint_error_rad']:.2e} rad",
+        f"  Allegro max |q - q_home| = {s['allegro_max_joint_error_rad']:.2e} rad",
+        f"  hand_root drift          = {s['hand_root_drift_mm']:.3f} mm",
+        f"camera0 sees {s['camera_points']} points, {s['camera_points_on_object']} of them on the object",
+        f"replay: {s['replay_path']}" if s["replay_path"] else "replay: (none; pass --record FILE.html)",
+        f"note: {s['failure_reason']}",
+    ])
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    summary = run(args)
+    print(json.dumps(summary) if args.json else format_summary(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,60 @@
+"""The typed schema of a station scenario YAML (loaded with Drake's ``yaml_load_typed``)."""
+
+# No `from __future__ import annotations`: yaml_load_typed reads the field types at run time.
+
+
+import dataclasses as dc
+from pathlib import Path
+
+from pydrake.common.yaml import yaml_load_typed
+
+from dexgrasp_system import paths
+
+
+@dc.dataclass
+class CameraConfig:
+    name: str = "camera0"
+    p_WC: list[float] = dc.field(default_factory=lambda: [1.25, -0.55, 0.75])  # camera position, m
+    p_WT: list[float] = dc.field(default_factory=lambda: [0.55, 0.0, 0.05])  # point it looks at, m
+
+
+@dc.dataclass
+class BoxObjectConfig:
+    """A box on the table (the object library of the objects issue replaces this)."""
+
+    name: str = "box"
+    size: list[float] = dc.field(default_factory=lambda: [0.06, 0.09, 0.16])  # extents, m
+    mass: float = 0.4  # kg
+    p_WO: list[float] = dc.field(default_factory=lambda: [0.55, 0.0])  # x, y on the table, m
+    yaw_deg: float = 0.0  # rotation about W's z, degrees
+    rgba: list[float] = dc.field(default_factory=lambda: [0.85, 0.55, 0.1, 1.0])
+
+
+@dc.dataclass
+class Scenario:
+    directives: str = str(paths.ROBOT_DIRECTIVES.relative_to(paths.REPO_DIR))  # repo-relative path
+    gains: str = str(paths.DEFAULT_GAINS.relative_to(paths.REPO_DIR))  # controllers/*.yaml
+    time_step: float = 0.001  # plant discrete step, s
+    discrete_contact_approximation: str = "sap"
+    contact_model: str = "point"
+    q_home_panda: list[float] = dc.field(default_factory=lambda: [0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785])  # rad
+    q_home_allegro: list[float] = dc.field(default_factory=lambda: [0.0] * 12 + [0.6, 0.0, 0.0, 0.0])  # rad
+    camera: CameraConfig = dc.field(default_factory=CameraConfig)
+    object: BoxObjectConfig = dc.field(default_factory=BoxObjectConfig)
+    random_seed: int = 0
+
+    def __post_init__(self):
+        if not self.time_step > 0:
+            raise ValueError(f"{self.time_step=} must be > 0")
+        if len(self.q_home_panda) != 7 or len(self.q_home_allegro) != 16:
+            raise ValueError(f"home poses need 7 Panda and 16 Allegro angles, got "
+                             f"{len(self.q_home_panda)} and {len(self.q_home_allegro)}")
+
+    def resolve(self, relative: str) -> Path:
+        p = Path(relative)
+        return p if p.is_absolute() else paths.REPO_DIR / p
+
+
+def load_scenario(path: str | Path = paths.DEFAULT_STATION) -> Scenario:
+    path = paths.require_file(path, "station scenario")
+    return yaml_load_typed(schema=Scenario, filename=str(path), defaults=Scenario())

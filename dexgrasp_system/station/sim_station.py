@@ -1,0 +1,118 @@
+"""The simulated station: plant, scene graph, camera and joint controllers in one Diagram.
+
+Exported ports (the hardware interface exports the same names, except ``sim_only.*``):
+  inputs   panda.position_commanded (7), allegro.position_commanded (16, joint_0..15)
+  outputs  panda.state_estimated (14), allegro.state_estimated (32, [q; v] by joint name),
+           camera0.depth_image, camera0.point_cloud (in W),
+           sim_only.body_poses (ground truth, simulation only)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.geometry import MakeRenderEngineVtk, MeshcatVisualizer, MeshcatVisualizerParams, RenderEngineVtkParams, Role
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+from pydrake.perception import DepthImageToPointCloud
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import MatrixGain
+from pydrake.systems.sensors import PixelType, RgbdSensor
+
+from dexgrasp_system import robot_models
+from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
+from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV, look_at
+from dexgrasp_system.station.gravity_compensation import GravityCompensation
+from dexgrasp_system.station.scenario import BoxObjectConfig, Scenario
+
+
+@dataclass
+class SimStation:
+    diagram: object
+    plant: object
+    scene_graph: object
+    instances: robot_models.RobotInstances
+    object_instance: object
+    X_WC: RigidTransform
+    visualizer: object = None  # MeshcatVisualizer, when built with meshcat
+
+
+def box_sdf(cfg: BoxObjectConfig) -> str:
+    """SDFormat text of a solid box with uniform density, its frame at the box centre."""
+    x, y, z = cfg.size
+    m = cfg.mass
+    ixx, iyy, izz = m * (y * y + z * z) / 12, m * (x * x + z * z) / 12, m * (x * x + y * y) / 12
+    r, g, b, a = cfg.rgba
+    return f"""<?xml version="1.0"?>
+<sdf version="1.9"><model name="{cfg.name}"><link name="{cfg.name}">
+  <inertial><mass>{m}</mass><inertia><ixx>{ixx}</ixx><iyy>{iyy}</iyy><izz>{izz}</izz>
+    <ixy>0</ixy><ixz>0</ixz><iyz>0</iyz></inertia></inertial>
+  <visual name="visual"><geometry><box><size>{x} {y} {z}</size></box></geometry>
+    <material><diffuse>{r} {g} {b} {a}</diffuse></material></visual>
+  <collision name="collision"><geometry><box><size>{x} {y} {z}</size></box></geometry></collision>
+</link></model></sdf>"""
+
+
+def object_default_pose(cfg: BoxObjectConfig) -> RigidTransform:
+    """X_WM: the box resting on the table top (z = 0 in W)."""
+    return RigidTransform(RollPitchYaw(0, 0, np.radians(cfg.yaw_deg)),
+                          [cfg.p_WO[0], cfg.p_WO[1], cfg.size[2] / 2])
+
+
+def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
+    """Builds the simulated station Diagram. ``meshcat`` (optional) receives live visualisation."""
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=scenario.time_step, contact_model=scenario.contact_model,
+                             discrete_contact_approximation=scenario.discrete_contact_approximation),
+        builder)
+    plant.set_name("plant")
+    instances = robot_models.add_robot(plant, scenario.resolve(scenario.directives))
+    gains = robot_models.load_gains(scenario.resolve(scenario.gains))
+    robot_models.apply_pd_gains(plant, instances.panda, gains["panda"])
+    robot_models.apply_pd_gains(plant, instances.allegro, gains["allegro"])
+    parser = robot_models.make_parser(plant)
+    (obj,) = parser.AddModelsFromString(box_sdf(scenario.object), "sdf")
+    plant.SetDefaultFloatingBaseBodyPose(plant.GetBodyByName(scenario.object.name, obj), object_default_pose(scenario.object))
+    plant.Finalize()
+    q0 = plant.GetDefaultPositions()
+    q0[robot_models.position_indices(plant, robot_models.PANDA_JOINT_NAMES)] = scenario.q_home_panda
+    q0[robot_models.position_indices(plant, ALLEGRO_JOINT_NAMES)] = scenario.q_home_allegro
+    plant.SetDefaultPositions(q0)
+
+    gravity = builder.AddNamedSystem("gravity_compensation", GravityCompensation(plant))
+    builder.Connect(plant.get_state_output_port(), gravity.get_input_port(0))
+    builder.Connect(gravity.get_output_port(0), plant.get_actuation_input_port())
+    for prefix, instance, names in (("panda", instances.panda, robot_models.PANDA_JOINT_NAMES),
+                                    ("allegro", instances.allegro, ALLEGRO_JOINT_NAMES)):
+        D = builder.AddNamedSystem(f"{prefix}.desired_state",
+                                   MatrixGain(robot_models.desired_state_selector(plant, instance, names)))
+        builder.Connect(D.get_output_port(), plant.get_desired_state_input_port(instance))
+        builder.ExportInput(D.get_input_port(), f"{prefix}.position_commanded")
+        S = builder.AddNamedSystem(f"{prefix}.state_by_name",
+                                   MatrixGain(robot_models.instance_state_selector(plant, instance, names)))
+        builder.Connect(plant.get_state_output_port(instance), S.get_input_port())
+        builder.ExportOutput(S.get_output_port(), f"{prefix}.state_estimated")
+
+    scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams()))
+    cam = scenario.camera
+    X_WC = look_at(cam.p_WC, cam.p_WT)
+    sensor = builder.AddNamedSystem(cam.name, RgbdSensor(
+        parent_id=scene_graph.world_frame_id(), X_PB=X_WC,
+        depth_camera=AZURE_KINECT_NFOV.drake_depth_camera("vtk"), show_window=False))
+    builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+    to_cloud = builder.AddNamedSystem(f"{cam.name}.to_point_cloud", DepthImageToPointCloud(
+        AZURE_KINECT_NFOV.drake_camera_info(), PixelType.kDepth32F))
+    builder.Connect(sensor.depth_image_32F_output_port(), to_cloud.depth_image_input_port())
+    builder.Connect(sensor.body_pose_in_world_output_port(), to_cloud.camera_pose_input_port())
+    builder.ExportOutput(sensor.depth_image_32F_output_port(), f"{cam.name}.depth_image")
+    builder.ExportOutput(to_cloud.point_cloud_output_port(), f"{cam.name}.point_cloud")
+    builder.ExportOutput(plant.get_body_poses_output_port(), "sim_only.body_poses")
+    visualizer = None
+    if meshcat is not None:
+        visualizer = MeshcatVisualizer.AddToBuilder(
+            builder, scene_graph, meshcat, MeshcatVisualizerParams(role=Role.kIllustration, prefix="scene"))
+    diagram = builder.Build()
+    diagram.set_name("sim_station")
+    return SimStation(diagram, plant, scene_graph, instances, obj, X_WC, visualizer)

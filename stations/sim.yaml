@@ -1,0 +1,22 @@
+# The simulated station: Panda + mount + Allegro on a table, one object, one Azure Kinect.
+# Units: metres, radians, kilograms, seconds. Every field is documented in
+# dexgrasp_system/station/scenario.py.
+directives: models/franka_allegro/panda_allegro.dmd.yaml
+gains: controllers/sim_gains.yaml
+time_step: 0.001
+discrete_contact_approximation: sap
+contact_model: point
+q_home_panda: [0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785]
+q_home_allegro: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.6, 0.0, 0.0, 0.0]
+camera:
+  name: camera0
+  p_WC: [1.25, -0.55, 0.75]
+  p_WT: [0.55, 0.0, 0.05]
+object:
+  name: box
+  size: [0.06, 0.09, 0.16]
+  mass: 0.4
+  p_WO: [0.55, 0.0]
+  yaw_deg: 0.0
+  rgba: [0.85, 0.55, 0.1, 1.0]
+random_seed: 0
