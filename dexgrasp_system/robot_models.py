@@ -17,7 +17,6 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex, PdControllerGains
 
 from dexgrasp_system import paths
-from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
 
 PANDA_JOINT_NAMES = tuple(f"panda_joint{i}" for i in range(1, 8))
 

@@ -29,7 +29,14 @@ TRANSLATION_SCALE_M = 0.2
 
 def check_grasps(g, name: str = "grasps", check_rotation: bool = True) -> torch.Tensor:
     """Validates a (B, 25) batch and returns it as a tensor. Raises ValueError naming the problem."""
-    t = g if isinstance(g, torch.Tensor) else torch.as_tensor(np.asarray(g, dtype=np.float64))
+    if not isinstance(g, torch.Tensor):
+        arr = np.asarray(g)
+        if arr.dtype.kind in "iub":
+            arr = arr.astype(np.float64)
+        if arr.dtype.kind != "f":
+            raise ValueError(f"{name} must be a float array, got dtype {arr.dtype}")
+        g = torch.as_tensor(arr)
+    t = g
     if t.ndim != 2 or t.shape[1] != GRASP_DIM:
         raise ValueError(f"{name} must have shape (B, {GRASP_DIM}) = [p | rot6d | q], got {tuple(t.shape)}")
     if not torch.is_floating_point(t):

@@ -12,7 +12,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.geometry import MakeRenderEngineVtk, MeshcatVisualizer, MeshcatVisualizerParams, RenderEngineVtkParams, Role
+from pydrake.geometry import (
+    MakeRenderEngineVtk,
+    MeshcatVisualizer,
+    MeshcatVisualizerParams,
+    RenderEngineVtkParams,
+    Role,
+)
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.perception import DepthImageToPointCloud
@@ -74,7 +80,8 @@ def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
     robot_models.apply_pd_gains(plant, instances.allegro, gains["allegro"])
     parser = robot_models.make_parser(plant)
     (obj,) = parser.AddModelsFromString(box_sdf(scenario.object), "sdf")
-    plant.SetDefaultFloatingBaseBodyPose(plant.GetBodyByName(scenario.object.name, obj), object_default_pose(scenario.object))
+    body = plant.GetBodyByName(scenario.object.name, obj)
+    plant.SetDefaultFloatingBaseBodyPose(body, object_default_pose(scenario.object))
     plant.Finalize()
     q0 = plant.GetDefaultPositions()
     q0[robot_models.position_indices(plant, robot_models.PANDA_JOINT_NAMES)] = scenario.q_home_panda

@@ -1,0 +1,44 @@
+"""Shared fixtures: Drake plants of our models, built once per test session."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="session")
+def robot_plant():
+    """The assembled Panda + mount + Allegro + table plant (continuous, no controller)."""
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+    from pydrake.systems.framework import DiagramBuilder
+
+    from dexgrasp_system import robot_models
+
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    instances = robot_models.add_robot(plant)
+    plant.Finalize()
+    diagram = builder.Build()
+    return diagram, plant, scene_graph, instances
+
+
+@pytest.fixture(scope="session")
+def hand_plant():
+    """The hand-only model welded at the identity, so W = H."""
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+    from pydrake.systems.framework import DiagramBuilder
+
+    from dexgrasp_system import robot_models
+
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    instance = robot_models.add_hand(plant, RigidTransform())
+    plant.Finalize()
+    diagram = builder.Build()
+    return diagram, plant, scene_graph, instance
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
