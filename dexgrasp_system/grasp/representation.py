@@ -35,7 +35,7 @@ def check_grasps(g, name: str = "grasps", check_rotation: bool = True) -> torch.
             arr = arr.astype(np.float64)
         if arr.dtype.kind != "f":
             raise ValueError(f"{name} must be a float array, got dtype {arr.dtype}")
-        g = torch.as_tensor(arr)
+        g = torch.as_tensor(np.ascontiguousarray(arr))
     t = g
     if t.ndim != 2 or t.shape[1] != GRASP_DIM:
         raise ValueError(f"{name} must have shape (B, {GRASP_DIM}) = [p | rot6d | q], got {tuple(t.shape)}")

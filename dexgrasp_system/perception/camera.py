@@ -51,15 +51,29 @@ class CameraModel:
         return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
 
     def drake_camera_info(self):
+        """CameraInfo for back-projection (e.g. Drake's DepthImageToPointCloud), which, like
+        `depth_to_points_C`, puts the centre of pixel (u, v) at the integer coordinates (u, v)."""
         from pydrake.systems.sensors import CameraInfo
 
         return CameraInfo(self.width, self.height, self.fx, self.fy, self.cx, self.cy)
+
+    def drake_render_camera_info(self):
+        """CameraInfo for Drake's renderers, so that the images they make follow this model.
+
+        RenderEngineVtk (Drake 1.51) casts pixel (u, v) through ((u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy):
+        it measures the principal point from the image's corner, not from the first pixel's centre.
+        Shifting it by half a pixel makes the rendered pixel (u, v) look along ((u - cx) / fx, ...), the
+        ray that `depth_to_points_C` and perception.render assume. tests/test_perception.py checks this.
+        """
+        from pydrake.systems.sensors import CameraInfo
+
+        return CameraInfo(self.width, self.height, self.fx, self.fy, self.cx + 0.5, self.cy + 0.5)
 
     def drake_depth_camera(self, renderer_name: str = "vtk"):
         """A DepthRenderCamera with these intrinsics; its sensor body frame is C."""
         from pydrake.geometry import ClippingRange, DepthRange, DepthRenderCamera, RenderCameraCore
 
-        core = RenderCameraCore(renderer_name, self.drake_camera_info(),
+        core = RenderCameraCore(renderer_name, self.drake_render_camera_info(),
                                 ClippingRange(0.05, self.max_depth_m + 1.0), RigidTransform())
         return DepthRenderCamera(core, DepthRange(self.min_depth_m, self.max_depth_m))
 

@@ -1,0 +1,91 @@
+"""Grasp-trial protocols: versioned YAML files that hold every parameter of a trial."""
+
+from __future__ import annotations
+
+import dataclasses as dc
+from pathlib import Path
+from typing import Literal
+
+import yaml
+
+PROTOCOL_DIR = Path(__file__).resolve().parent / "protocols"
+PROTOCOL_NAMES = ("dexdiffuser", "strict")
+_AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
+
+
+@dc.dataclass(frozen=True)
+class Protocol:
+    name: str
+    version: int
+    time_step: float  # s
+    contact_model: str
+    discrete_contact_approximation: str
+    friction: float
+    point_contact_stiffness: float  # N/m
+    hunt_crossley_dissipation: float  # s/m
+    object_mass: Literal["real", "density"]
+    object_density_kg_m3: float
+    hand_kp: tuple[float, ...]  # N m / rad, joint_0..joint_15
+    hand_kd: tuple[float, ...]  # N m s / rad
+    squeeze_rad: float
+    squeeze_joints: tuple[int, ...]
+    preshape_open_rad: float
+    close_duration_s: float
+    lost_during_closing_m: float
+    disturbance: Literal["acceleration", "force_per_volume"]
+    disturbance_magnitude: float  # m/s^2 or N/m^3
+    directions: tuple[str, ...]
+    direction_duration_s: float
+    linear_damping_per_s: float
+    angular_damping_per_s: float
+    max_displacement_m: float
+    max_rotation_rad: float | None
+    max_initial_penetration_m: float | None
+    stop_at_first_failure: bool
+
+    def __post_init__(self):
+        positive = ("time_step", "friction", "point_contact_stiffness", "close_duration_s", "direction_duration_s",
+                    "disturbance_magnitude", "max_displacement_m", "object_density_kg_m3")
+        for f in positive:
+            if not getattr(self, f) > 0:
+                raise ValueError(f"protocol '{self.name}': {f}={getattr(self, f)!r} must be > 0")
+        if len(self.hand_kp) != 16 or len(self.hand_kd) != 16:
+            raise ValueError(f"protocol '{self.name}': hand_kp and hand_kd need 16 values (joint_0..joint_15)")
+        if self.object_mass not in ("real", "density"):
+            raise ValueError(f"protocol '{self.name}': object_mass must be 'real' or 'density', got {self.object_mass!r}")
+        if self.disturbance not in ("acceleration", "force_per_volume"):
+            raise ValueError(f"protocol '{self.name}': unknown disturbance {self.disturbance!r}")
+        bad = [d for d in self.directions if d not in _AXES]
+        if bad or not self.directions:
+            raise ValueError(f"protocol '{self.name}': directions must be drawn from {list(_AXES)}, got {bad}")
+        if any(not 0 <= j < 16 for j in self.squeeze_joints):
+            raise ValueError(f"protocol '{self.name}': squeeze_joints must index joint_0..joint_15")
+
+    def direction_vectors(self):
+        return [_AXES[d] for d in self.directions]
+
+    @property
+    def sim_time_s(self) -> float:
+        """Simulated time of a trial that runs every phase."""
+        return self.close_duration_s + len(self.directions) * self.direction_duration_s
+
+
+def load_protocol(name_or_path: str | Path) -> Protocol:
+    """A protocol by name ('dexdiffuser', 'strict') or from a YAML file path."""
+    if isinstance(name_or_path, Protocol):
+        return name_or_path
+    path = Path(name_or_path)
+    if not path.suffix:
+        if str(name_or_path) not in PROTOCOL_NAMES:
+            raise ValueError(f"unknown protocol '{name_or_path}'; known: {', '.join(PROTOCOL_NAMES)} or a YAML path")
+        path = PROTOCOL_DIR / f"{name_or_path}.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(f"protocol file not found: '{path}'")
+    raw = yaml.safe_load(path.read_text())
+    fields = {f.name for f in dc.fields(Protocol)}
+    unknown, missing = set(raw) - fields, fields - set(raw)
+    if unknown or missing:
+        raise ValueError(f"protocol '{path}': unknown keys {sorted(unknown)}, missing keys {sorted(missing)}")
+    for key in ("hand_kp", "hand_kd", "squeeze_joints", "directions"):
+        raw[key] = tuple(raw[key])
+    return Protocol(**raw)

@@ -1,0 +1,67 @@
+"""Reference grasps with known outcomes, for tests and benchmarks.
+
+``close_until_contact`` is a simple heuristic: with the palm posed near the object, each finger's
+flexion joints close together, in small steps, until that finger touches the surface. It makes
+enclosing grasps without any learning, so the simulator can be checked against cases whose
+answers are known (an enclosing grasp holds; a hand 10 cm away does not; ...).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dexgrasp_system.grasp.representation import make_grasps
+from dexgrasp_system.sim.penetration import PenetrationQuery
+
+# Flexion joints per finger, and the links each finger's surface points live on.
+FINGERS = {
+    "index": ((1, 2, 3), ("link_1", "link_2", "link_3", "link_3_tip")),
+    "middle": ((5, 6, 7), ("link_5", "link_6", "link_7", "link_7_tip")),
+    "ring": ((9, 10, 11), ("link_9", "link_10", "link_11", "link_11_tip")),
+    "thumb": ((12, 14, 15), ("link_13", "link_14", "link_15", "link_15_tip")),
+}
+
+
+def close_until_contact(query: PenetrationQuery, X_MH: np.ndarray, q_open: np.ndarray, fingers=tuple(FINGERS),
+                        step: float = 0.02, contact_m: float = 0.002, max_steps: int = 120) -> np.ndarray:
+    """Closes the named fingers of a hand at X_MH (4x4) from q_open (16,) until each touches the object.
+
+    Returns the grasp (25,) in M. Fingers not named stay at q_open.
+    """
+    q = np.array(q_open, dtype=float)
+    lo, hi = (t.numpy() for t in query._kin.limits(dtype=__import__("torch").float64))
+    link_of = query._points.link_idx.numpy()
+    names = query._kin.links
+    for finger in fingers:
+        joints, links = FINGERS[finger]
+        mask = np.isin(np.array([names[i] for i in link_of]), links)
+        for _ in range(max_steps):
+            g = make_grasps(X_MH[None, :3, 3], X_MH[None, :3, :3], q[None])
+            p_MP, outer = query.hand_points_M(g)
+            sd = query.signed_distance_M(p_MP[0][mask & outer[0]])
+            if sd.min() < contact_m:
+                break
+            nxt = np.clip(q[list(joints)] + step, lo[list(joints)], hi[list(joints)])
+            if np.allclose(nxt, q[list(joints)]):
+                break
+            q[list(joints)] = nxt
+    return make_grasps(X_MH[None, :3, 3], X_MH[None, :3, :3], q[None])[0]
+
+
+def palm_facing_pose(p_MC: np.ndarray, approach_M: np.ndarray, up_M: np.ndarray, standoff_m: float) -> np.ndarray:
+    """X_MH with the palm (+x of H) facing along ``approach_M`` towards the point p_MC.
+
+    The palm's front face is placed ``standoff_m`` before p_MC along the approach; the fingers
+    (+z of H) point along ``up_M`` (made orthogonal to the approach). The palm's centre sits
+    0.05 m along +z of H, so that is where the point is aimed.
+    """
+    x = np.asarray(approach_M, float) / np.linalg.norm(approach_M)
+    z = np.asarray(up_M, float) - np.dot(up_M, x) * x
+    z /= np.linalg.norm(z)
+    y = np.cross(z, x)
+    R = np.stack([x, y, z], axis=1)
+    palm_front_H = np.array([0.0111, 0.0, 0.05])
+    X = np.eye(4)
+    X[:3, :3] = R
+    X[:3, 3] = np.asarray(p_MC, float) - x * standoff_m - R @ palm_front_H
+    return X

@@ -1,0 +1,200 @@
+"""The Drake grasp-trial simulator: the label source and the success metric of the project.
+
+A MultibodyPlant holds the hand-only Allegro welded at the world origin (so W = H) and the object
+free at X_HM = X_MH^-1, with gravity off. The hand starts slightly open, closes towards the grasp's
+joints plus a squeeze under PD control, then a disturbance pushes the object along each axis of
+its initial frame M in turn. Every parameter comes from a versioned protocol (protocol.py).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from pydrake.geometry import AddContactMaterial, Convex, ProximityProperties, RoleAssign
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig
+from pydrake.multibody.tree import RotationalInertia, SpatialInertia
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import MatrixGain
+
+from dexgrasp_system import robot_models
+from dexgrasp_system.grasp.frames import grasp_poses
+from dexgrasp_system.grasp.representation import Q_SLICE, check_grasps
+from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES, allegro_kinematics
+from dexgrasp_system.objects.model import ObjectModel
+from dexgrasp_system.sim.disturbance import ObjectDisturbance
+from dexgrasp_system.sim.penetration import PenetrationQuery
+from dexgrasp_system.sim.protocol import Protocol, load_protocol
+
+FAIL_PENETRATION = "penetration"
+FAIL_LOST = "lost_during_closing"
+
+
+@dataclass
+class TrialResults:
+    """Per-grasp outcomes. D = number of disturbance directions; NaN where a phase did not run."""
+
+    protocol: str
+    protocol_version: int
+    directions: tuple[str, ...]
+    success: np.ndarray  # (B,) bool
+    failure: list[str]  # (B,) "" on success, else "penetration", "lost_during_closing" or a direction
+    displacement_m: np.ndarray  # (B, D) object displacement at the end of each push, from its post-closing pose
+    rotation_rad: np.ndarray  # (B, D) object rotation angle at the end of each push
+    closing_displacement_m: np.ndarray  # (B,) how far the object moved while the hand closed
+    initial_penetration_m: np.ndarray  # (B,) deepest hand-surface point inside the object at the grasp
+    sim_time_s: np.ndarray  # (B,) simulated seconds
+    wall_time_s: np.ndarray  # (B,) wall-clock seconds
+    extra: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.success)
+
+    @property
+    def success_rate(self) -> float:
+        return float(np.mean(self.success)) if len(self) else float("nan")
+
+    @staticmethod
+    def concatenate(parts: list[TrialResults]) -> TrialResults:
+        if not parts:
+            raise ValueError("nothing to concatenate")
+        first = parts[0]
+        return TrialResults(
+            first.protocol, first.protocol_version, first.directions,
+            np.concatenate([p.success for p in parts]), sum((p.failure for p in parts), []),
+            np.concatenate([p.displacement_m for p in parts]), np.concatenate([p.rotation_rad for p in parts]),
+            np.concatenate([p.closing_displacement_m for p in parts]),
+            np.concatenate([p.initial_penetration_m for p in parts]),
+            np.concatenate([p.sim_time_s for p in parts]), np.concatenate([p.wall_time_s for p in parts]))
+
+
+def _contact_properties(protocol: Protocol) -> ProximityProperties:
+    props = ProximityProperties()
+    AddContactMaterial(dissipation=protocol.hunt_crossley_dissipation,
+                       point_stiffness=protocol.point_contact_stiffness,
+                       friction=CoulombFriction(protocol.friction, protocol.friction), properties=props)
+    return props
+
+
+def object_mass(obj: ObjectModel, protocol: Protocol) -> tuple[float, np.ndarray]:
+    """(mass kg, inertia about the COM in M) under the protocol's mass rule."""
+    if protocol.object_mass == "real":
+        return obj.mass_kg, np.asarray(obj.inertia_M)
+    mass = protocol.object_density_kg_m3 * obj.volume_m3
+    return mass, np.asarray(obj.inertia_M) * (mass / obj.mass_kg)
+
+
+class GraspTrialSimulator:
+    """Builds the trial Diagram once per (object, protocol) and runs any number of grasps on it."""
+
+    def __init__(self, obj: ObjectModel, protocol: Protocol | str):
+        self.obj = obj
+        self.protocol = p = load_protocol(protocol)
+        self.mass_kg, self.inertia_M = object_mass(obj, p)
+        builder = DiagramBuilder()
+        plant, scene_graph = AddMultibodyPlant(
+            MultibodyPlantConfig(time_step=p.time_step, contact_model=p.contact_model,
+                                 discrete_contact_approximation=p.discrete_contact_approximation), builder)
+        plant.mutable_gravity_field().set_gravity_vector(np.zeros(3))
+        hand = robot_models.add_hand(plant, RigidTransform())
+        props = _contact_properties(p)
+        for body_index in plant.GetBodyIndices(hand):
+            for gid in plant.GetCollisionGeometriesForBody(plant.get_body(body_index)):
+                scene_graph.AssignRole(plant.get_source_id(), gid, props, RoleAssign.kReplace)
+        instance = plant.AddModelInstance("object")
+        inertia = RotationalInertia(*np.diag(self.inertia_M), *self.inertia_M[[0, 0, 1], [1, 2, 2]])
+        body = plant.AddRigidBody("object", instance,
+                                  SpatialInertia.MakeFromCentralInertia(self.mass_kg, np.zeros(3), inertia))
+        for i, piece in enumerate(obj.convex_pieces_M):
+            plant.RegisterCollisionGeometry(body, RigidTransform(), Convex(np.asarray(piece, float).T, f"piece{i}"),
+                                            f"piece{i}", props)
+        robot_models.apply_pd_gains(plant, hand, {n: (p.hand_kp[i], p.hand_kd[i])
+                                                  for i, n in enumerate(ALLEGRO_JOINT_NAMES)})
+        plant.Finalize()
+        desired = builder.AddSystem(MatrixGain(robot_models.desired_state_selector(plant, hand, ALLEGRO_JOINT_NAMES)))
+        builder.Connect(desired.get_output_port(), plant.get_desired_state_input_port(hand))
+        builder.ExportInput(desired.get_input_port(), "hand_q_desired")
+        push = builder.AddSystem(ObjectDisturbance(plant, body, self.mass_kg, self.inertia_M,
+                                                   p.linear_damping_per_s, p.angular_damping_per_s))
+        builder.Connect(plant.get_body_poses_output_port(), push.GetInputPort("body_poses"))
+        builder.Connect(plant.get_body_spatial_velocities_output_port(), push.GetInputPort("body_spatial_velocities"))
+        builder.Connect(push.get_output_port(), plant.get_applied_spatial_force_input_port())
+        builder.ExportInput(push.GetInputPort("force_W"), "force_W")
+        self.diagram = builder.Build()
+        self.plant, self.body, self.hand = plant, body, hand
+        self.simulator = Simulator(self.diagram)
+        self._ctx = self.simulator.get_mutable_context()
+        self._plant_ctx = plant.GetMyContextFromRoot(self._ctx)
+        self._q_idx = robot_models.position_indices(plant, ALLEGRO_JOINT_NAMES)
+        lo, hi = allegro_kinematics().limits(dtype=torch.float64)
+        self._lo, self._hi = lo.numpy(), hi.numpy()
+        self._penetration = PenetrationQuery(obj.mesh)
+        if p.disturbance == "acceleration":
+            self.push_newtons = self.mass_kg * p.disturbance_magnitude
+        else:
+            self.push_newtons = obj.volume_m3 * p.disturbance_magnitude
+
+    def _object_pose(self) -> RigidTransform:
+        return self.plant.EvalBodyPoseInWorld(self._plant_ctx, self.body)
+
+    def run(self, grasps_M) -> TrialResults:
+        """Simulates each grasp (B, 25) given in the object frame M."""
+        g = check_grasps(grasps_M).double().numpy()
+        p = self.protocol
+        D = len(p.directions)
+        B = g.shape[0]
+        out = TrialResults(p.name, p.version, p.directions, np.zeros(B, bool), [""] * B, np.full((B, D), np.nan),
+                           np.full((B, D), np.nan), np.full(B, np.nan), self._penetration.penetration_m(g),
+                           np.zeros(B), np.zeros(B))
+        X_MH = grasp_poses(g)
+        squeeze = np.zeros(16)
+        squeeze[list(p.squeeze_joints)] = 1.0
+        for b in range(B):
+            t0 = time.perf_counter()
+            if p.max_initial_penetration_m is not None and out.initial_penetration_m[b] > p.max_initial_penetration_m:
+                out.failure[b] = FAIL_PENETRATION
+                out.wall_time_s[b] = time.perf_counter() - t0
+                continue
+            q = g[b, Q_SLICE]
+            q_start = np.clip(q - p.preshape_open_rad * squeeze, self._lo, self._hi)
+            q_goal = np.clip(q + p.squeeze_rad * squeeze, self._lo, self._hi)
+            X_WM0 = RigidTransform(X_MH[b]).inverse()  # W = H
+            self._reset(q_start, q_goal, X_WM0)
+            self.simulator.AdvanceTo(p.close_duration_s)
+            X_ref = self._object_pose()
+            out.closing_displacement_m[b] = np.linalg.norm(X_ref.translation() - X_WM0.translation())
+            failure = FAIL_LOST if out.closing_displacement_m[b] > p.lost_during_closing_m else ""
+            R_WM0 = X_WM0.rotation().matrix()
+            for d, axis_M in enumerate(p.direction_vectors()):
+                if failure and p.stop_at_first_failure:
+                    break
+                self.diagram.GetInputPort("force_W").FixValue(self._ctx, self.push_newtons * (R_WM0 @ axis_M))
+                self.simulator.AdvanceTo(self._ctx.get_time() + p.direction_duration_s)
+                X = self._object_pose()
+                out.displacement_m[b, d] = np.linalg.norm(X.translation() - X_ref.translation())
+                out.rotation_rad[b, d] = (X_ref.rotation().inverse() @ X.rotation()).ToAngleAxis().angle()
+                moved = out.displacement_m[b, d] > p.max_displacement_m
+                turned = p.max_rotation_rad is not None and out.rotation_rad[b, d] > p.max_rotation_rad
+                if (moved or turned) and not failure:
+                    failure = p.directions[d]
+            out.failure[b] = failure
+            out.success[b] = not failure
+            out.sim_time_s[b] = self._ctx.get_time()
+            out.wall_time_s[b] = time.perf_counter() - t0
+        return out
+
+    def _reset(self, q_start, q_goal, X_WM0) -> None:
+        self._ctx.SetTime(0.0)
+        q = self.plant.GetPositions(self._plant_ctx)
+        q[self._q_idx] = q_start
+        self.plant.SetPositions(self._plant_ctx, q)
+        self.plant.SetFreeBodyPose(self._plant_ctx, self.body, X_WM0)
+        self.plant.SetVelocities(self._plant_ctx, np.zeros(self.plant.num_velocities()))
+        self.diagram.GetInputPort("hand_q_desired").FixValue(self._ctx, q_goal)
+        self.diagram.GetInputPort("force_W").FixValue(self._ctx, np.zeros(3))
+        self.simulator.Initialize()
+
