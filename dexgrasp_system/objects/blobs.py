@@ -77,8 +77,8 @@ def make_blob(params: dict, seed: int = 0) -> MeshAndPieces:
 
 
 def sample_blob(rng: np.random.Generator, complexity: int | None = None) -> dict:
-    """A blob of 7 to 20 cm with a random aspect; complexity is drawn uniformly unless given."""
+    """A blob of 8 to 20 cm with a random aspect; complexity is drawn uniformly unless given."""
     if complexity is None:
         complexity = int(rng.integers(0, MAX_COMPLEXITY + 1))
-    return {"size": uniform(rng, 0.07, 0.20), "aspect": [1.0, uniform(rng, 0.65, 1.0, 3), uniform(rng, 0.65, 1.0, 3)],
+    return {"size": uniform(rng, 0.08, 0.20), "aspect": [1.0, uniform(rng, 0.7, 1.0, 3), uniform(rng, 0.7, 1.0, 3)],
             "complexity": int(complexity)}

@@ -58,10 +58,21 @@ def box_points(lo: tuple[float, float, float], hi: tuple[float, float, float]) -
     return lo + corners * (hi - lo)
 
 
+SLIVER_VOLUME_M3 = 1e-9  # 1 mm^3: union components below this are flat slivers where parts share a face
+
+
 def union_of_parts(parts: list[np.ndarray]) -> MeshAndPieces:
-    """The boolean union of the parts' hulls and the hulls' vertices as convex pieces (not yet centred)."""
+    """The boolean union of the parts' hulls and the hulls' vertices as convex pieces (not yet centred).
+
+    Where neighbouring parts share a face whose hull triangulations differ by rounding, the union
+    can contain zero-volume sheets as separate components; those are dropped.
+    """
     meshes = [hull(p) for p in parts]
     mesh = trimesh.boolean.union(meshes, engine="manifold") if len(meshes) > 1 else meshes[0]
+    if mesh.body_count > 1:
+        with np.errstate(divide="ignore", invalid="ignore"):  # a sliver's centre of mass is 0 / 0
+            bodies = [b for b in mesh.split(only_watertight=False) if abs(b.volume) > SLIVER_VOLUME_M3]
+        mesh = bodies[0] if len(bodies) == 1 else trimesh.util.concatenate(bodies)
     return mesh, [np.asarray(m.vertices, dtype=float) for m in meshes]
 
 
@@ -70,9 +81,10 @@ def centre_on_com(mesh: trimesh.Trimesh, pieces: list[np.ndarray] | None) -> Mes
 
     Raises RuntimeError if the mesh is not a closed, outward-wound solid: a generator bug, not user error.
     """
-    if not mesh.is_volume:
-        raise RuntimeError(f"generated mesh is not a valid solid (watertight={mesh.is_watertight}, "
-                           f"winding consistent={mesh.is_winding_consistent}, volume={mesh.volume:.3g})")
+    if not mesh.is_volume or mesh.body_count != 1:
+        raise RuntimeError(f"generated mesh is not one valid solid (watertight={mesh.is_watertight}, winding "
+                           f"consistent={mesh.is_winding_consistent}, volume={mesh.volume:.3g}, "
+                           f"bodies={mesh.body_count})")
     p_MC = np.asarray(mesh.center_mass, dtype=float)
     mesh = mesh.copy()
     mesh.apply_translation(-p_MC)

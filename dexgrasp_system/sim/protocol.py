@@ -52,7 +52,8 @@ class Protocol:
         if len(self.hand_kp) != 16 or len(self.hand_kd) != 16:
             raise ValueError(f"protocol '{self.name}': hand_kp and hand_kd need 16 values (joint_0..joint_15)")
         if self.object_mass not in ("real", "density"):
-            raise ValueError(f"protocol '{self.name}': object_mass must be 'real' or 'density', got {self.object_mass!r}")
+            raise ValueError(f"protocol '{self.name}': object_mass must be 'real' or 'density', "
+                             f"got {self.object_mass!r}")
         if self.disturbance not in ("acceleration", "force_per_volume"):
             raise ValueError(f"protocol '{self.name}': unknown disturbance {self.disturbance!r}")
         bad = [d for d in self.directions if d not in _AXES]

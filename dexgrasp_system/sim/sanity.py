@@ -65,3 +65,36 @@ def palm_facing_pose(p_MC: np.ndarray, approach_M: np.ndarray, up_M: np.ndarray,
     X[:3, :3] = R
     X[:3, 3] = np.asarray(p_MC, float) - x * standoff_m - R @ palm_front_H
     return X
+
+
+def heuristic_grasps(obj, num_grasps: int, rng: np.random.Generator, standoff_m: float = 0.015,
+                     query: PenetrationQuery | None = None) -> np.ndarray:
+    """Enclosing grasps (N, 25) in M from random palm approaches, closed with ``close_until_contact``.
+
+    Each approach points from a random direction at the object's centre; the palm stops where its
+    ray first meets the surface, ``standoff_m`` before it. A baseline and a benchmark workload,
+    not a grasp synthesiser.
+    """
+    query = query or PenetrationQuery(obj.mesh)
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.asarray(obj.mesh.vertices, np.float32)),
+                        o3d.core.Tensor(np.asarray(obj.mesh.faces, np.uint32)))
+    q_open = np.zeros(16)
+    q_open[12] = 0.3
+    out = []
+    while len(out) < num_grasps:
+        approach = rng.normal(size=3)
+        approach /= np.linalg.norm(approach)
+        up = np.cross(approach, rng.normal(size=3))
+        if np.linalg.norm(up) < 1e-6:
+            continue
+        start = -0.5 * approach
+        ray = o3d.core.Tensor(np.concatenate([start, approach])[None].astype(np.float32))
+        t = float(scene.cast_rays(ray)["t_hit"].numpy()[0])
+        if not np.isfinite(t):
+            continue
+        X_MH = palm_facing_pose(start + t * approach, approach, up, standoff_m)
+        out.append(close_until_contact(query, X_MH, q_open))
+    return np.stack(out)

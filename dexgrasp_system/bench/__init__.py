@@ -1,0 +1,1 @@
+"""Benchmarks: ``python -m dexgrasp_system.bench <suite>``; each writes JSON and markdown."""
