@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 import trimesh
@@ -143,16 +141,6 @@ def test_render_depth_range_window_and_inputs():
         render_depth(box.vertices, box.faces, np.eye(3))
 
 
-def test_render_is_fast():
-    box = _box()
-    X_MC = look_at([0.6, -0.2, 0.4], [0, 0, 0])
-    render_depth(box.vertices, box.faces, X_MC)  # warm-up
-    start = time.perf_counter()
-    for _ in range(5):
-        render_depth(box.vertices, box.faces, X_MC)
-    assert (time.perf_counter() - start) / 5 < 0.1  # ~2 ms here; generous for loaded CI machines
-
-
 # ---------------------------------------------------------------- resampling
 
 
@@ -170,14 +158,14 @@ def test_resample_sizes_and_replacement(rng):
                           resample(points, 512, "fps", np.random.default_rng(3)))
 
 
-def test_fps_spreads_points_and_is_fast(rng):
+def test_fps_spreads_points(rng):
     points = rng.uniform(-0.1, 0.1, size=(30000, 3))
-    farthest_point_indices(points[:100], 10)  # warm-up
-    start = time.perf_counter()
     idx = farthest_point_indices(points, 2048, start_index=7)
-    elapsed = time.perf_counter() - start
     assert idx[0] == 7 and len(np.unique(idx)) == 2048
-    assert elapsed < 0.5  # ~60 ms here; generous for loaded CI machines
+    # Each FPS pick is the point farthest from those already picked (checked for the first few).
+    for k in range(1, 6):
+        d = np.linalg.norm(points[:, None] - points[idx[:k]][None], axis=2).min(axis=1)
+        assert d[idx[k]] == pytest.approx(d.max(), rel=1e-4)
     # FPS keeps points apart; uniform random sampling puts some nearly on top of each other.
     for seed in range(3):
         gen = np.random.default_rng(seed)

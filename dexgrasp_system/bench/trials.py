@@ -30,6 +30,9 @@ def _objects(families, per_family: int):
 
 
 def run(quick: bool = False, json_path=None, mesh_dir=None) -> dict:
+    import torch
+
+    torch.set_num_threads(1)  # per-core figures: keep the grasp heuristic and FK on one thread too
     per_family = 1 if quick else 2
     grasps_per_object = 4 if quick else 10
     families = (("primitive", ("box", "cylinder", "sphere") if quick else PRIMITIVE),
@@ -47,33 +50,34 @@ def run(quick: bool = False, json_path=None, mesh_dir=None) -> dict:
             build_s = time.perf_counter() - t0
             r = sim.run(grasps)
             results.setdefault((protocol, group, spec.family), []).append((r, build_s, len(obj.convex_pieces_M)))
-    for (protocol, group, family), items in results.items():
+    def row(protocol, group, family, items):
         wall = np.concatenate([r.wall_time_s for r, _, _ in items])
         sim_t = np.concatenate([r.sim_time_s for r, _, _ in items])
         success = np.concatenate([r.success for r, _, _ in items])
-        full = sim_t >= max(sim_t.max(), 1e-9) - 1e-9
-        rows.append({
+        full = success  # a held grasp runs every phase; failures stop early
+        return {
             "protocol": protocol, "object_family": family, "family_group": group,
             "trials_per_s_per_core": float(1.0 / wall.mean()),
             "median_wall_s": float(np.median(wall)),
             "sim_time_s": float(np.mean(sim_t)),
-            "median_wall_s_full_trial": float(np.median(wall[full])),
-            "realtime_factor_full_trial": float(np.median(sim_t[full] / wall[full])),
-            "success_rate": float(success.mean()), "trials": int(len(wall)),
+            "full_trials_per_s_per_core": float(1.0 / wall[full].mean()) if full.any() else float("nan"),
+            "realtime_factor_full_trial": float(np.median(sim_t[full] / wall[full])) if full.any() else float("nan"),
+            "heuristic_success_rate": float(success.mean()), "trials": int(len(wall)),
             "build_s": float(np.mean([b for _, b, _ in items])),
             "convex_pieces": float(np.mean([n for _, _, n in items])),
-        })
+        }
+
+    for (protocol, group, family), items in results.items():
+        rows.append(row(protocol, group, family, items))
     for protocol in ("strict", "dexdiffuser"):
         for group, _ in families:
-            sel = [r for r in rows if r["protocol"] == protocol and r["family_group"] == group]
-            walls = [1 / r["trials_per_s_per_core"] for r in sel]
-            rows.append({"protocol": protocol, "object_family": f"all {group}", "family_group": group,
-                         "trials_per_s_per_core": float(1 / np.mean(walls)),
-                         "median_wall_s": float(np.median([r["median_wall_s"] for r in sel])),
-                         "sim_time_s": float(np.mean([r["sim_time_s"] for r in sel]))})
+            items = sum((v for (p, g, _), v in results.items() if p == protocol and g == group), [])
+            rows.append(row(protocol, group, f"all {group}", items))
     notes = ("Workload: heuristic enclosing grasps (close-until-contact from random approaches), so a mix of "
-             "holding grasps (full trial) and early failures. Success rates here describe that heuristic, "
-             "not any planner.")
+             "holding grasps (every phase simulated) and early failures (penetration cap, lost while closing, "
+             "first failed push). `full_trials_per_s_per_core` counts only held grasps, which run every phase. "
+             "Success rates describe that heuristic, not any planner.")
     return write_report("trials", rows, json_path, notes,
                         columns=["protocol", "object_family", "trials_per_s_per_core", "median_wall_s", "sim_time_s",
-                                 "median_wall_s_full_trial", "realtime_factor_full_trial", "success_rate", "trials"])
+                                 "full_trials_per_s_per_core", "realtime_factor_full_trial",
+                                 "heuristic_success_rate", "trials"])
