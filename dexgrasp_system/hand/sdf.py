@@ -33,8 +33,13 @@ class HandSdf:
         shapes = kin.model.shapes
         self._link_idx = torch.as_tensor([kin.link_index[s.link] for s in shapes], dtype=torch.long)
         self._X_LS = torch.as_tensor(np.stack([s.X_LS for s in shapes]))
-        self._kinds = [s.kind for s in shapes]
-        self._sizes = [torch.as_tensor(s.size) for s in shapes]
+        is_box = np.array([s.kind == "box" for s in shapes])
+        self._box = torch.as_tensor(np.nonzero(is_box)[0])
+        self._sphere = torch.as_tensor(np.nonzero(~is_box)[0])
+        self._half = torch.as_tensor(np.stack([shapes[i].size / 2 for i in self._box.tolist()]))  # (Sb, 3)
+        self._radius = torch.as_tensor([float(shapes[i].size[0]) for i in self._sphere.tolist()])  # (Ss,)
+        # Position of each shape's distance in the output, so that columns follow kin.model.shapes.
+        self._order = torch.argsort(torch.cat([self._box, self._sphere]))
 
     def per_shape(self, q: torch.Tensor, p_HQ: torch.Tensor) -> torch.Tensor:
         """q (B, 16), p_HQ (B, N, 3) -> (B, N, S) signed distances to every primitive."""
@@ -43,16 +48,15 @@ class HandSdf:
             raise ValueError(f"p_HQ must have shape (B={q.shape[0]}, N, 3), got {tuple(p_HQ.shape)}")
         X_HS = self.kin.forward(q)[:, self._link_idx] @ self._X_LS.to(q)  # (B, S, 4, 4)
         R_HS, p_HS = X_HS[..., :3, :3], X_HS[..., :3, 3]
-        # p_SQ = R_SH (p_HQ - p_HS), for every (point, shape) pair: (B, N, S, 3)
-        delta = p_HQ.to(q)[:, :, None, :] - p_HS[:, None, :, :]
-        p_SQ = torch.einsum("bsji,bnsj->bnsi", R_HS, delta)
-        out = []
-        for k, (kind, size) in enumerate(zip(self._kinds, self._sizes, strict=True)):
-            if kind == "sphere":
-                out.append(sphere_sdf(p_SQ[:, :, k], float(size[0])))
-            else:
-                out.append(box_sdf(p_SQ[:, :, k], size.to(q) / 2))
-        return torch.stack(out, dim=-1)
+        p_HQ = p_HQ.to(q)
+        # Boxes, all at once: p_SQ = R_SH (p_HQ - p_HS), shapes (B, N, Sb, 3).
+        Rb, pb = R_HS[:, self._box], p_HS[:, self._box]
+        p_SQ = torch.einsum("bsji,bnsj->bnsi", Rb, p_HQ[:, :, None, :] - pb[:, None])
+        d_box = box_sdf(p_SQ, self._half.to(q))
+        # Spheres: only their centres matter.
+        ps = p_HS[:, self._sphere]
+        d_sph = torch.linalg.vector_norm(p_HQ[:, :, None, :] - ps[:, None], dim=-1) - self._radius.to(q)
+        return torch.cat([d_box, d_sph], dim=-1)[..., self._order]
 
     def __call__(self, q: torch.Tensor, p_HQ: torch.Tensor) -> torch.Tensor:
         """q (B, 16), p_HQ (B, N, 3) -> phi (B, N), metres."""

@@ -15,8 +15,14 @@ import numpy as np
 import torch
 from pydrake.geometry import AddContactMaterial, Convex, ProximityProperties, RoleAssign
 from pydrake.math import RigidTransform
-from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig
-from pydrake.multibody.tree import RotationalInertia, SpatialInertia
+from pydrake.multibody.math import SpatialForce
+from pydrake.multibody.plant import (
+    AddMultibodyPlant,
+    CoulombFriction,
+    ExternallyAppliedSpatialForce,
+    MultibodyPlantConfig,
+)
+from pydrake.multibody.tree import QuaternionFloatingJoint, RotationalInertia, SpatialInertia
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import MatrixGain
@@ -26,7 +32,6 @@ from dexgrasp_system.grasp.frames import grasp_poses
 from dexgrasp_system.grasp.representation import Q_SLICE, check_grasps
 from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES, allegro_kinematics
 from dexgrasp_system.objects.model import ObjectModel
-from dexgrasp_system.sim.disturbance import ObjectDisturbance
 from dexgrasp_system.sim.penetration import PenetrationQuery
 from dexgrasp_system.sim.protocol import Protocol, load_protocol
 
@@ -109,6 +114,12 @@ class GraspTrialSimulator:
         inertia = RotationalInertia(*np.diag(self.inertia_M), *self.inertia_M[[0, 0, 1], [1, 2, 2]])
         body = plant.AddRigidBody("object", instance,
                                   SpatialInertia.MakeFromCentralInertia(self.mass_kg, np.zeros(3), inertia))
+        # Isaac-Gym-style damping (a velocity decay rate c, mass independent) as the floating joint's own
+        # damping, which SAP treats implicitly: force -m c_lin v, torque -(mean principal inertia) c_ang w.
+        self.root = plant.AddJoint(QuaternionFloatingJoint(
+            "object_root", plant.world_frame(), body.body_frame(),
+            angular_damping=p.angular_damping_per_s * float(np.trace(self.inertia_M)) / 3,
+            translational_damping=p.linear_damping_per_s * self.mass_kg))
         for i, piece in enumerate(obj.convex_pieces_M):
             plant.RegisterCollisionGeometry(body, RigidTransform(), Convex(np.asarray(piece, float).T, f"piece{i}"),
                                             f"piece{i}", props)
@@ -118,12 +129,6 @@ class GraspTrialSimulator:
         desired = builder.AddSystem(MatrixGain(robot_models.desired_state_selector(plant, hand, ALLEGRO_JOINT_NAMES)))
         builder.Connect(desired.get_output_port(), plant.get_desired_state_input_port(hand))
         builder.ExportInput(desired.get_input_port(), "hand_q_desired")
-        push = builder.AddSystem(ObjectDisturbance(plant, body, self.mass_kg, self.inertia_M,
-                                                   p.linear_damping_per_s, p.angular_damping_per_s))
-        builder.Connect(plant.get_body_poses_output_port(), push.GetInputPort("body_poses"))
-        builder.Connect(plant.get_body_spatial_velocities_output_port(), push.GetInputPort("body_spatial_velocities"))
-        builder.Connect(push.get_output_port(), plant.get_applied_spatial_force_input_port())
-        builder.ExportInput(push.GetInputPort("force_W"), "force_W")
         self.diagram = builder.Build()
         self.plant, self.body, self.hand = plant, body, hand
         self.simulator = Simulator(self.diagram)
@@ -137,6 +142,14 @@ class GraspTrialSimulator:
             self.push_newtons = self.mass_kg * p.disturbance_magnitude
         else:
             self.push_newtons = obj.volume_m3 * p.disturbance_magnitude
+
+    def _push(self, f_W) -> None:
+        """Applies a constant force f_W (N) at the object's centre of mass (the origin of M)."""
+        F = ExternallyAppliedSpatialForce()
+        F.body_index = self.body.index()
+        F.p_BoBq_B = np.zeros(3)
+        F.F_Bq_W = SpatialForce(tau=np.zeros(3), f=np.asarray(f_W, dtype=float))
+        self.plant.get_applied_spatial_force_input_port().FixValue(self._plant_ctx, [F])
 
     def _object_pose(self) -> RigidTransform:
         return self.plant.EvalBodyPoseInWorld(self._plant_ctx, self.body)
@@ -172,7 +185,7 @@ class GraspTrialSimulator:
             for d, axis_M in enumerate(p.direction_vectors()):
                 if failure and p.stop_at_first_failure:
                     break
-                self.diagram.GetInputPort("force_W").FixValue(self._ctx, self.push_newtons * (R_WM0 @ axis_M))
+                self._push(self.push_newtons * (R_WM0 @ axis_M))
                 self.simulator.AdvanceTo(self._ctx.get_time() + p.direction_duration_s)
                 X = self._object_pose()
                 out.displacement_m[b, d] = np.linalg.norm(X.translation() - X_ref.translation())
@@ -192,9 +205,9 @@ class GraspTrialSimulator:
         q = self.plant.GetPositions(self._plant_ctx)
         q[self._q_idx] = q_start
         self.plant.SetPositions(self._plant_ctx, q)
-        self.plant.SetFreeBodyPose(self._plant_ctx, self.body, X_WM0)
+        self.root.SetPose(self._plant_ctx, X_WM0)
         self.plant.SetVelocities(self._plant_ctx, np.zeros(self.plant.num_velocities()))
         self.diagram.GetInputPort("hand_q_desired").FixValue(self._ctx, q_goal)
-        self.diagram.GetInputPort("force_W").FixValue(self._ctx, np.zeros(3))
+        self._push(np.zeros(3))
         self.simulator.Initialize()
 

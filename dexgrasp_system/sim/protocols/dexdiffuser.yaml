@@ -4,7 +4,8 @@
 #   close for 0.5 s and push for 0.3 s per direction at a 2 ms step. With the published damping
 #   (10 /s linear) an unheld object drifts 0.3 m/s x 0.3 s = 9 cm, far past the 2 cm threshold,
 #   so the shorter push still separates held from unheld objects.
-# - PhysX's damping is a velocity decay rate; we apply it as a force -m c v and torque -I c w.
+# - PhysX's damping is a velocity decay rate c; we apply it as the free joint's damping: force -m c v,
+#   torque -I_mean c w (I_mean the mean principal inertia), treated implicitly by SAP.
 # - The object's density is not published (Isaac Gym's default is 1000 kg/m^3, used here).
 # - A 5 ms step (Drake's Allegro example uses 10 ms): the sanity grasps give the same outcomes as at
 #   2 ms, 2.4x faster.

@@ -1,0 +1,234 @@
+"""Grasp synthesis by annealed energy optimisation, in the style of DexGraspNet (FACTS §6).
+
+Batched and differentiable in torch, on our own hand kinematics, contact candidates and hand SDF,
+and a grid SDF of the object. Every weight and schedule lives in ``synthesis.yaml``.
+Shapes: B grasps, n contacts per grasp, C contact candidates, P object points, K hand keypoints.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+import trimesh
+import yaml
+
+from dexgrasp_system.data.object_sdf import ObjectSdf
+from dexgrasp_system.grasp.representation import GraspNormalizer, make_grasps
+from dexgrasp_system.grasp.rotations import rot6d_to_matrix
+from dexgrasp_system.hand import HandSdf, allegro_kinematics, contact_candidates
+from dexgrasp_system.objects.model import ObjectModel
+from dexgrasp_system.sim.sanity import palm_facing_pose
+
+CONFIG_PATH = Path(__file__).resolve().parent / "synthesis.yaml"
+ENERGY_NAMES = ("fc", "dis", "pen", "spen", "joints", "total")
+# Keypoints for self-penetration: centres of the three distal links and the tip of each finger.
+KEYPOINT_LINKS = {
+    "index": ("link_1", "link_2", "link_3", "link_3_tip"),
+    "middle": ("link_5", "link_6", "link_7", "link_7_tip"),
+    "ring": ("link_9", "link_10", "link_11", "link_11_tip"),
+    "thumb": ("link_13", "link_14", "link_15", "link_15_tip"),
+}
+# A canonical open hand to start from: fingers slightly flexed, thumb half opposed.
+Q_OPEN = np.array([0.0, 0.3, 0.3, 0.3] * 3 + [0.9, 0.3, 0.3, 0.3])
+
+
+@dc.dataclass(frozen=True)
+class SynthesisConfig:
+    version: int
+    batch_size: int
+    iterations: int
+    num_contacts: int
+    contact_switch_prob: float
+    w_dis: float
+    w_pen: float
+    w_spen: float
+    w_joints: float
+    step_size: float
+    step_decay: float
+    step_decay_every: int
+    rmsprop_mu: float
+    starting_temperature: float
+    temperature_decay: float
+    temperature_decay_every: int
+    spen_threshold_m: float
+    init_standoff_m: tuple[float, float]
+    init_angle_rad: float
+    init_joint_noise_rad: float
+    object_points: int
+    sdf_resolution: int
+    sdf_margin_m: float
+    filter_fc: float
+    filter_dis: float
+    filter_pen: float
+
+    def __post_init__(self):
+        for f in ("batch_size", "iterations", "num_contacts", "object_points", "step_decay_every",
+                  "temperature_decay_every"):
+            if getattr(self, f) < 1:
+                raise ValueError(f"synthesis config: {f}={getattr(self, f)} must be >= 1")
+        if not 0 <= self.contact_switch_prob <= 1:
+            raise ValueError(f"synthesis config: {self.contact_switch_prob=} must lie in [0, 1]")
+
+
+def load_synthesis_config(path: str | Path = CONFIG_PATH, **overrides) -> SynthesisConfig:
+    raw = yaml.safe_load(Path(path).read_text())
+    raw["init_standoff_m"] = tuple(raw["init_standoff_m"])
+    raw.update(overrides)
+    names = {f.name for f in dc.fields(SynthesisConfig)}
+    if set(raw) != names:
+        raise ValueError(f"synthesis config '{path}': unknown {sorted(set(raw) - names)}, "
+                         f"missing {sorted(names - set(raw))}")
+    return SynthesisConfig(**raw)
+
+
+@dc.dataclass
+class SynthesisResult:
+    grasps_M: np.ndarray  # (B, 25) float64, in the object frame M
+    energies: dict[str, np.ndarray]  # each (B,)
+    passed: np.ndarray  # (B,) bool, the FACTS §6 filters
+
+
+def _skew(v: torch.Tensor) -> torch.Tensor:
+    z = torch.zeros_like(v[..., 0])
+    return torch.stack([torch.stack([z, -v[..., 2], v[..., 1]], -1), torch.stack([v[..., 2], z, -v[..., 0]], -1),
+                        torch.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+
+
+class GraspEnergy:
+    """E(x, contacts) for normalised grasps x (B, 25) and contact indices (B, n) into the candidates."""
+
+    def __init__(self, obj: ObjectModel, cfg: SynthesisConfig, seed: int = 0):
+        self.cfg = cfg
+        self.kin = allegro_kinematics()
+        self.hand_sdf = HandSdf(self.kin)
+        self.norm = GraspNormalizer.from_kinematics(self.kin)
+        self.obj_sdf = ObjectSdf(obj.mesh, cfg.sdf_resolution, cfg.sdf_margin_m)
+        pts, _ = trimesh.sample.sample_surface(obj.mesh, cfg.object_points, seed=seed)
+        self.p_MQ = torch.as_tensor(np.asarray(pts), dtype=torch.float32)
+        self.cand = contact_candidates(self.kin)
+        key_idx, finger = [], []
+        for f, links in enumerate(KEYPOINT_LINKS.values()):
+            for link in links:
+                key_idx.append(self.kin.link_index[link])
+                finger.append(f)
+        self.key_idx = torch.as_tensor(key_idx)
+        self.key_p = torch.zeros(len(key_idx), 3)
+        shapes = {s.link: s for s in self.kin.model.shapes}
+        for k, link in enumerate(sum(KEYPOINT_LINKS.values(), ())):
+            self.key_p[k] = torch.as_tensor(shapes[link].X_LS[:3, 3], dtype=torch.float32)
+        finger = torch.as_tensor(finger)
+        self.pair_mask = finger[:, None] != finger[None, :]
+        lo, hi = self.kin.limits(dtype=torch.float32)
+        self.q_lo, self.q_hi = lo, hi
+
+    def __call__(self, x: torch.Tensor, contacts: torch.Tensor) -> dict[str, torch.Tensor]:
+        cfg = self.cfg
+        g = self.norm.denormalize(x)
+        t, R, q = g[:, :3], rot6d_to_matrix(g[:, 3:9], check=False), g[:, 9:]
+        X_HL = self.kin.forward(q)
+        # Contacts, in M.
+        idx = self.cand.link_idx[contacts]  # (B, n)
+        X = torch.gather(X_HL, 1, idx[..., None, None].expand(-1, -1, 4, 4))
+        p_HC = (X[..., :3, :3] @ self.cand.p_LP.to(x)[contacts][..., None])[..., 0] + X[..., :3, 3]
+        p_MC = (R[:, None] @ p_HC[..., None])[..., 0] + t[:, None]
+        d = self.obj_sdf(p_MC)
+        e_dis = d.abs().sum(1)
+        n_M = self.obj_sdf.normals(p_MC).detach()
+        G = torch.cat([torch.eye(3, dtype=x.dtype).expand(*p_MC.shape[:2], 3, 3), _skew(p_MC)], dim=-2)  # (B,n,6,3)
+        wrench = (G @ n_M[..., None])[..., 0].sum(1)  # (B, 6): net wrench of unit normal forces
+        e_fc = torch.linalg.vector_norm(wrench, dim=-1)
+        # Object points inside the hand.
+        p_HQ = ((self.p_MQ.to(x)[None] - t[:, None]) @ R)  # R^T (p - t), row-vector form
+        e_pen = torch.relu(-self.hand_sdf(q, p_HQ)).sum(1)
+        # Self-penetration between fingers.
+        Xk = X_HL[:, self.key_idx]
+        p_HK = (Xk[..., :3, :3] @ self.key_p.to(x)[..., None])[..., 0] + Xk[..., :3, 3]
+        dk = torch.cdist(p_HK, p_HK)
+        e_spen = (torch.relu(cfg.spen_threshold_m - dk) * self.pair_mask.to(x)).sum((1, 2)) / 2
+        e_joints = (torch.relu(q - self.q_hi.to(x)) + torch.relu(self.q_lo.to(x) - q)).sum(1)
+        total = e_fc + cfg.w_dis * e_dis + cfg.w_pen * e_pen + cfg.w_spen * e_spen + cfg.w_joints * e_joints
+        return {"fc": e_fc, "dis": e_dis, "pen": e_pen, "spen": e_spen, "joints": e_joints, "total": total}
+
+
+def initial_grasps(obj: ObjectModel, num: int, cfg: SynthesisConfig, rng: np.random.Generator) -> np.ndarray:
+    """Palms facing random surface points from a small standoff, within init_angle of the normal."""
+    pts, faces = trimesh.sample.sample_surface(obj.mesh, num, seed=int(rng.integers(2**31)))
+    normals = obj.mesh.face_normals[faces]
+    out = []
+    kin = allegro_kinematics()
+    lo, hi = (v.numpy() for v in kin.limits(dtype=torch.float64))
+    for p, n in zip(np.asarray(pts), normals, strict=True):
+        axis = np.cross(n, rng.normal(size=3))
+        axis /= np.linalg.norm(axis)
+        angle = rng.uniform(0, cfg.init_angle_rad)
+        approach = -(n * math.cos(angle) + np.cross(axis, n) * math.sin(angle))
+        up = np.cross(approach, rng.normal(size=3))
+        X = palm_facing_pose(p, approach, up, rng.uniform(*cfg.init_standoff_m))
+        q = np.clip(Q_OPEN + rng.normal(scale=cfg.init_joint_noise_rad, size=16), lo, hi)
+        out.append(make_grasps(X[None, :3, 3], X[None, :3, :3], q[None])[0])
+    return np.stack(out)
+
+
+def synthesize(obj: ObjectModel, num_grasps: int, seed: int, config: SynthesisConfig | None = None,
+               progress: bool = False) -> SynthesisResult:
+    """Optimises ``num_grasps`` grasps (in batches) and returns them with their final energies."""
+    cfg = config or load_synthesis_config()
+    if num_grasps < 1:
+        raise ValueError(f"{num_grasps=} must be >= 1")
+    rng = np.random.default_rng(seed)
+    gen = torch.Generator().manual_seed(seed)
+    energy = GraspEnergy(obj, cfg, seed=seed)
+    parts, energies = [], {k: [] for k in ENERGY_NAMES}
+    for start in range(0, num_grasps, cfg.batch_size):
+        B = min(cfg.batch_size, num_grasps - start)
+        g0 = torch.as_tensor(initial_grasps(obj, B, cfg, rng), dtype=torch.float32)
+        x, e = _optimise(energy, energy.norm.normalize(g0), cfg, gen, progress)
+        g = energy.norm.denormalize(x).double().numpy()
+        R = rot6d_to_matrix(g[:, 3:9])
+        parts.append(make_grasps(g[:, :3], R, g[:, 9:]))
+        for k in ENERGY_NAMES:
+            energies[k].append(e[k].double().numpy())
+    grasps = np.concatenate(parts)
+    energies = {k: np.concatenate(v) for k, v in energies.items()}
+    passed = (energies["fc"] < cfg.filter_fc) & (energies["dis"] < cfg.filter_dis) & (energies["pen"] < cfg.filter_pen)
+    return SynthesisResult(grasps, energies, passed)
+
+
+def _optimise(energy: GraspEnergy, x: torch.Tensor, cfg: SynthesisConfig, gen: torch.Generator, progress: bool):
+    B, C = x.shape[0], len(energy.cand)
+    contacts = torch.randint(C, (B, cfg.num_contacts), generator=gen)
+
+    def evaluate(x_, c_):
+        x_ = x_.detach().requires_grad_(True)
+        e_ = energy(x_, c_)
+        (grad_,) = torch.autograd.grad(e_["total"].sum(), x_)
+        return {k: v.detach() for k, v in e_.items()}, grad_
+
+    e, grad = evaluate(x, contacts)
+    ema = torch.zeros_like(x)
+    steps = range(cfg.iterations)
+    if progress:
+        from tqdm import tqdm
+
+        steps = tqdm(steps, desc="synthesis", unit="step", leave=False)
+    for it in steps:
+        step = cfg.step_size * cfg.step_decay ** (it // cfg.step_decay_every)
+        temperature = cfg.starting_temperature * cfg.temperature_decay ** (it // cfg.temperature_decay_every)
+        ema = cfg.rmsprop_mu * ema + (1 - cfg.rmsprop_mu) * grad**2
+        x_new = x - step * grad / (ema.sqrt() + 1e-6)
+        switch = torch.rand(B, generator=gen) < cfg.contact_switch_prob
+        slot = torch.randint(cfg.num_contacts, (B,), generator=gen)
+        c_new = contacts.clone()
+        c_new[switch, slot[switch]] = torch.randint(C, (int(switch.sum()),), generator=gen)
+        e_new, grad_new = evaluate(x_new, c_new)
+        accept = torch.rand(B, generator=gen) < torch.exp((e["total"] - e_new["total"]) / temperature)
+        a = accept[:, None]
+        x = torch.where(a, x_new, x)
+        grad = torch.where(a, grad_new, grad)
+        contacts = torch.where(a, c_new, contacts)
+        e = {k: torch.where(accept, e_new[k], e[k]) for k in e}
+    return x.detach(), e

@@ -1,0 +1,83 @@
+"""Grasp synthesis: the object SDF, the energy terms, and the annealed optimiser."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from dexgrasp_system.data.object_sdf import ObjectSdf
+from dexgrasp_system.data.synthesis import GraspEnergy, initial_grasps, load_synthesis_config, synthesize
+from dexgrasp_system.objects.model import ObjectModel, ObjectSpec
+
+
+def _box_model(size=(0.06, 0.08, 0.12), mass=0.3):
+    mesh = trimesh.creation.box(size)
+    return ObjectModel(ObjectSpec("box", "box"), mesh, [np.asarray(mesh.vertices)], mass,
+                       mesh.moment_inertia * mass / mesh.mass)
+
+
+def _analytic_box_sdf(p, half):
+    d = np.abs(p) - half
+    return np.linalg.norm(np.maximum(d, 0), axis=-1) + np.minimum(d.max(axis=-1), 0)
+
+
+def test_object_sdf_matches_the_analytic_box_distance(rng):
+    half = np.array([0.03, 0.04, 0.06])
+    sdf = ObjectSdf(trimesh.creation.box(2 * half), resolution=64, margin_m=0.05)
+    p = rng.uniform(-0.12, 0.12, size=(2000, 3))  # inside, near and beyond the grid
+    ours = sdf(torch.as_tensor(p, dtype=torch.float32)).numpy()
+    ref = _analytic_box_sdf(p, half)
+    cell = (2 * half.max() + 0.1) / 63
+    inside_grid = np.all(np.abs(p) <= half + 0.05, axis=1)
+    assert np.abs(ours - ref)[inside_grid].max() < cell  # trilinear error is below a cell
+    assert np.all(np.sign(ours[np.abs(ref) > cell]) == np.sign(ref[np.abs(ref) > cell]))
+    n = sdf.normals(torch.tensor([[0.05, 0.0, 0.0], [0.0, 0.0, -0.09], [0.3, 0.0, 0.0]])).numpy()
+    assert np.allclose(n, [[1, 0, 0], [0, 0, -1], [1, 0, 0]], atol=1e-3)  # the last one beyond the grid
+
+
+def test_energy_terms_have_their_meaning():
+    obj = _box_model()
+    cfg = load_synthesis_config(batch_size=4, iterations=1)
+    energy = GraspEnergy(obj, cfg)
+    rng = np.random.default_rng(0)
+    g = torch.as_tensor(initial_grasps(obj, 4, cfg, rng), dtype=torch.float32)
+    x = energy.norm.normalize(g)
+    c = torch.zeros(4, cfg.num_contacts, dtype=torch.long)
+    e = energy(x, c)
+    assert set(e) == {"fc", "dis", "pen", "spen", "joints", "total"}
+    assert all(v.shape == (4,) and torch.isfinite(v).all() and (v >= 0).all() for v in e.values())
+    assert (e["joints"] == 0).all()  # initial grasps are within the joint limits
+    # Joint-limit violations are measured in radians beyond the limits.
+    over = g.clone()
+    over[:, 9 + 1] = energy.q_hi[1] + 0.3
+    assert torch.allclose(energy(energy.norm.normalize(over), c)["joints"], torch.full((4,), 0.3), atol=1e-4)
+    # Pushing each hand 3 cm along its palm normal (+x of H) into the box makes object points penetrate it.
+    inside = g.clone()
+    inside[:, :3] += 0.03 * g[:, 3:6]  # rot6d's first column is R_MH's x axis
+    assert (energy(energy.norm.normalize(inside), c)["pen"] > e["pen"]).all()
+
+
+def test_synthesis_lowers_the_energy_and_is_seeded():
+    obj = _box_model()
+    few = load_synthesis_config(batch_size=8, iterations=1)
+    many = load_synthesis_config(batch_size=8, iterations=150, step_decay_every=2, temperature_decay_every=1)
+    start = synthesize(obj, 8, seed=3, config=few)
+    end = synthesize(obj, 8, seed=3, config=many)
+    assert np.median(end.energies["total"]) < 0.5 * np.median(start.energies["total"])
+    again = synthesize(obj, 8, seed=3, config=many)
+    assert np.array_equal(end.grasps_M, again.grasps_M)
+    assert end.grasps_M.shape == (8, 25) and end.passed.dtype == bool
+    passed = (end.energies["fc"] < many.filter_fc) & (end.energies["dis"] < many.filter_dis) & \
+        (end.energies["pen"] < many.filter_pen)
+    assert np.array_equal(passed, end.passed)
+
+
+def test_synthesis_config_rejects_bad_values(tmp_path):
+    with pytest.raises(ValueError, match="batch_size"):
+        load_synthesis_config(batch_size=0)
+    with pytest.raises(ValueError, match="unknown"):
+        load_synthesis_config(not_a_field=1)
+    with pytest.raises(ValueError, match="num_grasps"):
+        synthesize(_box_model(), 0, seed=0)
