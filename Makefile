@@ -21,6 +21,15 @@ test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/pytest $(PYTEST_ARGS)
 
+# The dataset job: resumable, one Ray task per object; pass e.g. ARGS="--max-objects 20 --num-workers 2".
+data: $(STAMP)
+	$(PY) -m dexgrasp_system.data.generate --sets train,test,egad_like,ycb_like $(ARGS)
+
+# Every built benchmark suite, full size; each writes bench_results/<suite>.json and .md.
+bench: $(STAMP)
+	$(PY) -m dexgrasp_system.bench trials $(ARGS)
+	$(PY) -m dexgrasp_system.bench datagen $(ARGS)
+
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 

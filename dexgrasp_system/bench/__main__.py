@@ -8,8 +8,9 @@ import sys
 
 SUITES = {
     "trials": "dexgrasp_system.bench.trials",
+    "datagen": "dexgrasp_system.bench.datagen",
 }
-PLANNED = ("datagen", "planner", "evaluator", "grasps", "station")
+PLANNED = ("planner", "evaluator", "grasps", "station")
 
 
 def main(argv=None) -> int:

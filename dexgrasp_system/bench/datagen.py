@@ -1,0 +1,89 @@
+"""``bench datagen``: synthesis and labelling throughput, and what synthesis buys over random grasps.
+
+On objects of the `test` set: synthesise K grasps (data/synthesis.py, its YAML defaults), draw K
+random hand poses near the surface (data/negatives.py), simulate both sets under both protocols,
+and report grasps per core-minute (one process, torch on one thread), success rates, penetration
+and joint-angle diversity.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from dexgrasp_system.bench.common import write_report
+from dexgrasp_system.data.negatives import random_grasps
+from dexgrasp_system.data.synthesis import synthesize
+from dexgrasp_system.hand import allegro_kinematics
+from dexgrasp_system.objects import build_object, object_set
+from dexgrasp_system.sim import metrics
+from dexgrasp_system.sim.trial import GraspTrialSimulator
+
+PROTOCOLS = ("strict", "dexdiffuser")
+
+
+def _pick_objects(num: int):
+    specs = object_set("test")
+    families = sorted({s.family for s in specs})
+    picked = []
+    for k in range(num):
+        fam = families[(k * 5) % len(families)]
+        picked.append([s for s in specs if s.family == fam][k // len(families)])
+    return picked
+
+
+def run(quick: bool = False, json_path=None, mesh_dir=None) -> dict:
+    torch.set_num_threads(1)
+    num_objects, K = (2, 16) if quick else (6, 32)
+    lo, hi = (v.numpy() for v in allegro_kinematics().limits(dtype=torch.float64))
+    synth_s = label_s = 0.0
+    n_synth = n_passed = n_labelled = 0
+    by = {(src, p): [] for src in ("synthesised", "random") for p in PROTOCOLS}
+    pen = {src: [] for src in ("synthesised", "random")}
+    q_ok = {p: [] for p in PROTOCOLS}
+    for k, spec in enumerate(tqdm(_pick_objects(num_objects), desc="bench datagen", unit="object")):
+        obj = build_object(spec)
+        t0 = time.perf_counter()
+        res = synthesize(obj, K, seed=k)
+        synth_s += time.perf_counter() - t0
+        n_synth += K
+        n_passed += int(res.passed.sum())
+        sets = {"synthesised": res.grasps_M[res.passed], "random": random_grasps(obj.mesh, K, np.random.default_rng(k))}
+        for p in PROTOCOLS:
+            sim = GraspTrialSimulator(obj, p)
+            for src, g in sets.items():
+                if not len(g):
+                    continue
+                t0 = time.perf_counter()
+                r = sim.run(g)
+                label_s += time.perf_counter() - t0
+                n_labelled += len(g)
+                by[(src, p)].append(r.success)
+                if p == PROTOCOLS[0]:
+                    pen[src].append(r.initial_penetration_m)
+                if src == "synthesised":
+                    q_ok[p].append(g[r.success, 9:])
+    rows = [
+        {"stage": "synthesis", "grasps_per_core_min": 60 * n_synth / synth_s, "note": "before filters"},
+        {"stage": "synthesis_filtered", "grasps_per_core_min": 60 * n_passed / synth_s,
+         "filter_pass_rate": n_passed / max(n_synth, 1)},
+        {"stage": "labelling", "grasps_per_core_min": 60 * n_labelled / label_s,
+         "note": "one trial per protocol per grasp"},
+    ]
+    for (src, p), parts in by.items():
+        s = np.concatenate(parts) if parts else np.zeros(0, bool)
+        row = {"stage": "success", "source": src, "protocol": p, "success_rate": metrics.success_rate(s),
+               "num_grasps": int(len(s)), "grasps_per_core_min": 60 * n_labelled / label_s}
+        if pen[src]:
+            row["max_penetration_cm"] = metrics.mean_max_penetration_cm(np.concatenate(pen[src]))
+        if src == "synthesised" and q_ok[p]:
+            q = np.concatenate(q_ok[p])
+            row["diversity_H_mean"], row["diversity_H_std"] = metrics.diversity(q, lo, hi)
+        rows.append(row)
+    notes = (f"{num_objects} `test` objects, {K} synthesised (filtered) and {K} random grasps each. Penetration is the "
+             "mean over grasps of the deepest hand-surface point inside the object; diversity is the joint-angle "
+             "entropy (bits, 100 bins) over the successful synthesised grasps.")
+    return write_report("datagen", rows, json_path, notes)
