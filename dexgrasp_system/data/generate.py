@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from dexgrasp_system.data.manifest import build_manifest, default_root, scan_shards, shard_entry, write_manifest
 from dexgrasp_system.data.negatives import (
@@ -217,6 +218,7 @@ def _columns(parts: list[dict[str, TrialResults | None]], n: int) -> dict:
 
 def make_object_shard(set_name: str, spec_json: str, config: JobConfig, synthesize_fn) -> tuple[Shard, dict]:
     """The Ray task of one object: returns (its shard, small stats). See the module docstring for the steps."""
+    torch.set_num_threads(1)  # a task owns one core (Ray num_cpus=1); more threads only contend
     t0 = time.perf_counter()
     spec = ObjectSpec.from_json(spec_json)
     obj = build_object(spec)

@@ -19,7 +19,7 @@ import yaml
 from dexgrasp_system.data.object_sdf import ObjectSdf
 from dexgrasp_system.grasp.representation import GraspNormalizer, make_grasps
 from dexgrasp_system.grasp.rotations import rot6d_to_matrix
-from dexgrasp_system.hand import HandSdf, allegro_kinematics, contact_candidates
+from dexgrasp_system.hand import HandSdf, allegro_kinematics, contact_candidates, sample_surface_points
 from dexgrasp_system.objects.model import ObjectModel
 from dexgrasp_system.sim.sanity import palm_facing_pose
 
@@ -60,6 +60,7 @@ class SynthesisConfig:
     init_angle_rad: float
     init_joint_noise_rad: float
     object_points: int
+    hand_points: int
     sdf_resolution: int
     sdf_margin_m: float
     filter_fc: float
@@ -111,6 +112,7 @@ class GraspEnergy:
         pts, _ = trimesh.sample.sample_surface(obj.mesh, cfg.object_points, seed=seed)
         self.p_MQ = torch.as_tensor(np.asarray(pts), dtype=torch.float32)
         self.cand = contact_candidates(self.kin)
+        self.hand_pts = sample_surface_points(self.kin, cfg.hand_points, seed=seed)
         key_idx, finger = [], []
         for f, links in enumerate(KEYPOINT_LINKS.values()):
             for link in links:
@@ -142,9 +144,15 @@ class GraspEnergy:
         G = torch.cat([torch.eye(3, dtype=x.dtype).expand(*p_MC.shape[:2], 3, 3), _skew(p_MC)], dim=-2)  # (B,n,6,3)
         wrench = (G @ n_M[..., None])[..., 0].sum(1)  # (B, 6): net wrench of unit normal forces
         e_fc = torch.linalg.vector_norm(wrench, dim=-1)
-        # Object points inside the hand.
+        # Penetration, both ways: object points inside the hand (hand SDF, exact but costly per point, so
+        # on a sparse set) and hand-surface points inside the object (object grid SDF, cheap, dense), so
+        # that a finger cannot slip between sparse object points.
         p_HQ = ((self.p_MQ.to(x)[None] - t[:, None]) @ R)  # R^T (p - t), row-vector form
         e_pen = torch.relu(-self.hand_sdf(q, p_HQ)).sum(1)
+        Xh = X_HL[:, self.hand_pts.link_idx]
+        p_HP = (Xh[..., :3, :3] @ self.hand_pts.p_LP.to(x)[None, :, :, None])[..., 0] + Xh[..., :3, 3]
+        p_MP = (R[:, None] @ p_HP[..., None])[..., 0] + t[:, None]
+        e_pen = e_pen + torch.relu(-self.obj_sdf(p_MP)).sum(1)
         # Self-penetration between fingers.
         Xk = X_HL[:, self.key_idx]
         p_HK = (Xk[..., :3, :3] @ self.key_p.to(x)[..., None])[..., 0] + Xk[..., :3, 3]

@@ -22,10 +22,11 @@ spen_threshold_m: 0.02     # hand keypoints of different fingers closer than thi
 init_standoff_m: [0.01, 0.04]  # the palm starts this far from a random surface point ...
 init_angle_rad: 0.5236     # ... facing it to within pi/6
 init_joint_noise_rad: 0.2  # joints start at a canonical open pose plus this noise
-object_points: 512         # object surface points for E_pen
+object_points: 256         # object surface points tested against the hand SDF (E_pen, exact, costly)
+hand_points: 512           # hand surface points tested against the object SDF (E_pen, cheap, dense)
 sdf_resolution: 64         # object SDF grid cells per axis (trilinear, torch grid_sample)
 sdf_margin_m: 0.06         # the grid extends this far beyond the object's bounding box
 # Filters on the final energies, before anything is simulated.
 filter_fc: 0.3
 filter_dis: 0.005          # m, summed over contacts
-filter_pen: 0.001          # m, summed over object points inside the hand
+filter_pen: 0.001          # m, summed over penetrating points, both ways

@@ -1,0 +1,23 @@
+# Grasp feasibility IK (dexgrasp_system.planning.ik): Drake InverseKinematics solved by SNOPT for the
+# 7 Panda joints, with the Allegro joints fixed. Schema: dexgrasp_system.planning.ik_config.IkConfig.
+position_tolerance_m: 0.002          # |p_WH - target| per axis, m
+orientation_tolerance_rad: 0.02      # angle between R_WH and the target, rad
+# Grasp: hand-object pairs are filtered (the fingers are meant to touch it); every other pair
+# (arm vs table/object, hand vs table, arm vs hand) keeps at least this signed distance, m.
+grasp_min_distance_m: 0.005
+# Pre-grasp: fingers open, H retreated along -x of H; every pair, hand-object included, m.
+pregrasp_min_distance_m: 0.01
+influence_distance_offset_m: 0.05    # pairs farther than bound + this are ignored by the constraint, m
+pregrasp_retreat_m: 0.08             # retreat of H along -x of H (back along the approach), m
+# Open hand for the pre-grasp, joint_0..joint_15 (rad): fingers straight, thumb swung out
+# (joint_12 must stay >= its URDF lower limit 0.263).
+pregrasp_q_allegro: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.6, 0.0, 0.0, 0.0]
+pregrasp_joint_cost_weight: 1.0      # weight of |q_pre - q_grasp|^2 (rad^2), keeps the arm still
+num_random_restarts: 4               # uniform seeds within the Panda joint limits, after current + home
+random_seed: 0                       # of the restart RNG when none is passed in
+# The solver is asked for constraints this fraction tighter than the tolerances and clearances above
+# (tolerances x (1 - f), clearances x (1 + f)), so SNOPT's feasibility slack stays inside them.
+solver_margin_fraction: 0.05
+major_iterations_limit: 300          # SNOPT "Major iterations limit" per solve
+major_feasibility_tolerance: 1.0e-6  # SNOPT "Major feasibility tolerance"
+major_optimality_tolerance: 1.0e-4   # SNOPT "Major optimality tolerance"

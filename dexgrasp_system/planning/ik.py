@@ -1,0 +1,194 @@
+"""Grasp feasibility for the Panda + Allegro: can the arm put H at a grasp, and back off to a pre-grasp?
+
+Frames: W world (table top z = 0, Panda base at the origin), M object mesh frame, H Allegro ``hand_root``
+(palm normal +x of H, fingers along +z of H). A grasp in M is g = [p_MH | rot6d(R_MH) | q (16)], so
+X_WH = X_WM . X_MH. The approach runs along +x of H; the pre-grasp H' sits ``pregrasp_retreat_m`` back
+along -x of H: X_WH' = X_WH . [I | (-d, 0, 0)].
+
+Each check is up to three SNOPT stages, each tried from several seeds (current arm pose, home pose,
+random restarts) until one succeeds:
+  1. reach:    pose of H within tolerance + joint limits, no collision constraint -> else "unreachable"
+  2. grasp:    stage 1 + minimum distance with hand-object pairs filtered       -> else "collision"
+  3. pregrasp: retreated H, open fingers, minimum distance on every pair, a cost
+               |q - q_grasp|^2 so the arm barely moves, seeded from the grasp   -> else "pregrasp_infeasible"
+The collision handling is described in ``dexgrasp_system.planning.scene``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.solvers import SnoptSolver, SolverOptions
+
+from dexgrasp_system import robot_models
+from dexgrasp_system.grasp.frames import grasp_poses
+from dexgrasp_system.grasp.representation import Q_SLICE, check_grasps
+from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
+from dexgrasp_system.objects.model import ObjectModel
+from dexgrasp_system.planning.ik_config import IkConfig, load_ik_config
+from dexgrasp_system.planning.scene import IkScene, build_ik_scene
+
+Reason = Literal["ok", "unreachable", "collision", "pregrasp_infeasible"]
+
+
+@dataclass(frozen=True)
+class FeasibilityResult:
+    feasible: bool
+    reason: Reason  # "ok" when feasible, else the first stage that failed
+    q_panda_grasp: np.ndarray | None  # (7,) panda_joint1..7 at the grasp, rad; None if stage 1 or 2 failed
+    q_panda_pregrasp: np.ndarray | None  # (7,) at the pre-grasp, rad; None unless feasible
+    X_WH_grasp: RigidTransform  # target pose of H at the grasp
+    X_WH_pregrasp: RigidTransform  # target pose of H at the pre-grasp
+    q_allegro_grasp: np.ndarray  # (16,) joint_0..15 held fixed at the grasp (clipped to the URDF limits), rad
+    q_allegro_pregrasp: np.ndarray  # (16,) the open hand of the config, rad
+    attempts: int  # SNOPT solves over all stages and seeds
+    solve_ms: float  # wall time of the whole check, ms (reported, not a guarantee)
+
+
+class GraspFeasibility:
+    """Arm IK for grasps on one object welded at a known pose X_WM. Build once, check many grasps.
+
+    ``q_home_panda`` (7, rad) is a seed; by default the station scenario's home pose. ``rng`` draws the
+    random restarts; by default ``np.random.default_rng(config.random_seed)`` (so the restarts of a check
+    depend on the checks made before it). ``arm_indices`` / ``hand_indices`` index the plant's q by joint
+    name (panda_joint1..7, joint_0..15); ``frame_H`` is the hand_root frame.
+    The grasp's hand angles are clipped to the Allegro URDF limits before they are fixed.
+    """
+
+    def __init__(self, X_WM: RigidTransform, obj: ObjectModel, config: IkConfig | None = None,
+                 q_home_panda=None, rng: np.random.Generator | None = None):
+        self.config = config if config is not None else load_ik_config()
+        self.X_WM = RigidTransform(X_WM)
+        self.scene: IkScene = build_ik_scene(self.X_WM, obj)
+        plant = self.plant = self.scene.plant
+        self.arm_indices = robot_models.position_indices(plant, robot_models.PANDA_JOINT_NAMES)
+        self.hand_indices = robot_models.position_indices(plant, ALLEGRO_JOINT_NAMES)
+        self._lower, self._upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+        if q_home_panda is None:
+            from dexgrasp_system.station.scenario import Scenario
+
+            q_home_panda = Scenario().q_home_panda
+        self.q_home_panda = self._check_arm(q_home_panda, "q_home_panda")
+        q_open = np.asarray(self.config.pregrasp_q_allegro)
+        lo, hi = self._lower[self.hand_indices], self._upper[self.hand_indices]
+        if np.any(q_open < lo) or np.any(q_open > hi):
+            raise ValueError(f"IkConfig.pregrasp_q_allegro {q_open.tolist()} is outside the Allegro joint limits "
+                             f"[{lo.tolist()}, {hi.tolist()}]; edit controllers/ik.yaml")
+        self._q_open = q_open
+        self._rng = rng if rng is not None else np.random.default_rng(self.config.random_seed)
+        self.frame_H = plant.GetFrameByName("hand_root", self.scene.instances.allegro)
+        self._solver = SnoptSolver()
+        if not self._solver.available():
+            raise RuntimeError("SNOPT is not available in this Drake build; the grasp IK needs it")
+        self._options = SolverOptions()
+        sid = self._solver.solver_id()
+        self._options.SetOption(sid, "Major iterations limit", int(self.config.major_iterations_limit))
+        self._options.SetOption(sid, "Major feasibility tolerance", float(self.config.major_feasibility_tolerance))
+        self._options.SetOption(sid, "Major optimality tolerance", float(self.config.major_optimality_tolerance))
+
+    # ---- public ---------------------------------------------------------------------------------
+
+    def check(self, g_M, q_panda_current=None) -> FeasibilityResult:
+        """Checks one grasp g_M (25,) in M. ``q_panda_current`` (7, rad), if given, is the first seed."""
+        g = check_grasps(np.asarray(g_M, dtype=np.float64).reshape(1, -1) if np.ndim(g_M) == 1 else g_M,
+                         name="grasp g_M")
+        if g.shape[0] != 1:
+            raise ValueError(f"check() takes one grasp of shape (25,), got {tuple(g.shape)}; "
+                             "use first_feasible() for a list of candidates")
+        seeds = self._seeds(q_panda_current)
+        return self._check(grasp_poses(g)[0], g.numpy()[0, Q_SLICE], seeds)
+
+    def first_feasible(self, grasps_M, max_attempts: int | None = None,
+                       q_panda_current=None) -> tuple[int | None, FeasibilityResult | None]:
+        """Tries grasps (B, 25) in M in order of preference; at most ``max_attempts`` of them (all if None).
+
+        Returns (index, result) of the first feasible grasp, or (None, result of the last one tried) when
+        none is feasible ((None, None) for an empty batch or max_attempts == 0). All rows are validated first.
+        """
+        g = check_grasps(grasps_M, name="grasps_M").numpy()
+        if max_attempts is not None and (int(max_attempts) != max_attempts or max_attempts < 0):
+            raise ValueError(f"{max_attempts=} must be a non-negative integer or None")
+        X_MH = grasp_poses(g) if len(g) else np.zeros((0, 4, 4))
+        n = len(g) if max_attempts is None else min(len(g), int(max_attempts))
+        result = None
+        for i in range(n):
+            result = self._check(X_MH[i], g[i, Q_SLICE], self._seeds(q_panda_current))
+            if result.feasible:
+                return i, result
+        return None, result
+
+    # ---- stages ---------------------------------------------------------------------------------
+
+    def _check(self, X_MH: np.ndarray, q_hand, seeds: list[np.ndarray]) -> FeasibilityResult:
+        t0 = time.perf_counter()
+        cfg = self.config
+        X_WH = self.X_WM.multiply(RigidTransform(RotationMatrix(X_MH[:3, :3]), X_MH[:3, 3]))
+        X_WHpre = X_WH.multiply(RigidTransform([-cfg.pregrasp_retreat_m, 0.0, 0.0]))  # H' = pre-grasp H
+        hand = self.hand_indices
+        q_hand = np.clip(np.asarray(q_hand, dtype=float), self._lower[hand], self._upper[hand])
+        attempts = 0
+
+        def done(reason, q_grasp=None, q_pre=None):
+            return FeasibilityResult(reason == "ok", reason, q_grasp, q_pre, X_WH, X_WHpre, q_hand,
+                                     self._q_open.copy(), attempts, 1e3 * (time.perf_counter() - t0))
+
+        scene = self.scene
+        q_reach, n = self._solve(scene.grasp_context, X_WH, q_hand, None, seeds)
+        attempts += n
+        if q_reach is None:
+            return done("unreachable")
+        q_grasp, n = self._solve(scene.grasp_context, X_WH, q_hand, cfg.grasp_min_distance_m, [q_reach, *seeds])
+        attempts += n
+        if q_grasp is None:
+            return done("collision")
+        q_pre, n = self._solve(scene.pregrasp_context, X_WHpre, self._q_open, cfg.pregrasp_min_distance_m,
+                               [q_grasp, *seeds], q_near=q_grasp)
+        attempts += n
+        if q_pre is None:
+            return done("pregrasp_infeasible", q_grasp)
+        return done("ok", q_grasp, q_pre)
+
+    def _solve(self, diagram_context, X_WH: RigidTransform, q_hand: np.ndarray, min_distance: float | None,
+               seeds: list[np.ndarray], q_near: np.ndarray | None = None) -> tuple[np.ndarray | None, int]:
+        """One IK program, tried from each seed in turn. Returns (q_panda (7,) or None, solves made)."""
+        cfg, plant = self.config, self.plant
+        ik = InverseKinematics(plant, self.scene.plant_context(diagram_context), with_joint_limits=True)
+        q, prog = ik.q(), ik.get_mutable_prog()
+        prog.AddBoundingBoxConstraint(q_hand, q_hand, q[self.hand_indices])  # hand joints fixed
+        tighter, looser = 1 - cfg.solver_margin_fraction, 1 + cfg.solver_margin_fraction  # see ik.yaml
+        p_WH, tol = X_WH.translation(), tighter * cfg.position_tolerance_m
+        ik.AddPositionConstraint(self.frame_H, np.zeros(3), plant.world_frame(), p_WH - tol, p_WH + tol)
+        ik.AddOrientationConstraint(plant.world_frame(), X_WH.rotation(), self.frame_H, RotationMatrix(),
+                                    tighter * cfg.orientation_tolerance_rad)
+        if min_distance is not None:
+            ik.AddMinimumDistanceLowerBoundConstraint(looser * min_distance, cfg.influence_distance_offset_m)
+        if q_near is not None and cfg.pregrasp_joint_cost_weight > 0:
+            prog.AddQuadraticErrorCost(cfg.pregrasp_joint_cost_weight * np.eye(7), q_near, q[self.arm_indices])
+        q0 = np.zeros(plant.num_positions())
+        q0[self.hand_indices] = q_hand
+        for k, seed in enumerate(seeds, start=1):
+            q0[self.arm_indices] = seed
+            result = self._solver.Solve(prog, q0, self._options)
+            if result.is_success():
+                return result.GetSolution(q)[self.arm_indices], k
+        return None, len(seeds)
+
+    # ---- helpers --------------------------------------------------------------------------------
+
+    def _seeds(self, q_panda_current) -> list[np.ndarray]:
+        lo, hi = self._lower[self.arm_indices], self._upper[self.arm_indices]
+        seeds = [] if q_panda_current is None else [self._check_arm(q_panda_current, "q_panda_current")]
+        seeds.append(self.q_home_panda)
+        seeds += [self._rng.uniform(lo, hi) for _ in range(int(self.config.num_random_restarts))]
+        return seeds
+
+    def _check_arm(self, q, name: str) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (7,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"{name} must be 7 finite Panda joint angles (rad), got shape {q.shape}")
+        return np.clip(q, self._lower[self.arm_indices], self._upper[self.arm_indices])

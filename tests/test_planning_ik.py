@@ -1,0 +1,170 @@
+"""Grasp feasibility IK: independent checks (forward kinematics, signed distances) of the solver's claims."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RotationMatrix
+
+from dexgrasp_system.grasp.frames import rigid_transform_to_grasp
+from dexgrasp_system.objects import ObjectSpec, build_object
+from dexgrasp_system.planning import GraspFeasibility, IkConfig, load_ik_config
+
+SLACK = 1e-9  # round-off only: the solver works inside the tolerances (solver_margin_fraction)
+BOX = ObjectSpec(name="ik_test_box", family="box", params={"size": [0.06, 0.06, 0.12]})
+X_WM_NEAR = RigidTransform([0.55, 0.0, 0.06])  # the box standing on the table in front of the Panda
+X_WM_FAR = RigidTransform([1.5, 0.0, 0.06])  # beyond the Panda's ~0.85 m reach
+# From above: palm (+x of H) down, fingers (+z of H) along +x of W.
+R_WH_TOP = RotationMatrix(np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]))
+# Horizontal: palm along +x of W, fingers along -y of W (+y of H up).
+R_WH_SIDE = RotationMatrix(np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]))
+
+
+@pytest.fixture(scope="module")
+def box():
+    return build_object(BOX)
+
+
+@pytest.fixture(scope="module")
+def near(box):
+    return GraspFeasibility(X_WM_NEAR, box)
+
+
+def grasp_M(X_WM: RigidTransform, R_WH: RotationMatrix, p_WH, q) -> np.ndarray:
+    return rigid_transform_to_grasp(X_WM.inverse().multiply(RigidTransform(R_WH, p_WH)), q)
+
+
+def open_q(f: GraspFeasibility) -> np.ndarray:
+    return np.asarray(f.config.pregrasp_q_allegro)
+
+
+def set_robot(f: GraspFeasibility, diagram_context, q_panda, q_allegro):
+    plant = f.plant
+    pc = plant.GetMyMutableContextFromRoot(diagram_context)
+    q = plant.GetPositions(pc)
+    q[f.arm_indices], q[f.hand_indices] = q_panda, q_allegro
+    plant.SetPositions(pc, q)
+    return pc
+
+
+def min_distance_between(f: GraspFeasibility, pc, instances_a, instances_b) -> float:
+    plant = f.plant
+    query = plant.get_geometry_query_input_port().Eval(pc)
+
+    def ids(instances):
+        return {g for i in instances for b in plant.GetBodyIndices(i)
+                for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))}
+
+    # Filtered pairs are left out: e.g. panda_link0, welded to the world, always overlaps the table top.
+    inspector = query.inspector()
+    pairs = [(ga, gb) for ga in ids(instances_a) for gb in ids(instances_b) if not inspector.CollisionFiltered(ga, gb)]
+    assert pairs
+    return min(query.ComputeSignedDistancePairClosestPoints(ga, gb).distance for ga, gb in pairs)
+
+
+def assert_pose(f: GraspFeasibility, pc, X_WH_target: RigidTransform):
+    X_WH = f.plant.CalcRelativeTransform(pc, f.plant.world_frame(), f.frame_H)
+    err = np.abs(X_WH.translation() - X_WH_target.translation())
+    assert np.all(err <= f.config.position_tolerance_m + SLACK), err
+    angle = X_WH.rotation().InvertAndCompose(X_WH_target.rotation()).ToAngleAxis().angle()
+    assert angle <= f.config.orientation_tolerance_rad + SLACK
+    return X_WH
+
+
+@pytest.mark.parametrize("R_WH, p_WH", [(R_WH_TOP, [0.47, 0.0, 0.17]), (R_WH_SIDE, [0.44, 0.09, 0.10])],
+                         ids=["from_above", "horizontal"])
+def test_reachable_grasp_is_feasible_and_the_solution_checks_out(near, R_WH, p_WH):
+    f, cfg = near, near.config
+    result = f.check(grasp_M(X_WM_NEAR, R_WH, p_WH, open_q(f)))
+    assert result.feasible and result.reason == "ok", result
+    assert result.attempts >= 3 and result.solve_ms > 0
+    plant, inst = f.plant, f.scene.instances
+    lo, hi = plant.GetPositionLowerLimits()[f.arm_indices], plant.GetPositionUpperLimits()[f.arm_indices]
+    for q in (result.q_panda_grasp, result.q_panda_pregrasp):
+        assert q.shape == (7,) and np.all(q >= lo - SLACK) and np.all(q <= hi + SLACK)
+
+    pc = set_robot(f, f.scene.grasp_context, result.q_panda_grasp, result.q_allegro_grasp)
+    X_WH = assert_pose(f, pc, RigidTransform(R_WH, p_WH))
+    arm = [inst.panda, inst.mount]
+    assert min_distance_between(f, pc, arm, [inst.table]) >= cfg.grasp_min_distance_m - SLACK
+    assert min_distance_between(f, pc, arm, [f.scene.object_instance]) >= cfg.grasp_min_distance_m - SLACK
+    assert min_distance_between(f, pc, [inst.allegro], [inst.table]) >= cfg.grasp_min_distance_m - SLACK
+
+    pc = set_robot(f, f.scene.pregrasp_context, result.q_panda_pregrasp, result.q_allegro_pregrasp)
+    X_WHpre = assert_pose(f, pc, result.X_WH_pregrasp)
+    x_H = R_WH.matrix()[:, 0]  # approach axis +x of H, in W
+    np.testing.assert_allclose(result.X_WH_pregrasp.translation(), np.asarray(p_WH) - cfg.pregrasp_retreat_m * x_H,
+                               atol=1e-12)
+    retreat = X_WHpre.translation() - X_WH.translation()
+    assert abs(retreat @ x_H + cfg.pregrasp_retreat_m) <= 2 * cfg.position_tolerance_m + SLACK
+    np.testing.assert_allclose(result.q_allegro_pregrasp, cfg.pregrasp_q_allegro)
+    everything = [inst.table, f.scene.object_instance]
+    assert min_distance_between(f, pc, [inst.allegro, *arm], everything) >= cfg.pregrasp_min_distance_m - SLACK
+
+
+def test_hand_touching_the_object_is_allowed_at_the_grasp_but_not_at_the_pregrasp(near):
+    # The palm sinks ~1 cm into the box top: expected contact, so hand-object pairs are filtered at the grasp.
+    f, inst = near, near.scene.instances
+    result = f.check(grasp_M(X_WM_NEAR, R_WH_TOP, [0.47, 0.0, 0.12], open_q(f)))
+    assert result.feasible, result
+    pc = set_robot(f, f.scene.pregrasp_context, result.q_panda_grasp, result.q_allegro_grasp)
+    assert min_distance_between(f, pc, [inst.allegro], [f.scene.object_instance]) < 0
+    pc = set_robot(f, f.scene.pregrasp_context, result.q_panda_pregrasp, result.q_allegro_pregrasp)
+    assert min_distance_between(f, pc, [inst.allegro], [f.scene.object_instance]) >= f.config.pregrasp_min_distance_m
+
+
+def test_object_beyond_reach_is_unreachable(box):
+    far = GraspFeasibility(X_WM_FAR, box)
+    result = far.check(grasp_M(X_WM_FAR, R_WH_TOP, [1.42, 0.0, 0.17], open_q(far)))
+    assert not result.feasible and result.reason == "unreachable"
+    assert result.q_panda_grasp is None and result.q_panda_pregrasp is None
+
+
+def test_hand_below_the_table_is_infeasible(near):
+    result = near.check(grasp_M(X_WM_NEAR, R_WH_TOP, [0.47, 0.0, -0.05], open_q(near)))
+    assert not result.feasible and result.reason in ("collision", "unreachable")
+
+
+def test_first_feasible_skips_infeasible_candidates(near):
+    q = open_q(near)
+    candidates = np.stack([grasp_M(X_WM_NEAR, R_WH_TOP, [0.47, 0.0, -0.05], q),  # below the table
+                           grasp_M(X_WM_NEAR, R_WH_TOP, [1.45, 0.0, 0.17], q),  # out of reach
+                           grasp_M(X_WM_NEAR, R_WH_TOP, [0.47, 0.0, 0.17], q)])
+    index, result = near.first_feasible(candidates, q_panda_current=near.q_home_panda)
+    assert index == 2 and result.feasible
+    index, result = near.first_feasible(candidates, max_attempts=2)
+    assert index is None and result.reason == "unreachable"
+    assert near.first_feasible(np.zeros((0, 25))) == (None, None)
+
+
+def test_bad_inputs_raise(near):
+    good = grasp_M(X_WM_NEAR, R_WH_TOP, [0.47, 0.0, 0.17], open_q(near))
+    nan = good.copy()
+    nan[0] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        near.check(nan)
+    with pytest.raises(ValueError, match="shape"):
+        near.check(good[:24])
+    with pytest.raises(ValueError, match="one grasp"):
+        near.check(np.stack([good, good]))
+    with pytest.raises(ValueError, match="NaN"):
+        near.first_feasible(np.stack([good, nan]))
+    with pytest.raises(ValueError, match="q_panda_current"):
+        near.check(good, q_panda_current=np.zeros(6))
+    with pytest.raises(ValueError, match="max_attempts"):
+        near.first_feasible(good[None], max_attempts=-1)
+
+
+def test_config_validates_itself(tmp_path):
+    cfg = load_ik_config()
+    with pytest.raises(ValueError, match="position_tolerance_m"):
+        dataclasses.replace(cfg, position_tolerance_m=0.0)
+    with pytest.raises(ValueError, match="pregrasp_q_allegro"):
+        dataclasses.replace(cfg, pregrasp_q_allegro=(0.0,) * 15)
+    bad = tmp_path / "ik.yaml"
+    bad.write_text("position_tolerance_m: 0.002\n")
+    with pytest.raises(ValueError, match="missing"):
+        load_ik_config(bad)
+    assert isinstance(cfg, IkConfig)
