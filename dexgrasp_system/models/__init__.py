@@ -1,0 +1,1 @@
+"""Learned models: DexSampler (+ PointNet++ encoder), DexEvaluator, FFHNet, the BPS encoder, diffusion, checkpoints."""

@@ -1,0 +1,145 @@
+"""Checkpoints: safetensors weights + a JSON sidecar, loaded without pickle.
+
+`NAME.safetensors` holds the model's state dict, plus the normaliser ("normalizer.*") and BPS basis
+("bps.*") tensors when given. `NAME.json` holds {"format", "family", "config", "provenance",
+"weights_sha256"}; provenance is free-form JSON (command, git_commit, dataset_hash, steps, metrics).
+Both files are written to temporary files first and moved into place with os.replace, so a failed
+save never damages an existing checkpoint; the sidecar's hash ties the pair together.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from dexgrasp_system.grasp.representation import GraspNormalizer
+from dexgrasp_system.models.bps import BpsBasis
+from dexgrasp_system.models.dexevaluator import DexEvaluator, DexEvaluatorConfig
+from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig
+from dexgrasp_system.models.ffhnet import FFHNet, FFHNetConfig, FFHNetEvaluator, FFHNetEvaluatorConfig
+from dexgrasp_system.models.layers import config_from_dict, config_to_dict
+
+FORMAT = "dexgrasp_system.checkpoint/1"
+# family -> (model class, config class): every model that can be saved.
+MODEL_FAMILIES = {cls.family: (cls, cfg) for cls, cfg in [
+    (DexSampler, DexSamplerConfig), (DexEvaluator, DexEvaluatorConfig),
+    (FFHNet, FFHNetConfig), (FFHNetEvaluator, FFHNetEvaluatorConfig)]}
+_EXTRA_PREFIXES = ("normalizer.", "bps.")
+
+
+@dataclass
+class Checkpoint:
+    model: torch.nn.Module  # in eval() mode
+    normalizer: GraspNormalizer | None
+    bps: BpsBasis | None
+    provenance: dict
+
+
+def _paths(path) -> tuple[Path, Path]:
+    p = Path(path)
+    if p.suffix == ".json":
+        p = p.with_suffix(".safetensors")
+    return p.with_suffix(".safetensors"), p.with_suffix(".json")
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def save_checkpoint(path, model: torch.nn.Module, normalizer: GraspNormalizer | None = None,
+                    bps: BpsBasis | None = None, provenance: dict | None = None) -> Path:
+    """Writes PATH.safetensors and PATH.json atomically; returns the weights path."""
+    from safetensors.torch import save_file
+
+    family = getattr(model, "family", None)
+    if family not in MODEL_FAMILIES:
+        raise ValueError(f"cannot save {type(model).__name__}: not one of the families {sorted(MODEL_FAMILIES)}")
+    weights_path, json_path = _paths(path)
+    tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    if any(k.startswith(_EXTRA_PREFIXES) for k in tensors):
+        raise ValueError(f"model state keys must not start with {_EXTRA_PREFIXES}")
+    if normalizer is not None:
+        tensors.update(normalizer.state_dict())
+    if bps is not None:
+        tensors.update(bps.state_dict())
+    sidecar = {"format": FORMAT, "family": family, "config": config_to_dict(model.config),
+               "provenance": dict(provenance or {})}
+    json.dumps(sidecar)  # fail on non-JSON provenance before touching any file
+    weights_path.parent.mkdir(parents=True, exist_ok=True)
+    tmps = []
+    try:
+        fd, tmp_w = tempfile.mkstemp(prefix=weights_path.name + ".", suffix=".tmp", dir=weights_path.parent)
+        os.close(fd)
+        tmps.append(tmp_w)
+        save_file(tensors, tmp_w, metadata={"format": FORMAT, "family": family})
+        sidecar["weights_sha256"] = _sha256(Path(tmp_w))
+        fd, tmp_j = tempfile.mkstemp(prefix=json_path.name + ".", suffix=".tmp", dir=json_path.parent)
+        tmps.append(tmp_j)
+        with os.fdopen(fd, "w") as f:
+            json.dump(sidecar, f, indent=2, sort_keys=True)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp_w, weights_path)
+        os.replace(tmp_j, json_path)
+    finally:
+        for t in tmps:
+            if os.path.exists(t):
+                os.remove(t)
+    return weights_path
+
+
+def load_checkpoint(path, family: str | None = None, map_location: str = "cpu") -> Checkpoint:
+    """Reads a checkpoint written by save_checkpoint; the model comes back in eval() mode.
+
+    Raises FileNotFoundError for a missing file and ValueError (naming the file) for a corrupt or
+    truncated file, a hash mismatch, an unknown or unexpected family, or config/weights mismatches.
+    """
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    weights_path, json_path = _paths(path)
+    for p in (weights_path, json_path):
+        if not p.is_file():
+            raise FileNotFoundError(f"checkpoint file {p} does not exist (a checkpoint is .safetensors + .json)")
+    try:
+        sidecar = json.loads(json_path.read_text())
+        if not isinstance(sidecar, dict) or sidecar.get("format") != FORMAT:
+            raise ValueError(f"format is not {FORMAT}")
+    except (json.JSONDecodeError, UnicodeDecodeError, ValueError) as e:
+        raise ValueError(f"checkpoint sidecar {json_path} is corrupt or not a checkpoint: {e}") from e
+    got = sidecar.get("family")
+    if got not in MODEL_FAMILIES:
+        raise ValueError(f"checkpoint {json_path} has unknown model family {got!r}; known: {sorted(MODEL_FAMILIES)}")
+    if family is not None and got != family:
+        raise ValueError(f"checkpoint {json_path} holds a {got!r} model, expected {family!r}")
+    if sidecar.get("weights_sha256") != _sha256(weights_path):
+        raise ValueError(f"weights {weights_path} do not match the hash in {json_path}: corrupt, truncated, "
+                         "or from another save")
+    try:
+        tensors = load_file(str(weights_path), device=map_location)
+    except (SafetensorError, OSError, ValueError) as e:
+        raise ValueError(f"weights file {weights_path} is corrupt or truncated: {e}") from e
+    model_cls, config_cls = MODEL_FAMILIES[got]
+    try:
+        model = model_cls(config_from_dict(config_cls, sidecar["config"]))
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"checkpoint {json_path} has an invalid {config_cls.__name__}: {e}") from e
+    state = {k: v for k, v in tensors.items() if not k.startswith(_EXTRA_PREFIXES)}
+    try:
+        model.load_state_dict(state, strict=True)
+    except RuntimeError as e:
+        raise ValueError(f"weights {weights_path} do not fit the config in {json_path}: {e}") from e
+    extras = {k: v for k, v in tensors.items() if k.startswith(_EXTRA_PREFIXES)}
+    normalizer = GraspNormalizer.from_state_dict(extras) if "normalizer.q_lower" in extras else None
+    bps = BpsBasis.from_state_dict(extras) if "bps.b_OB" in extras else None
+    return Checkpoint(model.eval(), normalizer, bps, sidecar.get("provenance", {}))

@@ -1,0 +1,132 @@
+"""The diffusion schedule, training loss and sampling loop of DexDiffuser, on diffusers' schedulers.
+
+DDPM with T = 100 train steps and linear beta 1e-4..1e-2, predicting eps (FACTS section 4); DDIM
+(eta = 0) on the same betas for fewer steps. The loop lives here, not in diffusers, so guidance
+(EGD) stays visible: see `sample`.
+Shapes: B grasps (= B_c clouds x grasps per cloud), G = 25 normalised grasp dim.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+
+from dexgrasp_system.models.layers import check_positive
+
+SchedulerKind = Literal["ddpm", "ddim"]
+LossKind = Literal["l1", "l2"]
+# guidance_fn(x_t (B, G), t (int timestep)) -> delta (B, G), added after each step (see `sample`).
+GuidanceFn = Callable[[torch.Tensor, int], torch.Tensor]
+
+
+@dataclass(frozen=True)
+class DiffusionConfig:
+    num_train_timesteps: int = 100
+    beta_start: float = 1e-4
+    beta_end: float = 1e-2
+    loss: LossKind = "l1"  # the public scripts train with L1; the paper writes L2
+    ddim_steps: int = 20  # default num_inference_steps for scheduler="ddim"
+    # Normalised grasps lie roughly in [-1, 1] but translations may exceed it: no clipping by default.
+    clip_sample: bool = False
+
+    def __post_init__(self):
+        check_positive(num_train_timesteps=self.num_train_timesteps, beta_start=self.beta_start,
+                       ddim_steps=self.ddim_steps)
+        if not self.beta_end > self.beta_start:
+            raise ValueError(f"{self.beta_end=} must exceed {self.beta_start=}")
+        if self.loss not in ("l1", "l2"):
+            raise ValueError(f"{self.loss=} must be 'l1' or 'l2'")
+        if self.ddim_steps > self.num_train_timesteps:
+            raise ValueError(f"{self.ddim_steps=} must be <= {self.num_train_timesteps=}")
+
+
+def _diffusers():
+    try:
+        import diffusers
+    except ImportError as e:  # heavy optional dependency: import lazily, name the fix
+        raise ImportError("the diffusion models need `diffusers`: pip install diffusers") from e
+    return diffusers
+
+
+def make_scheduler(kind: SchedulerKind = "ddpm", config: DiffusionConfig | None = None):
+    """A fresh diffusers DDPMScheduler or DDIMScheduler (they are stateful: one per sampling run)."""
+    config = config or DiffusionConfig()
+    d = _diffusers()
+    common = dict(num_train_timesteps=config.num_train_timesteps, beta_start=config.beta_start,
+                  beta_end=config.beta_end, beta_schedule="linear", prediction_type="epsilon",
+                  clip_sample=config.clip_sample)
+    if kind == "ddpm":
+        return d.DDPMScheduler(variance_type="fixed_small", **common)
+    if kind == "ddim":
+        return d.DDIMScheduler(**common)
+    raise ValueError(f"scheduler {kind=} must be 'ddpm' or 'ddim'")
+
+
+def training_loss(model, x0: torch.Tensor, condition: torch.Tensor, generator: torch.Generator | None = None,
+                  cloud_index: torch.Tensor | None = None, config: DiffusionConfig | None = None) -> torch.Tensor:
+    """Mean L1 (or L2) between true and predicted eps at uniformly drawn timesteps.
+
+    x0 (B, G) normalised grasps; condition: BPS (B_c, K) or clouds (B_c, N, 3); cloud_index (B,)
+    long maps each grasp to its condition row (default: one row per grasp).
+    """
+    config = config or DiffusionConfig()
+    sched = make_scheduler("ddpm", config)
+    B = x0.shape[0]
+    t = torch.randint(0, config.num_train_timesteps, (B,), generator=generator, device=x0.device)
+    noise = torch.randn(x0.shape, generator=generator, dtype=x0.dtype, device=x0.device)
+    x_t = sched.add_noise(x0, noise, t)
+    eps = model(x_t, t, condition, cloud_index)
+    err = eps - noise
+    return err.abs().mean() if config.loss == "l1" else (err**2).mean()
+
+
+@torch.no_grad()
+def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: SchedulerKind = "ddpm",
+           num_inference_steps: int | None = None, generator: torch.Generator | None = None,
+           guidance_fn: GuidanceFn | None = None, config: DiffusionConfig | None = None) -> torch.Tensor:
+    """num_grasps normalised grasps per condition row -> x0 (B_c * num_grasps, G), cloud-major order.
+
+    Each step, with x_t the current sample and eps = model.denoise(x_t, t, cache, cloud_index):
+        x_{t-1} = scheduler.step(eps, t, x_t, generator=generator).prev_sample + guidance_fn(x_t, t)
+    For DDPM prev_sample = mu_theta(x_t, t) + sigma_t z, so the delta shifts the posterior mean
+    (EGD's lambda * g_guide; a guidance_fn that wants the public code's variance factor multiplies
+    by `posterior_variance(scheduler, t)` itself). For DDIM (eta = 0) it shifts the deterministic
+    update. guidance_fn runs with gradients enabled so it may differentiate an evaluator in x_t.
+    The model should be in eval() mode (dropout); the result is deterministic for a fixed generator.
+    """
+    if num_grasps < 1:
+        raise ValueError(f"{num_grasps=} must be >= 1")
+    config = config or DiffusionConfig()
+    sched = make_scheduler(scheduler, config)
+    if num_inference_steps is None:
+        num_inference_steps = config.num_train_timesteps if scheduler == "ddpm" else config.ddim_steps
+    if not 1 <= num_inference_steps <= config.num_train_timesteps:
+        raise ValueError(f"{num_inference_steps=} must be in [1, {config.num_train_timesteps}]")
+    cache = model.encode_condition(condition)
+    device = cache.context.device
+    cloud_index = torch.arange(cache.num_clouds, device=device).repeat_interleave(num_grasps)
+    B, G = cloud_index.shape[0], model.config.grasp_dim
+    x = torch.randn((B, G), generator=generator, device=device) * sched.init_noise_sigma
+    sched.set_timesteps(num_inference_steps, device=device)
+    for t in sched.timesteps:
+        t_int = int(t)
+        eps = model.denoise(x, torch.full((B,), t_int, dtype=torch.long, device=device), cache, cloud_index)
+        x_prev = sched.step(eps, t, x, generator=generator).prev_sample
+        if guidance_fn is not None:
+            with torch.enable_grad():
+                delta = guidance_fn(x, t_int)
+            if delta.shape != x.shape:
+                raise ValueError(f"guidance_fn returned shape {tuple(delta.shape)}, expected {tuple(x.shape)}")
+            x_prev = x_prev + delta.detach()
+        x = x_prev
+    return x
+
+
+def posterior_variance(scheduler, t: int) -> float:
+    """The DDPM posterior variance beta~_t = (1 - abar_{t-1}) / (1 - abar_t) * beta_t at train step t."""
+    abar = scheduler.alphas_cumprod
+    abar_prev = abar[t - 1] if t > 0 else torch.tensor(1.0)
+    return float((1 - abar_prev) / (1 - abar[t]) * scheduler.betas[t])

@@ -1,0 +1,174 @@
+"""Checkpoints (safetensors + JSON, no pickle), and the common suite over every model family:
+save/load round trip, output shapes, determinism in eval mode."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from dexgrasp_system.grasp.representation import GraspNormalizer
+from dexgrasp_system.models.bps import BpsBasis
+from dexgrasp_system.models.checkpoint import MODEL_FAMILIES, load_checkpoint, save_checkpoint
+from dexgrasp_system.models.dexevaluator import DexEvaluator, DexEvaluatorConfig
+from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig
+from dexgrasp_system.models.ffhnet import FFHNet, FFHNetConfig, FFHNetEvaluator, FFHNetEvaluatorConfig
+from dexgrasp_system.models.pointnet2 import PointNet2Config
+
+K = 64
+PN2 = PointNet2Config(num_centroids=(16, 8), radii=(0.05, 0.1), group_size=(8, 8), mlp1=(8,), mlp2=(16,),
+                      mlp_global=(32,))
+SAMPLER = dict(width=32, num_blocks=2, num_heads=2, head_dim=8, num_bps=K, num_context_tokens=4)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def _inputs(seed=0):
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randn(4, 25, generator=g)
+    return x, torch.rand(4, K, generator=g), torch.randn(4, 96, 3, generator=g) * 0.05
+
+
+def _run(model, seed=0):
+    """One deterministic output per family, given the same inputs."""
+    x, bps, cloud = _inputs(seed)
+    with torch.no_grad():
+        if isinstance(model, DexSampler):
+            cond = bps if model.config.encoder == "bps" else cloud
+            return model(x, torch.tensor([0, 10, 50, 99]), cond)
+        if isinstance(model, FFHNet):
+            return model.sample(bps[:2], 2, torch.Generator().manual_seed(3))
+        return model(x, bps)
+
+
+MAKERS = {
+    "dexsampler-bps": lambda: DexSampler(DexSamplerConfig(**SAMPLER)),
+    "dexsampler-pn2": lambda: DexSampler(DexSamplerConfig(**SAMPLER, encoder="pn2", pn2=PN2)),
+    "dexevaluator": lambda: DexEvaluator(DexEvaluatorConfig(width=32, num_bps=K)),
+    "ffhnet": lambda: FFHNet(FFHNetConfig(width=32, num_bps=K)),
+    "ffhnet_evaluator": lambda: FFHNetEvaluator(FFHNetEvaluatorConfig(width=32, num_bps=K)),
+}
+SHAPES = {"dexsampler-bps": (4, 25), "dexsampler-pn2": (4, 25), "dexevaluator": (4,), "ffhnet": (4, 25),
+          "ffhnet_evaluator": (4,)}
+
+
+def _make(name, seed=0):
+    torch.manual_seed(seed)
+    m = MAKERS[name]()
+    for buf_name, buf in m.named_buffers():  # non-trivial BatchNorm statistics, so they must round-trip
+        if buf_name.endswith("running_mean"):
+            buf.uniform_(-0.1, 0.1)
+        elif buf_name.endswith("running_var"):
+            buf.uniform_(0.5, 1.5)
+    return m.eval()
+
+
+def _normalizer():
+    return GraspNormalizer(np.full(16, -0.5), np.full(16, 1.5))
+
+
+def test_every_family_is_covered():
+    assert {m().family for m in MAKERS.values()} == set(MODEL_FAMILIES)
+
+
+@pytest.mark.parametrize("name", list(MAKERS))
+def test_common_round_trip_shapes_determinism(tmp_path, name):
+    m = _make(name)
+    out = _run(m)
+    assert out.shape == SHAPES[name]
+    assert torch.equal(out, _run(m))  # eval mode is deterministic
+    bps = BpsBasis.make(num_points=K, seed=4)
+    prov = {"command": "pytest", "git_commit": "abc", "dataset_hash": "h", "steps": 3, "metrics": {"loss": 0.5}}
+    path = save_checkpoint(tmp_path / "ckpt", m, normalizer=_normalizer(), bps=bps, provenance=prov)
+    assert path.suffix == ".safetensors" and path.with_suffix(".json").is_file()
+    ck = load_checkpoint(path, family=m.family)
+    assert not ck.model.training and ck.model.config == m.config and ck.provenance == prov
+    assert torch.equal(_run(ck.model), out)
+    assert torch.equal(ck.bps.b_OB, bps.b_OB)
+    np.testing.assert_array_equal(ck.normalizer.q_lower, _normalizer().q_lower)
+    assert load_checkpoint(path.with_suffix(".json")).model.family == m.family
+
+
+def test_missing_files(tmp_path):
+    with pytest.raises(FileNotFoundError, match="nope.safetensors"):
+        load_checkpoint(tmp_path / "nope.safetensors")
+    path = save_checkpoint(tmp_path / "a", _make("dexevaluator"))
+    path.with_suffix(".json").unlink()
+    with pytest.raises(FileNotFoundError, match="a.json"):
+        load_checkpoint(path)
+
+
+def test_corrupt_and_truncated_weights(tmp_path):
+    path = save_checkpoint(tmp_path / "c", _make("dexevaluator"))
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="c.safetensors"):
+        load_checkpoint(path)
+    # A file that matches its recorded hash but is not safetensors at all.
+    path.write_bytes(b"\x00garbage" * 10)
+    sidecar = json.loads(path.with_suffix(".json").read_text())
+    import hashlib
+    sidecar["weights_sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
+    path.with_suffix(".json").write_text(json.dumps(sidecar))
+    with pytest.raises(ValueError, match="corrupt or truncated"):
+        load_checkpoint(path)
+    path.with_suffix(".json").write_text("{not json")
+    with pytest.raises(ValueError, match="c.json"):
+        load_checkpoint(path)
+
+
+def test_config_weights_mismatch_and_wrong_family(tmp_path):
+    path = save_checkpoint(tmp_path / "m", _make("dexevaluator"))
+    with pytest.raises(ValueError, match="holds a 'dexevaluator' model, expected 'dexsampler'"):
+        load_checkpoint(path, family="dexsampler")
+    j = path.with_suffix(".json")
+    sidecar = json.loads(j.read_text())
+    sidecar["config"]["width"] = 16
+    j.write_text(json.dumps(sidecar))
+    with pytest.raises(ValueError, match="do not fit the config"):
+        load_checkpoint(path)
+    sidecar["config"]["width"] = -1
+    j.write_text(json.dumps(sidecar))
+    with pytest.raises(ValueError, match="width=-1"):
+        load_checkpoint(path)
+    sidecar["family"] = "gan"
+    j.write_text(json.dumps(sidecar))
+    with pytest.raises(ValueError, match="unknown model family 'gan'"):
+        load_checkpoint(path)
+
+
+def test_failed_save_leaves_the_old_checkpoint_intact(tmp_path, monkeypatch):
+    path = save_checkpoint(tmp_path / "keep", _make("dexevaluator", seed=0))
+    before = (path.read_bytes(), path.with_suffix(".json").read_bytes())
+    with pytest.raises(TypeError):
+        save_checkpoint(path, _make("dexevaluator", seed=1), provenance={"bad": object()})
+
+    import safetensors.torch
+
+    def broken(tensors, filename, metadata=None):
+        with open(filename, "wb") as f:
+            f.write(b"partial")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(safetensors.torch, "save_file", broken)
+    with pytest.raises(OSError, match="disk full"):
+        save_checkpoint(path, _make("dexevaluator", seed=1))
+    assert (path.read_bytes(), path.with_suffix(".json").read_bytes()) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.json", "keep.safetensors"]
+    assert torch.equal(_run(load_checkpoint(path).model), _run(_make("dexevaluator", seed=0)))
+
+
+def test_weights_hash_ties_the_pair(tmp_path):
+    a = save_checkpoint(tmp_path / "a", _make("dexevaluator", seed=0))
+    b = save_checkpoint(tmp_path / "b", _make("dexevaluator", seed=1))
+    a.write_bytes(b.read_bytes())
+    with pytest.raises(ValueError, match="do not match the hash"):
+        load_checkpoint(a)

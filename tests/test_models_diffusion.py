@@ -1,0 +1,117 @@
+"""Diffusion schedule, loss and the DDPM/DDIM sampling loops: determinism, shapes, golden numbers, guidance."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from test_models_dexsampler import K, tiny_sampler
+
+from dexgrasp_system.models.diffusion import (
+    DiffusionConfig,
+    make_scheduler,
+    posterior_variance,
+    sample,
+    training_loss,
+)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """Tiny models on a busy 2-core machine: one thread avoids oversubscription (10x slower otherwise)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def gen(seed=0):
+    return torch.Generator().manual_seed(seed)
+
+
+@pytest.fixture(scope="module")
+def model_and_bps():
+    return tiny_sampler(seed=0), torch.rand(2, K, generator=gen(0))
+
+
+def test_scheduler_matches_published_schedule():
+    s = make_scheduler("ddpm")
+    assert s.config.num_train_timesteps == 100 and s.config.prediction_type == "epsilon"
+    torch.testing.assert_close(s.betas, torch.linspace(1e-4, 1e-2, 100))
+    assert make_scheduler("ddim").config.beta_schedule == "linear"
+    with pytest.raises(ValueError, match="scheduler"):
+        make_scheduler("euler")
+    with pytest.raises(ValueError, match="beta_end"):
+        DiffusionConfig(beta_end=1e-5)
+    assert posterior_variance(s, 0) == 0.0 and 0 < posterior_variance(s, 50) < s.betas[50]
+
+
+@pytest.mark.parametrize("loss", ["l1", "l2"])
+def test_training_loss_is_deterministic_and_differentiable(model_and_bps, loss):
+    m, bps = model_and_bps
+    m.train()
+    try:
+        x0 = torch.randn(6, 25, generator=gen(1))
+        idx = torch.tensor([0, 0, 0, 1, 1, 1])
+        cfg = DiffusionConfig(loss=loss)
+        torch.manual_seed(0)  # dropout
+        a = training_loss(m, x0, bps, gen(2), idx, cfg)
+        torch.manual_seed(0)
+        b = training_loss(m, x0, bps, gen(2), idx, cfg)
+        assert a.ndim == 0 and torch.equal(a, b)
+        a.backward()
+        assert m.x_in.weight.grad is not None
+    finally:
+        m.zero_grad()
+        m.eval()
+
+
+@pytest.mark.parametrize("scheduler, steps", [("ddpm", 10), ("ddim", 5)])
+def test_sample_is_deterministic_and_shaped(model_and_bps, scheduler, steps):
+    m, bps = model_and_bps
+    a = sample(m, bps, 3, scheduler=scheduler, num_inference_steps=steps, generator=gen(5))
+    b = sample(m, bps, 3, scheduler=scheduler, num_inference_steps=steps, generator=gen(5))
+    c = sample(m, bps, 3, scheduler=scheduler, num_inference_steps=steps, generator=gen(6))
+    assert a.shape == (6, 25) and torch.isfinite(a).all()
+    assert torch.equal(a, b) and not torch.equal(a, c)
+
+
+def test_ddpm_default_runs_all_train_steps(model_and_bps):
+    m, bps = model_and_bps
+    calls = []
+    sample(m, bps[:1], 2, generator=gen(0), guidance_fn=lambda x, t: calls.append(t) or torch.zeros_like(x))
+    assert calls == list(range(99, -1, -1))
+
+
+# Golden numbers: computed once with `tiny_sampler(seed=0)` (torch.manual_seed(0) then default init),
+# bps = torch.rand(2, 64, generator=seed 0), sample(..., 2, "ddim", 5 steps, generator seed 0), on
+# torch 2.13 CPU + diffusers 0.43.0, printing x[:, :4].tolist() and x.sum(). If torch changes its
+# default initialisation these must be recomputed the same way (and the change noted in the commit).
+GOLDEN_FIRST4 = [
+    [-1.4800375699996948, -1.2103803157806396, -0.4073454439640045, -0.6422577500343323],
+    [-0.6995015144348145, -0.2301756739616394, -0.042595766484737396, 1.1130774021148682],
+    [0.9417774677276611, 0.055491626262664795, -0.255553662776947, -0.5341995358467102],
+    [-0.5321207046508789, -1.0351909399032593, 1.2402106523513794, -0.2727329134941101],
+]
+GOLDEN_SUM = 4.674121856689453
+
+
+def test_golden_ddim_loop(model_and_bps):
+    m, bps = model_and_bps
+    x = sample(m, bps, 2, scheduler="ddim", num_inference_steps=5, generator=gen(0))
+    torch.testing.assert_close(x[:, :4], torch.tensor(GOLDEN_FIRST4), rtol=0, atol=1e-4)
+    assert abs(float(x.sum()) - GOLDEN_SUM) < 1e-3
+
+
+@pytest.mark.parametrize("scheduler", ["ddpm", "ddim"])
+def test_constant_guidance_shifts_the_result(model_and_bps, scheduler):
+    """With delta = c each step, x_{t-1} = step(...).prev_sample + c."""
+    m, bps = model_and_bps
+    base = sample(m, bps, 2, scheduler=scheduler, num_inference_steps=1, generator=gen(3))
+    shifted = sample(m, bps, 2, scheduler=scheduler, num_inference_steps=1, generator=gen(3),
+                     guidance_fn=lambda x, t: torch.full_like(x, 0.25))
+    torch.testing.assert_close(shifted - base, torch.full_like(base, 0.25))
+    many = sample(m, bps, 2, scheduler=scheduler, num_inference_steps=4, generator=gen(3),
+                  guidance_fn=lambda x, t: torch.full_like(x, 0.25))
+    assert not torch.allclose(many, sample(m, bps, 2, scheduler=scheduler, num_inference_steps=4, generator=gen(3)))
+    with pytest.raises(ValueError, match="guidance_fn returned shape"):
+        sample(m, bps, 2, scheduler=scheduler, num_inference_steps=1, guidance_fn=lambda x, t: x[:1])
