@@ -24,7 +24,7 @@ from dexgrasp_system.objects.model import ObjectModel
 from dexgrasp_system.sim.sanity import palm_facing_pose
 
 CONFIG_PATH = Path(__file__).resolve().parent / "synthesis.yaml"
-SYNTHESIS_VERSION = 1  # bump when the energy or optimiser changes (the YAML has its own version)
+SYNTHESIS_VERSION = 2  # bump when the energy or optimiser changes (the YAML has its own version)
 ENERGY_NAMES = ("fc", "dis", "pen", "spen", "joints", "total")
 # Keypoints for self-penetration: centres of the three distal links and the tip of each finger.
 KEYPOINT_LINKS = {

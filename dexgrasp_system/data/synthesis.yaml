@@ -1,6 +1,6 @@
 # Grasp synthesis by annealed energy optimisation, in the style of DexGraspNet (shared/FACTS.md §6).
 # E = E_fc + w_dis E_dis + w_pen E_pen + w_spen E_spen + w_joints E_joints.
-version: 1
+version: 2  # 2: penetration measured both ways (object points in the hand + hand points in the object)
 batch_size: 128            # grasps optimised together
 iterations: 2000           # DexGraspNet runs 6000 from far away; we start near the surface (init_*)
 # The published schedules decay every 50 (step) and 30 (temperature) of 6000 steps; compressed here by
