@@ -1,0 +1,241 @@
+"""GraspPlanner: object cloud in O -> ranked Allegro grasps in O, by one of the DESIGN method names.
+
+A method name is [family][-egd][-esr1 | -esr2][-ddim]:
+- family: `ffhnet` (CVAE baseline), `dexs-bps` (DexSampler on BPS), `dexs-pn2` (DexSampler on PointNet++);
+- `-egd`: evaluator-guided diffusion (dexs-* only); `-esr1` / `-esr2`: evaluator-sampling refinement;
+- `-ddim`: DDIM with `PlannerConfig.ddim_steps` (default 20) steps instead of the T DDPM steps (dexs-* only).
+Only the combinations in METHODS exist (DESIGN "Interfaces").
+Every method refines (ESR) and ranks with the DexEvaluator. FFHNet methods use the DexEvaluator too
+when it is loaded, so their scores are comparable with DexS ones, and fall back to the FFHNet
+evaluator (pose only) otherwise; EGD always needs the DexEvaluator (it differentiates it).
+The models work on normalised grasps (grasp.representation); the planner returns metric grasps.
+Shapes: N cloud points, B grasps, G = 25, K BPS points.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+
+from dexgrasp_system.grasp.representation import R_SLICE, GraspNormalizer
+from dexgrasp_system.grasp.rotations import rot6d_to_matrix
+from dexgrasp_system.models.bps import BpsBasis
+from dexgrasp_system.models.diffusion import DiffusionConfig, make_scheduler, sample
+from dexgrasp_system.paths import PACKAGE_DIR
+from dexgrasp_system.planning.refine import esr1, esr2, make_egd_guidance
+
+Family = Literal["ffhnet", "dexs-bps", "dexs-pn2"]
+Refinement = Literal["none", "esr1", "esr2"]
+
+_BASE_METHODS = ("ffhnet", "ffhnet-esr2", "dexs-pn2", "dexs-bps", "dexs-bps-esr1", "dexs-bps-esr2",
+                 "dexs-bps-egd", "dexs-bps-egd-esr1", "dexs-bps-egd-esr2")
+METHODS = _BASE_METHODS + tuple(f"{m}-ddim" for m in _BASE_METHODS if m.startswith("dexs-"))
+DEFAULT_WEIGHTS_DIR = PACKAGE_DIR / "weights"
+# Checkpoint names (NAME.safetensors + NAME.json) in a weights dir, written by `make train`.
+CHECKPOINTS = {"sampler": "dexsampler_bps", "pn2_sampler": "dexsampler_pn2", "evaluator": "dexevaluator",
+               "ffhnet": "ffhnet", "ffhnet_evaluator": "ffhnet_evaluator"}
+REQUIRED_CHECKPOINTS = ("sampler", "evaluator")  # the others are loaded when present
+_GENERATOR_OF = {"ffhnet": "ffhnet", "dexs-bps": "sampler", "dexs-pn2": "pn2_sampler"}  # family -> model key
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    name: str
+    family: Family
+    egd: bool
+    refinement: Refinement
+    scheduler: Literal["ddpm", "ddim"]
+
+
+def parse_method(name: str) -> MethodSpec:
+    """A DESIGN method name -> its parts; ValueError listing the known names otherwise."""
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; known methods: {', '.join(METHODS)}")
+    base = name.removesuffix("-ddim")
+    family: Family = "ffhnet" if base.startswith("ffhnet") else ("dexs-pn2" if base.startswith("dexs-pn2")
+                                                                  else "dexs-bps")
+    refinement: Refinement = "esr2" if base.endswith("-esr2") else ("esr1" if base.endswith("-esr1") else "none")
+    return MethodSpec(name, family, "-egd" in base, refinement, "ddim" if name.endswith("-ddim") else "ddpm")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)  # must match the sampler's training
+    ddim_steps: int | None = None  # denoising steps of the -ddim methods; None: diffusion.ddim_steps (20)
+    egd_lambda: float = 1.0  # EGD's lambda (dimensionless; a tuning parameter, FACTS section 4)
+    egd_scale_by_variance: bool = True  # multiply the guidance by beta~_t, as the public code does
+    esr_steps: int = 100  # MH steps per ESR phase
+    esr_delta: float = 0.001  # ESR proposal half-width, normalised grasp units
+
+    def __post_init__(self):
+        if self.ddim_steps is not None and not 1 <= self.ddim_steps <= self.diffusion.num_train_timesteps:
+            raise ValueError(f"{self.ddim_steps=} must be in [1, {self.diffusion.num_train_timesteps=}]")
+        if not math.isfinite(self.egd_lambda) or self.egd_lambda < 0:
+            raise ValueError(f"{self.egd_lambda=} must be finite and >= 0")
+        if self.esr_steps < 1:
+            raise ValueError(f"{self.esr_steps=} must be >= 1")
+        if not self.esr_delta > 0:
+            raise ValueError(f"{self.esr_delta=} must be > 0")
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    grasps_O: np.ndarray  # (B, 25) [p_OH metres | rot6d(R_OH) | q radians], sorted by score, best first
+    scores: np.ndarray  # (B,) evaluator success probability, descending
+    method: str
+    seed: int
+    timings_ms: dict[str, float]  # encode, sample, refine, evaluate, total (milliseconds)
+
+
+class GraspPlanner:
+    """Plans grasps with collaborators passed in: any model may be None if no method needs it.
+
+    Models are put in eval() mode here (dropout off, BatchNorm on running stats), which the
+    published sampling assumes; bps and normalizer must be the ones the models were trained with.
+    """
+
+    def __init__(self, sampler=None, evaluator=None, ffhnet=None, ffhnet_evaluator=None, pn2_sampler=None, *,
+                 bps: BpsBasis, normalizer: GraspNormalizer, config: PlannerConfig | None = None):
+        if not isinstance(bps, BpsBasis):
+            raise ValueError(f"bps must be a BpsBasis, got {type(bps).__name__}")
+        if not isinstance(normalizer, GraspNormalizer):
+            raise ValueError(f"normalizer must be a GraspNormalizer, got {type(normalizer).__name__}")
+        if sampler is not None and sampler.config.encoder != "bps":
+            raise ValueError(f"sampler must use the BPS encoder, got encoder={sampler.config.encoder!r}")
+        if pn2_sampler is not None and pn2_sampler.config.encoder != "pn2":
+            raise ValueError(f"pn2_sampler must use the PointNet++ encoder, got {pn2_sampler.config.encoder!r}")
+        self.models = {"sampler": sampler, "evaluator": evaluator, "ffhnet": ffhnet,
+                       "ffhnet_evaluator": ffhnet_evaluator, "pn2_sampler": pn2_sampler}
+        for name, m in self.models.items():
+            if m is None:
+                continue
+            m.eval()
+            k = getattr(m.config, "num_bps", None)
+            if name != "pn2_sampler" and k != bps.num_points:
+                raise ValueError(f"{name} expects {k} BPS features but the basis has {bps.num_points} points")
+        self.bps, self.normalizer = bps, normalizer
+        self.config = config or PlannerConfig()
+
+    @classmethod
+    def from_pretrained(cls, weights_dir=DEFAULT_WEIGHTS_DIR, config: PlannerConfig | None = None,
+                        map_location: str = "cpu") -> GraspPlanner:
+        """Loads the checkpoints in CHECKPOINTS from weights_dir; the BPS basis and normaliser come
+        from the BPS sampler's checkpoint. FileNotFoundError names missing required files."""
+        from dexgrasp_system.models.checkpoint import load_checkpoint
+
+        d = Path(weights_dir)
+        missing = [f"{d / CHECKPOINTS[k]}.{ext}" for k in REQUIRED_CHECKPOINTS for ext in ("safetensors", "json")
+                   if not (d / f"{CHECKPOINTS[k]}.{ext}").is_file()]
+        if missing:
+            optional = ", ".join(v for k, v in CHECKPOINTS.items() if k not in REQUIRED_CHECKPOINTS)
+            raise FileNotFoundError(f"pretrained weights missing: {', '.join(missing)}. Run `make train` to "
+                                    f"produce them (also loaded when present: {optional})")
+        loaded = {k: load_checkpoint(d / name, map_location=map_location) for k, name in CHECKPOINTS.items()
+                  if (d / f"{name}.safetensors").is_file() or k in REQUIRED_CHECKPOINTS}
+        main = loaded["sampler"]
+        if main.bps is None or main.normalizer is None:
+            raise ValueError(f"checkpoint {d / CHECKPOINTS['sampler']} lacks its BPS basis or normaliser")
+        for k, ck in loaded.items():
+            if ck.bps is not None and not torch.equal(ck.bps.b_OB, main.bps.b_OB):
+                raise ValueError(f"checkpoint {CHECKPOINTS[k]} was trained on another BPS basis than "
+                                 f"{CHECKPOINTS['sampler']}: retrain with one basis")
+        return cls(**{k: ck.model for k, ck in loaded.items()}, bps=main.bps, normalizer=main.normalizer,
+                   config=config)
+
+    def available_methods(self) -> tuple[str, ...]:
+        """The METHODS whose models are loaded."""
+        ok = []
+        for m in METHODS:
+            try:
+                self._check_models(parse_method(m))
+                ok.append(m)
+            except ValueError:
+                pass
+        return tuple(ok)
+
+    def _check_models(self, spec: MethodSpec) -> None:
+        needs = [_GENERATOR_OF[spec.family]]
+        if spec.family != "ffhnet" or spec.egd or self.models["ffhnet_evaluator"] is None:
+            needs.append("evaluator")
+        missing = [n for n in needs if self.models[n] is None]
+        if missing:
+            raise ValueError(f"method {spec.name!r} needs the {' and '.join(missing)} model(s), which this "
+                             "planner was not given (load trained weights, e.g. GraspPlanner.from_pretrained)")
+
+    def plan(self, p_OP, num_grasps: int = 200, method: str = "dexs-bps-esr2", seed: int = 0) -> PlanResult:
+        """Cloud p_OP (N, 3), metres in O (segmented, centred at its centroid) -> num_grasps grasps."""
+        t_start = time.perf_counter()
+        spec = parse_method(method)
+        self._check_models(spec)
+        if isinstance(num_grasps, bool) or not isinstance(num_grasps, int | np.integer) or num_grasps < 1:
+            raise ValueError(f"{num_grasps=} must be a positive integer")
+        if isinstance(p_OP, np.ndarray | torch.Tensor) and p_OP.ndim != 2:
+            raise ValueError(f"cloud p_OP must have shape (N, 3) (one object), got {tuple(p_OP.shape)}")
+        c = self.config
+        gen_model = self.models[_GENERATOR_OF[spec.family]]
+        device = next(gen_model.parameters()).device
+        generator = torch.Generator(device=device).manual_seed(int(seed))
+        evaluator = self.models["evaluator"]  # ESR and ranking; FFHNet's own only as a fallback
+        if evaluator is None:
+            evaluator = self.models["ffhnet_evaluator"]
+
+        t0 = time.perf_counter()
+        cloud = self.bps.check_cloud(p_OP)  # (1, N, 3); ValueError on NaN, too few points, extent, dtype
+        bps = self.bps.encode(cloud).to(device)  # (1, K), once per cloud
+        t1 = _now(device)
+
+        if spec.family == "ffhnet":
+            x = self.models["ffhnet"].sample(bps, int(num_grasps), generator=generator)
+        else:
+            guidance = None
+            if spec.egd:
+                guidance = make_egd_guidance(self.models["evaluator"], bps, c.egd_lambda,
+                                             c.diffusion.num_train_timesteps, c.egd_scale_by_variance,
+                                             make_scheduler("ddpm", c.diffusion))
+            cond = bps if spec.family == "dexs-bps" else cloud.to(device)
+            steps = ((c.ddim_steps or c.diffusion.ddim_steps) if spec.scheduler == "ddim"
+                     else c.diffusion.num_train_timesteps)
+            x = sample(gen_model, cond, int(num_grasps), spec.scheduler, steps, generator, guidance, c.diffusion)
+        t2 = _now(device)
+
+        bps_B = bps.expand(x.shape[0], -1)
+
+        def score_fn(xx: torch.Tensor) -> torch.Tensor:
+            return evaluator.predict_proba(xx, bps_B)
+
+        if spec.refinement == "esr1":
+            x = esr1(score_fn, x, c.esr_steps, c.esr_delta, generator).x_best
+        elif spec.refinement == "esr2":
+            x = esr2(score_fn, x, c.esr_steps, c.esr_delta, generator).x_best
+        t3 = _now(device)
+
+        x = orthonormalize_rot6d(x)
+        scores = score_fn(x)
+        order = torch.argsort(scores, descending=True, stable=True)
+        grasps_O = self.normalizer.denormalize(x[order].double())
+        t4 = _now(device)
+        timings = {"encode": t1 - t0, "sample": t2 - t1, "refine": t3 - t2, "evaluate": t4 - t3,
+                   "total": t4 - t_start}
+        return PlanResult(grasps_O.cpu().numpy(), scores[order].double().cpu().numpy(), spec.name, int(seed),
+                          {k: 1000.0 * v for k, v in timings.items()})
+
+
+def orthonormalize_rot6d(x: torch.Tensor) -> torch.Tensor:
+    """(B, G) grasps with rot6d replaced by its Gram-Schmidt rotation's first two columns."""
+    R = rot6d_to_matrix(x[:, R_SLICE], check=False)
+    out = x.clone()
+    out[:, R_SLICE] = torch.cat([R[..., 0], R[..., 1]], dim=-1)
+    return out
+
+
+def _now(device: torch.device) -> float:
+    """perf_counter after the device's queued work is done (so stage timings are real on GPU)."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    return time.perf_counter()

@@ -1,0 +1,146 @@
+"""GraspPlanner end-to-end on tiny random models: every method, determinism, input validation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from dexgrasp_system.grasp.representation import GraspNormalizer
+from dexgrasp_system.grasp.rotations import rot6d_to_matrix
+from dexgrasp_system.models.bps import BpsBasis
+from dexgrasp_system.models.dexevaluator import DexEvaluator, DexEvaluatorConfig
+from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig
+from dexgrasp_system.models.diffusion import DiffusionConfig
+from dexgrasp_system.models.ffhnet import FFHNet, FFHNetConfig, FFHNetEvaluator, FFHNetEvaluatorConfig
+from dexgrasp_system.models.pointnet2 import PointNet2Config
+from dexgrasp_system.planning.planner import METHODS, GraspPlanner, PlannerConfig, parse_method
+
+torch.set_num_threads(1)
+K = 64  # tiny BPS
+DESIGN_METHODS = ("ffhnet", "ffhnet-esr2", "dexs-pn2", "dexs-bps", "dexs-bps-esr1", "dexs-bps-esr2",
+                  "dexs-bps-egd", "dexs-bps-egd-esr1", "dexs-bps-egd-esr2")
+CONFIG = PlannerConfig(diffusion=DiffusionConfig(num_train_timesteps=6, ddim_steps=3), esr_steps=3,
+                       esr_delta=0.01, egd_lambda=1.0)
+
+
+def _tiny_sampler(encoder: str) -> DexSampler:
+    pn2 = PointNet2Config(num_centroids=(16, 8), group_size=(8, 8), mlp1=(8,), mlp2=(8,), mlp_global=(16,),
+                          radii=(0.05, 0.1))
+    return DexSampler(DexSamplerConfig(width=16, num_blocks=1, num_heads=2, head_dim=8, ff_mult=1, num_bps=K,
+                                       num_context_tokens=4, encoder=encoder, pn2=pn2))
+
+
+def _normalizer() -> GraspNormalizer:
+    return GraspNormalizer(np.full(16, -0.5), np.full(16, 1.5))
+
+
+@pytest.fixture(scope="module")
+def planner() -> GraspPlanner:
+    torch.manual_seed(0)
+    return GraspPlanner(
+        sampler=_tiny_sampler("bps"), pn2_sampler=_tiny_sampler("pn2"),
+        evaluator=DexEvaluator(DexEvaluatorConfig(width=16, num_blocks=1, num_bps=K)),
+        ffhnet=FFHNet(FFHNetConfig(width=16, num_blocks=1, num_bps=K)),
+        ffhnet_evaluator=FFHNetEvaluator(FFHNetEvaluatorConfig(width=16, num_blocks=1, num_bps=K)),
+        bps=BpsBasis.make(K, 0.2, 0), normalizer=_normalizer(), config=CONFIG)
+
+
+@pytest.fixture(scope="module")
+def cloud() -> np.ndarray:
+    rng = np.random.default_rng(0)
+    d = rng.standard_normal((128, 3))
+    return 0.05 * d / np.linalg.norm(d, axis=1, keepdims=True)  # a 5 cm sphere in O
+
+
+def test_method_names_parse():
+    assert set(DESIGN_METHODS) <= set(METHODS)
+    assert {m for m in METHODS if m.endswith("-ddim")} == {f"{m}-ddim" for m in DESIGN_METHODS if m.startswith("dexs")}
+    s = parse_method("dexs-bps-egd-esr2-ddim")
+    assert (s.family, s.egd, s.refinement, s.scheduler) == ("dexs-bps", True, "esr2", "ddim")
+    s = parse_method("ffhnet-esr2")
+    assert (s.family, s.egd, s.refinement, s.scheduler) == ("ffhnet", False, "esr2", "ddpm")
+    assert parse_method("dexs-pn2").family == "dexs-pn2"
+    with pytest.raises(ValueError, match="known methods: ffhnet"):
+        parse_method("dexs-bps-esr3")
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_every_method_runs(planner, cloud, method):
+    r = planner.plan(cloud, num_grasps=6, method=method, seed=1)
+    assert r.grasps_O.shape == (6, 25) and r.scores.shape == (6,)
+    assert np.isfinite(r.grasps_O).all() and np.isfinite(r.scores).all()
+    assert np.all(np.diff(r.scores) <= 0) and ((r.scores >= 0) & (r.scores <= 1)).all()
+    R = torch.as_tensor(r.grasps_O[:, 3:9])
+    assert torch.allclose(torch.cat([rot6d_to_matrix(R)[..., 0], rot6d_to_matrix(R)[..., 1]], -1), R, atol=1e-6)
+    assert r.method == method and r.seed == 1
+    assert set(r.timings_ms) == {"encode", "sample", "refine", "evaluate", "total"}
+    assert all(v >= 0 for v in r.timings_ms.values())
+    assert r.timings_ms["total"] >= r.timings_ms["sample"]
+
+
+def test_ranking_scores_are_the_evaluators(planner, cloud):
+    r = planner.plan(cloud, num_grasps=5, method="dexs-bps", seed=0)
+    x = planner.normalizer.normalize(torch.as_tensor(r.grasps_O)).float()
+    bps = planner.bps.encode(cloud).expand(5, -1)
+    assert np.allclose(planner.models["evaluator"].predict_proba(x, bps).numpy(), r.scores, atol=1e-5)
+
+
+def test_egd_and_esr_change_the_result(planner, cloud):
+    base = planner.plan(cloud, 4, "dexs-bps", seed=2).grasps_O
+    assert not np.allclose(planner.plan(cloud, 4, "dexs-bps-egd", seed=2).grasps_O, base)
+    assert not np.allclose(planner.plan(cloud, 4, "dexs-bps-esr2", seed=2).grasps_O, base)
+
+
+def test_deterministic_for_a_seed(planner, cloud):
+    a = planner.plan(cloud, 4, "dexs-bps-egd-esr2", seed=3)
+    b = planner.plan(cloud, 4, "dexs-bps-egd-esr2", seed=3)
+    c = planner.plan(cloud, 4, "dexs-bps-egd-esr2", seed=4)
+    assert np.array_equal(a.grasps_O, b.grasps_O) and np.array_equal(a.scores, b.scores)
+    assert not np.allclose(a.grasps_O, c.grasps_O)
+    assert np.array_equal(planner.plan(torch.as_tensor(cloud), 4, "ffhnet", 3).grasps_O,
+                          planner.plan(cloud, 4, "ffhnet", 3).grasps_O)
+
+
+@pytest.mark.parametrize("bad, match", [
+    ("nan", "NaN"), ("few", "at least 64"), ("far", "segment the object and centre"),
+    ("shape", "shape"), ("batch", r"\(N, 3\)"), ("int", "float"), ("list", "numpy array or torch tensor")])
+def test_bad_clouds_raise(planner, cloud, bad, match):
+    p = {"nan": np.where(np.arange(128)[:, None] == 5, np.nan, cloud), "few": cloud[:10], "far": cloud + 1.0,
+         "shape": cloud[:, :2], "batch": cloud[None], "int": (cloud * 1000).astype(np.int64),
+         "list": cloud.tolist()}[bad]
+    with pytest.raises(ValueError, match=match):
+        planner.plan(p, 4, "dexs-bps")
+
+
+def test_bad_method_and_missing_models(planner, cloud):
+    with pytest.raises(ValueError, match="unknown method 'ffhnet-ddim'.*dexs-bps-egd-esr2"):
+        planner.plan(cloud, 4, "ffhnet-ddim")
+    with pytest.raises(ValueError, match="num_grasps"):
+        planner.plan(cloud, 0, "dexs-bps")
+    only_ffh = GraspPlanner(ffhnet=planner.models["ffhnet"], ffhnet_evaluator=planner.models["ffhnet_evaluator"],
+                            bps=planner.bps, normalizer=planner.normalizer, config=CONFIG)
+    assert only_ffh.available_methods() == ("ffhnet", "ffhnet-esr2")
+    assert only_ffh.plan(cloud, 3, "ffhnet-esr2").grasps_O.shape == (3, 25)  # FFHNet evaluator fallback
+    for m in ("dexs-bps", "dexs-pn2", "dexs-bps-egd-ddim"):
+        with pytest.raises(ValueError, match=f"method '{m}' needs the"):
+            only_ffh.plan(cloud, 3, m)
+    with pytest.raises(ValueError, match="expects 64 BPS features"):
+        GraspPlanner(sampler=planner.models["sampler"], bps=BpsBasis.make(32, 0.2, 0),
+                     normalizer=planner.normalizer)
+
+
+def test_from_pretrained_on_empty_dir(tmp_path):
+    with pytest.raises(FileNotFoundError, match=r"dexsampler_bps\.safetensors.*make train"):
+        GraspPlanner.from_pretrained(tmp_path)
+
+
+def test_from_pretrained_round_trip(planner, cloud, tmp_path):
+    from dexgrasp_system.models.checkpoint import save_checkpoint
+
+    for key, name in (("sampler", "dexsampler_bps"), ("evaluator", "dexevaluator")):
+        save_checkpoint(tmp_path / name, planner.models[key], planner.normalizer, planner.bps)
+    loaded = GraspPlanner.from_pretrained(tmp_path, config=CONFIG)
+    assert loaded.available_methods() == tuple(m for m in METHODS if m.startswith("dexs-bps"))
+    a, b = loaded.plan(cloud, 3, "dexs-bps-esr1", 5), planner.plan(cloud, 3, "dexs-bps-esr1", 5)
+    assert np.allclose(a.grasps_O, b.grasps_O, atol=1e-6)
