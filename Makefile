@@ -25,6 +25,10 @@ test: $(STAMP)
 data: $(STAMP)
 	$(PY) -m dexgrasp_system.data.generate --sets train,test,egad_like,ycb_like $(ARGS)
 
+# Trains every model on the committed dataset into dexgrasp_system/weights, e.g. ARGS="--steps 20000".
+train: $(STAMP)
+	$(PY) -m dexgrasp_system.train --model all $(ARGS)
+
 # Every built benchmark suite, full size; each writes bench_results/<suite>.json and .md.
 bench: $(STAMP)
 	$(PY) -m dexgrasp_system.bench trials $(ARGS)

@@ -89,6 +89,8 @@ def save_checkpoint(path, model: torch.nn.Module, normalizer: GraspNormalizer | 
             json.dump(sidecar, f, indent=2, sort_keys=True)
             f.flush()
             os.fsync(f.fileno())
+        for t in (tmp_w, tmp_j):
+            os.chmod(t, 0o644)  # mkstemp makes 0600 files; shipped weights must be readable by all
         os.replace(tmp_w, weights_path)
         os.replace(tmp_j, json_path)
     finally:

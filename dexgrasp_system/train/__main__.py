@@ -1,0 +1,83 @@
+"""`python -m dexgrasp_system.train --model {sampler,sampler-pn2,evaluator,ffhnet,ffhnet-evaluator,all}`.
+
+Trains on the committed dataset (data/grasps) or --data DIR and writes NAME.safetensors + NAME.json
+to --out (default dexgrasp_system/weights); TensorBoard logs and resume state go to --runs (default
+runs/). Many processes: `torchrun --nproc_per_node N -m dexgrasp_system.train ...` (DDP; --batch-size
+is per process).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import shlex
+import sys
+from pathlib import Path
+
+from dexgrasp_system.data.shards import LABEL_PROTOCOLS
+from dexgrasp_system.train.config import DEFAULT_OUT, DEFAULT_RUNS, MODEL_KINDS, TrainConfig
+
+# `all`: every kind the planner's methods need, generators first.
+ALL_KINDS = ("sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator")
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m dexgrasp_system.train", description=__doc__.split("\n\n")[0])
+    p.add_argument("--model", required=True, choices=[*MODEL_KINDS, "all"])
+    p.add_argument("--data", type=Path, default=None, help="dataset root (default: the committed data/grasps)")
+    p.add_argument("--sets", default="train", help="comma-separated object sets to train on (default: train)")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="checkpoint folder (default: %(default)s)")
+    p.add_argument("--runs", type=Path, default=DEFAULT_RUNS, help="TensorBoard + resume state (default: %(default)s)")
+    p.add_argument("--steps", type=int, default=TrainConfig.steps, help="total optimiser steps (default: %(default)s)")
+    p.add_argument("--batch-size", type=int, default=TrainConfig.batch_size, help="grasps per step per process")
+    p.add_argument("--lr", type=float, default=TrainConfig.lr)
+    p.add_argument("--weight-decay", type=float, default=None, help="default: 5e-4 for FFHNet kinds, else 0")
+    p.add_argument("--seed", type=int, default=TrainConfig.seed)
+    p.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
+    p.add_argument("--val-fraction", type=float, default=TrainConfig.val_fraction, help="fraction of objects held out")
+    p.add_argument("--val-every", type=int, default=TrainConfig.val_every)
+    p.add_argument("--save-every", type=int, default=TrainConfig.save_every)
+    p.add_argument("--protocol", default="dexdiffuser", choices=list(LABEL_PROTOCOLS))
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    p.add_argument("--paper-size", action="store_true", help="samplers: the published sizes (DexSamplerConfig.paper)")
+    p.add_argument("--no-progress", action="store_true", help="no tqdm bars")
+    p.add_argument("--no-tensorboard", action="store_true")
+    return p.parse_args(argv)
+
+
+def configs(args: argparse.Namespace) -> list[TrainConfig]:
+    kinds = ALL_KINDS if args.model == "all" else (args.model,)
+    return [TrainConfig(model=k, data=args.data, sets=tuple(s for s in args.sets.split(",") if s),
+                        protocol=args.protocol, out=args.out, runs=args.runs, steps=args.steps,
+                        batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay, seed=args.seed,
+                        val_fraction=args.val_fraction, val_every=args.val_every, save_every=args.save_every,
+                        resume=args.resume, device=args.device, paper_size=args.paper_size,
+                        progress=not args.no_progress, tensorboard=not args.no_tensorboard) for k in kinds]
+
+
+def main(argv: list[str] | None = None, source=None) -> int:
+    """Runs the CLI; `source` (a view source, see train/data.py) replaces the dataset, for tests."""
+    from dexgrasp_system.train.loops import train
+
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    args = parse_args(argv)
+    command = "python -m dexgrasp_system.train " + shlex.join(sys.argv[1:] if argv is None else argv)
+    try:
+        cfgs = configs(args)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    for cfg in cfgs:
+        try:
+            result = train(cfg, source=source, command=command)
+        except (FileNotFoundError, ValueError) as e:
+            print(f"error ({cfg.model}): {e}", file=sys.stderr)
+            return 1
+        if result.checkpoint is not None:
+            shown = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in result.metrics.items()}
+            print(f"{cfg.model}: {result.steps} steps -> {result.checkpoint} {shown}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,112 @@
+"""The schema of one training run, and the model families it can train.
+
+Model kinds (CLI `--model`): `sampler` (DexS-BPS, the compact DexSamplerConfig), `sampler-pn2`
+(DexS-PN2), `evaluator` (DexEvaluator), `ffhnet` (the FFHNet CVAE generator) and `ffhnet-evaluator`
+(FFHNet's own evaluator, used by ffhnet-esr2). Generators train on positive grasps only, evaluators
+on all grasps with BCE. Hyperparameters follow FACTS sections 4-5.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Literal
+
+from dexgrasp_system import paths
+from dexgrasp_system.data.shards import LABEL_PROTOCOLS
+from dexgrasp_system.models.dexevaluator import DexEvaluatorConfig
+from dexgrasp_system.models.dexsampler import DexSamplerConfig
+from dexgrasp_system.models.ffhnet import FFHNetConfig, FFHNetEvaluatorConfig
+
+ModelKind = Literal["sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator"]
+MODEL_KINDS: tuple[str, ...] = ("sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator")
+# kind -> checkpoint file stem under --out (NAME.safetensors + NAME.json).
+CHECKPOINT_NAMES = {"sampler": "dexs_bps", "sampler-pn2": "dexs_pn2", "evaluator": "dexevaluator",
+                    "ffhnet": "ffhnet", "ffhnet-evaluator": "ffhnet_evaluator"}
+# Kinds whose model is a success classifier (trained on all grasps with BCE).
+CLASSIFIER_KINDS = ("evaluator", "ffhnet-evaluator")
+DEFAULT_OUT = paths.PACKAGE_DIR / "weights"
+DEFAULT_RUNS = paths.REPO_DIR / "runs"  # TensorBoard logs and resume state (gitignored)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    model: ModelKind = "sampler"
+    data: Path | None = None  # dataset root; None: the committed data/grasps
+    sets: tuple[str, ...] = ("train",)  # object sets to train on
+    protocol: str = "dexdiffuser"  # which label protocol defines a positive grasp
+    out: Path = DEFAULT_OUT  # checkpoints (safetensors + JSON) go here
+    runs: Path = DEFAULT_RUNS  # TensorBoard logs and resume state (torch.save) go under runs/<name>/
+    steps: int = 10000  # total optimiser steps (a resumed run continues up to this count)
+    batch_size: int = 256  # grasps per step per process
+    lr: float = 1e-4  # Adam learning rate (FACTS 4-5)
+    weight_decay: float | None = None  # None: 5e-4 for FFHNet kinds (FACTS 5), 0 otherwise
+    seed: int = 0  # model init, object split, batch order, diffusion noise
+    val_fraction: float = 0.1  # fraction of OBJECTS held out for validation
+    val_every: int = 500  # steps between validations (plateau scheduler steps on val loss)
+    save_every: int = 1000  # steps between checkpoints (and one at the end)
+    plateau_patience: int = 5  # validations without improvement before the LR is halved
+    resume: bool = False  # continue from the checkpoint in `out` and the state under `runs`
+    device: Literal["cpu", "cuda"] = "cpu"
+    bps_points: int = 4096  # K (DESIGN "Learning"): basis points in a 0.2 m ball from seed 0
+    bps_radius: float = 0.2  # metres
+    bps_seed: int = 0
+    paper_size: bool = False  # sampler kinds: DexSamplerConfig.paper() instead of the compact default
+    progress: bool = True  # tqdm bars (rank 0 only)
+    tensorboard: bool = True  # TensorBoard scalars under runs/<name>/ (rank 0 only)
+
+    def __post_init__(self):
+        if self.model not in MODEL_KINDS:
+            raise ValueError(f"{self.model=} must be one of {MODEL_KINDS}")
+        if self.protocol not in LABEL_PROTOCOLS:
+            raise ValueError(f"{self.protocol=} must be one of {list(LABEL_PROTOCOLS)}")
+        for name in ("steps", "batch_size", "val_every", "save_every", "bps_points", "plateau_patience"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}={getattr(self, name)} must be > 0")
+        if self.model in CLASSIFIER_KINDS or self.model == "ffhnet":
+            if self.batch_size < 2:
+                raise ValueError(f"{self.batch_size=} must be >= 2: {self.model} uses BatchNorm")
+        if not self.lr > 0:
+            raise ValueError(f"{self.lr=} must be > 0")
+        if self.weight_decay is not None and self.weight_decay < 0:
+            raise ValueError(f"{self.weight_decay=} must be >= 0")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError(f"{self.val_fraction=} must be in [0, 1)")
+        if not self.bps_radius > 0:
+            raise ValueError(f"{self.bps_radius=} must be > 0 (metres)")
+        if self.device not in ("cpu", "cuda"):
+            raise ValueError(f"{self.device=} must be 'cpu' or 'cuda'")
+
+    @property
+    def name(self) -> str:
+        return CHECKPOINT_NAMES[self.model]
+
+    @property
+    def is_classifier(self) -> bool:
+        return self.model in CLASSIFIER_KINDS
+
+    @property
+    def effective_weight_decay(self) -> float:
+        if self.weight_decay is not None:
+            return self.weight_decay
+        return 5e-4 if self.model.startswith("ffhnet") else 0.0
+
+    @property
+    def uses_plateau(self) -> bool:
+        """FACTS 4-5: the evaluators and FFHNet use a plateau scheduler; the sampler a constant LR."""
+        return self.model in ("evaluator", "ffhnet", "ffhnet-evaluator")
+
+
+def default_model_config(config: TrainConfig):
+    """The model config for a run: the families' defaults, sized to the run's BPS basis."""
+    K = config.bps_points
+    if config.model in ("sampler", "sampler-pn2"):
+        base = DexSamplerConfig.paper() if config.paper_size else DexSamplerConfig()
+        if config.model == "sampler-pn2":
+            return replace(base, encoder="pn2")
+        return replace(base, num_bps=K)
+    if config.model == "evaluator":
+        return DexEvaluatorConfig(num_bps=K)
+    if config.model == "ffhnet":
+        return FFHNetConfig(num_bps=K)
+    return FFHNetEvaluatorConfig(num_bps=K)

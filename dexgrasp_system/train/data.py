@@ -1,0 +1,91 @@
+"""Training tables: an object-level split, and per-(object, view) features computed once per run.
+
+A *view source* is anything with GraspDataset's per-object interface: `object_names`,
+`object_grasps(o)` (with `.labels` (N,) bool and `.X_MC` (V, 4, 4)), `cloud(o, v)` -> (p_OP (N, 3),
+X_MO) and `grasps_in_O(o, v)` -> (N, 25). `GraspDataset` is one; `synthetic.SyntheticViews` another.
+Every view's cloud is BPS-encoded ONCE (and kept in memory for the run); items are then
+(view row, grasp) pairs that index into those tensors, so a training step is a gather, not a render.
+Shapes: R view rows, I items, K basis points, N cloud points, G = 25.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from dexgrasp_system.grasp.representation import GRASP_DIM, GraspNormalizer
+from dexgrasp_system.models.bps import BpsBasis
+
+
+def split_objects(names: list[str], val_fraction: float, seed: int) -> tuple[list[str], list[str]]:
+    """(train, val) object names: a seeded permutation; val gets round(fraction * n) objects, at least
+    one when val_fraction > 0 and there are two or more objects, and never all of them."""
+    names = sorted(names)
+    if len(set(names)) != len(names):
+        raise ValueError("object names must be unique to split by object")
+    n_val = 0
+    if val_fraction > 0 and len(names) >= 2:
+        n_val = min(max(1, round(val_fraction * len(names))), len(names) - 1)
+    order = np.random.default_rng(seed).permutation(len(names))
+    val = sorted(names[i] for i in order[:n_val])
+    train = sorted(names[i] for i in order[n_val:])
+    return train, val
+
+
+@dataclass
+class FeatureTable:
+    """Per-view features and per-item indices of one split (all tensors on one device)."""
+
+    bps: torch.Tensor  # (R, K) float32 metres: one row per (object, view)
+    clouds: torch.Tensor | None  # (R, N, 3) float32 metres in O (only kept for the PN2 sampler)
+    x: torch.Tensor  # (I, G) normalised grasps in O
+    view_row: torch.Tensor  # (I,) long: the row of bps/clouds each item belongs to
+    label: torch.Tensor  # (I,) float32 in {0, 1}
+    objects: list[str]
+
+    def __len__(self) -> int:
+        return self.x.shape[0]
+
+    @property
+    def num_positive(self) -> int:
+        return int(self.label.sum())
+
+    def to(self, device) -> FeatureTable:
+        c = None if self.clouds is None else self.clouds.to(device)
+        return FeatureTable(self.bps.to(device), c, self.x.to(device), self.view_row.to(device),
+                            self.label.to(device), self.objects)
+
+
+def build_table(source, objects: list[str], bps: BpsBasis, normalizer: GraspNormalizer, positives_only: bool,
+                keep_clouds: bool = False, progress: bool = False, desc: str = "features") -> FeatureTable:
+    """Encodes every view of `objects` once and lists its grasps (positives only, if asked)."""
+    rows_bps, rows_cloud, xs, rows, labels = [], [], [], [], []
+    views = [(o, v) for o in objects for v in range(len(source.object_grasps(o).X_MC))]
+    for o, v in tqdm(views, desc=desc, disable=not progress, leave=False):
+        y = np.asarray(source.object_grasps(o).labels, bool)
+        keep = y if positives_only else np.ones_like(y)
+        if not keep.any():
+            continue
+        p_OP, _ = source.cloud(o, v)
+        g_O = np.asarray(source.grasps_in_O(o, v), np.float32)[keep]
+        r = len(rows_bps)
+        rows_bps.append(bps.encode(np.asarray(p_OP, np.float32))[0])
+        if keep_clouds:
+            rows_cloud.append(torch.from_numpy(np.asarray(p_OP, np.float32)))
+        xs.append(normalizer.normalize(torch.from_numpy(g_O).to(torch.float64)).to(torch.float32))
+        rows.append(torch.full((len(g_O),), r, dtype=torch.long))
+        labels.append(torch.from_numpy(y[keep].astype(np.float32)))
+    if not rows_bps:
+        return FeatureTable(torch.zeros(0, bps.num_points), torch.zeros(0, 1, 3) if keep_clouds else None,
+                            torch.zeros(0, GRASP_DIM), torch.zeros(0, dtype=torch.long), torch.zeros(0), objects)
+    return FeatureTable(torch.stack(rows_bps), torch.stack(rows_cloud) if keep_clouds else None, torch.cat(xs),
+                        torch.cat(rows), torch.cat(labels), objects)
+
+
+def count_labels(source, objects: list[str]) -> tuple[int, int]:
+    """(grasps, positives) over the objects, without rendering anything."""
+    y = [np.asarray(source.object_grasps(o).labels, bool) for o in objects]
+    return sum(len(a) for a in y), sum(int(a.sum()) for a in y)

@@ -1,0 +1,376 @@
+"""The training loop shared by every model kind: data -> features -> Adam steps -> checkpoint.
+
+`train(config)` runs one model kind, in one process or as one rank of a torchrun DDP job. It
+  1. splits the dataset's objects into train / validation (seeded, by object, `data.split_objects`);
+  2. BPS-encodes every (object, view) cloud once (`data.build_table`); generators keep positives only;
+  3. draws per-process batches from a DistributedSampler over the items (each epoch reshuffled);
+  4. steps Adam (FACTS 4-5), validates every `val_every` steps (plateau scheduler on val loss);
+  5. on rank 0: writes the checkpoint (models/checkpoint.py: safetensors + JSON with normaliser, BPS
+     basis and provenance) to `out/NAME`, TensorBoard scalars and the resume state to `runs/NAME/`.
+Resume state (`runs/NAME/train_state.pt`: step, optimiser, scheduler, noise generator) is written
+with torch.save atomically; the shipped weights never need pickle. A resumed run continues the step
+count up to `steps`, but its batch order restarts at a fresh epoch, so it is not bit-identical to
+an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from collections import deque
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import torch
+from torch import nn
+from torch.utils.data import DistributedSampler
+from tqdm import tqdm
+
+from dexgrasp_system import paths
+from dexgrasp_system.grasp.representation import GraspNormalizer
+from dexgrasp_system.models.bps import BpsBasis
+from dexgrasp_system.models.checkpoint import MODEL_FAMILIES, load_checkpoint, save_checkpoint
+from dexgrasp_system.models.diffusion import DiffusionConfig, training_loss
+from dexgrasp_system.train import ddp
+from dexgrasp_system.train.config import TrainConfig, default_model_config
+from dexgrasp_system.train.data import FeatureTable, build_table, count_labels, split_objects
+
+log = logging.getLogger(__name__)
+
+STATE_NAME = "train_state.pt"
+_EVAL_CHUNK = 1024  # grasps per forward pass during validation
+_LOSS_WINDOW = 50  # steps in the running train-loss mean that goes into the metrics
+
+
+@dataclass
+class TrainResult:
+    checkpoint: Path | None  # the weights file (rank 0), None on other ranks
+    steps: int  # total optimiser steps the model has taken
+    metrics: dict
+    losses: list[float] = field(default_factory=list)  # this run's per-step train losses (this rank)
+    model: nn.Module | None = None  # the trained model (eval mode), on CPU
+
+
+# ---------------------------------------------------------------- data
+
+
+def load_source(config: TrainConfig):
+    """The GraspDataset of the run, or an error that says what to do."""
+    from dexgrasp_system.data.loader import GraspDataset
+    from dexgrasp_system.data.manifest import default_root
+
+    root = Path(config.data) if config.data is not None else default_root()
+    if not root.is_dir():
+        raise FileNotFoundError(f"dataset folder '{root}' does not exist; generate it with `make data` "
+                                "(python -m dexgrasp_system.data.generate) or pass --data DIR")
+    return GraspDataset(root, config.sets, config.protocol)
+
+
+def dataset_hash(config: TrainConfig, source) -> str | None:
+    if getattr(source, "content_hash", None):
+        return source.content_hash
+    from dexgrasp_system.data.manifest import read_manifest
+
+    try:
+        return read_manifest(getattr(source, "root", config.data))["content_hash"]
+    except (FileNotFoundError, ValueError) as e:
+        warnings.warn(f"no dataset content hash for the provenance: {e}", stacklevel=2)
+        return None
+
+
+def make_tables(config: TrainConfig, source, bps: BpsBasis, normalizer: GraspNormalizer, progress: bool):
+    names = list(source.object_names)
+    if not names:
+        raise ValueError("the dataset has no objects; make some with `make data`")
+    total, positives = count_labels(source, names)
+    if total == 0:
+        raise ValueError(f"the dataset's {len(names)} objects hold no grasps; regenerate it with `make data`")
+    train_names, val_names = split_objects(names, config.val_fraction, config.seed)
+    positives_only = not config.is_classifier
+    if positives_only:
+        n_train, pos_train = count_labels(source, train_names)
+        if pos_train == 0:
+            raise ValueError(f"no positive grasps under protocol '{config.protocol}' in the {len(train_names)} "
+                             f"training objects ({n_train} grasps, {positives} positives in the whole dataset): "
+                             f"--model {config.model} trains on positives only; label the data or pick another "
+                             "--protocol")
+    keep_clouds = config.model == "sampler-pn2"
+    kw = dict(positives_only=positives_only, keep_clouds=keep_clouds, progress=progress)
+    train_t = build_table(source, train_names, bps, normalizer, desc="train BPS", **kw)
+    val_t = build_table(source, val_names, bps, normalizer, desc="val BPS", **kw)
+    if config.is_classifier and train_t.num_positive in (0, len(train_t)):
+        warnings.warn(f"the evaluator's training split has {train_t.num_positive} positives of {len(train_t)} "
+                      "grasps: one class only", stacklevel=2)
+    return train_t, val_t
+
+
+class IndexStream:
+    """Endless item indices for this rank: one DistributedSampler epoch after another."""
+
+    def __init__(self, n: int, info: ddp.DistInfo, seed: int, epoch: int = 0):
+        self.sampler = DistributedSampler(range(n), num_replicas=info.world_size, rank=info.rank, shuffle=True,
+                                          seed=seed)
+        self.epoch = epoch
+        self._it = self._epoch_iter()
+
+    def _epoch_iter(self):
+        self.sampler.set_epoch(self.epoch)
+        return iter(self.sampler)
+
+    def take(self, batch_size: int) -> torch.Tensor:
+        out = []
+        while len(out) < batch_size:
+            try:
+                out.append(next(self._it))
+            except StopIteration:
+                self.epoch += 1
+                self._it = self._epoch_iter()
+        return torch.tensor(out, dtype=torch.long)
+
+
+# ---------------------------------------------------------------- losses
+
+
+class LossModule(nn.Module):
+    """forward(x (B, G), view_row (B,), label (B,)) -> (loss, {term: value}) for one model kind.
+
+    Wrapping the loss in a Module lets DDP see the whole forward (FFHNet's loss is not `forward`).
+    Conditions are gathered from the table's per-view tensors here; the sampler encodes each
+    distinct view once per batch (cloud_index), as it does when planning.
+    """
+
+    def __init__(self, kind: str, model: nn.Module, bps: torch.Tensor, clouds: torch.Tensor | None,
+                 generator: torch.Generator | None = None):
+        super().__init__()
+        self.kind, self.model, self.generator = kind, model, generator
+        self.bps, self.clouds = bps, clouds  # plain attributes: not parameters, not buffers
+
+    def forward(self, x, view_row, label):
+        if self.kind in ("sampler", "sampler-pn2"):
+            rows, cloud_index = torch.unique(view_row, return_inverse=True)
+            cond = self.bps[rows] if self.kind == "sampler" else self.clouds[rows]
+            loss = training_loss(self.model, x, cond, self.generator, cloud_index, DiffusionConfig())
+            return loss, {}
+        bps = self.bps[view_row]
+        if self.kind == "ffhnet":
+            return self.model.loss(x, bps, self.generator)
+        logits = self.model(x, bps)
+        return nn.functional.binary_cross_entropy_with_logits(logits, label), {"logits": logits}
+
+
+@torch.no_grad()
+def evaluate(kind: str, model: nn.Module, table: FeatureTable, seed: int) -> dict:
+    """Mean loss over a table (eval mode, fixed noise); classifiers add accuracy and per-class recall."""
+    if len(table) == 0:
+        return {}
+    was_training = model.training
+    model.eval()
+    dev = table.x.device
+    gen = torch.Generator(device=dev).manual_seed(seed)
+    lm = LossModule(kind, model, table.bps, table.clouds, gen)
+    total, tp, tn, n_pos, n_neg = 0.0, 0, 0, 0, 0
+    for i0 in range(0, len(table), _EVAL_CHUNK):
+        sl = slice(i0, i0 + _EVAL_CHUNK)
+        loss, terms = lm(table.x[sl], table.view_row[sl], table.label[sl])
+        n = table.x[sl].shape[0]
+        total += float(loss) * n
+        if "logits" in terms:
+            pred, y = terms["logits"] > 0, table.label[sl] > 0.5
+            tp += int((pred & y).sum())
+            tn += int((~pred & ~y).sum())
+            n_pos += int(y.sum())
+            n_neg += int((~y).sum())
+    model.train(was_training)
+    out = {"val_loss": total / len(table)}
+    if kind in ("evaluator", "ffhnet-evaluator"):
+        out.update(val_accuracy=(tp + tn) / len(table), val_recall_pos=tp / n_pos if n_pos else None,
+                   val_recall_neg=tn / n_neg if n_neg else None)
+    return out
+
+
+# ---------------------------------------------------------------- provenance and state
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=paths.REPO_DIR, capture_output=True, text=True,
+                             timeout=10, check=True)
+        return out.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def save_state(path: Path, state: dict) -> None:
+    """torch.save to a temporary file, then os.replace: a killed run leaves the old state or the new."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(state, tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def _tensorboard(config: TrainConfig, info: ddp.DistInfo):
+    if not (config.tensorboard and info.is_main):
+        return None
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        warnings.warn("TensorBoard logging is off: `pip install tensorboard` to get it", stacklevel=2)
+        return None
+    return SummaryWriter(log_dir=str(Path(config.runs) / config.name))
+
+
+# ---------------------------------------------------------------- the loop
+
+
+def build_model(config: TrainConfig, model_config=None) -> nn.Module:
+    family = {"sampler": "dexsampler", "sampler-pn2": "dexsampler", "evaluator": "dexevaluator",
+              "ffhnet": "ffhnet", "ffhnet-evaluator": "ffhnet_evaluator"}[config.model]
+    model_cls, _ = MODEL_FAMILIES[family]
+    mc = model_config if model_config is not None else default_model_config(config)
+    if config.model in ("sampler", "sampler-pn2"):
+        want = "bps" if config.model == "sampler" else "pn2"
+        if mc.encoder != want:
+            raise ValueError(f"--model {config.model} needs a DexSamplerConfig with encoder='{want}', "
+                             f"got {mc.encoder!r}")
+    if getattr(mc, "encoder", "bps") == "bps" and mc.num_bps != config.bps_points:
+        mc = replace(mc, num_bps=config.bps_points)
+    return model_cls(mc)
+
+
+def train(config: TrainConfig, source=None, model_config=None, command: str | None = None) -> TrainResult:
+    """Trains one model kind (see the module docstring). `source` defaults to the dataset at config.data."""
+    info, dev = ddp.setup(config.device)
+    try:
+        return _train(config, source, model_config, command, info, dev)
+    finally:
+        ddp.teardown()
+
+
+def _train(config, source, model_config, command, info, dev) -> TrainResult:
+    main = info.is_main
+    progress = config.progress and main
+    ckpt_path = Path(config.out) / f"{config.name}.safetensors"
+    state_path = Path(config.runs) / config.name / STATE_NAME
+    torch.manual_seed(config.seed)  # the same initial weights on every rank (DDP also broadcasts rank 0's)
+
+    start_step, state = 0, None
+    if config.resume:
+        if not ckpt_path.is_file():
+            raise FileNotFoundError(f"--resume: no checkpoint '{ckpt_path}' to continue from; run without --resume")
+        ck = load_checkpoint(ckpt_path)
+        model, normalizer, bps = ck.model.train(), ck.normalizer, ck.bps
+        if normalizer is None or bps is None:
+            raise ValueError(f"--resume: checkpoint '{ckpt_path}' lacks its normaliser or BPS basis")
+        start_step = int(ck.provenance.get("steps", 0))
+        if state_path.is_file():
+            state = torch.load(state_path, map_location="cpu", weights_only=True)
+            if int(state.get("step", -1)) != start_step:
+                warnings.warn(f"resume state '{state_path}' is at step {state.get('step')}, the checkpoint at "
+                              f"{start_step}: using the checkpoint with a fresh optimiser", stacklevel=2)
+                state = None
+        else:
+            warnings.warn(f"no resume state at '{state_path}': continuing with a fresh optimiser", stacklevel=2)
+    else:
+        from dexgrasp_system.hand.kinematics import allegro_kinematics
+
+        normalizer = GraspNormalizer.from_kinematics(allegro_kinematics())
+        bps = BpsBasis.make(config.bps_points, config.bps_radius, config.bps_seed)
+        model = build_model(config, model_config)
+    model.to(dev).train()
+
+    source = source if source is not None else load_source(config)
+    train_t, val_t = make_tables(config, source, bps, normalizer, progress)
+    train_t, val_t = train_t.to(dev), val_t.to(dev)
+
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.effective_weight_decay)
+    sched = (torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=0.5, patience=config.plateau_patience)
+             if config.uses_plateau else None)
+    gen = torch.Generator(device=dev).manual_seed(config.seed * 1009 + 7919 * info.rank + start_step)
+    epoch = 0
+    if state is not None:
+        opt.load_state_dict(state["optimizer"])
+        if sched is not None and state.get("scheduler"):
+            sched.load_state_dict(state["scheduler"])
+        epoch = int(state.get("epoch", 0)) + 1
+    loss_module = LossModule(config.model, model, train_t.bps, train_t.clouds, gen)
+    runner = loss_module
+    if info.distributed:
+        # static_graph: the sampler's single-token self-attention leaves q/k without gradients; a
+        # static graph tells DDP so (once) instead of waiting for them, and costs no per-step search.
+        runner = nn.parallel.DistributedDataParallel(loss_module, device_ids=[dev.index] if dev.type == "cuda"
+                                                     else None, static_graph=True)
+    stream = IndexStream(len(train_t), info, config.seed, epoch)
+    writer = _tensorboard(config, info)
+    losses: list[float] = []
+    window: deque[float] = deque(maxlen=_LOSS_WINDOW)
+    metrics: dict = {}
+    if start_step >= config.steps:
+        log.info("checkpoint '%s' is already at step %d >= --steps %d: nothing to do", ckpt_path, start_step,
+                 config.steps)
+    hash_ = dataset_hash(config, source) if main else None
+    started = time.time()
+
+    def checkpoint(step: int) -> None:
+        metrics.update(train_loss=sum(window) / len(window) if window else None, lr=opt.param_groups[0]["lr"])
+        if not main:
+            return
+        dataset = {"root": str(getattr(source, "root", "")), "sets": list(config.sets), "protocol": config.protocol,
+                   "train_objects": len(train_t.objects), "val_objects": val_t.objects, "train_grasps": len(train_t),
+                   "val_grasps": len(val_t), "positives_only": not config.is_classifier}
+        prov = {"command": command if command is not None else " ".join(sys.argv), "git_commit": git_commit(),
+                "dataset_hash": hash_, "dataset": dataset,
+                "model_kind": config.model, "steps": step, "seed": config.seed, "batch_size": config.batch_size,
+                "world_size": info.world_size, "lr": config.lr, "weight_decay": config.effective_weight_decay,
+                "wall_s": round(time.time() - started, 1), "metrics": dict(metrics)}
+        save_checkpoint(ckpt_path, model, normalizer, bps, prov)
+        save_state(state_path, {"step": step, "optimizer": opt.state_dict(), "epoch": stream.epoch,
+                                "scheduler": sched.state_dict() if sched is not None else None})
+
+    bar = tqdm(total=config.steps, initial=min(start_step, config.steps), desc=config.name, disable=not progress)
+    step = start_step
+    while step < config.steps:
+        idx = stream.take(config.batch_size).to(dev)
+        loss, terms = runner(train_t.x[idx], train_t.view_row[idx], train_t.label[idx])
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        step += 1
+        value = float(loss.detach())
+        if value != value:  # NaN: stop before writing a broken checkpoint
+            raise FloatingPointError(f"{config.model} train loss is NaN at step {step}; lower --lr")
+        losses.append(value)
+        window.append(value)
+        bar.update(1)
+        bar.set_postfix(loss=f"{value:.4f}")
+        if writer is not None:
+            writer.add_scalar("train/loss", value, step)
+            for k, v in terms.items():
+                if k != "logits":
+                    writer.add_scalar(f"train/{k}", float(v.detach()), step)
+        if step % config.val_every == 0 or step == config.steps:
+            metrics.update(evaluate(config.model, model, val_t, config.seed))
+            if sched is not None:
+                sched.step(metrics.get("val_loss", sum(window) / len(window)))
+            if writer is not None:
+                for k, v in metrics.items():
+                    if v is not None:
+                        writer.add_scalar(f"val/{k.removeprefix('val_')}", v, step)
+                writer.add_scalar("train/lr", opt.param_groups[0]["lr"], step)
+        if step % config.save_every == 0 or step == config.steps:
+            checkpoint(step)
+    bar.close()
+    if writer is not None:
+        writer.close()
+    ddp.barrier(info)
+    model.eval().cpu()
+    return TrainResult(ckpt_path if main else None, max(step, start_step), dict(metrics), losses, model)

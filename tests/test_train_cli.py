@@ -1,0 +1,48 @@
+"""The CLI on a real (tiny) dataset in the shard format: GraspDataset, rendering, manifest hash."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from dexgrasp_system.data.generate import view_poses
+from dexgrasp_system.data.manifest import rebuild_manifest
+from dexgrasp_system.data.negatives import random_grasps
+from dexgrasp_system.data.shards import ENERGY_NAMES, LABEL_PROTOCOLS, SOURCE_RANDOM, Shard, shard_path, write_shard
+from dexgrasp_system.objects import build_object, object_set
+from dexgrasp_system.train.__main__ import main
+
+N = 6  # grasps per object, one view each
+
+
+@pytest.fixture
+def root(tmp_path, monkeypatch):
+    monkeypatch.setenv("DEXGRASP_CACHE", str(tmp_path / "cache"))
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(0)
+    for spec in object_set("train")[:2]:
+        obj = build_object(spec)
+        nan6 = np.full((N, 6), np.nan)
+        labels = {P: np.arange(N) % 2 == 0 for P in LABEL_PROTOCOLS}
+        shard = Shard(spec.to_json(), view_poses(obj, 1, rng), random_grasps(obj.mesh, N, rng),
+                      np.full(N, SOURCE_RANDOM, np.uint8), np.full(N, -1, np.int32), labels,
+                      {P: nan6 for P in LABEL_PROTOCOLS}, {P: nan6 for P in LABEL_PROTOCOLS},
+                      {P: np.zeros(N, np.uint8) for P in LABEL_PROTOCOLS}, np.zeros(N),
+                      {e: np.zeros(N) for e in ENERGY_NAMES}, {"format_version": 1})
+        write_shard(shard_path(tmp_path / "data", "train", spec.name), shard)
+    rebuild_manifest(tmp_path / "data", command="test")
+    return tmp_path
+
+
+def test_cli_trains_on_shards_and_records_the_dataset_hash(root):
+    argv = ["--model", "evaluator", "--data", str(root / "data"), "--out", str(root / "w"), "--runs",
+            str(root / "r"), "--steps", "2", "--batch-size", "4", "--val-fraction", "0.5", "--no-progress"]
+    assert main(argv) == 0
+    prov = json.loads((root / "w" / "dexevaluator.json").read_text())["provenance"]
+    manifest = json.loads((root / "data" / "manifest.json").read_text())
+    assert prov["dataset_hash"] == manifest["content_hash"] and prov["steps"] == 2
+    assert prov["dataset"]["train_objects"] == 1 and len(prov["dataset"]["val_objects"]) == 1
+    assert 0.0 <= prov["metrics"]["val_accuracy"] <= 1.0

@@ -1,0 +1,152 @@
+"""Training loop on a tiny in-memory dataset: learning, checkpoints + provenance, resume, split, errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from dexgrasp_system.grasp.representation import GraspNormalizer
+from dexgrasp_system.hand.kinematics import allegro_kinematics
+from dexgrasp_system.models.bps import BpsBasis
+from dexgrasp_system.models.checkpoint import load_checkpoint
+from dexgrasp_system.models.dexevaluator import DexEvaluatorConfig
+from dexgrasp_system.models.dexsampler import DexSamplerConfig
+from dexgrasp_system.models.ffhnet import FFHNetConfig, FFHNetEvaluatorConfig
+from dexgrasp_system.models.pointnet2 import PointNet2Config
+from dexgrasp_system.train.__main__ import main
+from dexgrasp_system.train.config import TrainConfig
+from dexgrasp_system.train.data import split_objects
+from dexgrasp_system.train.loops import build_model, evaluate, make_tables, train
+from dexgrasp_system.train.synthetic import SyntheticViews
+
+K = 64  # tiny BPS basis
+TINY = {
+    "sampler": DexSamplerConfig(width=32, num_blocks=1, num_heads=2, head_dim=16, num_bps=K, dropout=0.0),
+    "sampler-pn2": DexSamplerConfig(width=32, num_blocks=1, num_heads=2, head_dim=16, encoder="pn2", dropout=0.0,
+                                    pn2=PointNet2Config(num_centroids=(32, 16), group_size=(8, 8), mlp1=(16,),
+                                                        mlp2=(16,), mlp_global=(32,))),
+    "evaluator": DexEvaluatorConfig(width=32, num_blocks=1, num_bps=K, dropout=0.0),
+    "ffhnet": FFHNetConfig(width=32, num_blocks=1, num_bps=K),
+    "ffhnet-evaluator": FFHNetEvaluatorConfig(width=32, num_blocks=1, num_bps=K, dropout=0.0),
+}
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def normalizer():
+    return GraspNormalizer.from_kinematics(allegro_kinematics())
+
+
+@pytest.fixture(scope="module")
+def source(normalizer):
+    return SyntheticViews(normalizer, num_objects=4, num_views=2, num_grasps=8, seed=0)
+
+
+def cfg(tmp_path, model="sampler", **kw) -> TrainConfig:
+    base = dict(model=model, out=tmp_path / "weights", runs=tmp_path / "runs", steps=3, batch_size=8, lr=1e-3,
+                bps_points=K, val_every=2, save_every=100, progress=False, tensorboard=False)
+    return TrainConfig(**{**base, **kw})
+
+
+@pytest.mark.parametrize("model", list(TINY))
+def test_every_kind_trains_and_round_trips(tmp_path, source, model):
+    c = cfg(tmp_path, model, tensorboard=True)
+    r = train(c, source=source, model_config=TINY[model], command="test")
+    assert r.steps == 3 and len(r.losses) == 3 and all(np.isfinite(r.losses))
+    ck = load_checkpoint(r.checkpoint)
+    assert ck.bps is not None and ck.bps.num_points == K and ck.normalizer is not None
+    p = ck.provenance
+    assert p["steps"] == 3 and p["command"] == "test" and p["dataset_hash"] == "synthetic" and p["git_commit"]
+    assert p["metrics"]["train_loss"] is not None and "val_loss" in p["metrics"]
+    if model.endswith("evaluator"):
+        assert {"val_accuracy", "val_recall_pos", "val_recall_neg"} <= set(p["metrics"])
+    for (k, a), (_, b) in zip(r.model.state_dict().items(), ck.model.state_dict().items(), strict=True):
+        assert torch.equal(a, b), k
+    assert any((tmp_path / "runs" / c.name).glob("events.out.tfevents.*"))  # TensorBoard scalars
+
+
+@pytest.mark.parametrize("model", ["sampler", "evaluator", "ffhnet"])
+def test_loss_decreases_on_a_memorisable_batch(tmp_path, normalizer, model):
+    one = SyntheticViews(normalizer, num_objects=1, num_views=1, num_grasps=8, positive_rate=0.5, seed=1)
+    if model != "evaluator":  # generators see positives only: make every grasp one
+        one.object_grasps("synthetic_000").labels[:] = True
+    c = cfg(tmp_path, model, steps=150 if model == "sampler" else 40, batch_size=32, val_fraction=0.0, lr=3e-3,
+            val_every=1000)
+    torch.manual_seed(c.seed)  # as train() does: the same initial weights
+    initial = build_model(c, TINY[model])
+    r = train(c, source=one, model_config=TINY[model], command="test")
+    table, _ = make_tables(c, one, BpsBasis.make(K, 0.2, 0), normalizer, progress=False)
+    # The fixed-noise loss over the (repeated) batch, so the diffusion loss compares like with like.
+    table.x, table.view_row, table.label = table.x.repeat(16, 1), table.view_row.repeat(16), table.label.repeat(16)
+    before = evaluate(model, initial, table, seed=5)["val_loss"]
+    after = evaluate(model, r.model, table, seed=5)["val_loss"]
+    assert after < 0.85 * before, (before, after)
+
+
+def test_resume_continues_the_step_count(tmp_path, source):
+    r1 = train(cfg(tmp_path, "evaluator", steps=3), source=source, model_config=TINY["evaluator"], command="a")
+    assert (tmp_path / "runs" / "dexevaluator" / "train_state.pt").is_file()
+    r2 = train(cfg(tmp_path, "evaluator", steps=5, resume=True), source=source, command="b")
+    assert r1.steps == 3 and r2.steps == 5 and len(r2.losses) == 2
+    assert load_checkpoint(r2.checkpoint).provenance["steps"] == 5
+    r3 = train(cfg(tmp_path, "evaluator", steps=5, resume=True), source=source, command="c")
+    assert r3.steps == 5 and r3.losses == []  # already there: nothing to do
+
+
+def test_resume_without_checkpoint_is_an_error(tmp_path, source):
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        train(cfg(tmp_path, resume=True), source=source)
+
+
+def test_split_is_by_object_and_seeded(tmp_path, source):
+    names = [f"obj_{i:03d}" for i in range(37)]
+    train_names, val_names = split_objects(names, 0.1, seed=3)
+    assert not set(train_names) & set(val_names) and sorted(train_names + val_names) == names
+    assert len(val_names) == 4 and split_objects(names, 0.1, seed=3) == (train_names, val_names)
+    assert split_objects(names, 0.1, seed=4)[1] != val_names
+    assert split_objects(["a", "b"], 0.1, 0)[1] != [] and split_objects(["a"], 0.5, 0) == (["a"], [])
+    r = train(cfg(tmp_path, steps=1, val_fraction=0.3), source=source, model_config=TINY["sampler"])
+    d = load_checkpoint(r.checkpoint).provenance["dataset"]
+    assert d["train_objects"] + len(d["val_objects"]) == 4 and len(d["val_objects"]) == 1
+
+
+def test_no_positives_is_a_clear_error(tmp_path, normalizer):
+    neg = SyntheticViews(normalizer, num_objects=2, positive_rate=0.0)
+    with pytest.raises(ValueError, match="no positive grasps under protocol 'dexdiffuser'"):
+        train(cfg(tmp_path, "sampler"), source=neg, model_config=TINY["sampler"])
+    with pytest.warns(UserWarning, match="one class only"):  # evaluators may, with a warning
+        train(cfg(tmp_path, "evaluator", steps=1), source=neg, model_config=TINY["evaluator"])
+
+
+def test_empty_source_is_a_clear_error(tmp_path, normalizer):
+    empty = SyntheticViews(normalizer, num_objects=2, num_grasps=0)
+    with pytest.raises(ValueError, match="hold no grasps"):
+        train(cfg(tmp_path), source=empty)
+
+
+def test_cli_missing_and_empty_data_dirs(tmp_path, capsys):
+    out = ["--out", str(tmp_path / "w"), "--runs", str(tmp_path / "r"), "--steps", "1", "--no-progress"]
+    assert main(["--model", "sampler", "--data", str(tmp_path / "nope"), *out]) == 1
+    assert "does not exist" in capsys.readouterr().err
+    (tmp_path / "empty" / "shards").mkdir(parents=True)
+    assert main(["--model", "evaluator", "--data", str(tmp_path / "empty"), *out]) == 1
+    assert "no valid shards" in capsys.readouterr().err
+    assert main(["--model", "ffhnet", "--batch-size", "1", *out]) == 2  # BatchNorm needs >= 2
+    assert "batch_size" in capsys.readouterr().err
+
+
+def test_cli_trains_from_a_source(tmp_path, source, capsys):
+    argv = ["--model", "evaluator", "--out", str(tmp_path / "w"), "--runs", str(tmp_path / "r"), "--steps", "2",
+            "--batch-size", "4", "--no-progress", "--no-tensorboard"]
+    # The CLI builds full-size models; a K=4096 basis is fine on 4 x 2 clouds of 128 points.
+    assert main(argv, source=source) == 0
+    sidecar = json.loads((tmp_path / "w" / "dexevaluator.json").read_text())
+    assert sidecar["provenance"]["command"].startswith("python -m dexgrasp_system.train --model evaluator")
+    assert sidecar["provenance"]["steps"] == 2 and sidecar["config"]["num_bps"] == 4096
