@@ -1,10 +1,14 @@
-"""``python -m dexgrasp_system.run_station``: run the station.
+"""``python -m dexgrasp_system.run_station``: one pick-and-rotate trial on the station.
 
-At this stage of the project it builds the simulated station (Panda + mount + Allegro on a table,
-one object, one Azure Kinect), holds the home pose for ``--duration`` seconds under the controller
-gains, and prints a summary: joint errors, hand drift, and the points the camera sees. The
-pick-and-rotate trial (observe, plan, approach, close, lift, rotate, judge) replaces the hold once
-the planner and the trial supervisor exist; the command line already has its final shape.
+It builds the simulated station (Panda + mount + Allegro on a table, one object, one Azure Kinect),
+then observes (segment the object's cloud), plans grasps, checks them with collision-aware IK, and
+runs approach, close, lift and a +-90 degree rotation of panda_joint7 before judging whether the
+object is still in the hand. ``--hold`` instead holds the home pose for ``--duration`` seconds and
+reports joint errors and what the camera sees (the controller smoke test).
+
+Methods: ``heuristic`` (a learning-free stand-in: enclosing grasps on the hull of the observed
+cloud) works today; the DexDiffuser methods (``dexs-bps-esr2``, ...) load the shipped weights from
+``dexgrasp_system/weights`` and say so clearly when ``make train`` has not produced them yet.
 """
 
 from __future__ import annotations
@@ -28,9 +32,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--object", default=None, help=f"object name (available now: {', '.join(KNOWN_OBJECTS)})")
     ap.add_argument("--object-mesh", default=None, help="a user mesh file (OBJ/STL/PLY); lands with the objects issue")
     ap.add_argument("--yaw", type=float, default=None, help="object yaw about W's z, degrees")
-    ap.add_argument("--method", default="dexs-bps-esr2", help="grasp planning method (used once the planner exists)")
+    ap.add_argument("--method", default="heuristic",
+                    help="grasp planning method: heuristic (default until weights ship) or a DexDiffuser method")
     ap.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
-    ap.add_argument("--duration", type=float, default=2.0, help="simulated seconds of the hold (default 2)")
+    ap.add_argument("--hold", action="store_true", help="hold the home pose instead of running the trial")
+    ap.add_argument("--duration", type=float, default=2.0, help="simulated seconds of --hold (default 2)")
     ap.add_argument("--meshcat", action="store_true", help="serve the scene live on localhost")
     ap.add_argument("--record", default=None, metavar="FILE.html", help="write a standalone HTML replay")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the text summary")
@@ -61,7 +67,7 @@ def show_cloud(meshcat, path: str, cloud, max_points: int = 20000, seed: int = 0
     meshcat.SetObject(path, pc, point_size=0.004, rgba=Rgba(0.1, 0.6, 1.0, 1.0))
 
 
-def run(args: argparse.Namespace) -> dict:
+def run_hold(args: argparse.Namespace) -> dict:
     from pydrake.geometry import Meshcat, MeshcatParams
     from pydrake.systems.analysis import Simulator
 
@@ -138,6 +144,71 @@ def run(args: argparse.Namespace) -> dict:
     return summary
 
 
+def make_planner(method: str, X_WO, seed: int):
+    """The planner callable for run_trial: (p_OP) -> (grasps_O best first, planner_ms)."""
+    from dexgrasp_system.station.pick_and_rotate import cloud_heuristic_planner
+
+    if method == "heuristic":
+        return cloud_heuristic_planner(X_WO, seed=seed)
+    from dexgrasp_system.planning import METHODS, GraspPlanner
+
+    if method not in METHODS:
+        raise SystemExit(f"unknown --method '{method}'; choose heuristic or one of {', '.join(METHODS)}")
+    try:
+        planner = GraspPlanner.from_pretrained()
+    except FileNotFoundError as e:
+        raise SystemExit(f"{e}\nUntil then, run with --method heuristic.") from e
+
+    def plan(p_OP):
+        result = planner.plan(p_OP, num_grasps=200, method=method, seed=seed)
+        return result.grasps_O, result.timings_ms["total"]
+
+    return plan
+
+
+def run_trial_cli(args: argparse.Namespace) -> dict:
+    from pydrake.geometry import Meshcat, MeshcatParams
+
+    from dexgrasp_system.station.pick_and_rotate import run_trial
+    from dexgrasp_system.station.scenario import load_scenario
+    from dexgrasp_system.station.sim_station import make_sim_station
+
+    scenario = load_scenario(args.station)
+    if args.yaw is not None:
+        scenario.object.yaw_deg = float(args.yaw)
+    seed = scenario.random_seed if args.seed is None else int(args.seed)
+    meshcat = Meshcat(MeshcatParams(host="localhost")) if (args.meshcat or args.record) else None
+    station = make_sim_station(scenario, meshcat=meshcat)
+    if meshcat is not None:
+        meshcat.SetCameraPose(camera_in_world=[1.5, -1.1, 0.9], target_in_world=[0.35, 0.0, 0.3])
+        if args.meshcat:
+            print(f"Meshcat: {meshcat.web_url()}", file=sys.stderr)
+    # None: the heuristic, made inside the trial once the observation frame is known.
+    plan = None if args.method == "heuristic" else make_planner(args.method, None, seed)
+    summary = run_trial(station, scenario, plan=plan, meshcat=meshcat, seed=seed)
+    replay = None
+    if args.record:
+        replay = Path(args.record)
+        replay.parent.mkdir(parents=True, exist_ok=True)
+        replay.write_text(meshcat.StaticHtml())
+    summary.update({"method": args.method, "object": scenario.object.name, "yaw_deg": scenario.object.yaw_deg,
+                    "seed": seed, "replay_path": str(replay) if replay else None})
+    return summary
+
+
+def format_trial(s: dict) -> str:
+    verdict = "SUCCESS" if s["success"] else f"FAILURE ({s['failure_reason']})"
+    ms = lambda v: "-" if v is None else f"{v:.0f} ms"  # noqa: E731
+    return "\n".join([
+        f"pick-and-rotate: {verdict}",
+        f"  object '{s['object']}' at yaw {s['yaw_deg']:.0f} deg, method {s['method']}, seed {s['seed']}",
+        f"  planner {ms(s['planner_ms'])}, IK {ms(s['ik_ms'])} ({s['ik_attempts']} solves), "
+        f"{s['num_candidates']} candidates, chosen #{s['chosen_index']}",
+        f"  simulated {s.get('sim_time_s', 0):.1f} s in {s['trial_wall_s']:.1f} s wall",
+        f"  replay: {s['replay_path']}" if s["replay_path"] else "  replay: (none; pass --record FILE.html)",
+    ])
+
+
 def format_summary(s: dict) -> str:
     return "\n".join([
         f"station: simulated, object '{s['object']}' at yaw {s['yaw_deg']:.0f} deg, {s['num_actuators']} actuators",
@@ -153,8 +224,12 @@ def format_summary(s: dict) -> str:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    summary = run(args)
-    print(json.dumps(summary) if args.json else format_summary(summary))
+    if args.hold:
+        summary = run_hold(args)
+        print(json.dumps(summary) if args.json else format_summary(summary))
+    else:
+        summary = run_trial_cli(args)
+        print(json.dumps(summary, default=float) if args.json else format_trial(summary))
     return 0
 
 

@@ -117,9 +117,9 @@ def test_scenario_validates_itself(tmp_path):
         load_scenario(tmp_path / "nope.yaml")
 
 
-def test_run_station_json_and_replay(tmp_path, capsys):
+def test_run_station_hold_json_and_replay(tmp_path, capsys):
     replay = tmp_path / "replay.html"
-    assert run_station.main(["--duration", "0.05", "--json", "--record", str(replay), "--yaw", "30"]) == 0
+    assert run_station.main(["--hold", "--duration", "0.05", "--json", "--record", str(replay), "--yaw", "30"]) == 0
     out = json.loads(capsys.readouterr().out)
     for key in ("success", "failure_reason", "method", "object", "yaw_deg", "planner_ms", "ik_ms",
                 "ik_attempts", "trial_wall_s", "replay_path"):

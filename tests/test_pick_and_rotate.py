@@ -1,0 +1,57 @@
+"""The pick-and-rotate trial: the observed-object stand-in, failure reporting, and a whole trial."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dexgrasp_system import run_station
+from dexgrasp_system.station.pick_and_rotate import cloud_object, load_trial_config, run_trial
+from dexgrasp_system.station.scenario import load_scenario
+from dexgrasp_system.station.sim_station import make_sim_station
+
+
+def test_cloud_object_covers_the_cloud_and_reaches_the_table(rng):
+    X_WO = np.eye(4)
+    X_WO[:3, 3] = [0.5, 0.0, 0.08]
+    p_OP = rng.uniform(-0.03, 0.03, size=(500, 3))
+    obj = cloud_object(p_OP, X_WO)
+    assert obj.mesh.is_watertight
+    from dexgrasp_system.sim.penetration import PenetrationQuery
+
+    sd = PenetrationQuery(obj.mesh).signed_distance_M(p_OP)
+    assert sd.max() < 1e-6  # every observed point is inside or on the stand-in
+    z_W = obj.mesh.vertices[:, 2] + X_WO[2, 3]
+    assert z_W.min() == pytest.approx(0.0, abs=1e-9)  # the shadow on the table closes it from below
+
+
+def test_trial_reports_a_missing_object_as_a_perception_failure():
+    sc = load_scenario()
+    sc.object.p_WO = [3.0, 3.0]  # off the table, outside the camera's workspace crop
+    out = run_trial(make_sim_station(sc), sc)
+    assert out["success"] is False and out["failure_reason"].startswith("perception:")
+    assert out["planner_ms"] is None and out["ik_attempts"] == 0
+
+
+def test_trial_config_validates(tmp_path):
+    cfg = load_trial_config()
+    assert cfg.rotate_rad == pytest.approx(np.pi / 2, abs=1e-4) and cfg.lift_height_m > 0
+    bad = tmp_path / "trial.yaml"
+    text = (load_trial_config.__globals__["TRIAL_CONFIG"]).read_text().replace("lift_s: 2.0", "lift_s: 0.0")
+    bad.write_text(text)
+    with pytest.raises(ValueError, match="lift_s"):
+        load_trial_config(bad)
+
+
+@pytest.mark.slow
+def test_whole_pick_and_rotate_trial_succeeds_on_the_default_box(tmp_path, capsys):
+    """observe -> heuristic plan -> IK -> approach -> close -> lift -> rotate -> judge (about a minute)."""
+    assert run_station.main(["--json", "--record", str(tmp_path / "trial.html")]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("success", "failure_reason", "method", "object", "yaw_deg", "planner_ms", "ik_ms", "ik_attempts",
+                "trial_wall_s", "replay_path"):
+        assert key in out
+    assert out["success"] is True, out["failure_reason"]
+    assert out["ik_attempts"] >= 3 and (tmp_path / "trial.html").stat().st_size > 100_000
