@@ -29,7 +29,8 @@ KNOWN_OBJECTS = ("box",)
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="python -m dexgrasp_system.run_station", description=__doc__.split("\n\n")[0])
     ap.add_argument("--station", default=str(paths.DEFAULT_STATION), help="scenario YAML (default: stations/sim.yaml)")
-    ap.add_argument("--object", default=None, help=f"object name (available now: {', '.join(KNOWN_OBJECTS)})")
+    ap.add_argument("--object", default=None,
+                    help="an object of the library (`python -m dexgrasp_system.objects list`), e.g. cracker_box")
     ap.add_argument("--object-mesh", default=None, help="a user mesh file (OBJ/STL/PLY); lands with the objects issue")
     ap.add_argument("--yaw", type=float, default=None, help="object yaw about W's z, degrees")
     ap.add_argument("--method", default="heuristic",
@@ -44,12 +45,26 @@ def parse_args(argv=None) -> argparse.Namespace:
     if args.object_mesh is not None:
         ap.error("--object-mesh needs the object library (mesh import), which is not built yet")
     if args.object is not None and args.object not in KNOWN_OBJECTS:
-        ap.error(f"unknown --object '{args.object}'; available now: {', '.join(KNOWN_OBJECTS)}")
+        from dexgrasp_system.objects import find_object
+
+        try:
+            find_object(args.object)
+        except ValueError as e:
+            ap.error(f"unknown --object '{args.object}': {e}")
     if not args.duration > 0:
         ap.error(f"--duration must be > 0, got {args.duration}")
     if args.record is not None and not args.record.endswith(".html"):
         ap.error(f"--record takes a .html file name, got '{args.record}'")
     return args
+
+
+def apply_object_args(scenario, args) -> None:
+    """--object and --yaw onto the scenario's object (the default box is named 'box')."""
+    if args.object is not None and args.object != "box":
+        scenario.object.library = args.object
+        scenario.object.name = args.object
+    if args.yaw is not None:
+        scenario.object.yaw_deg = float(args.yaw)
 
 
 def show_cloud(meshcat, path: str, cloud, max_points: int = 20000, seed: int = 0) -> None:
@@ -76,8 +91,7 @@ def run_hold(args: argparse.Namespace) -> dict:
     from dexgrasp_system.station.sim_station import make_sim_station
 
     scenario = load_scenario(args.station)
-    if args.yaw is not None:
-        scenario.object.yaw_deg = float(args.yaw)
+    apply_object_args(scenario, args)
     if args.seed is not None:
         scenario.random_seed = int(args.seed)
     meshcat = None
@@ -110,7 +124,14 @@ def run_hold(args: argparse.Namespace) -> dict:
     finite = np.isfinite(xyz).all(axis=0)
     X_WM = plant.EvalBodyPoseInWorld(plant_ctx, plant.GetBodyByName(scenario.object.name, station.object_instance))
     p_MP = X_WM.inverse().multiply(xyz[:, finite])
-    on_object = np.all(np.abs(p_MP) <= np.asarray(scenario.object.size)[:, None] / 2 + 0.003, axis=0)
+    if scenario.object.library:  # within 3 mm of the object's bounding box in M
+        from dexgrasp_system.objects import build_object, find_object
+
+        lo, hi = build_object(find_object(scenario.object.library)).mesh.bounds
+    else:
+        hi = np.asarray(scenario.object.size) / 2
+        lo = -hi
+    on_object = np.all((p_MP >= lo[:, None] - 0.003) & (p_MP <= hi[:, None] + 0.003), axis=0)
     replay = None
     if args.record:
         station.visualizer.StopRecording()
@@ -121,7 +142,7 @@ def run_hold(args: argparse.Namespace) -> dict:
         replay.write_text(meshcat.StaticHtml())
     summary = {
         "success": None,
-        "failure_reason": "pick-and-rotate not implemented yet: this run holds the home pose",
+        "failure_reason": "--hold: the home pose was held, no trial was run",
         "method": args.method,
         "object": scenario.object.name,
         "yaw_deg": scenario.object.yaw_deg,
@@ -174,8 +195,7 @@ def run_trial_cli(args: argparse.Namespace) -> dict:
     from dexgrasp_system.station.sim_station import make_sim_station
 
     scenario = load_scenario(args.station)
-    if args.yaw is not None:
-        scenario.object.yaw_deg = float(args.yaw)
+    apply_object_args(scenario, args)
     seed = scenario.random_seed if args.seed is None else int(args.seed)
     meshcat = Meshcat(MeshcatParams(host="localhost")) if (args.meshcat or args.record) else None
     station = make_sim_station(scenario, meshcat=meshcat)

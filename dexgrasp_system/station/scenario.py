@@ -20,8 +20,9 @@ class CameraConfig:
 
 @dc.dataclass
 class BoxObjectConfig:
-    """A box on the table (the object library of the objects issue replaces this)."""
+    """The object on the table: a box of ``size`` and ``mass``, or an object of the library by name."""
 
+    library: str = ""  # an object name from `python -m dexgrasp_system.objects list` (empty: the box)
     name: str = "box"
     size: list[float] = dc.field(default_factory=lambda: [0.06, 0.09, 0.16])  # extents, m
     mass: float = 0.4  # kg

@@ -20,7 +20,7 @@ from pydrake.geometry import (
     Role,
 )
 from pydrake.math import RigidTransform, RollPitchYaw
-from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig
 from pydrake.perception import DepthImageToPointCloud
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import MatrixGain
@@ -66,6 +66,30 @@ def object_default_pose(cfg: BoxObjectConfig) -> RigidTransform:
                           [cfg.p_WO[0], cfg.p_WO[1], cfg.size[2] / 2])
 
 
+def add_library_object(plant, cfg: BoxObjectConfig):
+    """Adds a library object (its convex pieces for contact and for looks), resting on the table.
+
+    Returns (model instance, X_WM). ``cfg.name`` becomes the body's name. Call before Finalize().
+    """
+    from pydrake.geometry import Convex
+    from pydrake.multibody.tree import RotationalInertia, SpatialInertia
+
+    from dexgrasp_system.objects import build_object, find_object
+
+    model = build_object(find_object(cfg.library))
+    instance = plant.AddModelInstance(cfg.name)
+    I = np.asarray(model.inertia_M)
+    body = plant.AddRigidBody(cfg.name, instance, SpatialInertia.MakeFromCentralInertia(
+        model.mass_kg, np.zeros(3), RotationalInertia(I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2])))
+    for i, piece in enumerate(model.convex_pieces_M):
+        shape = Convex(np.asarray(piece, float).T, f"{cfg.library}_piece{i}")
+        plant.RegisterCollisionGeometry(body, RigidTransform(), shape, f"piece{i}", CoulombFriction(1.0, 1.0))
+        plant.RegisterVisualGeometry(body, RigidTransform(), shape, f"visual{i}", np.asarray(cfg.rgba, float))
+    X_WM = RigidTransform(RollPitchYaw(0, 0, np.radians(cfg.yaw_deg)),
+                          [cfg.p_WO[0], cfg.p_WO[1], -float(model.mesh.bounds[0][2])])
+    return instance, X_WM
+
+
 def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
     """Builds the simulated station Diagram. ``meshcat`` (optional) receives live visualisation."""
     builder = DiagramBuilder()
@@ -79,9 +103,13 @@ def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
     robot_models.apply_pd_gains(plant, instances.panda, gains["panda"])
     robot_models.apply_pd_gains(plant, instances.allegro, gains["allegro"])
     parser = robot_models.make_parser(plant)
-    (obj,) = parser.AddModelsFromString(box_sdf(scenario.object), "sdf")
+    if scenario.object.library:
+        obj, X_WM = add_library_object(plant, scenario.object)
+    else:
+        (obj,) = parser.AddModelsFromString(box_sdf(scenario.object), "sdf")
+        X_WM = object_default_pose(scenario.object)
     body = plant.GetBodyByName(scenario.object.name, obj)
-    plant.SetDefaultFloatingBaseBodyPose(body, object_default_pose(scenario.object))
+    plant.SetDefaultFloatingBaseBodyPose(body, X_WM)
     plant.Finalize()
     q0 = plant.GetDefaultPositions()
     q0[robot_models.position_indices(plant, robot_models.PANDA_JOINT_NAMES)] = scenario.q_home_panda
