@@ -33,6 +33,7 @@ train: $(STAMP)
 bench: $(STAMP)
 	$(PY) -m dexgrasp_system.bench trials $(ARGS)
 	$(PY) -m dexgrasp_system.bench datagen $(ARGS)
+	$(PY) -m dexgrasp_system.bench station $(ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -9,8 +9,9 @@ import sys
 SUITES = {
     "trials": "dexgrasp_system.bench.trials",
     "datagen": "dexgrasp_system.bench.datagen",
+    "station": "dexgrasp_system.bench.station",
 }
-PLANNED = ("planner", "evaluator", "grasps", "station")
+PLANNED = ("planner", "evaluator", "grasps")
 
 
 def main(argv=None) -> int:
