@@ -9,15 +9,6 @@ import torch
 from dexgrasp_system.models.bps import BpsBasis, nearest_distances_cdist, nearest_distances_kdtree, sample_ball
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny models on a busy 2-core machine: one thread avoids oversubscription (10x slower otherwise)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def test_basis_is_uniform_in_the_ball_and_seeded():
     b = BpsBasis.make(num_points=2000, radius=0.2, seed=0)
     r = b.b_OB.norm(dim=1).numpy()

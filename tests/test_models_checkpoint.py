@@ -23,13 +23,6 @@ PN2 = PointNet2Config(num_centroids=(16, 8), radii=(0.05, 0.1), group_size=(8, 8
 SAMPLER = dict(width=32, num_blocks=2, num_heads=2, head_dim=8, num_bps=K, num_context_tokens=4)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
 
 def _inputs(seed=0):
     g = torch.Generator().manual_seed(seed)

@@ -18,13 +18,6 @@ from dexgrasp_system.models.dexevaluator import (
 K = 64
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
 
 def tiny_evaluator(seed=0) -> DexEvaluator:
     torch.manual_seed(seed)

@@ -10,16 +10,6 @@ from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig, per_
 from dexgrasp_system.models.pointnet2 import PointNet2Config, ball_query, farthest_point_sample
 from dexgrasp_system.perception.sampling import farthest_point_indices
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny models on a busy 2-core machine: one thread avoids oversubscription (10x slower otherwise)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 K = 64
 TINY = dict(width=32, num_blocks=2, num_heads=2, head_dim=8, num_bps=K, num_context_tokens=4)
 TINY_PN2 = PointNet2Config(num_centroids=(16, 8), radii=(0.05, 0.1), group_size=(8, 8),

@@ -11,13 +11,6 @@ from dexgrasp_system.models.ffhnet import FFHNet, FFHNetConfig, FFHNetEvaluator,
 K = 64
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
 
 def grasps(B, seed=0):
     g = torch.Generator().manual_seed(seed)

@@ -11,10 +11,10 @@ import os
 import platform
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 from dexgrasp_system import paths
+from dexgrasp_system.atomic import atomic_write_text
 
 RESULTS_DIR = paths.REPO_DIR / "bench_results"
 
@@ -62,12 +62,7 @@ def markdown_table(rows: list[dict], columns: list[str] | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
+_atomic_write = atomic_write_text
 
 
 def write_report(suite: str, rows: list[dict], json_path: str | Path | None = None, notes: str = "",

@@ -13,13 +13,11 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
-import tempfile
 from pathlib import Path
 
 from dexgrasp_system import paths
+from dexgrasp_system.atomic import atomic_write_text
 from dexgrasp_system.data.shards import (
-    FILE_MODE,
     LABEL_PROTOCOLS,
     Shard,
     ShardError,
@@ -112,19 +110,7 @@ def build_manifest(entries: dict[str, dict], invalid: list[dict], command: str) 
 def write_manifest(root: str | Path, manifest: dict) -> Path:
     """Writes ``<root>/manifest.json`` atomically (temporary file in the same folder, fsync, rename)."""
     path = manifest_path(root)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{MANIFEST_NAME}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(manifest, f, indent=1, sort_keys=False)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, FILE_MODE)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_text(path, json.dumps(manifest, indent=1, sort_keys=False) + "\n")
     return path
 
 

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dexgrasp_system.atomic import FILE_MODE, atomic_write_bytes
 from dexgrasp_system.objects.model import ObjectSpec
 
 SHARD_FORMAT_VERSION = 1
@@ -161,21 +162,7 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
-FILE_MODE = 0o644  # mkstemp makes 0600 files; dataset files are meant to be shared and committed
 
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, FILE_MODE)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _write_npz(f, arrays: dict[str, np.ndarray]) -> None:
@@ -208,7 +195,7 @@ def write_shard(path: str | Path, shard: Shard) -> str:
             f.flush()
             os.fsync(f.fileno())
         digest = file_sha256(tmp)
-        _atomic_write_bytes(checksum_path(path), f"{digest}  {path.name}\n".encode())
+        atomic_write_bytes(checksum_path(path), f"{digest}  {path.name}\n".encode())
         os.chmod(tmp, FILE_MODE)
         os.replace(tmp, path)
     except BaseException:
