@@ -1,1 +1,1 @@
-"""Scenario loading, the simulated station, and (later) the hardware station and trial supervisor."""
+"""Scenario loading, the simulated station, the hardware station over LCM (and its emulator), the trial."""

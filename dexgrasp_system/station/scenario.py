@@ -6,6 +6,7 @@
 import dataclasses as dc
 from pathlib import Path
 
+from pydrake.common.schema import Transform
 from pydrake.common.yaml import yaml_load_typed
 
 from dexgrasp_system import paths
@@ -32,6 +33,40 @@ class BoxObjectConfig:
 
 
 @dc.dataclass
+class HardwareConfig:
+    """The real robot's LCM interface (dexgrasp_system/station/hardware_station.py).
+
+    Its presence in a scenario makes `builder.make_station` build the hardware interface instead of
+    the simulation. The emulator (station/emulator.py, simulation only) serves the same channels.
+    """
+
+    # The LCM bus. Only ever used outside tests: tests pass a `DrakeLcm("memq://")` in instead.
+    lcm_url: str = "udpm://239.255.76.67:7667?ttl=0"
+    panda_command_channel: str = "PANDA_COMMAND"  # lcmt_panda_command, position mode
+    panda_status_channel: str = "PANDA_STATUS"  # lcmt_panda_status
+    allegro_command_channel: str = "ALLEGRO_COMMAND"  # lcmt_allegro_command
+    allegro_status_channel: str = "ALLEGRO_STATUS"  # lcmt_allegro_status
+    point_cloud_channel: str = "DRAKE_POINT_CLOUD_camera0"  # lcmt_point_cloud from the camera driver
+    # The Allegro driver's joint order in its messages, by our joint names (empty: joint_0..joint_15,
+    # i.e. index, middle, ring, thumb; four joints each from the palm outwards).
+    allegro_message_joint_names: list[str] = dc.field(default_factory=list)
+    command_period: float = 0.005  # how often the station sends Panda and Allegro commands, s
+    # X_WC: the calibrated camera pose; applied to clouds whose frame_name is not "world".
+    X_WC: Transform = dc.field(default_factory=Transform)
+    # Emulator only (simulation): how often it publishes robot status and point clouds, s.
+    emulator_status_period: float = 0.005
+    emulator_camera_period: float = 0.1
+
+    def __post_init__(self):
+        for name in ("command_period", "emulator_status_period", "emulator_camera_period"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"hardware.{name}={getattr(self, name)} must be > 0 (seconds)")
+        names = self.allegro_message_joint_names
+        if names and (len(names) != 16 or len(set(names)) != 16):
+            raise ValueError(f"hardware.allegro_message_joint_names must name 16 distinct joints, got {names}")
+
+
+@dc.dataclass
 class Scenario:
     directives: str = str(paths.ROBOT_DIRECTIVES.relative_to(paths.REPO_DIR))  # repo-relative path
     gains: str = str(paths.DEFAULT_GAINS.relative_to(paths.REPO_DIR))  # controllers/*.yaml
@@ -43,6 +78,7 @@ class Scenario:
     camera: CameraConfig = dc.field(default_factory=CameraConfig)
     object: BoxObjectConfig = dc.field(default_factory=BoxObjectConfig)
     random_seed: int = 0
+    hardware: HardwareConfig | None = None  # None: the simulated station; else the real robot over LCM
 
     def __post_init__(self):
         if not self.time_step > 0:
