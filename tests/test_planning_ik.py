@@ -168,3 +168,13 @@ def test_config_validates_itself(tmp_path):
     with pytest.raises(ValueError, match="missing"):
         load_ik_config(bad)
     assert isinstance(cfg, IkConfig)
+
+
+def test_first_feasible_counts_the_solves_of_every_grasp_tried(near):
+    good = grasp_M(X_WM_NEAR, R_WH_TOP, [0.47, 0.0, 0.17], open_q(near))
+    far = grasp_M(X_WM_NEAR, R_WH_TOP, [2.0, 0.0, 0.17], open_q(near))  # out of the Panda's reach
+    unreachable, alone = near.check(far), near.check(good)
+    assert not unreachable.feasible and alone.feasible
+    idx, result = near.first_feasible(np.stack([far, good]))
+    assert idx == 1 and result.feasible
+    assert result.attempts == unreachable.attempts + alone.attempts

@@ -16,6 +16,7 @@ The collision handling is described in ``dexgrasp_system.planning.scene``.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Literal
@@ -109,15 +110,18 @@ class GraspFeasibility:
 
         Returns (index, result) of the first feasible grasp, or (None, result of the last one tried) when
         none is feasible ((None, None) for an empty batch or max_attempts == 0). All rows are validated first.
+        The returned result's ``attempts`` and ``solve_ms`` cover every grasp tried, not only its own.
         """
         g = check_grasps(grasps_M, name="grasps_M").numpy()
         if max_attempts is not None and (int(max_attempts) != max_attempts or max_attempts < 0):
             raise ValueError(f"{max_attempts=} must be a non-negative integer or None")
         X_MH = grasp_poses(g) if len(g) else np.zeros((0, 4, 4))
         n = len(g) if max_attempts is None else min(len(g), int(max_attempts))
-        result = None
+        result, attempts, solve_ms = None, 0, 0.0
         for i in range(n):
             result = self._check(X_MH[i], g[i, Q_SLICE], self._seeds(q_panda_current))
+            attempts, solve_ms = attempts + result.attempts, solve_ms + result.solve_ms
+            result = dataclasses.replace(result, attempts=attempts, solve_ms=solve_ms)
             if result.feasible:
                 return i, result
         return None, result
