@@ -131,14 +131,14 @@ def test_bad_method_and_missing_models(planner, cloud):
 
 
 def test_from_pretrained_on_empty_dir(tmp_path):
-    with pytest.raises(FileNotFoundError, match=r"dexsampler_bps\.safetensors.*make train"):
+    with pytest.raises(FileNotFoundError, match=r"dexs_bps\.safetensors.*make train"):
         GraspPlanner.from_pretrained(tmp_path)
 
 
 def test_from_pretrained_round_trip(planner, cloud, tmp_path):
     from dexgrasp_system.models.checkpoint import save_checkpoint
 
-    for key, name in (("sampler", "dexsampler_bps"), ("evaluator", "dexevaluator")):
+    for key, name in (("sampler", "dexs_bps"), ("evaluator", "dexevaluator")):
         save_checkpoint(tmp_path / name, planner.models[key], planner.normalizer, planner.bps)
     loaded = GraspPlanner.from_pretrained(tmp_path, config=CONFIG)
     assert loaded.available_methods() == tuple(m for m in METHODS if m.startswith("dexs-bps"))

@@ -46,3 +46,17 @@ def test_cli_trains_on_shards_and_records_the_dataset_hash(root):
     assert prov["dataset_hash"] == manifest["content_hash"] and prov["steps"] == 2
     assert prov["dataset"]["train_objects"] == 1 and len(prov["dataset"]["val_objects"]) == 1
     assert 0.0 <= prov["metrics"]["val_accuracy"] <= 1.0
+
+
+def test_trained_checkpoints_load_into_the_planner(root):
+    """What `make train` writes is exactly what GraspPlanner.from_pretrained reads (names, basis, normaliser)."""
+    from dexgrasp_system.planning import GraspPlanner
+
+    common = ["--data", str(root / "data"), "--out", str(root / "w"), "--runs", str(root / "r"), "--steps", "2",
+              "--batch-size", "4", "--val-fraction", "0.5", "--no-progress"]
+    assert main(["--model", "sampler", *common]) == 0
+    assert main(["--model", "evaluator", *common]) == 0
+    planner = GraspPlanner.from_pretrained(root / "w")
+    cloud = np.random.default_rng(1).normal(scale=0.03, size=(512, 3)).astype(np.float32)
+    result = planner.plan(cloud, num_grasps=4, method="dexs-bps-ddim", seed=0)
+    assert result.grasps_O.shape == (4, 25) and np.isfinite(result.grasps_O).all()

@@ -32,6 +32,11 @@ MODEL_FAMILIES = {cls.family: (cls, cfg) for cls, cfg in [
     (FFHNet, FFHNetConfig), (FFHNetEvaluator, FFHNetEvaluatorConfig)]}
 _EXTRA_PREFIXES = ("normalizer.", "bps.")
 
+# File stems (STEM.safetensors + STEM.json) of the shipped checkpoints in a weights folder, by model kind.
+# `make train` writes them and GraspPlanner.from_pretrained reads them: this table is the only copy.
+CHECKPOINT_NAMES = {"sampler": "dexs_bps", "sampler-pn2": "dexs_pn2", "evaluator": "dexevaluator",
+                    "ffhnet": "ffhnet", "ffhnet-evaluator": "ffhnet_evaluator"}
+
 
 @dataclass
 class Checkpoint:

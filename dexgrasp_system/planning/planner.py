@@ -26,6 +26,7 @@ import torch
 from dexgrasp_system.grasp.representation import R_SLICE, GraspNormalizer
 from dexgrasp_system.grasp.rotations import rot6d_to_matrix
 from dexgrasp_system.models.bps import BpsBasis
+from dexgrasp_system.models.checkpoint import CHECKPOINT_NAMES
 from dexgrasp_system.models.diffusion import DiffusionConfig, make_scheduler, sample
 from dexgrasp_system.paths import PACKAGE_DIR
 from dexgrasp_system.planning.refine import esr1, esr2, make_egd_guidance
@@ -38,8 +39,9 @@ _BASE_METHODS = ("ffhnet", "ffhnet-esr2", "dexs-pn2", "dexs-bps", "dexs-bps-esr1
 METHODS = _BASE_METHODS + tuple(f"{m}-ddim" for m in _BASE_METHODS if m.startswith("dexs-"))
 DEFAULT_WEIGHTS_DIR = PACKAGE_DIR / "weights"
 # Checkpoint names (NAME.safetensors + NAME.json) in a weights dir, written by `make train`.
-CHECKPOINTS = {"sampler": "dexsampler_bps", "pn2_sampler": "dexsampler_pn2", "evaluator": "dexevaluator",
-               "ffhnet": "ffhnet", "ffhnet_evaluator": "ffhnet_evaluator"}
+CHECKPOINTS = {key: CHECKPOINT_NAMES[kind] for key, kind in (
+    ("sampler", "sampler"), ("pn2_sampler", "sampler-pn2"), ("evaluator", "evaluator"), ("ffhnet", "ffhnet"),
+    ("ffhnet_evaluator", "ffhnet-evaluator"))}
 REQUIRED_CHECKPOINTS = ("sampler", "evaluator")  # the others are loaded when present
 _GENERATOR_OF = {"ffhnet": "ffhnet", "dexs-bps": "sampler", "dexs-pn2": "pn2_sampler"}  # family -> model key
 

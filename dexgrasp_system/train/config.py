@@ -14,15 +14,13 @@ from typing import Literal
 
 from dexgrasp_system import paths
 from dexgrasp_system.data.shards import LABEL_PROTOCOLS
+from dexgrasp_system.models.checkpoint import CHECKPOINT_NAMES  # noqa: F401 (kind -> file stem)
 from dexgrasp_system.models.dexevaluator import DexEvaluatorConfig
 from dexgrasp_system.models.dexsampler import DexSamplerConfig
 from dexgrasp_system.models.ffhnet import FFHNetConfig, FFHNetEvaluatorConfig
 
 ModelKind = Literal["sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator"]
 MODEL_KINDS: tuple[str, ...] = ("sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator")
-# kind -> checkpoint file stem under --out (NAME.safetensors + NAME.json).
-CHECKPOINT_NAMES = {"sampler": "dexs_bps", "sampler-pn2": "dexs_pn2", "evaluator": "dexevaluator",
-                    "ffhnet": "ffhnet", "ffhnet-evaluator": "ffhnet_evaluator"}
 # Kinds whose model is a success classifier (trained on all grasps with BCE).
 CLASSIFIER_KINDS = ("evaluator", "ffhnet-evaluator")
 DEFAULT_OUT = paths.PACKAGE_DIR / "weights"
