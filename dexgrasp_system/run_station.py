@@ -36,6 +36,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--method", default="heuristic",
                     help="grasp planning method: heuristic (default until weights ship) or a DexDiffuser method")
     ap.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
+    ap.add_argument("--weights", default=None, help="folder of trained checkpoints (default dexgrasp_system/weights)")
     ap.add_argument("--hold", action="store_true", help="hold the home pose instead of running the trial")
     ap.add_argument("--duration", type=float, default=2.0, help="simulated seconds of --hold (default 2)")
     ap.add_argument("--meshcat", action="store_true", help="serve the scene live on localhost")
@@ -165,7 +166,7 @@ def run_hold(args: argparse.Namespace) -> dict:
     return summary
 
 
-def make_planner(method: str, X_WO, seed: int):
+def make_planner(method: str, X_WO, seed: int, weights: str | None = None):
     """The planner callable for run_trial: (p_OP) -> (grasps_O best first, planner_ms)."""
     from dexgrasp_system.station.pick_and_rotate import cloud_heuristic_planner
 
@@ -176,7 +177,7 @@ def make_planner(method: str, X_WO, seed: int):
     if method not in METHODS:
         raise SystemExit(f"unknown --method '{method}'; choose heuristic or one of {', '.join(METHODS)}")
     try:
-        planner = GraspPlanner.from_pretrained()
+        planner = GraspPlanner.from_pretrained(weights) if weights else GraspPlanner.from_pretrained()
     except FileNotFoundError as e:
         raise SystemExit(f"{e}\nUntil then, run with --method heuristic.") from e
 
@@ -204,7 +205,7 @@ def run_trial_cli(args: argparse.Namespace) -> dict:
         if args.meshcat:
             print(f"Meshcat: {meshcat.web_url()}", file=sys.stderr)
     # None: the heuristic, made inside the trial once the observation frame is known.
-    plan = None if args.method == "heuristic" else make_planner(args.method, None, seed)
+    plan = None if args.method == "heuristic" else make_planner(args.method, None, seed, getattr(args, "weights", None))
     summary = run_trial(station, scenario, plan=plan, meshcat=meshcat, seed=seed)
     replay = None
     if args.record:
