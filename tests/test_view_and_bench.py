@@ -52,5 +52,5 @@ def test_bench_report_has_the_design_form(tmp_path):
 
 def test_bench_cli_names_suites_not_built_yet(capsys):
     with pytest.raises(SystemExit):
-        bench_main.main(["planner"])
+        bench_main.main(["grasps"])
     assert "not built yet" in capsys.readouterr().err

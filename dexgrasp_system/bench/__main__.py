@@ -10,8 +10,9 @@ SUITES = {
     "trials": "dexgrasp_system.bench.trials",
     "datagen": "dexgrasp_system.bench.datagen",
     "station": "dexgrasp_system.bench.station",
+    "planner": "dexgrasp_system.bench.planner",
 }
-PLANNED = ("planner", "evaluator", "grasps")
+PLANNED = ("evaluator", "grasps")
 
 
 def main(argv=None) -> int:

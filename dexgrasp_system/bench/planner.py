@@ -1,0 +1,63 @@
+"""``bench planner``: planning time per method for 200 grasps, stage by stage (the paper's timing table).
+
+Compute time does not depend on the weights, so the models are freshly initialised with the default
+(compact) configs, plus the paper-size DexSampler for ``dexs-bps`` and ``dexs-bps-ddim``. The cloud is
+a real partial view of `mustard_bottle`. Every method runs ``repeats`` times after one warm-up, side
+by side in one process on one torch thread; rows give medians.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from dexgrasp_system.bench.common import write_report
+from dexgrasp_system.grasp.representation import GraspNormalizer
+from dexgrasp_system.hand import allegro_kinematics
+from dexgrasp_system.models.bps import BpsBasis
+from dexgrasp_system.models.dexevaluator import DexEvaluator, DexEvaluatorConfig
+from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig
+from dexgrasp_system.models.ffhnet import FFHNet, FFHNetConfig, FFHNetEvaluator, FFHNetEvaluatorConfig
+from dexgrasp_system.objects import build_object, find_object
+from dexgrasp_system.perception.views import render_views
+from dexgrasp_system.planning import METHODS, GraspPlanner
+
+STAGES = ("encode", "sample", "refine", "evaluate")
+
+
+def _planner(paper_size: bool) -> GraspPlanner:
+    torch.manual_seed(0)
+    sampler_cfg = DexSamplerConfig.paper() if paper_size else DexSamplerConfig()
+    return GraspPlanner(
+        sampler=DexSampler(sampler_cfg), evaluator=DexEvaluator(DexEvaluatorConfig()),
+        ffhnet=FFHNet(FFHNetConfig()), ffhnet_evaluator=FFHNetEvaluator(FFHNetEvaluatorConfig()),
+        pn2_sampler=DexSampler(DexSamplerConfig(encoder="pn2")),
+        bps=BpsBasis.make(), normalizer=GraspNormalizer.from_kinematics(allegro_kinematics()))
+
+
+def run(quick: bool = False, json_path=None, mesh_dir=None) -> dict:
+    torch.set_num_threads(1)
+    repeats = 2 if quick else 5
+    num_grasps = 200
+    obj = build_object(find_object("mustard_bottle"))
+    cloud = render_views(obj.mesh.vertices, obj.mesh.faces, num_views=1, seed=0)[0].p_OP
+    runs = [("compact", m) for m in (METHODS if not quick else ("ffhnet", "dexs-bps-ddim", "dexs-bps-esr2"))]
+    runs += [("paper", m) for m in (("dexs-bps", "dexs-bps-ddim") if not quick else ("dexs-bps-ddim",))]
+    planners = {"compact": _planner(False), "paper": _planner(True)}
+    rows = []
+    for size, method in tqdm(runs, desc="bench planner", unit="method"):
+        planner = planners[size]
+        planner.plan(cloud, num_grasps=num_grasps, method=method, seed=0)  # warm-up
+        times = [planner.plan(cloud, num_grasps=num_grasps, method=method, seed=k).timings_ms
+                 for k in range(repeats)]
+        row = {"method": method, "num_grasps": num_grasps, "sampler_size": size,
+               "median_ms": float(np.median([t["total"] for t in times]))}
+        for stage in STAGES:
+            row[f"{stage}_ms"] = float(np.median([t[stage] for t in times]))
+        row["repeats"] = repeats
+        rows.append(row)
+    notes = ("Fresh weights (compute time does not depend on them); one torch thread; medians of "
+             f"{repeats} runs after a warm-up. `compact` = the default DexSampler (256 wide, 2 blocks), `paper` = "
+             "512 wide, 4 blocks, 8 heads of 64. DDPM uses 100 steps, DDIM 20; ESR 100 steps per phase.")
+    return write_report("planner", rows, json_path, notes)
