@@ -10,15 +10,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from dexgrasp_system.grasp.representation import NUM_JOINTS, P_SLICE, Q_SLICE, R_SLICE, check_grasps
 from dexgrasp_system.grasp.rotations import matrix_to_rot6d, rot6d_to_matrix
-
-
-def _as_matrix(X) -> np.ndarray:
-    if isinstance(X, RigidTransform):
-        return X.GetAsMatrix4()
-    X = np.asarray(X, dtype=np.float64)
-    if X.shape != (4, 4) or not np.allclose(X[3], [0, 0, 0, 1]):
-        raise ValueError(f"a transform must be a RigidTransform or a 4x4 homogeneous matrix, got {X.shape}")
-    return X
+from dexgrasp_system.transforms import as_matrix
 
 
 def grasp_poses(g) -> np.ndarray:
@@ -47,7 +39,7 @@ def rigid_transform_to_grasp(X_BH: RigidTransform, q) -> np.ndarray:
 
 def transform_grasps(X_AB, g_B) -> np.ndarray:
     """Re-expresses grasps from frame B in frame A: X_AH = X_AB . X_BH. (B, 25) -> (B, 25)."""
-    X_AB = _as_matrix(X_AB)
+    X_AB = as_matrix(X_AB)
     X_BH = grasp_poses(g_B)
     X_AH = X_AB[None] @ X_BH
     out = np.empty((X_AH.shape[0], 25))

@@ -15,21 +15,9 @@ import functools
 from collections.abc import Sequence
 
 import numpy as np
-from pydrake.math import RigidTransform
 
 from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV, CameraModel
-
-
-def as_matrix(X) -> np.ndarray:
-    """A 4x4 float64 homogeneous transform from a RigidTransform or a 4x4 array-like."""
-    if isinstance(X, RigidTransform):
-        return X.GetAsMatrix4()
-    X = np.asarray(X, dtype=np.float64)
-    if X.shape != (4, 4):
-        raise ValueError(f"expected a 4x4 transform or a RigidTransform, got shape {X.shape}")
-    if not np.all(np.isfinite(X)):
-        raise ValueError("transform has non-finite entries")
-    return X
+from dexgrasp_system.transforms import as_matrix
 
 
 @functools.lru_cache(maxsize=8)

@@ -21,6 +21,7 @@ import yaml
 
 from dexgrasp_system import paths
 from dexgrasp_system.perception.sampling import SamplingMethod, resample
+from dexgrasp_system.transforms import as_matrix
 
 DEFAULT_PERCEPTION_CONFIG = paths.STATIONS_DIR / "perception.yaml"
 
@@ -107,14 +108,6 @@ class ObjectCloud:
         from pydrake.math import RigidTransform
 
         return RigidTransform(self.X_WO)
-
-
-def _as_matrix(X) -> np.ndarray:
-    """A 4x4 homogeneous matrix from a Drake RigidTransform or an array."""
-    X = X.GetAsMatrix4() if hasattr(X, "GetAsMatrix4") else np.asarray(X, dtype=np.float64)
-    if X.shape != (4, 4):
-        raise ValueError(f"a pose must be a RigidTransform or a (4, 4) matrix, got shape {X.shape}")
-    return X
 
 
 def _o3d_cloud(p):
@@ -219,7 +212,7 @@ def segment_object(p_WP, X_WC, config: SegmentationConfig, rng: np.random.Genera
     """
     if rng is None:
         raise ValueError("pass a numpy Generator as rng (e.g. np.random.default_rng(0)) for reproducible results")
-    X_WC = _as_matrix(X_WC)
+    X_WC = as_matrix(X_WC)
     p_WP = crop_to_workspace(p_WP, config)
     if len(p_WP) == 0:
         raise SegmentationError(f"no points in the workspace box {list(config.crop_min_W)} .. "

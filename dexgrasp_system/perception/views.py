@@ -13,8 +13,9 @@ import numpy as np
 
 from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV, CameraModel, look_at
 from dexgrasp_system.perception.noise import DepthNoise, apply_depth_noise
-from dexgrasp_system.perception.render import as_matrix, render_depth
+from dexgrasp_system.perception.render import render_depth
 from dexgrasp_system.perception.sampling import SamplingMethod, resample
+from dexgrasp_system.transforms import as_matrix
 
 
 @dataclass
