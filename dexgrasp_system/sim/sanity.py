@@ -31,20 +31,23 @@ def close_until_contact(query: PenetrationQuery, X_MH: np.ndarray, q_open: np.nd
     q = np.array(q_open, dtype=float)
     lo, hi = (t.numpy() for t in query._kin.limits(dtype=__import__("torch").float64))
     link_of = query._points.link_idx.numpy()
-    names = query._kin.links
-    for finger in fingers:
-        joints, links = FINGERS[finger]
-        mask = np.isin(np.array([names[i] for i in link_of]), links)
-        for _ in range(max_steps):
-            g = make_grasps(X_MH[None, :3, 3], X_MH[None, :3, :3], q[None])
-            p_MP, outer = query.hand_points_M(g)
+    link_names = np.array([query._kin.links[i] for i in link_of])
+    # A finger's points move only with its own joints, so all fingers close together, each stopping
+    # at its own first contact: the same result as closing them one after another, in a quarter of the
+    # FK and distance evaluations.
+    active = {f: (list(FINGERS[f][0]), np.isin(link_names, FINGERS[f][1])) for f in fingers}
+    for _ in range(max_steps):
+        if not active:
+            break
+        g = make_grasps(X_MH[None, :3, 3], X_MH[None, :3, :3], q[None])
+        p_MP, outer = query.hand_points_M(g)
+        for finger, (joints, mask) in list(active.items()):
             sd = query.signed_distance_M(p_MP[0][mask & outer[0]])
-            if sd.min() < contact_m:
-                break
-            nxt = np.clip(q[list(joints)] + step, lo[list(joints)], hi[list(joints)])
-            if np.allclose(nxt, q[list(joints)]):
-                break
-            q[list(joints)] = nxt
+            nxt = np.clip(q[joints] + step, lo[joints], hi[joints])
+            if sd.min() < contact_m or np.allclose(nxt, q[joints]):
+                del active[finger]
+            else:
+                q[joints] = nxt
     return make_grasps(X_MH[None, :3, 3], X_MH[None, :3, :3], q[None])[0]
 
 
