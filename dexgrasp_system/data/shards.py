@@ -20,16 +20,15 @@ The zip entries carry a fixed timestamp, so equal content gives equal bytes and 
 from __future__ import annotations
 
 import hashlib
+import io
 import json
-import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from dexgrasp_system.atomic import FILE_MODE, atomic_write_bytes
+from dexgrasp_system.atomic import atomic_write_bytes
 from dexgrasp_system.objects.model import ObjectSpec
 
 SHARD_FORMAT_VERSION = 1
@@ -162,9 +161,6 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
-
-
-
 def _write_npz(f, arrays: dict[str, np.ndarray]) -> None:
     """np.savez_compressed, but with fixed zip timestamps (deterministic bytes) and never pickling."""
     with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED) as zf:
@@ -178,29 +174,20 @@ def _write_npz(f, arrays: dict[str, np.ndarray]) -> None:
 def write_shard(path: str | Path, shard: Shard) -> str:
     """Writes a shard and its checksum sidecar atomically; returns the SHA-256 (hex).
 
-    Order: the shard goes to a temporary file in the same folder (flushed to disk), the sidecar is
-    replaced, then the shard is renamed into place. A kill at any moment leaves either the previous
+    Order: the shard's bytes are built in memory, the sidecar is replaced, then the shard is written
+    atomically (dexgrasp_system.atomic: temporary file, fsync, rename). A kill at any moment leaves either the previous
     state or a shard whose checksum does not verify (redone on resume), never a half-written file
     under the final name.
     """
     path = Path(path)
     if path.suffix != ".npz":
         raise ValueError(f"shard files end in .npz, got '{path.name}'")
-    arrays = shard.to_arrays()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            _write_npz(f, arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        digest = file_sha256(tmp)
-        atomic_write_bytes(checksum_path(path), f"{digest}  {path.name}\n".encode())
-        os.chmod(tmp, FILE_MODE)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    buffer = io.BytesIO()
+    _write_npz(buffer, shard.to_arrays())
+    data = buffer.getvalue()
+    digest = hashlib.sha256(data).hexdigest()
+    atomic_write_bytes(checksum_path(path), f"{digest}  {path.name}\n".encode())
+    atomic_write_bytes(path, data)
     return digest
 
 
