@@ -6,14 +6,14 @@ letter, e.g. "O" or "M") and a JSON ``metadata`` dict. A failed save never damag
 
 from __future__ import annotations
 
+import io
 import json
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from dexgrasp_system.atomic import atomic_write_bytes
 from dexgrasp_system.grasp.representation import check_grasps
 
 FORMAT_VERSION = 1
@@ -30,15 +30,9 @@ def save_grasps(path: str | Path, grasps, frame: str, metadata: dict | None = No
     if g.dtype not in (np.float32, np.float64):
         g = g.astype(np.float64)
     meta = json.dumps({"format_version": FORMAT_VERSION, **(metadata or {})})
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".npz.tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, grasps=g, frame=np.array(frame), metadata=np.array(meta))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    buffer = io.BytesIO()
+    np.savez(buffer, grasps=g, frame=np.array(frame), metadata=np.array(meta))
+    atomic_write_bytes(path, buffer.getvalue())
     return path
 
 
