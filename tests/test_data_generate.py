@@ -139,3 +139,18 @@ def test_cli_and_config_reject_bad_input(capsys):
         JobConfig(num_views=0)
     with pytest.raises(ValueError, match=r"\['fc'"):
         check_synthesis(FakeSynthesisResult(np.zeros((0, 25)), {}, np.zeros(0, bool)), "grasps")
+
+
+def test_object_order_interleaves_families_so_any_prefix_is_diverse():
+    from dexgrasp_system.data.generate import interleave_families, select_objects
+    from dexgrasp_system.objects.sets import object_set
+
+    specs = object_set("train")
+    order = interleave_families(specs)
+    assert sorted(s.name for s in order) == sorted(s.name for s in specs)  # a permutation, nothing lost
+    families = {s.family for s in specs}
+    assert {s.family for s in order[:len(families)]} == families  # the first round has every family once
+    for f in families:  # each family keeps its own order
+        assert [s.name for s in order if s.family == f] == [s.name for s in specs if s.family == f]
+    picked = select_objects(("test",), 5)
+    assert len(picked) == 5 and len({spec.family for _, spec in picked}) == 5

@@ -78,7 +78,7 @@ class JobConfig:
     """Everything that decides a dataset's content, plus where and how the job runs."""
 
     sets: tuple[str, ...] = SET_NAMES  # object sets to generate
-    max_objects: int | None = None  # at most this many objects per set (the first ones), None for all
+    max_objects: int | None = None  # at most this many objects per set (family-interleaved order), None for all
     grasps_per_object: int = 64  # K: grasps asked of the synthesiser per object
     jitter: JitterConfig = JitterConfig()  # num_per_grasp = J jittered negatives per successful grasp
     random_per_object: int = 16  # R: random baseline grasps per object
@@ -270,9 +270,24 @@ def make_object_shard(set_name: str, spec_json: str, config: JobConfig, synthesi
     return shard, stats
 
 
+def interleave_families(specs) -> list[ObjectSpec]:
+    """The specs in round-robin family order (the first of each family, then the second, ...), keeping
+    each family's own order. Any prefix of the result then spans every family, so a job that stops
+    early (or --max-objects) still yields a diverse dataset rather than the first family only."""
+    by_family: dict[str, list[ObjectSpec]] = {}
+    for spec in specs:
+        by_family.setdefault(spec.family, []).append(spec)
+    queues = list(by_family.values())
+    out = []
+    for k in range(max((len(q) for q in queues), default=0)):
+        out.extend(q[k] for q in queues if k < len(q))
+    return out
+
+
 def select_objects(sets, max_objects: int | None) -> list[tuple[str, ObjectSpec]]:
-    """(set, spec) of the first max_objects objects of each set, in set order."""
-    return [(s, spec) for s in sets for spec in object_set(s)[:max_objects]]
+    """(set, spec) of the first max_objects objects of each set in family-interleaved order
+    (interleave_families), sets in the given order."""
+    return [(s, spec) for s in sets for spec in interleave_families(object_set(s))[:max_objects]]
 
 
 def run_job(config: JobConfig, synthesize_fn=None, command: str | None = None, progress: bool = True) -> dict:
