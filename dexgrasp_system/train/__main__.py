@@ -14,8 +14,10 @@ import shlex
 import sys
 from pathlib import Path
 
+import torch
+
 from dexgrasp_system.data.shards import LABEL_PROTOCOLS
-from dexgrasp_system.train.config import DEFAULT_OUT, DEFAULT_RUNS, MODEL_KINDS, TrainConfig
+from dexgrasp_system.train.config import CLASSIFIER_KINDS, DEFAULT_OUT, DEFAULT_RUNS, MODEL_KINDS, TrainConfig
 
 # `all`: every kind the planner's methods need, generators first.
 ALL_KINDS = ("sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator")
@@ -37,7 +39,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--val-fraction", type=float, default=TrainConfig.val_fraction, help="fraction of objects held out")
     p.add_argument("--val-every", type=int, default=TrainConfig.val_every)
     p.add_argument("--save-every", type=int, default=TrainConfig.save_every)
-    p.add_argument("--protocol", default="dexdiffuser", choices=list(LABEL_PROTOCOLS))
+    p.add_argument("--protocol", default="dexdiffuser", choices=list(LABEL_PROTOCOLS),
+                   help="label protocol whose positives the generators learn (default: %(default)s)")
+    p.add_argument("--evaluator-protocol", default="strict", choices=list(LABEL_PROTOCOLS),
+                   help="label protocol the evaluators learn to predict (default: %(default)s; under the "
+                        "lenient dexdiffuser protocol ~94%% of the committed grasps are positive)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch CPU threads per process (default 1: intra-op threads that share a core with "
+                        "another job run ~20x slower here; use torchrun --nproc_per_node N for N cores)")
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--paper-size", action="store_true", help="samplers: the published sizes (DexSamplerConfig.paper)")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bars")
@@ -48,7 +57,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def configs(args: argparse.Namespace) -> list[TrainConfig]:
     kinds = ALL_KINDS if args.model == "all" else (args.model,)
     return [TrainConfig(model=k, data=args.data, sets=tuple(s for s in args.sets.split(",") if s),
-                        protocol=args.protocol, out=args.out, runs=args.runs, steps=args.steps,
+                        protocol=args.evaluator_protocol if k in CLASSIFIER_KINDS else args.protocol,
+                        out=args.out, runs=args.runs, steps=args.steps,
                         batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay, seed=args.seed,
                         val_fraction=args.val_fraction, val_every=args.val_every, save_every=args.save_every,
                         resume=args.resume, device=args.device, paper_size=args.paper_size,
@@ -67,6 +77,10 @@ def main(argv: list[str] | None = None, source=None) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if args.threads < 1:
+        print(f"error: --threads {args.threads} must be >= 1", file=sys.stderr)
+        return 2
+    torch.set_num_threads(args.threads)
     for cfg in cfgs:
         try:
             result = train(cfg, source=source, command=command)
