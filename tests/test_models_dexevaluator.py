@@ -66,3 +66,20 @@ def test_log_prob_gradient_matches_finite_differences():
     with torch.no_grad():
         fd = (logp(x + dx) - logp(x - dx)) / (2 * h)
     torch.testing.assert_close(g[:, i], fd, rtol=1e-5, atol=1e-7)
+
+
+def test_one_cloud_row_broadcasts_and_equals_the_concatenated_linear_layer():
+    """forward(x, bps (1, K)) == forward(x, bps repeated per grasp) == the textbook concat path."""
+    torch.manual_seed(0)
+    cfg = DexEvaluatorConfig(num_bps=64, width=32, num_blocks=1)
+    m = DexEvaluator(cfg).eval()
+    x, bps = torch.randn(7, 25), torch.rand(1, 64)
+    with torch.no_grad():
+        one = m(x, bps)
+        rep = m(x, bps.expand(7, -1))
+        h = m.fc_in(torch.cat([bps.expand(7, -1), encode_grasp(x, cfg.frequencies)], dim=-1))
+        ref = m.head(m.blocks(h))[:, 0]
+    torch.testing.assert_close(one, rep)
+    torch.testing.assert_close(one, ref, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="bps must have shape"):
+        m(x, torch.rand(3, 64))

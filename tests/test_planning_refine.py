@@ -32,7 +32,7 @@ class LinearEvaluator:
         self.w = w
 
     def log_prob_success_grad(self, x, bps):
-        assert bps.shape == (x.shape[0], K)
+        assert bps.shape in ((x.shape[0], K), (1, K))  # a row per grasp, or one cloud row that broadcasts
         return self.w.expand_as(x).clone()
 
 

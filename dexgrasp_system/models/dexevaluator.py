@@ -66,11 +66,19 @@ class DexEvaluator(nn.Module):
         self.head = nn.Linear(c.width, 1)
 
     def forward(self, x: torch.Tensor, bps: torch.Tensor) -> torch.Tensor:
+        """x (B, G), bps (B, K) or (1, K) (one cloud for every grasp) -> logits (B,).
+
+        fc_in is applied as W_bps @ bps + W_grasp @ enc(x) + b, which is the linear layer on the
+        concatenation; with one cloud row the K-wide product is computed once, not per grasp.
+        """
         if x.ndim != 2 or x.shape[1] != GRASP_DIM:
             raise ValueError(f"grasps must have shape (B, {GRASP_DIM}), got {tuple(x.shape)}")
-        if bps.shape != (x.shape[0], self.config.num_bps):
-            raise ValueError(f"bps must have shape ({x.shape[0]}, {self.config.num_bps}), got {tuple(bps.shape)}")
-        h = self.fc_in(torch.cat([bps, encode_grasp(x, self.config.frequencies)], dim=-1))
+        K = self.config.num_bps
+        if bps.ndim != 2 or bps.shape[1] != K or bps.shape[0] not in (1, x.shape[0]):
+            raise ValueError(f"bps must have shape ({x.shape[0]}, {K}) or (1, {K}), got {tuple(bps.shape)}")
+        W = self.fc_in.weight
+        h = bps @ W[:, :K].T + nn.functional.linear(encode_grasp(x, self.config.frequencies), W[:, K:],
+                                                      self.fc_in.bias)
         return self.head(self.blocks(h))[:, 0]
 
     def predict_proba(self, x: torch.Tensor, bps: torch.Tensor) -> torch.Tensor:

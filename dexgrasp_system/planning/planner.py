@@ -27,6 +27,7 @@ from dexgrasp_system.grasp.representation import R_SLICE, GraspNormalizer
 from dexgrasp_system.grasp.rotations import rot6d_to_matrix
 from dexgrasp_system.models.bps import BpsBasis
 from dexgrasp_system.models.checkpoint import CHECKPOINT_NAMES
+from dexgrasp_system.models.dexevaluator import DexEvaluator
 from dexgrasp_system.models.diffusion import DiffusionConfig, make_scheduler, sample
 from dexgrasp_system.paths import PACKAGE_DIR
 from dexgrasp_system.planning.refine import esr1, esr2, make_egd_guidance
@@ -206,10 +207,12 @@ class GraspPlanner:
             x = sample(gen_model, cond, int(num_grasps), spec.scheduler, steps, generator, guidance, c.diffusion)
         t2 = _now(device)
 
-        bps_B = bps.expand(x.shape[0], -1)
+        # DexEvaluator broadcasts one cloud row (its K-wide term is computed once per call); FFHNet's
+        # evaluator wants a row per grasp.
+        bps_eval = bps if isinstance(evaluator, DexEvaluator) else bps.expand(x.shape[0], -1)
 
         def score_fn(xx: torch.Tensor) -> torch.Tensor:
-            return evaluator.predict_proba(xx, bps_B)
+            return evaluator.predict_proba(xx, bps_eval)
 
         if spec.refinement == "esr1":
             x = esr1(score_fn, x, c.esr_steps, c.esr_delta, generator).x_best

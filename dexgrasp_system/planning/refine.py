@@ -28,7 +28,7 @@ ScoreFn = Callable[[torch.Tensor], torch.Tensor]
 
 
 class SuccessGradient(Protocol):
-    """What EGD needs of an evaluator (DexEvaluator has it)."""
+    """What EGD needs of an evaluator (DexEvaluator has it): bps is (B, K), or (1, K) for one cloud."""
 
     def log_prob_success_grad(self, x: torch.Tensor, bps: torch.Tensor) -> torch.Tensor: ...
 
@@ -84,7 +84,8 @@ def make_egd_guidance(evaluator: SuccessGradient, cond: torch.Tensor, lam: float
         scale = lam * egd_time_weight(int(t), num_train_timesteps)
         if scale_by_variance:
             scale *= posterior_variance(scheduler, int(t))
-        grad = evaluator.log_prob_success_grad(x_t, rows_per_grasp(cond, x_t.shape[0]).to(x_t.device))
+        rows = cond if cond.shape[0] == 1 else rows_per_grasp(cond, x_t.shape[0])  # one cloud broadcasts
+        grad = evaluator.log_prob_success_grad(x_t, rows.to(x_t.device))
         return scale * grad
 
     return guidance_fn
