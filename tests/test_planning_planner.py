@@ -18,7 +18,7 @@ from dexgrasp_system.planning.planner import METHODS, GraspPlanner, PlannerConfi
 
 torch.set_num_threads(1)
 K = 64  # tiny BPS
-DESIGN_METHODS = ("ffhnet", "ffhnet-esr2", "dexs-pn2", "dexs-bps", "dexs-bps-esr1", "dexs-bps-esr2",
+DESIGN_METHODS = ("ffhnet", "ffhnet-esr1", "ffhnet-esr2", "dexs-pn2", "dexs-bps", "dexs-bps-esr1", "dexs-bps-esr2",
                   "dexs-bps-egd", "dexs-bps-egd-esr1", "dexs-bps-egd-esr2")
 CONFIG = PlannerConfig(diffusion=DiffusionConfig(num_train_timesteps=6, ddim_steps=3), esr_steps=3,
                        esr_delta=0.01, egd_lambda=1.0)
@@ -120,7 +120,7 @@ def test_bad_method_and_missing_models(planner, cloud):
         planner.plan(cloud, 0, "dexs-bps")
     only_ffh = GraspPlanner(ffhnet=planner.models["ffhnet"], ffhnet_evaluator=planner.models["ffhnet_evaluator"],
                             bps=planner.bps, normalizer=planner.normalizer, config=CONFIG)
-    assert only_ffh.available_methods() == ("ffhnet", "ffhnet-esr2")
+    assert only_ffh.available_methods() == ("ffhnet", "ffhnet-esr1", "ffhnet-esr2")
     assert only_ffh.plan(cloud, 3, "ffhnet-esr2").grasps_O.shape == (3, 25)  # FFHNet evaluator fallback
     for m in ("dexs-bps", "dexs-pn2", "dexs-bps-egd-ddim"):
         with pytest.raises(ValueError, match=f"method '{m}' needs the"):

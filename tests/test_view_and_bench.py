@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from dexgrasp_system import view
-from dexgrasp_system.bench import __main__ as bench_main
 from dexgrasp_system.bench.common import markdown_table, write_report
 from dexgrasp_system.grasp import save_grasps
 
@@ -50,7 +49,3 @@ def test_bench_report_has_the_design_form(tmp_path):
     assert markdown_table([]) == "(no rows)\n"
 
 
-def test_bench_cli_names_suites_not_built_yet(capsys):
-    with pytest.raises(SystemExit):
-        bench_main.main(["grasps"])
-    assert "not built yet" in capsys.readouterr().err

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import sys
 
 SUITES = {
@@ -11,8 +12,10 @@ SUITES = {
     "datagen": "dexgrasp_system.bench.datagen",
     "station": "dexgrasp_system.bench.station",
     "planner": "dexgrasp_system.bench.planner",
+    "grasps": "dexgrasp_system.bench.grasps",
+    "evaluator": "dexgrasp_system.bench.evaluator",
 }
-PLANNED = ("evaluator", "grasps")
+PLANNED = ()
 
 
 def main(argv=None) -> int:
@@ -21,11 +24,28 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="a small, fast version of the suite")
     ap.add_argument("--json", default=None, help="where to write the JSON report (markdown goes next to it)")
     ap.add_argument("--mesh-dir", default=None, help="extra user meshes to include, where the suite supports it")
+    ap.add_argument("--methods", default=None, help="comma-separated methods (grasps, station, planner)")
+    ap.add_argument("--objects", type=int, default=None, help="objects per set (grasps, station)")
+    ap.add_argument("--views", type=int, default=None, help="views per object (grasps)")
+    ap.add_argument("--weights", default=None, help="checkpoint folder (default: the shipped weights)")
+    ap.add_argument("--workers", type=int, default=None, help="local Ray CPUs (default: all)")
+    ap.add_argument("--steps", type=int, default=None, help="training steps per model (evaluator)")
     args = ap.parse_args(argv)
     if args.suite not in SUITES:
         ap.error(f"suite '{args.suite}' is not built yet; available: {', '.join(sorted(SUITES))}")
     module = importlib.import_module(SUITES[args.suite])
-    report = module.run(quick=args.quick, json_path=args.json, mesh_dir=args.mesh_dir)
+    extra = {"methods": tuple(args.methods.split(",")) if args.methods else None, "objects_per_set": args.objects,
+             "views": args.views, "weights": args.weights, "workers": args.workers, "steps": args.steps}
+    accepted = inspect.signature(module.run).parameters
+    given = {k: v for k, v in extra.items() if v is not None}
+    unsupported = sorted(k for k in given if k not in accepted)
+    if unsupported:
+        ap.error(f"suite '{args.suite}' does not take {', '.join(unsupported)}")
+    try:
+        report = module.run(quick=args.quick, json_path=args.json, mesh_dir=args.mesh_dir, **given)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
     from dexgrasp_system.bench.common import markdown_table
 
     print(markdown_table(report["rows"]))

@@ -22,7 +22,7 @@ from dexgrasp_system.models.layers import ResidualMLPBlock, check_positive, chec
 @dataclass(frozen=True)
 class DexEvaluatorConfig:
     frequencies: tuple[int, int, int] = (10, 4, 0)  # (F_p, F_r, F_q) octaves
-    width: int = 512  # D
+    width: int = 256  # D (512 in the public code; 256 measured 3.3x faster in ESR-2 on CPU, see README)
     num_blocks: int = 3
     dropout: float = 0.2
     num_bps: int = 4096  # K

@@ -35,7 +35,7 @@ from dexgrasp_system.planning.refine import esr1, esr2, make_egd_guidance
 Family = Literal["ffhnet", "dexs-bps", "dexs-pn2"]
 Refinement = Literal["none", "esr1", "esr2"]
 
-_BASE_METHODS = ("ffhnet", "ffhnet-esr2", "dexs-pn2", "dexs-bps", "dexs-bps-esr1", "dexs-bps-esr2",
+_BASE_METHODS = ("ffhnet", "ffhnet-esr1", "ffhnet-esr2", "dexs-pn2", "dexs-bps", "dexs-bps-esr1", "dexs-bps-esr2",
                  "dexs-bps-egd", "dexs-bps-egd-esr1", "dexs-bps-egd-esr2")
 METHODS = _BASE_METHODS + tuple(f"{m}-ddim" for m in _BASE_METHODS if m.startswith("dexs-"))
 DEFAULT_WEIGHTS_DIR = PACKAGE_DIR / "weights"

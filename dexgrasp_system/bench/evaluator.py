@@ -1,0 +1,78 @@
+"""``bench evaluator``: the paper's Table I, the DexEvaluator's frequency encodings, on our dataset.
+
+For every encoding (F_p, F_r, F_q) of Table I (plus "none": the raw grasp only) a DexEvaluator is
+trained from the same seed on the committed dataset's `train` objects (train/loops.train, the
+labels of --evaluator protocol, default `strict`), then scored on every grasp of the `test` objects:
+recall on positives (true-positive rate at D > 0.5), recall on negatives (true-negative rate) and
+accuracy. All encodings are trained and scored in one run, side by side. ``--quick`` trains each
+for 300 steps instead of the default 3000 (``--steps N`` overrides both).
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from dexgrasp_system.bench.common import write_report
+from dexgrasp_system.models.dexevaluator import DexEvaluatorConfig
+from dexgrasp_system.train.config import TrainConfig
+
+# Table I's rows, in the paper's order; (0, 0, 0) is "none" (no encoding, the raw grasp only).
+ENCODINGS = ((0, 0, 0), (10, 0, 0), (0, 10, 0), (0, 0, 10), (5, 5, 5), (10, 10, 10), (10, 4, 4), (20, 4, 0),
+             (10, 4, 0))
+
+
+def score_table(protocol: str, bps, normalizer, data=None):
+    """Every grasp of the dataset's `test` objects, BPS-encoded (train/data.build_table)."""
+    from dexgrasp_system.data.loader import GraspDataset
+    from dexgrasp_system.data.manifest import default_root
+    from dexgrasp_system.train.data import build_table
+
+    source = GraspDataset(Path(data) if data else default_root(), ("test",), protocol)
+    names = list(source.object_names)
+    if not names:  # (the loader already refuses a split with no valid shards; this guards an empty one)
+        raise ValueError("the dataset has no `test` objects to score the evaluators on; generate some with "
+                         "`python -m dexgrasp_system.data.generate --sets test --max-objects 14`")
+    return build_table(source, names, bps, normalizer, positives_only=False), names
+
+
+def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = None, protocol: str = "strict",
+        data=None) -> dict:
+    from dexgrasp_system.train.loops import evaluate, train
+
+    torch.set_num_threads(1)
+    if mesh_dir is not None:
+        raise ValueError("bench evaluator scores on the dataset's test split; --mesh-dir does not apply")
+    n_steps = steps or (300 if quick else 3000)
+    from dexgrasp_system.grasp.representation import GraspNormalizer
+    from dexgrasp_system.hand import allegro_kinematics
+    from dexgrasp_system.models.bps import BpsBasis
+
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bench_evaluator_") as tmp:
+        base = TrainConfig(model="evaluator", data=data, protocol=protocol, out=Path(tmp), runs=Path(tmp),
+                           steps=n_steps, val_every=max(n_steps // 5, 1), save_every=n_steps, progress=False,
+                           tensorboard=False)
+        # The basis and normaliser every fresh training run makes (train/loops.py), so the test table is
+        # encoded once, up front, and a missing test split fails before any training.
+        bps = BpsBasis.make(base.bps_points, base.bps_radius, base.bps_seed)
+        table, names = score_table(protocol, bps, GraspNormalizer.from_kinematics(allegro_kinematics()), data)
+        for enc in tqdm(ENCODINGS, desc="bench evaluator", unit="encoding"):
+            cfg = replace(base, out=Path(tmp) / "x".join(map(str, enc)))
+            result = train(cfg, model_config=DexEvaluatorConfig(frequencies=enc), command="bench evaluator")
+            m = evaluate("evaluator", result.model, table, seed=0)
+            rows.append({"encoding": "none" if enc == (0, 0, 0) else str(enc),
+                         "recall_pos": 100 * m["val_recall_pos"] if m["val_recall_pos"] is not None else None,
+                         "recall_neg": 100 * m["val_recall_neg"] if m["val_recall_neg"] is not None else None,
+                         "accuracy": 100 * m["val_accuracy"], "val_accuracy": 100 * result.metrics["val_accuracy"],
+                         "steps": result.steps})
+    n_pos = int(table.label.sum())
+    notes = (f"Labels: `{protocol}` protocol. Trained {n_steps} steps each (batch {base.batch_size}, seed "
+             f"{base.seed}) on the `train` objects; scored on {len(table)} grasps ({n_pos} positive, "
+             f"{len(table) - n_pos} negative) of {len(names)} `test` objects at D > 0.5; val_accuracy is on "
+             "the held-out 10% of `train` objects. Percent. The paper's (10, 4, 0) accuracy is 80.91%.")
+    return write_report("evaluator", rows, json_path, notes)

@@ -1,0 +1,198 @@
+"""``bench grasps``: the paper's Tables II and III on our objects and our grasp-trial simulator.
+
+For every object of the `test`, `egad_like` and `ycb_like` sets (and any ``--mesh-dir`` meshes), V
+partial views are rendered (perception.views, a seed per object); every method plans G grasps per view
+from the view's cloud through ``GraspPlanner.plan`` (shipped weights, or ``--weights DIR``); the grasps
+go back to the object frame M (g_M = X_MO g_O) and are simulated under both protocols. Reported per
+method: the success rate per set and protocol, the joint-angle diversity (mean and std over joints of
+the per-joint entropy, bits, 100 bins) and the mean max penetration (cm) over all its grasps, and the
+median planning milliseconds per view.
+
+The published protocol is 10 views x 20 grasps on every object (the default). ``--quick`` takes 2
+objects per set and 2 views. A method name may carry planner overrides after ``@``, joined by ``+``:
+``dexs-bps-egd@egd_lambda=10`` or ``dexs-bps-esr2@esr_steps=25+esr_delta=0.002`` (the EGD / ESR sweeps).
+Objects run as Ray tasks, one per object, on ``--workers`` local CPUs (default all).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from dexgrasp_system.bench.common import write_report
+from dexgrasp_system.grasp.frames import transform_grasps
+from dexgrasp_system.hand import allegro_kinematics
+from dexgrasp_system.objects import build_object, import_mesh, object_set
+from dexgrasp_system.perception.views import render_views
+from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR, GraspPlanner, PlannerConfig, parse_method
+from dexgrasp_system.sim import metrics
+from dexgrasp_system.sim.trial import GraspTrialSimulator
+
+SETS = ("test", "egad_like", "ycb_like")
+PROTOCOLS = ("strict", "dexdiffuser")
+# Tables II/III's rows: the baselines, then DexS-BPS with every refinement, then the DDIM variants.
+DEFAULT_METHODS = ("ffhnet", "ffhnet-esr1", "ffhnet-esr2", "dexs-pn2", "dexs-bps", "dexs-bps-esr1",
+                   "dexs-bps-esr2", "dexs-bps-egd", "dexs-bps-egd-esr1", "dexs-bps-egd-esr2", "dexs-bps-ddim",
+                   "dexs-bps-esr2-ddim")
+_CONFIG_FIELDS = {f.name: f.type for f in dataclasses.fields(PlannerConfig)}
+
+
+def parse_method_variant(name: str) -> tuple[str, dict]:
+    """'dexs-bps-egd@egd_lambda=10+esr_steps=25' -> ('dexs-bps-egd', {'egd_lambda': 10.0, 'esr_steps': 25})."""
+    base, _, opts = name.partition("@")
+    parse_method(base)  # ValueError naming the known methods
+    overrides = {}
+    for item in filter(None, opts.split("+")):
+        key, eq, value = item.partition("=")
+        if not eq or key not in ("egd_lambda", "esr_steps", "esr_delta", "ddim_steps"):
+            raise ValueError(f"bad planner override {item!r} in {name!r}; use KEY=VALUE with KEY one of "
+                             "egd_lambda, esr_steps, esr_delta, ddim_steps")
+        overrides[key] = int(value) if key in ("esr_steps", "ddim_steps") else float(value)
+    return base, overrides
+
+
+def object_seed(name: str) -> int:
+    return int.from_bytes(hashlib.sha256(f"bench-grasps/{name}".encode()).digest()[:4], "little")
+
+
+def evaluate_object(obj, methods: tuple[str, ...], num_views: int, grasps_per_view: int,
+                    weights_dir: str | Path) -> dict:
+    """One object: plan every method on every view, simulate under both protocols.
+
+    Returns {method: {"success": {protocol: (N,) bool}, "penetration_m": (N,), "q": (N, 16),
+    "plan_ms": [per view]}}; a method that could not plan (e.g. missing weights) gets {"error": str}.
+    """
+    torch.set_num_threads(1)
+    planners: dict[tuple, GraspPlanner] = {}
+    views = render_views(obj.mesh.vertices, obj.mesh.faces, num_views=num_views, seed=object_seed(obj.spec.name))
+    sims = {p: GraspTrialSimulator(obj, p) for p in PROTOCOLS}
+    out = {}
+    for name in methods:
+        base, overrides = parse_method_variant(name)
+        key = tuple(sorted(overrides.items()))
+        try:
+            if key not in planners:
+                planners[key] = GraspPlanner.from_pretrained(weights_dir, PlannerConfig(**overrides))
+            planner = planners[key]
+            g_M, plan_ms = [], []
+            for v, view in enumerate(views):
+                res = planner.plan(view.p_OP, grasps_per_view, base, seed=v)
+                g_M.append(transform_grasps(view.X_MO, res.grasps_O))
+                plan_ms.append(res.timings_ms["total"])
+        except (FileNotFoundError, ValueError) as e:
+            out[name] = {"error": str(e)}
+            continue
+        g = np.concatenate(g_M)
+        results = {p: sims[p].run(g) for p in PROTOCOLS}
+        out[name] = {"success": {p: r.success for p, r in results.items()},
+                     "penetration_m": results[PROTOCOLS[0]].initial_penetration_m,
+                     "q": g[:, 9:], "plan_ms": plan_ms}
+    return out
+
+
+def _objects(quick: bool, objects_per_set: int | None, mesh_dir) -> list[tuple[str, object]]:
+    from dexgrasp_system.data.generate import interleave_families
+
+    n = 2 if quick and objects_per_set is None else objects_per_set
+    picked = [(s, spec) for s in SETS for spec in interleave_families(object_set(s))[:n]]
+    out = [(s, build_object(spec)) for s, spec in picked]
+    if mesh_dir is not None:
+        files = sorted(p for p in Path(mesh_dir).iterdir() if p.suffix.lower() in (".obj", ".stl", ".ply"))
+        if not files:
+            raise ValueError(f"--mesh-dir {mesh_dir} holds no .obj/.stl/.ply meshes")
+        out += [("mesh_dir", import_mesh(p)) for p in files[:n]]
+    return out
+
+
+def summarize(per_object: list[tuple[str, dict]], methods: tuple[str, ...]) -> list[dict]:
+    """Rows, one per method: success per set and protocol, diversity, penetration, plan ms."""
+    lo, hi = (v.numpy() for v in allegro_kinematics().limits(dtype=torch.float64))
+    sets = list(dict.fromkeys(s for s, _ in per_object))
+    rows = []
+    for m in methods:
+        row = {"method": m}
+        errors = [r[m]["error"] for _, r in per_object if "error" in r.get(m, {})]
+        done = [(s, r[m]) for s, r in per_object if m in r and "error" not in r[m]]
+        if not done:
+            row["error"] = errors[0] if errors else "not run"
+            rows.append(row)
+            continue
+        for s in sets:
+            for p in PROTOCOLS:
+                parts = [d["success"][p] for ss, d in done if ss == s]
+                if parts:
+                    row[f"{s}/{p}"] = 100 * metrics.success_rate(np.concatenate(parts))
+        q = np.concatenate([d["q"] for _, d in done])
+        row["H_mean"], row["H_std"] = metrics.diversity(q, lo, hi)
+        row["pen_cm"] = metrics.mean_max_penetration_cm(np.concatenate([d["penetration_m"] for _, d in done]))
+        row["plan_ms"] = float(np.median(np.concatenate([d["plan_ms"] for _, d in done])))
+        row["grasps"] = int(len(q))
+        rows.append(row)
+    return rows
+
+
+def goal_notes(rows: list[dict]) -> str:
+    """The issue's quality goals, on test + egad_like under both protocols, from the rows."""
+    by = {r["method"]: r for r in rows if "error" not in r}
+
+    def mean_rate(m, protocol):
+        vals = [by[m][k] for k in by.get(m, {}) if k.endswith(f"/{protocol}") and k.split("/")[0] in
+                ("test", "egad_like")]
+        return float(np.mean(vals)) if vals else float("nan")
+
+    lines = []
+    for p in PROTOCOLS:
+        if "dexs-bps" in by and "ffhnet" in by:
+            d = mean_rate("dexs-bps", p) - mean_rate("ffhnet", p)
+            lines.append(f"- {p}: dexs-bps - ffhnet = {d:+.1f} points (goal >= +9)")
+        if "dexs-bps-esr2" in by and "dexs-bps" in by:
+            d = mean_rate("dexs-bps-esr2", p) - mean_rate("dexs-bps", p)
+            lines.append(f"- {p}: dexs-bps-esr2 - dexs-bps = {d:+.1f} points (goal >= 0)")
+        if "dexs-bps-esr2" in by:
+            lines.append(f"- {p}: dexs-bps-esr2 = {mean_rate('dexs-bps-esr2', p):.1f}% on test + egad_like "
+                         "(goal >= 90% under dexdiffuser)")
+    return "\n".join(lines)
+
+
+def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, ...] | None = None,
+        objects_per_set: int | None = None, views: int | None = None, grasps_per_view: int = 20,
+        weights: str | Path | None = None, workers: int | None = None) -> dict:
+    methods = tuple(methods or DEFAULT_METHODS)
+    for m in methods:
+        parse_method_variant(m)  # fail before any work
+    num_views = views or (2 if quick else 10)
+    weights_dir = Path(weights) if weights else DEFAULT_WEIGHTS_DIR
+    GraspPlanner.from_pretrained(weights_dir)  # a clear error now if the weights are missing
+    objs = _objects(quick, objects_per_set, mesh_dir)
+    per_object: list[tuple[str, dict]] = []
+    bar = tqdm(total=len(objs), desc="bench grasps", unit="object")
+    if workers == 1:
+        for s, obj in objs:
+            per_object.append((s, evaluate_object(obj, methods, num_views, grasps_per_view, weights_dir)))
+            bar.update()
+    else:
+        from dexgrasp_system.sim.parallel import ensure_ray
+
+        ray = ensure_ray(workers)
+        task = ray.remote(num_cpus=1)(evaluate_object)
+        futures = {task.remote(obj, methods, num_views, grasps_per_view, weights_dir): s for s, obj in objs}
+        pending = list(futures)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            per_object.append((futures[ready[0]], ray.get(ready[0])))
+            bar.update()
+    bar.close()
+    rows = summarize(per_object, methods)
+    counts = {s: sum(1 for ss, _ in objs if ss == s) for s in dict.fromkeys(s for s, _ in objs)}
+    notes = (f"Objects per set: {counts}; {num_views} views x {grasps_per_view} grasps per object and method; "
+             f"weights `{weights_dir}`. Columns SET/PROTOCOL are success rates in %; H_mean/H_std the joint-angle "
+             "entropy (bits, 100 bins) over all the method's grasps; pen_cm the mean over grasps of the deepest "
+             "hand point inside the object; plan_ms the median planning time per view (all stages, one thread, "
+             f"{grasps_per_view} grasps).\n\nGoals (test + egad_like):\n{goal_notes(rows)}")
+    return write_report("grasps", rows, json_path, notes)
+

@@ -1,0 +1,42 @@
+"""bench evaluator (Table I) end to end on a tiny generated dataset with a train and a test split."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from dexgrasp_system.bench import evaluator as bench_evaluator
+from dexgrasp_system.data.generate import JobConfig, fake_synthesize, run_job
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny_dataset")
+    cfg = JobConfig(sets=("train", "test"), max_objects=2, grasps_per_object=4, random_per_object=4, num_views=2,
+                    num_workers=1, out=out)
+    run_job(cfg, fake_synthesize, command="test", progress=False)
+    return out
+
+
+def test_every_table_i_encoding_is_trained_and_scored_on_the_test_split(tiny_dataset, tmp_path, monkeypatch):
+    monkeypatch.setenv("DEXGRASP_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "evaluator.json"
+    report = bench_evaluator.run(json_path=out, steps=2, data=tiny_dataset)
+    rows = report["rows"]
+    assert [r["encoding"] for r in rows] == ["none"] + [str(e) for e in bench_evaluator.ENCODINGS[1:]]
+    for r in rows:
+        assert 0.0 <= r["accuracy"] <= 100.0 and r["steps"] == 2
+        for k in ("recall_pos", "recall_neg"):
+            assert r[k] is None or 0.0 <= r[k] <= 100.0
+    assert json.loads(out.read_text())["suite"] == "evaluator"
+    assert "test` objects" in out.with_suffix(".md").read_text()
+
+
+def test_no_test_split_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setenv("DEXGRASP_CACHE", str(tmp_path / "cache"))
+    cfg = JobConfig(sets=("train",), max_objects=2, grasps_per_object=4, random_per_object=4, num_views=1,
+                    num_workers=1, out=tmp_path / "d")
+    run_job(cfg, fake_synthesize, command="test", progress=False)
+    with pytest.raises(ValueError, match=r"no valid shards for sets \[.test.\]"):
+        bench_evaluator.run(json_path=tmp_path / "e.json", steps=1, data=tmp_path / "d")

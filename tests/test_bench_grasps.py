@@ -1,0 +1,74 @@
+"""bench grasps (Tables II/III) and the bench CLI, on tiny untrained weights written to tmp_path."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from dexgrasp_system.bench import __main__ as bench_main
+from dexgrasp_system.bench import grasps as bench_grasps
+from dexgrasp_system.grasp.representation import GraspNormalizer
+from dexgrasp_system.hand import allegro_kinematics
+from dexgrasp_system.models.bps import BpsBasis
+from dexgrasp_system.models.checkpoint import save_checkpoint
+from dexgrasp_system.models.dexevaluator import DexEvaluator, DexEvaluatorConfig
+from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig
+
+torch.set_num_threads(1)
+K = 64
+
+
+@pytest.fixture(scope="module")
+def tiny_weights(tmp_path_factory):
+    """A BPS sampler and an evaluator, untrained, in the file layout `make train` writes."""
+    d = tmp_path_factory.mktemp("weights")
+    torch.manual_seed(0)
+    sampler = DexSampler(DexSamplerConfig(width=16, num_blocks=1, num_heads=2, head_dim=8, ff_mult=1, num_bps=K,
+                                          num_context_tokens=4))
+    evaluator = DexEvaluator(DexEvaluatorConfig(width=16, num_blocks=1, num_bps=K))
+    normalizer = GraspNormalizer.from_kinematics(allegro_kinematics())
+    bps = BpsBasis.make(K, 0.2, 0)
+    save_checkpoint(d / "dexs_bps", sampler, normalizer, bps)
+    save_checkpoint(d / "dexevaluator", evaluator, normalizer, bps)
+    return d
+
+
+def test_method_variants_parse_and_bad_ones_are_named():
+    assert bench_grasps.parse_method_variant("dexs-bps-egd@egd_lambda=10+esr_steps=25") == (
+        "dexs-bps-egd", {"egd_lambda": 10.0, "esr_steps": 25})
+    assert bench_grasps.parse_method_variant("ffhnet-esr1") == ("ffhnet-esr1", {})
+    with pytest.raises(ValueError, match="unknown method 'dexs-nope'"):
+        bench_grasps.parse_method_variant("dexs-nope")
+    with pytest.raises(ValueError, match="bad planner override 'lr=3'"):
+        bench_grasps.parse_method_variant("dexs-bps@lr=3")
+
+
+def test_tiny_bench_grasps_plans_simulates_and_reports_every_set(tiny_weights, tmp_path):
+    out = tmp_path / "grasps.json"
+    methods = ("dexs-bps", "dexs-bps-esr2@esr_steps=2", "ffhnet")
+    report = bench_grasps.run(json_path=out, methods=methods, objects_per_set=1, views=1, grasps_per_view=2,
+                              weights=tiny_weights, workers=1)
+    rows = {r["method"]: r for r in report["rows"]}
+    assert set(rows) == set(methods)
+    for m in methods[:2]:
+        r = rows[m]
+        assert r["grasps"] == 3 * 1 * 2  # 3 sets x 1 object x 1 view x 2 grasps
+        for s in bench_grasps.SETS:
+            for p in bench_grasps.PROTOCOLS:
+                assert 0.0 <= r[f"{s}/{p}"] <= 100.0
+        assert r["pen_cm"] >= 0 and np.isfinite(r["H_mean"]) and r["plan_ms"] > 0
+    assert "ffhnet" in rows["ffhnet"]["error"]  # no FFHNet weights in the folder: named, not a crash
+    saved = json.loads(out.read_text())
+    assert saved["suite"] == "grasps" and len(saved["rows"]) == 3
+    assert "goal" in out.with_suffix(".md").read_text().lower()
+
+
+def test_bench_cli_rejects_options_a_suite_does_not_take_and_missing_weights(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        bench_main.main(["trials", "--views", "3"])
+    assert "does not take views" in capsys.readouterr().err
+    assert bench_main.main(["grasps", "--weights", str(tmp_path), "--json", str(tmp_path / "g.json")]) == 1
+    assert "make train" in capsys.readouterr().err
