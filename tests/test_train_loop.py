@@ -150,3 +150,24 @@ def test_cli_trains_from_a_source(tmp_path, source, capsys):
     sidecar = json.loads((tmp_path / "w" / "dexevaluator.json").read_text())
     assert sidecar["provenance"]["command"].startswith("python -m dexgrasp_system.train --model evaluator")
     assert sidecar["provenance"]["steps"] == 2 and sidecar["config"]["num_bps"] == 4096
+
+
+def test_view_grouped_batches_cover_every_item_once_per_epoch_from_few_views():
+    from dexgrasp_system.train import ddp
+    from dexgrasp_system.train.loops import ViewGroupedStream
+
+    view_row = torch.repeat_interleave(torch.arange(10), torch.tensor([7, 3, 12, 9, 1, 16, 8, 8, 4, 12]))
+    n, batch, views = len(view_row), 8, 2
+    ranks = [ViewGroupedStream(view_row, batch, views, ddp.DistInfo(rank=r, world_size=2, local_rank=r), seed=3)
+             for r in range(2)]
+    seen = []
+    for s in ranks:
+        for b in s._epoch_batches():
+            assert len(b) <= batch
+            assert len(torch.unique(view_row[b])) <= views  # a batch spans at most `views` views
+            seen += b.tolist()
+    assert sorted(seen) == list(range(n))  # every item exactly once per epoch, over both ranks
+    first = ranks[0].take(batch)
+    assert ranks[0].epoch == 0 and len(first) > 0
+    with pytest.raises(ValueError, match="deals batches of 8"):
+        ranks[0].take(16)

@@ -46,7 +46,7 @@ class DexSamplerConfig:
     num_bps: int = 4096  # K, for encoder="bps"
     num_context_tokens: int = 8  # T; BPS distances are reshaped into T tokens of K / T
     grasp_dim: int = GRASP_DIM  # G
-    pn2: PointNet2Config = field(default_factory=PointNet2Config)  # for encoder="pn2"
+    pn2: PointNet2Config = field(default_factory=lambda: PointNet2Config.compact())  # for encoder="pn2"
 
     def __post_init__(self):
         check_positive(width=self.width, num_blocks=self.num_blocks, num_heads=self.num_heads,
@@ -62,8 +62,10 @@ class DexSamplerConfig:
 
     @classmethod
     def paper(cls, **overrides) -> DexSamplerConfig:
-        """Width 512, 4 blocks, 8 heads of 64, GEGLU x4, dropout 0.1 (FACTS section 4)."""
-        return replace(cls(width=512, num_blocks=4, num_heads=8, head_dim=64, ff_mult=4), **overrides)
+        """Width 512, 4 blocks, 8 heads of 64, GEGLU x4, dropout 0.1 (FACTS section 4); the standard
+        PointNet++ sizes for encoder="pn2"."""
+        return replace(cls(width=512, num_blocks=4, num_heads=8, head_dim=64, ff_mult=4, pn2=PointNet2Config()),
+                       **overrides)
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,13 @@ class PointNet2Config:
     mlp2: tuple[int, ...] = (128, 128, 256)  # SA level 2
     mlp_global: tuple[int, ...] = (256, 512, 1024)  # global SA
 
+    @classmethod
+    def compact(cls) -> PointNet2Config:
+        """A CPU-sized encoder: 256/64 centroids, groups of 16/32, half-width MLPs; about 1/14 of the
+        standard one's multiply-adds per cloud (58M vs 840M), which is what a training step pays per view."""
+        return cls(num_centroids=(256, 64), radii=(0.02, 0.04), group_size=(16, 32), mlp1=(32, 32, 64),
+                   mlp2=(64, 64, 128), mlp_global=(128, 256, 512))
+
     def __post_init__(self):
         for name in ("num_centroids", "radii", "group_size"):
             v = getattr(self, name)

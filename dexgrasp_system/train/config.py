@@ -50,12 +50,19 @@ class TrainConfig:
     bps_radius: float = 0.2  # metres
     bps_seed: int = 0
     paper_size: bool = False  # sampler kinds: DexSamplerConfig.paper() instead of the compact default
+    # Batches drawn from this many views (train/loops.ViewGroupedStream); None: grasps drawn uniformly.
+    # "auto" picks 4 for the PN2 sampler (its encoder's cost grows with distinct clouds per batch).
+    views_per_batch: int | None | Literal["auto"] = "auto"
     progress: bool = True  # tqdm bars (rank 0 only)
     tensorboard: bool = True  # TensorBoard scalars under runs/<name>/ (rank 0 only)
 
     def __post_init__(self):
         if self.model not in MODEL_KINDS:
             raise ValueError(f"{self.model=} must be one of {MODEL_KINDS}")
+        if self.views_per_batch == "auto":
+            object.__setattr__(self, "views_per_batch", 4 if self.model == "sampler-pn2" else None)
+        if self.views_per_batch is not None and not 1 <= self.views_per_batch <= self.batch_size:
+            raise ValueError(f"{self.views_per_batch=} must be in [1, batch_size={self.batch_size}] or None")
         if self.protocol not in LABEL_PROTOCOLS:
             raise ValueError(f"{self.protocol=} must be one of {list(LABEL_PROTOCOLS)}")
         for name in ("steps", "batch_size", "val_every", "save_every", "bps_points", "plateau_patience"):

@@ -133,6 +133,48 @@ class IndexStream:
         return torch.tensor(out, dtype=torch.long)
 
 
+class ViewGroupedStream:
+    """Endless batches whose grasps come from few views: each batch holds `views_per_batch` chunks of
+    batch_size // views_per_batch grasps, each chunk from one view. For the PN2 sampler, whose cloud
+    encoder (FPS, ball query, shared MLPs on 2048 points) costs per distinct view in a batch, not per
+    grasp. Each epoch shuffles every view's items, cuts them into chunks, shuffles the chunks and
+    deals them to ranks (chunk i to rank i % world_size), so every item is seen once per epoch."""
+
+    def __init__(self, view_row: torch.Tensor, batch_size: int, views_per_batch: int, info: ddp.DistInfo,
+                 seed: int, epoch: int = 0):
+        if not 1 <= views_per_batch <= batch_size:
+            raise ValueError(f"{views_per_batch=} must be in [1, {batch_size=}]")
+        self.chunk = batch_size // views_per_batch
+        self.views_per_batch, self.batch_size = views_per_batch, batch_size
+        rows = view_row.cpu()
+        order = torch.argsort(rows, stable=True)
+        counts = torch.bincount(rows)
+        self.groups = [g for g in torch.split(order, counts.tolist()) if len(g)]
+        self.info, self.seed, self.epoch = info, seed, epoch
+        self._batches = self._epoch_batches()
+
+    def _epoch_batches(self):
+        gen = torch.Generator().manual_seed(self.seed * 7907 + self.epoch)
+        chunks = []
+        for g in self.groups:
+            perm = g[torch.randperm(len(g), generator=gen)]
+            chunks += list(torch.split(perm, self.chunk))
+        chunks = [chunks[i] for i in torch.randperm(len(chunks), generator=gen).tolist()]
+        mine = chunks[self.info.rank::self.info.world_size]
+        return iter([torch.cat(mine[i:i + self.views_per_batch]) for i in range(0, len(mine), self.views_per_batch)])
+
+    def take(self, batch_size: int) -> torch.Tensor:
+        if batch_size != self.batch_size:
+            raise ValueError(f"this stream deals batches of {self.batch_size}, asked for {batch_size}")
+        for _ in range(2):
+            try:
+                return next(self._batches)
+            except StopIteration:
+                self.epoch += 1
+                self._batches = self._epoch_batches()
+        raise ValueError("no training items to draw batches from")
+
+
 # ---------------------------------------------------------------- losses
 
 
@@ -309,7 +351,11 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
         # static graph tells DDP so (once) instead of waiting for them, and costs no per-step search.
         runner = nn.parallel.DistributedDataParallel(loss_module, device_ids=[dev.index] if dev.type == "cuda"
                                                      else None, static_graph=True)
-    stream = IndexStream(len(train_t), info, config.seed, epoch)
+    if config.views_per_batch is not None:
+        stream = ViewGroupedStream(train_t.view_row, config.batch_size, config.views_per_batch, info, config.seed,
+                                   epoch)
+    else:
+        stream = IndexStream(len(train_t), info, config.seed, epoch)
     writer = _tensorboard(config, info)
     losses: list[float] = []
     window: deque[float] = deque(maxlen=_LOSS_WINDOW)
