@@ -11,7 +11,15 @@ import torch
 from dexgrasp_system.data.generate import view_poses
 from dexgrasp_system.data.manifest import rebuild_manifest
 from dexgrasp_system.data.negatives import random_grasps
-from dexgrasp_system.data.shards import ENERGY_NAMES, LABEL_PROTOCOLS, SOURCE_RANDOM, Shard, shard_path, write_shard
+from dexgrasp_system.data.shards import (
+    ENERGY_NAMES,
+    LABEL_PROTOCOLS,
+    SOURCE_RANDOM,
+    SOURCE_SYNTHESISED,
+    Shard,
+    shard_path,
+    write_shard,
+)
 from dexgrasp_system.objects import build_object, object_set
 from dexgrasp_system.train.__main__ import main
 
@@ -28,7 +36,8 @@ def root(tmp_path, monkeypatch):
         nan6 = np.full((N, 6), np.nan)
         labels = {P: np.arange(N) % 2 == 0 for P in LABEL_PROTOCOLS}
         shard = Shard(spec.to_json(), view_poses(obj, 1, rng), random_grasps(obj.mesh, N, rng),
-                      np.full(N, SOURCE_RANDOM, np.uint8), np.full(N, -1, np.int32), labels,
+                      np.where(np.arange(N) % 4 < 2, SOURCE_SYNTHESISED, SOURCE_RANDOM).astype(np.uint8),
+                      np.full(N, -1, np.int32), labels,
                       {P: nan6 for P in LABEL_PROTOCOLS}, {P: nan6 for P in LABEL_PROTOCOLS},
                       {P: np.zeros(N, np.uint8) for P in LABEL_PROTOCOLS}, np.zeros(N),
                       {e: np.zeros(N) for e in ENERGY_NAMES}, {"format_version": 1})

@@ -33,6 +33,7 @@ class TrainConfig:
     data: Path | None = None  # dataset root; None: the committed data/grasps
     sets: tuple[str, ...] = ("train",)  # object sets to train on
     protocol: str = "dexdiffuser"  # which label protocol defines a positive grasp
+    generator_sources: tuple[str, ...] = ("synthesised", "jittered")  # grasp sources generators learn from
     out: Path = DEFAULT_OUT  # checkpoints (safetensors + JSON) go here
     runs: Path = DEFAULT_RUNS  # TensorBoard logs and resume state (torch.save) go under runs/<name>/
     steps: int = 10000  # total optimiser steps (a resumed run continues up to this count)

@@ -68,7 +68,11 @@ def load_source(config: TrainConfig):
     if not root.is_dir():
         raise FileNotFoundError(f"dataset folder '{root}' does not exist; generate it with `make data` "
                                 "(python -m dexgrasp_system.data.generate) or pass --data DIR")
-    return GraspDataset(root, config.sets, config.protocol)
+    # Generators learn positives of synthesised grasps and their labelled jitters; the random baseline
+    # poses (labelled positive two times in three under the lenient dexdiffuser protocol) would teach
+    # them random grasps. Evaluators see every source.
+    sources = None if config.is_classifier else config.generator_sources
+    return GraspDataset(root, config.sets, config.protocol, sources=sources)
 
 
 def dataset_hash(config: TrainConfig, source) -> str | None:
@@ -89,7 +93,8 @@ def make_tables(config: TrainConfig, source, bps: BpsBasis, normalizer: GraspNor
         raise ValueError("the dataset has no objects; make some with `make data`")
     total, positives = count_labels(source, names)
     if total == 0:
-        raise ValueError(f"the dataset's {len(names)} objects hold no grasps; regenerate it with `make data`")
+        kinds = "" if config.is_classifier else f" from the sources {list(config.generator_sources)}"
+        raise ValueError(f"the dataset's {len(names)} objects hold no grasps{kinds}; regenerate it with `make data`")
     train_names, val_names = split_objects(names, config.val_fraction, config.seed)
     positives_only = not config.is_classifier
     if positives_only:
