@@ -25,7 +25,8 @@ test: $(STAMP)
 data: $(STAMP)
 	$(PY) -m dexgrasp_system.data.generate --sets train,test,egad_like,ycb_like $(ARGS)
 
-# Trains every model on the committed dataset into dexgrasp_system/weights, e.g. ARGS="--steps 20000".
+# Trains every model on the committed dataset into dexgrasp_system/weights; steps and lr per model come
+# from dexgrasp_system/train/recipe.yaml (ARGS="--steps N" overrides them all).
 train: $(STAMP)
 	$(PY) -m dexgrasp_system.train --model all $(ARGS)
 

@@ -30,9 +30,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--sets", default="train", help="comma-separated object sets to train on (default: train)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="checkpoint folder (default: %(default)s)")
     p.add_argument("--runs", type=Path, default=DEFAULT_RUNS, help="TensorBoard + resume state (default: %(default)s)")
-    p.add_argument("--steps", type=int, default=TrainConfig.steps, help="total optimiser steps (default: %(default)s)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="total optimiser steps (default: per model, from train/recipe.yaml)")
     p.add_argument("--batch-size", type=int, default=TrainConfig.batch_size, help="grasps per step per process")
-    p.add_argument("--lr", type=float, default=TrainConfig.lr)
+    p.add_argument("--lr", type=float, default=None, help="Adam learning rate (default: per model, recipe.yaml)")
     p.add_argument("--weight-decay", type=float, default=None, help="default: 5e-4 for FFHNet kinds, else 0")
     p.add_argument("--seed", type=int, default=TrainConfig.seed)
     p.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
@@ -54,12 +55,26 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+RECIPE = Path(__file__).with_name("recipe.yaml")
+
+
+def recipe(kind: str) -> dict:
+    """{"steps": int, "lr": float} of one model kind from train/recipe.yaml."""
+    import yaml
+
+    table = yaml.safe_load(RECIPE.read_text())
+    if kind not in table or set(table[kind]) != {"steps", "lr"}:
+        raise ValueError(f"{RECIPE} must give steps and lr for '{kind}', got {table.get(kind)}")
+    return {"steps": int(table[kind]["steps"]), "lr": float(table[kind]["lr"])}
+
+
 def configs(args: argparse.Namespace) -> list[TrainConfig]:
     kinds = ALL_KINDS if args.model == "all" else (args.model,)
     return [TrainConfig(model=k, data=args.data, sets=tuple(s for s in args.sets.split(",") if s),
                         protocol=args.evaluator_protocol if k in CLASSIFIER_KINDS else args.protocol,
-                        out=args.out, runs=args.runs, steps=args.steps,
-                        batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay, seed=args.seed,
+                        out=args.out, runs=args.runs, steps=args.steps or recipe(k)["steps"],
+                        batch_size=args.batch_size, lr=args.lr or recipe(k)["lr"], weight_decay=args.weight_decay,
+                        seed=args.seed,
                         val_fraction=args.val_fraction, val_every=args.val_every, save_every=args.save_every,
                         resume=args.resume, device=args.device, paper_size=args.paper_size,
                         progress=not args.no_progress, tensorboard=not args.no_tensorboard) for k in kinds]
