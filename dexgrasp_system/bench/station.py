@@ -1,14 +1,21 @@
-"""``bench station``: the paper's real-robot protocol on the simulated station.
+"""``bench station``: the paper's real-robot table (Table IV), on the simulated station.
 
-9 `ycb_like` objects x 5 yaws (0, 72, 144, 216, 288 degrees), one pick-and-rotate trial each
-(``station/pick_and_rotate.py``), with the chosen planner method (``heuristic`` until trained weights
-ship). ``--quick``: 3 objects at yaw 0.
+For the 9 `ycb_like` objects x 5 yaws (0, 72, 144, 216, 288 degrees) and each method, one full
+pick-and-rotate trial (``run_station``'s trial: Kinect cloud -> segmentation -> GraspPlanner (200
+grasps) -> collision-aware IK (first feasible) -> approach, close, lift, rotate panda_joint7 +-90 deg
+-> judged by ground truth). Trials run as Ray tasks on ``--workers`` local CPUs (default all).
+
+Reports: ``station.json/.md`` with one row per method (per-object success counts out of the yaws, the
+average, median planner ms, IK ms and attempts, trial wall time, sim real-time factor and failure
+reasons), and ``station_trials.json/.md`` with every trial. ``--quick``: 2 objects x 1 yaw.
 """
 
 from __future__ import annotations
 
-import argparse
+from collections import Counter
+from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 from dexgrasp_system.bench.common import write_report
@@ -16,26 +23,90 @@ from dexgrasp_system.bench.common import write_report
 OBJECTS = ("cracker_box", "sugar_box", "mustard_bottle", "bleach_cleanser", "spray_bottle", "metal_mug", "goblet",
            "toy_plane", "pringles")
 YAWS = (0.0, 72.0, 144.0, 216.0, 288.0)
+METHODS = ("ffhnet", "ffhnet-esr2", "dexs-bps", "dexs-bps-esr2", "dexs-bps-egd", "dexs-bps-egd-esr2")
+TRIAL_KEYS = ("method", "object", "yaw_deg", "success", "failure_reason", "planner_ms", "ik_ms", "ik_attempts",
+              "num_candidates", "chosen_index", "chosen_score", "trial_wall_s", "sim_time_s")
 
 
-def run(quick: bool = False, json_path=None, mesh_dir=None, method: str = "heuristic") -> dict:
-    from dexgrasp_system.run_station import run_trial_cli
+def one_trial(method: str, obj: str, yaw: float, weights: str | None, seed: int = 0) -> dict:
+    """One trial through run_station's code path; errors become a row with failure_reason 'error: ...'."""
+    import torch
 
-    objects, yaws = (OBJECTS[:3], YAWS[:1]) if quick else (OBJECTS, YAWS)
+    from dexgrasp_system.run_station import CliError, parse_args, run_trial_cli
+
+    torch.set_num_threads(1)
+    args = parse_args(["--object", obj, "--yaw", str(yaw), "--method", method, "--seed", str(seed)]
+                      + (["--weights", str(weights)] if weights else []))
+    try:
+        s = run_trial_cli(args)
+    except (CliError, ValueError, RuntimeError) as e:
+        return {"method": method, "object": obj, "yaw_deg": yaw, "success": False,
+                "failure_reason": f"error: {e}"}
+    row = {k: s.get(k) for k in TRIAL_KEYS}
+    if s.get("sim_time_s") and s.get("trial_wall_s"):
+        row["real_time_factor"] = s["sim_time_s"] / s["trial_wall_s"]
+    return row
+
+
+def reason_class(reason: str) -> str:
+    """A failure reason's class: the text before the first ':' ('' for a success)."""
+    return reason.split(":", 1)[0].strip() if reason else ""
+
+
+def summarize(trials: list[dict], methods, objects, yaws) -> list[dict]:
     rows = []
-    for obj in tqdm(objects, desc="bench station", unit="object"):
-        for yaw in yaws:
-            args = argparse.Namespace(station=None, object=obj, yaw=yaw, seed=None, meshcat=False, record=None,
-                                      method=method)
-            from dexgrasp_system import paths
+    for m in methods:
+        mine = [t for t in trials if t["method"] == m]
+        row = {"method": m}
+        for o in objects:
+            row[o] = sum(bool(t["success"]) for t in mine if t["object"] == o)
+        row["avg_%"] = 100 * float(np.mean([bool(t["success"]) for t in mine])) if mine else float("nan")
 
-            args.station = str(paths.DEFAULT_STATION)
-            s = run_trial_cli(args)
-            rows.append({k: s.get(k) for k in ("method", "object", "yaw_deg", "success", "failure_reason",
-                                                 "planner_ms", "ik_ms", "ik_attempts", "trial_wall_s")})
-    n = len(rows)
-    ok = sum(bool(r["success"]) for r in rows)
-    notes = (f"{ok}/{n} trials succeeded ({ok / n:.0%}). Planner `{method}`: "
-             + ("a learning-free stand-in (close-until-contact grasps on the hull of the observed cloud), "
-                "not DexDiffuser." if method == "heuristic" else "shipped weights."))
+        def med(key, rows=mine):
+            vals = [t[key] for t in rows if t.get(key) is not None]
+            return float(np.median(vals)) if vals else None
+
+        row.update(planner_ms=med("planner_ms"), ik_ms=med("ik_ms"), ik_attempts=med("ik_attempts"),
+                   trial_wall_s=med("trial_wall_s"), real_time_factor=med("real_time_factor"))
+        reasons = Counter(reason_class(t["failure_reason"]) for t in mine if not t["success"])
+        row["failures"] = ", ".join(f"{k or '?'} {v}" for k, v in reasons.most_common()) or "none"
+        rows.append(row)
+    return rows
+
+
+def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, ...] | None = None,
+        objects_per_set: int | None = None, weights: str | None = None, workers: int | None = None) -> dict:
+    if mesh_dir is not None:
+        raise ValueError("bench station uses the ycb_like objects; --mesh-dir does not apply")
+    methods = tuple(methods or METHODS)
+    n_obj = objects_per_set or (2 if quick else len(OBJECTS))
+    objects, yaws = OBJECTS[:n_obj], (YAWS[:1] if quick else YAWS)
+    jobs = [(m, o, y) for o in objects for y in yaws for m in methods]
+    trials: list[dict] = []
+    bar = tqdm(total=len(jobs), desc="bench station", unit="trial")
+    if workers == 1:
+        for m, o, y in jobs:
+            trials.append(one_trial(m, o, y, weights))
+            bar.update()
+    else:
+        from dexgrasp_system.sim.parallel import ensure_ray
+
+        ray = ensure_ray(workers)
+        task = ray.remote(num_cpus=1)(one_trial)
+        pending = [task.remote(m, o, y, weights) for m, o, y in jobs]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            trials.append(ray.get(ready[0]))
+            bar.update()
+    bar.close()
+    trials.sort(key=lambda t: (methods.index(t["method"]), objects.index(t["object"]), t["yaw_deg"]))
+    rows = summarize(trials, methods, objects, yaws)
+    jp = Path(json_path) if json_path else None
+    write_report("station_trials", trials, jp.with_name(jp.stem + "_trials.json") if jp else None,
+                 "Every trial of `bench station`.")
+    notes = (f"Columns per object: successes out of {len(yaws)} yaw(s) ({', '.join(f'{y:.0f}' for y in yaws)} deg); "
+             "avg_% over all trials. planner_ms: GraspPlanner.plan for 200 grasps, all stages; ik_ms / ik_attempts: "
+             "collision-aware IK until the first feasible grasp; medians over trials. real_time_factor: simulated "
+             "seconds per wall second of the whole trial. Failures are counted by class. Paper (real robot): "
+             "FFHNet 42.22%, DexS-BPS 62.22%, DexS-BPS-ESR-2 68.89%, DexS-BPS-EGD-ESR-2 64.44%.")
     return write_report("station", rows, json_path, notes)

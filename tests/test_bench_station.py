@@ -1,0 +1,39 @@
+"""bench station's Table IV summary, and one real trial through its Ray-free path (slow)."""
+
+from __future__ import annotations
+
+import pytest
+
+from dexgrasp_system.bench import station as bench_station
+
+
+def _trial(method, obj, yaw, ok, reason="", **kw):
+    return {"method": method, "object": obj, "yaw_deg": yaw, "success": ok, "failure_reason": reason, **kw}
+
+
+def test_summary_counts_successes_per_object_and_failure_classes():
+    trials = [_trial("a", "o1", 0, True, planner_ms=10.0, sim_time_s=10.0, trial_wall_s=20.0, real_time_factor=0.5),
+              _trial("a", "o1", 72, False, "dropped: lost during the rotation", planner_ms=30.0),
+              _trial("a", "o2", 0, False, "ik: none of 200 grasps is feasible"),
+              _trial("a", "o2", 72, False, "ik: lift pose infeasible"),
+              _trial("b", "o1", 0, True), _trial("b", "o1", 72, True), _trial("b", "o2", 0, True),
+              _trial("b", "o2", 72, False, "perception: object not visible")]
+    rows = {r["method"]: r for r in bench_station.summarize(trials, ("a", "b"), ("o1", "o2"), (0, 72))}
+    assert (rows["a"]["o1"], rows["a"]["o2"], rows["a"]["avg_%"]) == (1, 0, 25.0)
+    assert (rows["b"]["o1"], rows["b"]["o2"], rows["b"]["avg_%"]) == (2, 1, 75.0)
+    assert rows["a"]["failures"] == "ik 2, dropped 1" and rows["b"]["failures"] == "perception 1"
+    assert rows["a"]["planner_ms"] == 20.0 and rows["a"]["real_time_factor"] == 0.5
+    assert rows["b"]["planner_ms"] is None
+
+
+def test_bench_station_rejects_a_mesh_dir(tmp_path):
+    with pytest.raises(ValueError, match="ycb_like"):
+        bench_station.run(mesh_dir=tmp_path)
+
+
+@pytest.mark.slow
+def test_one_station_trial_row_has_the_reported_columns():
+    row = bench_station.one_trial("dexs-bps-ddim", "sugar_box", 0.0, None)
+    assert row["object"] == "sugar_box" and isinstance(row["success"], bool)
+    if not row["failure_reason"].startswith("error"):
+        assert row["planner_ms"] > 0 and row["trial_wall_s"] > 0 and row["num_candidates"] == 200
