@@ -1,50 +1,81 @@
 """``python -m dexgrasp_system.run_station``: one pick-and-rotate trial on the station.
 
-It builds the simulated station (Panda + mount + Allegro on a table, one object, one Azure Kinect),
-then observes (segment the object's cloud), plans grasps, checks them with collision-aware IK, and
-runs approach, close, lift and a +-90 degree rotation of panda_joint7 before judging whether the
-object is still in the hand. ``--hold`` instead holds the home pose for ``--duration`` seconds and
-reports joint errors and what the camera sees (the controller smoke test).
+With no arguments: the simulated station (stations/sim.yaml: Panda + mount + Allegro on a table, one
+Azure Kinect) with the library object ``mustard_bottle`` at yaw 0, planned by ``dexs-bps-esr2`` with
+the shipped weights (dexgrasp_system/weights). It observes (segments the object's cloud), plans grasps,
+checks them with collision-aware IK, and runs approach, close, lift and a +-90 degree rotation of
+panda_joint7 before judging whether the object is still in the hand. ``--hold`` instead holds the
+home pose for ``--duration`` seconds and reports joint errors and what the camera sees (the
+controller smoke test).
 
-Methods: ``heuristic`` (a learning-free stand-in: enclosing grasps on the hull of the observed
-cloud) works today; the DexDiffuser methods (``dexs-bps-esr2``, ...) load the shipped weights from
-``dexgrasp_system/weights`` and say so clearly when ``make train`` has not produced them yet.
+Every run prints a summary and writes ``result.json`` and a standalone Meshcat replay ``replay.html``
+(robot, object, segmented cloud, the top grasps as ghost hands, the chosen grasp in green, and the
+motion) to ``runs/<UTC timestamp>/`` (``--out DIR`` to choose; ``--record FILE.html`` puts the replay
+there instead). Exit status: 0 when the trial ran, whether or not the grasp held; 1 with a one-line
+``error:`` on stderr when it could not run (missing weights, a bad mesh, a crash); 2 for bad arguments.
+
+Methods: the DexDiffuser methods (``dexs-bps-esr2``, ...; see planning.planner.METHODS) need the
+weights `make train` writes; ``heuristic`` (a learning-free stand-in: enclosing grasps on the hull of
+the observed cloud) needs none.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
 from dexgrasp_system import paths
 
-KNOWN_OBJECTS = ("box",)
+DEFAULT_OBJECT = "mustard_bottle"
+DEFAULT_METHOD = "dexs-bps-esr2"
+SCENARIO_OBJECT = "box"  # --object box: the object exactly as the station YAML describes it
+KNOWN_OBJECTS = (SCENARIO_OBJECT,)
+RUNS_DIR = paths.REPO_DIR / "runs"
+
+
+class CliError(Exception):
+    """An error the user can act on: main() prints it as one line and exits 1."""
 
 
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="python -m dexgrasp_system.run_station", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--station", default=str(paths.DEFAULT_STATION), help="scenario YAML (default: stations/sim.yaml)")
+    ap.add_argument("--station", default=str(paths.DEFAULT_STATION),
+                    help="scenario YAML (default: stations/sim.yaml; stations/sim_noisy.yaml: a noisy, "
+                         "miscalibrated camera; stations/hardware.yaml: the robot over LCM, see --with-emulator)")
     ap.add_argument("--object", default=None,
-                    help="an object of the library (`python -m dexgrasp_system.objects list`), e.g. cracker_box")
-    ap.add_argument("--object-mesh", default=None, help="a user mesh file (OBJ/STL/PLY); lands with the objects issue")
-    ap.add_argument("--yaw", type=float, default=None, help="object yaw about W's z, degrees")
-    ap.add_argument("--method", default="heuristic",
-                    help="grasp planning method: heuristic (default until weights ship) or a DexDiffuser method")
+                    help=f"an object of the library (`python -m dexgrasp_system.objects list`; default "
+                         f"{DEFAULT_OBJECT}), or '{SCENARIO_OBJECT}' for the station YAML's own object")
+    ap.add_argument("--object-mesh", default=None, metavar="FILE",
+                    help="grasp your own mesh (OBJ/STL/PLY, one watertight body, 1 to 50 cm) instead")
+    ap.add_argument("--mesh-scale", type=float, default=1.0,
+                    help="factor from the mesh file's units to metres (0.001 for millimetres; default 1)")
+    ap.add_argument("--yaw", type=float, default=None, help="object yaw about W's z, degrees (default 0)")
+    ap.add_argument("--method", default=DEFAULT_METHOD,
+                    help=f"grasp planning method (default {DEFAULT_METHOD}): a DexDiffuser method, which needs "
+                         "the shipped weights, or heuristic (no weights)")
     ap.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
     ap.add_argument("--weights", default=None, help="folder of trained checkpoints (default dexgrasp_system/weights)")
     ap.add_argument("--hold", action="store_true", help="hold the home pose instead of running the trial")
     ap.add_argument("--duration", type=float, default=2.0, help="simulated seconds of --hold (default 2)")
+    ap.add_argument("--with-emulator", action="store_true",
+                    help="with a hardware station YAML: run the hardware path against an in-process "
+                         "simulated robot over memq:// LCM")
     ap.add_argument("--meshcat", action="store_true", help="serve the scene live on localhost")
-    ap.add_argument("--record", default=None, metavar="FILE.html", help="write a standalone HTML replay")
+    ap.add_argument("--out", default=None, metavar="DIR",
+                    help="folder for result.json and replay.html (default runs/<UTC timestamp>/)")
+    ap.add_argument("--record", default=None, metavar="FILE.html", help="write the HTML replay here instead")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the text summary")
+    ap.add_argument("--traceback", action="store_true", help="on an error, show the full traceback")
     args = ap.parse_args(argv)
-    if args.object_mesh is not None:
-        ap.error("--object-mesh needs the object library (mesh import), which is not built yet")
+    if args.object is not None and args.object_mesh is not None:
+        ap.error("pass either --object or --object-mesh, not both")
     if args.object is not None and args.object not in KNOWN_OBJECTS:
         from dexgrasp_system.objects import find_object
 
@@ -52,39 +83,89 @@ def parse_args(argv=None) -> argparse.Namespace:
             find_object(args.object)
         except ValueError as e:
             ap.error(f"unknown --object '{args.object}': {e}")
+    if not (np.isfinite(args.mesh_scale) and args.mesh_scale > 0):
+        ap.error(f"--mesh-scale must be > 0, got {args.mesh_scale}")
+    if args.object_mesh is not None:
+        from dexgrasp_system.objects.mesh_import import load_mesh_file
+
+        try:
+            load_mesh_file(args.object_mesh, scale=args.mesh_scale)  # cheap checks first; CoACD comes later
+        except (FileNotFoundError, ValueError) as e:
+            ap.error(f"--object-mesh: {e}")
     if not args.duration > 0:
         ap.error(f"--duration must be > 0, got {args.duration}")
     if args.record is not None and not args.record.endswith(".html"):
         ap.error(f"--record takes a .html file name, got '{args.record}'")
+    if not Path(args.station).is_file():
+        ap.error(f"--station: no such scenario file '{args.station}'")
+    if args.with_emulator and args.hold:
+        ap.error("--with-emulator runs a trial; it does not combine with --hold")
+    if args.method != "heuristic" and not args.hold:
+        from dexgrasp_system.planning import METHODS
+
+        if args.method not in METHODS:
+            ap.error(f"unknown --method '{args.method}'; choose heuristic or one of {', '.join(METHODS)}")
     return args
 
 
+def _mesh_object_name(path: str) -> str:
+    name = re.sub(r"[^A-Za-z0-9_]", "_", Path(path).stem) or "mesh"
+    return name if name[0].isalpha() else f"mesh_{name}"
+
+
 def apply_object_args(scenario, args) -> None:
-    """--object and --yaw onto the scenario's object (the default box is named 'box')."""
-    if args.object is not None and args.object != "box":
-        scenario.object.library = args.object
-        scenario.object.name = args.object
+    """--object / --object-mesh and --yaw onto the scenario's object.
+
+    No --object: the library's DEFAULT_OBJECT; --object box: the station YAML's object unchanged.
+    """
+    obj = scenario.object
+    mesh = getattr(args, "object_mesh", None)
+    if mesh is not None:
+        obj.mesh_file = str(Path(mesh).resolve())
+        obj.mesh_scale = float(getattr(args, "mesh_scale", 1.0))
+        obj.library = ""
+        obj.name = _mesh_object_name(mesh)
+    else:
+        name = args.object if args.object is not None else DEFAULT_OBJECT
+        if name != SCENARIO_OBJECT:
+            obj.library, obj.name, obj.mesh_file = name, name, ""
     if args.yaw is not None:
-        scenario.object.yaw_deg = float(args.yaw)
+        obj.yaw_deg = float(args.yaw)
 
 
 def show_cloud(meshcat, path: str, cloud, max_points: int = 20000, seed: int = 0) -> None:
     """Adds a subsample of a Drake PointCloud (finite points only) to meshcat."""
-    from pydrake.perception import PointCloud
+    from dexgrasp_system import viz
 
     xyz = cloud.xyzs()
     xyz = xyz[:, np.isfinite(xyz).all(axis=0)]
     if xyz.shape[1] > max_points:
         xyz = xyz[:, np.random.default_rng(seed).choice(xyz.shape[1], max_points, replace=False)]
-    pc = PointCloud(xyz.shape[1])
-    pc.mutable_xyzs()[:] = xyz
-    from pydrake.geometry import Rgba
+    viz.draw_cloud(meshcat, path, xyz.T, point_size=0.004)
 
-    meshcat.SetObject(path, pc, point_size=0.004, rgba=Rgba(0.1, 0.6, 1.0, 1.0))
+
+def _meshcat(args):
+    if not (args.meshcat or args.record):
+        return None
+    from dexgrasp_system import viz
+
+    meshcat = viz.local_meshcat()  # never bound beyond loopback
+    viz.set_default_camera(meshcat)
+    if args.meshcat:
+        print(f"Meshcat: {meshcat.web_url()}", file=sys.stderr)
+    return meshcat
+
+
+def _write_replay(meshcat, path: str | None) -> str | None:
+    if meshcat is None or not path:
+        return None
+    replay = Path(path)
+    replay.parent.mkdir(parents=True, exist_ok=True)
+    replay.write_text(meshcat.StaticHtml())
+    return str(replay)
 
 
 def run_hold(args: argparse.Namespace) -> dict:
-    from pydrake.geometry import Meshcat, MeshcatParams
     from pydrake.systems.analysis import Simulator
 
     from dexgrasp_system import robot_models
@@ -95,9 +176,7 @@ def run_hold(args: argparse.Namespace) -> dict:
     apply_object_args(scenario, args)
     if args.seed is not None:
         scenario.random_seed = int(args.seed)
-    meshcat = None
-    if args.meshcat or args.record:
-        meshcat = Meshcat(MeshcatParams(host="localhost"))  # never bind beyond loopback
+    meshcat = _meshcat(args)
     t0 = time.perf_counter()
     station = make_sim_station(scenario, meshcat=meshcat)
     diagram, plant = station.diagram, station.plant
@@ -110,9 +189,7 @@ def run_hold(args: argparse.Namespace) -> dict:
     hand_root = plant.GetFrameByName("hand_root", station.instances.allegro)
     p_WH0 = plant.CalcRelativeTransform(plant_ctx, plant.world_frame(), hand_root).translation()
     if meshcat is not None:
-        meshcat.SetCameraPose(camera_in_world=[1.5, -1.1, 0.9], target_in_world=[0.35, 0.0, 0.3])
         if args.meshcat:
-            print(f"Meshcat: {meshcat.web_url()}", file=sys.stderr)
             simulator.set_target_realtime_rate(1.0)
         if args.record:
             station.visualizer.StartRecording()
@@ -125,22 +202,17 @@ def run_hold(args: argparse.Namespace) -> dict:
     finite = np.isfinite(xyz).all(axis=0)
     X_WM = plant.EvalBodyPoseInWorld(plant_ctx, plant.GetBodyByName(scenario.object.name, station.object_instance))
     p_MP = X_WM.inverse().multiply(xyz[:, finite])
-    if scenario.object.library:  # within 3 mm of the object's bounding box in M
-        from dexgrasp_system.objects import build_object, find_object
-
-        lo, hi = build_object(find_object(scenario.object.library)).mesh.bounds
+    if station.object_model is not None:  # within 3 mm of the object's bounding box in M
+        lo, hi = station.object_model.mesh.bounds
     else:
         hi = np.asarray(scenario.object.size) / 2
         lo = -hi
     on_object = np.all((p_MP >= lo[:, None] - 0.003) & (p_MP <= hi[:, None] + 0.003), axis=0)
-    replay = None
     if args.record:
         station.visualizer.StopRecording()
         station.visualizer.PublishRecording()
         show_cloud(meshcat, f"{scenario.camera.name}/point_cloud_W", cloud)
-        replay = Path(args.record)
-        replay.parent.mkdir(parents=True, exist_ok=True)
-        replay.write_text(meshcat.StaticHtml())
+    replay = _write_replay(meshcat, args.record)
     summary = {
         "success": None,
         "failure_reason": "--hold: the home pose was held, no trial was run",
@@ -151,7 +223,8 @@ def run_hold(args: argparse.Namespace) -> dict:
         "ik_ms": None,
         "ik_attempts": 0,
         "trial_wall_s": time.perf_counter() - t0,
-        "replay_path": str(replay) if replay else None,
+        "replay_path": replay,
+        "station": str(args.station),
         "sim_time_s": args.duration,
         "panda_max_joint_error_rad": float(np.max(np.abs(x_panda[:7] - q_panda))),
         "allegro_max_joint_error_rad": float(np.max(np.abs(x_hand[:16] - q_hand))),
@@ -166,8 +239,13 @@ def run_hold(args: argparse.Namespace) -> dict:
     return summary
 
 
-def make_planner(method: str, X_WO, seed: int, weights: str | None = None):
-    """The planner callable for run_trial: (p_OP) -> (grasps_O best first, planner_ms)."""
+def make_planner(method: str, X_WO, seed: int, weights: str | None = None, info: dict | None = None):
+    """The planner callable for run_trial: (p_OP) -> (grasps_O best first, planner_ms).
+
+    ``heuristic`` needs X_WO (the observation frame); DexDiffuser methods load the shipped weights
+    (CliError saying to run `make train` when they are missing). ``info``, if given, receives the
+    planner's scores and per-stage milliseconds of the last call.
+    """
     from dexgrasp_system.station.pick_and_rotate import cloud_heuristic_planner
 
     if method == "heuristic":
@@ -175,82 +253,172 @@ def make_planner(method: str, X_WO, seed: int, weights: str | None = None):
     from dexgrasp_system.planning import METHODS, GraspPlanner
 
     if method not in METHODS:
-        raise SystemExit(f"unknown --method '{method}'; choose heuristic or one of {', '.join(METHODS)}")
+        raise CliError(f"unknown --method '{method}'; choose heuristic or one of {', '.join(METHODS)}")
     try:
         planner = GraspPlanner.from_pretrained(weights) if weights else GraspPlanner.from_pretrained()
     except FileNotFoundError as e:
-        raise SystemExit(f"{e}\nUntil then, run with --method heuristic.") from e
+        raise CliError(f"{e}. Or run with --method heuristic, which needs no weights.") from e
+    if method not in planner.available_methods():
+        raise CliError(f"method '{method}' needs weights that are not in "
+                       f"{weights or 'dexgrasp_system/weights'} (loaded methods: "
+                       f"{', '.join(planner.available_methods()) or 'none'}); run `make train`")
 
     def plan(p_OP):
-        result = planner.plan(p_OP, num_grasps=200, method=method, seed=seed)
+        result = planner.plan(np.asarray(p_OP, dtype=np.float32), num_grasps=200, method=method, seed=seed)
+        if info is not None:
+            info["scores"] = result.scores
+            info["timings_ms"] = dict(result.timings_ms)
         return result.grasps_O, result.timings_ms["total"]
 
     return plan
 
 
-def run_trial_cli(args: argparse.Namespace) -> dict:
-    from pydrake.geometry import Meshcat, MeshcatParams
+def _emulator_trial_function():
+    """The hardware-path trial against an in-process emulator, from station/ (None when not built yet)."""
+    import importlib
 
+    for module in ("dexgrasp_system.station.pick_and_rotate", "dexgrasp_system.station.emulator",
+                   "dexgrasp_system.station.hardware_station", "dexgrasp_system.station.supervisor"):
+        try:
+            mod = importlib.import_module(module)
+        except ImportError:
+            continue
+        fn = getattr(mod, "run_trial_with_emulator", None)
+        if fn is not None:
+            return fn
+    return None
+
+
+def run_trial_cli(args: argparse.Namespace) -> dict:
+    """One trial from parsed arguments (also used by ``bench station``); returns the summary dict."""
     from dexgrasp_system.station.pick_and_rotate import run_trial
     from dexgrasp_system.station.scenario import load_scenario
-    from dexgrasp_system.station.sim_station import make_sim_station
 
     scenario = load_scenario(args.station)
     apply_object_args(scenario, args)
     seed = scenario.random_seed if args.seed is None else int(args.seed)
-    meshcat = Meshcat(MeshcatParams(host="localhost")) if (args.meshcat or args.record) else None
-    station = make_sim_station(scenario, meshcat=meshcat)
-    if meshcat is not None:
-        meshcat.SetCameraPose(camera_in_world=[1.5, -1.1, 0.9], target_in_world=[0.35, 0.0, 0.3])
-        if args.meshcat:
-            print(f"Meshcat: {meshcat.web_url()}", file=sys.stderr)
-    # None: the heuristic, made inside the trial once the observation frame is known.
-    plan = None if args.method == "heuristic" else make_planner(args.method, None, seed, getattr(args, "weights", None))
-    summary = run_trial(station, scenario, plan=plan, meshcat=meshcat, seed=seed)
-    replay = None
-    if args.record:
-        replay = Path(args.record)
-        replay.parent.mkdir(parents=True, exist_ok=True)
-        replay.write_text(meshcat.StaticHtml())
+    hardware, with_emulator = scenario.hardware is not None, getattr(args, "with_emulator", False)
+    run_emulated = None
+    if hardware and not with_emulator:
+        raise CliError(f"{args.station} describes the real robot (a `hardware:` section); this command runs "
+                       "trials on it only against the emulator: add --with-emulator (or use stations/sim.yaml)")
+    if with_emulator and not hardware:
+        raise CliError(f"--with-emulator needs a hardware station YAML (e.g. stations/hardware.yaml); "
+                       f"{args.station} has no `hardware:` section")
+    if hardware:
+        run_emulated = _emulator_trial_function()
+        if run_emulated is None:
+            raise CliError("--with-emulator: the hardware-path trial (station run_trial_with_emulator) is not "
+                           "built yet; run the simulated station instead (stations/sim.yaml)")
+    # Load the planner before building anything, so that missing weights fail fast.
+    info: dict = {}
+    plan = None if args.method == "heuristic" else make_planner(args.method, None, seed,
+                                                                getattr(args, "weights", None), info)
+    meshcat = _meshcat(args)
+    if hardware:
+        summary = run_emulated(scenario, plan=plan, meshcat=meshcat, seed=seed)
+    else:
+        from dexgrasp_system.station.sim_station import make_sim_station
+
+        station = make_sim_station(scenario, meshcat=meshcat)
+        summary = run_trial(station, scenario, plan=plan, meshcat=meshcat, seed=seed)
+    replay = _write_replay(meshcat, args.record)
     summary.update({"method": args.method, "object": scenario.object.name, "yaw_deg": scenario.object.yaw_deg,
-                    "seed": seed, "replay_path": str(replay) if replay else None})
+                    "seed": seed, "replay_path": replay, "station": str(args.station),
+                    "hardware_path": hardware})
+    if "scores" in info:
+        chosen = summary.get("chosen_index")
+        summary["planner_timings_ms"] = info["timings_ms"]
+        summary["top_score"] = float(info["scores"][0]) if len(info["scores"]) else None
+        summary["chosen_score"] = float(info["scores"][chosen]) if chosen is not None else None
     return summary
 
 
 def format_trial(s: dict) -> str:
-    verdict = "SUCCESS" if s["success"] else f"FAILURE ({s['failure_reason']})"
+    verdict = "SUCCESS: the object stayed in the hand" if s["success"] else f"FAILURE ({s['failure_reason']})"
     ms = lambda v: "-" if v is None else f"{v:.0f} ms"  # noqa: E731
-    return "\n".join([
+    score = "" if s.get("chosen_score") is None else f", evaluator score {s['chosen_score']:.2f}"
+    lines = [
         f"pick-and-rotate: {verdict}",
-        f"  object '{s['object']}' at yaw {s['yaw_deg']:.0f} deg, method {s['method']}, seed {s['seed']}",
+        f"  object '{s['object']}' at yaw {s['yaw_deg']:.0f} deg, method {s['method']}, seed {s['seed']}"
+        + (" (hardware path, emulated robot)" if s.get("hardware_path") else ""),
         f"  planner {ms(s['planner_ms'])}, IK {ms(s['ik_ms'])} ({s['ik_attempts']} solves), "
-        f"{s['num_candidates']} candidates, chosen #{s['chosen_index']}",
-        f"  simulated {s.get('sim_time_s', 0):.1f} s in {s['trial_wall_s']:.1f} s wall",
-        f"  replay: {s['replay_path']}" if s["replay_path"] else "  replay: (none; pass --record FILE.html)",
-    ])
+        f"{s['num_candidates']} candidates, chosen #{s['chosen_index']}{score}",
+        f"  simulated {s.get('sim_time_s') or 0:.1f} s in {s['trial_wall_s']:.1f} s wall",
+        f"  replay: {s['replay_path']}" if s["replay_path"] else "  replay: (none)",
+    ]
+    if s.get("result_path"):
+        lines.append(f"  result: {s['result_path']}")
+    return "\n".join(lines)
 
 
 def format_summary(s: dict) -> str:
-    return "\n".join([
+    lines = [
         f"station: simulated, object '{s['object']}' at yaw {s['yaw_deg']:.0f} deg, {s['num_actuators']} actuators",
         f"held the home pose for {s['sim_time_s']:.1f} s (wall {s['trial_wall_s']:.1f} s)",
         f"  Panda   max |q - q_home| = {s['panda_max_joint_error_rad']:.2e} rad",
         f"  Allegro max |q - q_home| = {s['allegro_max_joint_error_rad']:.2e} rad",
         f"  hand_root drift          = {s['hand_root_drift_mm']:.3f} mm",
         f"camera0 sees {s['camera_points']} points, {s['camera_points_on_object']} of them on the object",
-        f"replay: {s['replay_path']}" if s["replay_path"] else "replay: (none; pass --record FILE.html)",
-        f"note: {s['failure_reason']}",
-    ])
+        f"replay: {s['replay_path']}" if s["replay_path"] else "replay: (none)",
+    ]
+    if s.get("result_path"):
+        lines.append(f"result: {s['result_path']}")
+    lines.append(f"note: {s['failure_reason']}")
+    return "\n".join(lines)
+
+
+def default_out_dir() -> Path:
+    """runs/<UTC timestamp>/, made unique with a suffix if two runs start in the same second."""
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    out = RUNS_DIR / stamp
+    k = 1
+    while out.exists():
+        out = RUNS_DIR / f"{stamp}-{k}"
+        k += 1
+    return out
+
+
+def _to_json(v):
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, Path):
+        return str(v)
+    return float(v)
+
+
+def _main(args: argparse.Namespace) -> dict:
+    out = Path(args.out) if args.out else default_out_dir()
+    if args.record is None:
+        args.record = str(out / "replay.html")
+    summary = run_hold(args) if args.hold else run_trial_cli(args)
+    out.mkdir(parents=True, exist_ok=True)  # only now: a run that fails to start leaves no folder
+    summary["result_path"] = str(out / "result.json")
+    Path(summary["result_path"]).write_text(json.dumps(summary, indent=2, default=_to_json) + "\n")
+    return summary
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    if args.hold:
-        summary = run_hold(args)
-        print(json.dumps(summary) if args.json else format_summary(summary))
+    try:
+        summary = _main(args)
+    except KeyboardInterrupt:
+        print("run_station: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # noqa: BLE001 - every failure to run becomes one line (or a traceback on request)
+        if args.traceback:
+            raise
+        msg = " ".join(str(e).split()) or type(e).__name__
+        kind = "" if isinstance(e, CliError) else f"{type(e).__name__}: "
+        print(f"run_station: error: {kind}{msg}" + ("" if isinstance(e, CliError) else " (--traceback for details)"),
+              file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(summary, default=_to_json))
     else:
-        summary = run_trial_cli(args)
-        print(json.dumps(summary, default=float) if args.json else format_trial(summary))
+        print(format_trial(summary) if not args.hold else format_summary(summary))
     return 0
 
 

@@ -19,6 +19,7 @@ from dexgrasp_system.hand.kinematics import allegro_kinematics
 GREEN = Rgba(0.15, 0.75, 0.3, 0.6)
 RED = Rgba(0.85, 0.2, 0.15, 0.6)
 GREY = Rgba(0.55, 0.55, 0.6, 0.6)
+GHOST = Rgba(0.6, 0.6, 0.75, 0.25)  # candidate grasps: see-through, so the chosen one stands out
 OBJECT = Rgba(0.9, 0.6, 0.2, 1.0)
 CLOUD = Rgba(0.1, 0.55, 1.0, 1.0)
 
@@ -26,6 +27,11 @@ CLOUD = Rgba(0.1, 0.55, 1.0, 1.0)
 def local_meshcat() -> Meshcat:
     """A Meshcat server bound to localhost only."""
     return Meshcat(MeshcatParams(host="localhost"))
+
+
+def set_default_camera(meshcat: Meshcat) -> None:
+    """The station overview: from the front right, looking at the table in front of the robot."""
+    meshcat.SetCameraPose(camera_in_world=[1.25, -0.75, 0.65], target_in_world=[0.45, 0.0, 0.2])
 
 
 def draw_mesh(meshcat: Meshcat, path: str, vertices: np.ndarray, faces: np.ndarray, X_WM=None,
@@ -46,7 +52,9 @@ def draw_cloud(meshcat: Meshcat, path: str, p_FP: np.ndarray, X_WF=None, rgba: R
 
 
 def draw_hands(meshcat: Meshcat, path: str, grasps_F, X_WF=None, colors=None) -> None:
-    """One Allegro hand per grasp (B, 25) expressed in frame F, drawn as its collision primitives."""
+    """One Allegro hand per grasp (B, 25) expressed in frame F, drawn as its collision primitives.
+
+    colors: one Rgba per grasp; default GHOST (see-through) for every grasp."""
     g = check_grasps(grasps_F).double()
     kin = allegro_kinematics()
     with torch.no_grad():
@@ -54,10 +62,11 @@ def draw_hands(meshcat: Meshcat, path: str, grasps_F, X_WF=None, colors=None) ->
     X_FH = grasp_poses(g.numpy())
     X_WF = np.eye(4) if X_WF is None else np.asarray(X_WF)
     for b in range(g.shape[0]):
-        rgba = colors[b] if colors is not None else GREY
+        rgba = colors[b] if colors is not None else GHOST
         for k, shape in enumerate(kin.model.shapes):
             X_WS = X_WF @ X_FH[b] @ X_HL[b, kin.link_index[shape.link]] @ shape.X_LS
             geom = Sphere(float(shape.size[0])) if shape.kind == "sphere" else Box(*map(float, shape.size))
             p = f"{path}/grasp_{b:03d}/{shape.link}_{k}"
             meshcat.SetObject(p, geom, rgba)
             meshcat.SetTransform(p, RigidTransform(X_WS))
+

@@ -35,5 +35,9 @@ hardware:
   X_WC:
     translation: [1.25, -0.55, 0.75]
     rotation: !Rpy { deg: [-128.17861936214598, 0.0, 51.84277341263094] }
+  # Watchdog: no new Panda/Allegro status for this long -> hold the arm, abort the trial (s).
+  status_timeout_s: 0.1
+  status_startup_timeout_s: 2.0
+  watchdog_period: 0.005
   emulator_status_period: 0.005
   emulator_camera_period: 0.1

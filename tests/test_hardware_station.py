@@ -62,8 +62,11 @@ def test_hardware_station_exports_the_sim_port_names_and_no_sim_only_port(hw_sce
     sim_in, sim_out = _port_names(make_station(load_scenario()).diagram)
     hw_in, hw_out = _port_names(make_hardware_station(hw_scenario, DrakeLcm("memq://")).diagram)
     assert hw_in == sim_in
-    # The camera driver sends clouds, so the hardware has no depth image (documented).
-    assert hw_out == {n for n in sim_out if not n.startswith("sim_only.")} - {"camera0.depth_image"}
+    # The camera driver sends clouds, so the hardware has no depth image (documented); the watchdog's
+    # report is hardware-only.
+    expected = {n for n in sim_out if not n.startswith("sim_only.")} - {"camera0.depth_image"}
+    assert hw_out - {"hardware.status"} == expected
+    assert "hardware.status" in hw_out
     assert not any(n.startswith("sim_only") for n in hw_in | hw_out)
 
 
@@ -189,3 +192,73 @@ def test_point_cloud_arrives_through_lcm_in_world_frame(loop):
     assert abs(p_hw.shape[1] - p_sim.shape[1]) < 0.02 * p_sim.shape[1]
     assert np.allclose(np.median(p_hw, axis=1), np.median(p_sim, axis=1), atol=2e-3)
     assert np.mean(np.abs(p_hw[2]) < 2e-3) > 0.3  # the table top, z = 0 in W
+
+
+def _status_messages(t, q_arm):
+    from drake import lcmt_panda_status
+
+    panda = lcmt_panda_status()
+    panda.utime, panda.num_joints, panda.joint_position = int(round(t * 1e6)), 7, list(q_arm)
+    hand = lcmt_allegro_status()
+    hand.utime, hand.num_joints, hand.joint_position_measured = int(round(t * 1e6)), 16, [0.0] * 16
+    return panda, hand
+
+
+def test_watchdog_passes_commands_until_the_status_stops_then_holds_the_last_measured_position():
+    from dexgrasp_system.station.watchdog import StatusWatchdog
+
+    wd = StatusWatchdog(timeout_s=0.1, startup_timeout_s=0.5, period=0.01)
+    simulator = Simulator(wd)
+    ctx = simulator.get_mutable_context()
+    q_cmd, q_hand = np.full(7, 0.1), np.full(16, 0.2)
+    wd.GetInputPort("panda.position_commanded").FixValue(ctx, q_cmd)
+    wd.GetInputPort("allegro.position_commanded").FixValue(ctx, q_hand)
+    for k in range(1, 21):  # status every 10 ms, the arm measured a little behind its command
+        panda, hand = _status_messages(0.01 * k, q_cmd - 0.001 * k)
+        wd.GetInputPort("panda_status").FixValue(ctx, panda)
+        wd.GetInputPort("allegro_status").FixValue(ctx, hand)
+        simulator.AdvanceTo(0.01 * k)
+        assert wd.GetOutputPort("status").Eval(ctx).ok
+        np.testing.assert_array_equal(wd.GetOutputPort("panda.position").Eval(ctx), q_cmd)
+    simulator.AdvanceTo(0.35)  # no new message since t = 0.2
+    status = wd.GetOutputPort("status").Eval(ctx)
+    assert not status.ok and 0.28 < status.tripped_at_s <= 0.32  # 0.1 s after the last message, to a tick
+    assert status.reason.startswith("status stale (PANDA_STATUS 0.1") and "ALLEGRO_STATUS" in status.reason
+    wd.GetInputPort("panda.position_commanded").FixValue(ctx, q_cmd + 1.0)  # later commands are ignored
+    np.testing.assert_array_equal(wd.GetOutputPort("panda.position").Eval(ctx), q_cmd - 0.02)
+    np.testing.assert_array_equal(wd.GetOutputPort("allegro.position").Eval(ctx), q_hand)
+    # Latched: a status that comes back does not release it.
+    panda, hand = _status_messages(0.4, q_cmd)
+    wd.GetInputPort("panda_status").FixValue(ctx, panda)
+    wd.GetInputPort("allegro_status").FixValue(ctx, hand)
+    simulator.AdvanceTo(0.45)
+    assert wd.GetOutputPort("status").Eval(ctx).reason == status.reason
+
+
+def test_watchdog_trips_when_no_status_ever_arrives():
+    from drake import lcmt_panda_status
+
+    from dexgrasp_system.station.watchdog import StatusWatchdog
+
+    wd = StatusWatchdog(timeout_s=0.1, startup_timeout_s=0.5, period=0.01)
+    simulator = Simulator(wd)
+    ctx = simulator.get_mutable_context()
+    wd.GetInputPort("panda.position_commanded").FixValue(ctx, np.zeros(7))
+    wd.GetInputPort("allegro.position_commanded").FixValue(ctx, np.zeros(16))
+    wd.GetInputPort("panda_status").FixValue(ctx, lcmt_panda_status())
+    wd.GetInputPort("allegro_status").FixValue(ctx, lcmt_allegro_status())
+    simulator.AdvanceTo(0.45)
+    assert wd.GetOutputPort("status").Eval(ctx).ok
+    simulator.AdvanceTo(0.6)
+    assert "no PANDA_STATUS message in 0.5" in wd.GetOutputPort("status").Eval(ctx).reason
+
+
+def test_emulate_hardware_cli_smoke_test_on_memq(capsys):
+    from dexgrasp_system import emulate_hardware
+
+    assert emulate_hardware.main(["--lcm-url", "memq://", "--duration", "0.05", "--realtime-rate", "0"]) == 0
+    captured = capsys.readouterr()
+    assert "memq:// is in-process" in captured.err and "PANDA_STATUS': 11" in captured.out
+    assert emulate_hardware.main(["--station", str(paths.STATIONS_DIR / "sim.yaml"), "--lcm-url", "memq://",
+                                  "--duration", "0.05"]) == 2
+    assert emulate_hardware.parse_args([]).lcm_url is None  # i.e. the scenario's hardware.lcm_url

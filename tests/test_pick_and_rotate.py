@@ -1,4 +1,7 @@
-"""The pick-and-rotate trial: the observed-object stand-in, failure reporting, and a whole trial."""
+"""The pick-and-rotate trial on the simulated station: the observed-object stand-in, outcomes, a whole trial.
+
+The hardware path (LCM + emulator, the watchdog) is tested in test_hardware_trial.py.
+"""
 
 from __future__ import annotations
 
@@ -32,7 +35,33 @@ def test_trial_reports_a_missing_object_as_a_perception_failure():
     sc.object.p_WO = [3.0, 3.0]  # off the table, outside the camera's workspace crop
     out = run_trial(make_sim_station(sc), sc)
     assert out["success"] is False and out["failure_reason"].startswith("perception:")
+    assert out["outcome"] == "no object"
     assert out["planner_ms"] is None and out["ik_attempts"] == 0
+
+
+def test_trial_with_no_candidates_or_none_feasible_is_no_feasible_grasp():
+    sc = load_scenario()  # (a station is used by one trial: its diagram becomes part of the trial's)
+    out = run_trial(make_sim_station(sc), sc, plan=lambda p_OP: (np.zeros((0, 25)), 1.0))
+    assert (out["outcome"], out["failure_reason"]) == ("no feasible grasp",
+                                                       "no feasible grasp: the planner gave no candidates")
+    far = np.zeros((1, 25))
+    far[0, :3] = [3.0, 0.0, 0.0]  # 3 m from the object: out of the arm's reach
+    far[0, 3:9] = [1, 0, 0, 0, 1, 0]
+    out = run_trial(make_sim_station(sc), sc, plan=lambda p_OP: (far, 1.0))
+    assert out["success"] is False and out["outcome"] == "no feasible grasp"
+    assert out["failure_reason"].startswith("no feasible grasp: none of 1 grasps is feasible (last: unreachable")
+    assert out["ik_attempts"] > 0 and out["ik_ms"] > 0 and out["chosen_index"] is None
+    assert set(out["phases_s"]) == {"observe", "plan", "feasibility"}
+
+
+def test_trial_reports_a_planner_error_as_an_outcome():
+    sc = load_scenario()
+
+    def broken(p_OP):
+        raise FileNotFoundError("no checkpoint")
+
+    out = run_trial(make_sim_station(sc), sc, plan=broken)
+    assert out["outcome"] == "planner error" and "no checkpoint" in out["failure_reason"]
 
 
 def test_trial_config_validates(tmp_path):
@@ -43,12 +72,16 @@ def test_trial_config_validates(tmp_path):
     bad.write_text(text)
     with pytest.raises(ValueError, match="lift_s"):
         load_trial_config(bad)
+    bad.write_text(text.replace("lift_s: 0.0", "lift_s: 2.0").replace("carry_q_panda: [0.0, ", "carry_q_panda: ["))
+    with pytest.raises(ValueError, match="carry_q_panda"):
+        load_trial_config(bad)
 
 
 @pytest.mark.slow
 def test_whole_pick_and_rotate_trial_succeeds_on_the_default_box(tmp_path, capsys):
     """observe -> heuristic plan -> IK -> approach -> close -> lift -> rotate -> judge (about a minute)."""
-    assert run_station.main(["--json", "--record", str(tmp_path / "trial.html")]) == 0
+    assert run_station.main(["--object", "box", "--method", "heuristic", "--json",
+                             "--record", str(tmp_path / "trial.html")]) == 0
     out = json.loads(capsys.readouterr().out)
     for key in ("success", "failure_reason", "method", "object", "yaw_deg", "planner_ms", "ik_ms", "ik_attempts",
                 "trial_wall_s", "replay_path"):

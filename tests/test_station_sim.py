@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from dexgrasp_system import robot_models, run_station
+from dexgrasp_system import paths, robot_models, run_station
 from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
 from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV, CameraModel, look_at
 from dexgrasp_system.station.scenario import Scenario, load_scenario
@@ -118,28 +119,282 @@ def test_scenario_validates_itself(tmp_path):
 
 
 def test_run_station_hold_json_and_replay(tmp_path, capsys):
-    replay = tmp_path / "replay.html"
-    assert run_station.main(["--hold", "--duration", "0.05", "--json", "--record", str(replay), "--yaw", "30"]) == 0
+    """--hold on the default object (mustard_bottle): JSON keys, result.json and the replay in --out."""
+    out_dir = tmp_path / "run"
+    assert run_station.main(["--hold", "--duration", "0.05", "--json", "--out", str(out_dir), "--yaw", "30"]) == 0
     out = json.loads(capsys.readouterr().out)
     for key in ("success", "failure_reason", "method", "object", "yaw_deg", "planner_ms", "ik_ms",
                 "ik_attempts", "trial_wall_s", "replay_path"):
         assert key in out
+    assert out["object"] == run_station.DEFAULT_OBJECT == "mustard_bottle"
+    assert out["method"] == run_station.DEFAULT_METHOD == "dexs-bps-esr2"
     assert out["yaw_deg"] == 30 and out["camera_points_on_object"] > 500
     assert out["panda_max_joint_error_rad"] < 1e-3
-    html = replay.read_text()
+    assert out["replay_path"] == str(out_dir / "replay.html") and out["result_path"] == str(out_dir / "result.json")
+    assert json.loads((out_dir / "result.json").read_text()) == out
+    html = (out_dir / "replay.html").read_text()
     assert "meshcat" in html.lower() and len(html) > 100_000
+
+
+def test_run_station_record_overrides_the_replay_path_and_box_keeps_the_yaml_object(tmp_path, capsys):
+    replay = tmp_path / "elsewhere" / "r.html"
+    argv = ["--hold", "--duration", "0.02", "--object", "box", "--record", str(replay), "--out", str(tmp_path / "o")]
+    assert run_station.main(argv) == 0
+    text = capsys.readouterr().out
+    assert "object 'box'" in text and f"replay: {replay}" in text
+    assert replay.stat().st_size > 100_000 and not (tmp_path / "o" / "replay.html").exists()
+    assert json.loads((tmp_path / "o" / "result.json").read_text())["object"] == "box"
+
+
+def test_run_station_default_out_dir_is_a_fresh_timestamped_runs_folder(tmp_path, monkeypatch):
+    monkeypatch.setattr(run_station, "RUNS_DIR", tmp_path)
+    first = run_station.default_out_dir()
+    assert first.parent == tmp_path and re.fullmatch(r"\d{8}T\d{6}Z", first.name)
+    first.mkdir()
+    second = run_station.default_out_dir()
+    assert second != first and second.name.startswith(first.name)
+
+
+def _write_mesh(path, extents=(0.05, 0.07, 0.15)):
+    import trimesh
+
+    trimesh.creation.box(extents=extents).export(path)
+    return path
+
+
+def test_run_station_grasps_a_user_mesh(tmp_path, capsys):
+    """--object-mesh: the file is imported (frame M at its centre of mass), stands on the table, and
+    the camera sees it; the mesh name becomes the object's name."""
+    mesh = _write_mesh(tmp_path / "my-part.stl")
+    argv = ["--hold", "--duration", "0.02", "--object-mesh", str(mesh), "--json", "--out", str(tmp_path / "o")]
+    assert run_station.main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["object"] == "my_part" and out["camera_points_on_object"] > 500
+    # Millimetres with --mesh-scale 0.001 is the same object.
+    mesh_mm = tmp_path / "part_mm.obj"
+    import trimesh
+
+    trimesh.creation.box(extents=(50.0, 70.0, 150.0)).export(mesh_mm)
+    argv = ["--hold", "--duration", "0.02", "--object-mesh", str(mesh_mm), "--mesh-scale", "0.001", "--json",
+            "--out", str(tmp_path / "o2")]
+    assert run_station.main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["camera_points_on_object"] > 500
+
+
+def test_sim_station_places_a_mesh_object_on_the_table(tmp_path):
+    sc = load_scenario()
+    sc.object.mesh_file, sc.object.name, sc.object.yaw_deg = str(_write_mesh(tmp_path / "m.obj")), "m", 90.0
+    st = make_sim_station(sc)
+    ctx = st.diagram.CreateDefaultContext()
+    X_WM = st.plant.EvalBodyPoseInWorld(st.plant.GetMyContextFromRoot(ctx), st.plant.GetBodyByName("m"))
+    lo, hi = st.object_model.mesh.bounds
+    assert X_WM.translation()[2] + lo[2] == pytest.approx(0.0, abs=1e-9)  # resting on the table top
+    assert X_WM.translation()[2] == pytest.approx(0.075, abs=1e-3)  # a 15 cm tall box, M at its centre
+    np.testing.assert_allclose(X_WM.translation()[:2], sc.object.p_WO, atol=1e-12)
 
 
 @pytest.mark.parametrize("argv, message", [
     (["--object", "teapot"], "unknown --object"),
-    (["--object-mesh", "x.obj"], "object library"),
+    (["--object-mesh", "x.obj"], "mesh file not found"),
+    (["--object", "box", "--object-mesh", "x.obj"], "either --object or --object-mesh"),
+    (["--mesh-scale", "0"], "--mesh-scale must be > 0"),
     (["--duration", "0"], "--duration must be > 0"),
     (["--record", "out.png"], ".html"),
+    (["--method", "dexs-nope"], "unknown --method"),
+    (["--station", "nope.yaml"], "no such scenario file"),
+    (["--with-emulator", "--hold"], "does not combine with --hold"),
 ])
 def test_run_station_rejects_bad_arguments(argv, message, capsys):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as e:
         run_station.parse_args(argv)
+    assert e.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_run_station_rejects_a_bad_mesh_with_advice(tmp_path, capsys):
+    import trimesh
+
+    open_box = trimesh.creation.box(extents=(0.05, 0.05, 0.05))
+    open_box.update_faces(np.arange(len(open_box.faces)) > 1)  # two triangles gone: a hole
+    open_box.export(tmp_path / "holey.stl")
+    with pytest.raises(SystemExit):
+        run_station.parse_args(["--object-mesh", str(tmp_path / "holey.stl")])
+    assert "not watertight" in capsys.readouterr().err
+    trimesh.creation.box(extents=(50.0, 50.0, 50.0)).export(tmp_path / "mm.stl")
+    with pytest.raises(SystemExit):
+        run_station.parse_args(["--object-mesh", str(tmp_path / "mm.stl")])
+    assert "millimetres" in capsys.readouterr().err
+
+
+def test_run_station_missing_weights_is_a_one_line_error_naming_make_train(tmp_path, capsys):
+    out_dir = tmp_path / "o"
+    assert run_station.main(["--weights", str(tmp_path / "no_weights"), "--out", str(out_dir)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("run_station: error:")
+    assert "make train" in err[0] and "--method heuristic" in err[0]
+    assert not out_dir.exists()  # nothing was run, so no run folder
+
+
+def test_run_station_crash_is_a_one_line_error(tmp_path, capsys, monkeypatch):
+    def boom(args):
+        raise RuntimeError("simulated failure\nover two lines")
+
+    monkeypatch.setattr(run_station, "run_trial_cli", boom)
+    assert run_station.main(["--method", "heuristic", "--out", str(tmp_path)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["run_station: error: RuntimeError: simulated failure over two lines (--traceback for details)"]
+    with pytest.raises(RuntimeError):
+        run_station.main(["--method", "heuristic", "--out", str(tmp_path), "--traceback"])
+
+
+def test_run_station_with_emulator_needs_a_hardware_station(tmp_path, capsys):
+    assert run_station.main(["--with-emulator", "--method", "heuristic", "--out", str(tmp_path)]) == 1
+    assert "needs a hardware station YAML" in capsys.readouterr().err
+    assert run_station.main(["--station", "stations/hardware.yaml", "--method", "heuristic",
+                             "--out", str(tmp_path)]) == 1
+    assert "--with-emulator" in capsys.readouterr().err
+
+
+def test_run_station_with_emulator_runs_the_hardware_path_trial(tmp_path, capsys, monkeypatch):
+    """--station stations/hardware.yaml --with-emulator hands the hardware scenario (object overrides
+    applied) to station.pick_and_rotate.run_trial_with_emulator; the real trial is tested in
+    tests/test_hardware_trial.py, and end to end in the slow test below."""
+    from dexgrasp_system.station import pick_and_rotate
+
+    seen = {}
+
+    def fake(scenario, plan=None, meshcat=None, seed=0, **kw):
+        seen.update(hardware=scenario.hardware, object=scenario.object.name, yaw=scenario.object.yaw_deg,
+                    plan=plan, meshcat=meshcat, seed=seed)
+        return {"success": False, "failure_reason": "dropped during lift", "planner_ms": 1.0, "ik_ms": 2.0,
+                "ik_attempts": 3, "num_candidates": 8, "chosen_index": 0, "trial_wall_s": 4.0, "sim_time_s": 5.0}
+
+    monkeypatch.setattr(pick_and_rotate, "run_trial_with_emulator", fake)
+    argv = ["--station", str(paths.STATIONS_DIR / "hardware.yaml"), "--with-emulator", "--method", "heuristic",
+            "--yaw", "45", "--out", str(tmp_path)]
+    assert run_station.main(argv) == 0  # a dropped object is a result, not an error
+    text = capsys.readouterr().out
+    assert "FAILURE (dropped during lift)" in text and "hardware path, emulated robot" in text
+    assert seen["hardware"] is not None and seen["object"] == "mustard_bottle" and seen["yaw"] == 45
+    assert seen["plan"] is None and seen["meshcat"] is not None  # heuristic; the replay is recorded
+    result = json.loads((tmp_path / "result.json").read_text())
+    assert result["hardware_path"] is True and result["replay_path"] == str(tmp_path / "replay.html")
+
+
+def _require_weights():
+    from dexgrasp_system.planning.planner import CHECKPOINTS, DEFAULT_WEIGHTS_DIR, REQUIRED_CHECKPOINTS
+
+    if not all((DEFAULT_WEIGHTS_DIR / f"{CHECKPOINTS[k]}.safetensors").is_file() for k in REQUIRED_CHECKPOINTS):
+        pytest.skip("no shipped weights in dexgrasp_system/weights: run `make train`")
+
+
+@pytest.mark.slow
+def test_run_station_with_emulator_end_to_end(tmp_path, capsys):
+    """The default object and method through the hardware interface, against the emulated robot."""
+    _require_weights()
+    argv = ["--station", str(paths.STATIONS_DIR / "hardware.yaml"), "--with-emulator", "--json",
+            "--out", str(tmp_path)]
+    assert run_station.main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["hardware_path"] is True and isinstance(out["success"], bool)
+    hw = load_scenario(paths.STATIONS_DIR / "hardware.yaml").hardware
+    assert out["lcm_messages"][hw.panda_status_channel] > 0 and out["lcm_messages"][hw.point_cloud_channel] > 0
+    assert out["num_candidates"] > 0
+
+
+@pytest.mark.slow
+def test_run_station_default_trial_runs_and_writes_its_results(tmp_path, capsys):
+    """The no-argument command (mustard_bottle, dexs-bps-esr2, shipped weights), into --out only. Exit 0
+    whether or not the grasp held; the replay holds the trial's drawings and its recording."""
+    _require_weights()
+    assert run_station.main(["--json", "--out", str(tmp_path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["object"] == "mustard_bottle" and out["method"] == "dexs-bps-esr2" and out["yaw_deg"] == 0
+    assert isinstance(out["success"], bool) and (out["success"] or out["failure_reason"])
+    assert out["num_candidates"] == 200 and out["planner_ms"] > 0
+    assert json.loads((tmp_path / "result.json").read_text())["success"] == out["success"]
+    assert (tmp_path / "replay.html").stat().st_size > 100_000
+
+
+def _camera_outputs(scenario):
+    st = make_sim_station(scenario)
+    ctx = st.diagram.CreateDefaultContext()
+    st.diagram.GetInputPort("panda.position_commanded").FixValue(ctx, scenario.q_home_panda)
+    st.diagram.GetInputPort("allegro.position_commanded").FixValue(ctx, scenario.q_home_allegro)
+    depth = np.array(st.diagram.GetOutputPort("camera0.depth_image").Eval(ctx).data[:, :, 0], dtype=np.float64)
+    depth[~np.isfinite(depth) | (depth <= 0)] = np.nan
+    p_WP = st.diagram.GetOutputPort("camera0.point_cloud").Eval(ctx).xyzs().T.copy()  # pixel order
+    return st, depth, p_WP
+
+
+@pytest.fixture(scope="module")
+def clean_and_noisy():
+    return _camera_outputs(load_scenario()), _camera_outputs(load_scenario(paths.STATIONS_DIR / "sim_noisy.yaml"))
+
+
+def test_noisy_station_depth_noise_has_the_model_magnitude(clean_and_noisy):
+    from dexgrasp_system.perception.noise import edge_mask
+
+    (_, d0, _), (st, d1, _) = clean_and_noisy
+    noise = load_scenario(paths.STATIONS_DIR / "sim_noisy.yaml").camera_noise.depth_noise_model()
+    edges = edge_mask(d0, noise.edge_jump_m)
+    inner = np.isfinite(d0) & ~edges
+    both = inner & np.isfinite(d1)
+    assert both.sum() > 0.99 * inner.sum()  # away from edges nothing is lost
+    z = (d1 - d0)[both] / noise.sigma(d0[both])  # standardised: N(0, 1) if the noise has the model's sigma
+    assert abs(z.mean()) < 0.02 and 0.95 < z.std() < 1.05
+    assert np.median(np.abs(d1 - d0)[both]) > 1e-3  # millimetres, not a rounding difference
+    lost = (np.isfinite(d0) & edges & ~np.isfinite(d1)).sum() / (np.isfinite(d0) & edges).sum()
+    assert 0.4 < lost < 0.6  # edge_dropout_prob = 0.5
+    # The same station gives the same noise for the same time (reproducible trials).
+    ctx = st.diagram.CreateDefaultContext()
+    again = np.array(st.diagram.GetOutputPort("camera0.depth_image").Eval(ctx).data[:, :, 0], dtype=np.float64)
+    again[~np.isfinite(again)] = np.nan
+    np.testing.assert_array_equal(np.isnan(again), np.isnan(d1))
+
+
+def test_noisy_station_cloud_uses_the_miscalibrated_camera_pose(clean_and_noisy):
+    """The camera renders from the true X_WC; the cloud in W is made with X_WC' = X_WC X_CC', so
+    every point lies on the ray of its pixel in C' exactly as the clean point does in C."""
+    from dexgrasp_system.perception.segmentation import load_segmentation_config, segment_object
+
+    (st0, d0, p0_W), (st1, d1, p1_W) = clean_and_noisy
+    X_CCp = load_scenario(paths.STATIONS_DIR / "sim_noisy.yaml").camera_noise.X_CCbelieved()
+    assert st1.X_WC_true.IsExactlyEqualTo(st0.X_WC) and st0.X_WC_true.IsExactlyEqualTo(st0.X_WC)
+    assert st1.X_WC.IsNearlyEqualTo(st0.X_WC.multiply(X_CCp), 1e-12)
+    assert np.linalg.norm(X_CCp.translation()) > 5e-3
+    both = np.isfinite(p0_W).all(axis=1) & np.isfinite(p1_W).all(axis=1)
+    p0_C = st0.X_WC.inverse().multiply(p0_W[both].T).T  # clean: in the true C
+    p1_C = st1.X_WC.inverse().multiply(p1_W[both].T).T  # noisy: in the believed C'
+    np.testing.assert_allclose(p1_C[:, :2] / p1_C[:, 2:], p0_C[:, :2] / p0_C[:, 2:], atol=1e-5)
+    # In W, the clouds differ by the calibration error (about a centimetre here), far beyond the noise.
+    shift_W = np.linalg.norm(p1_W[both] - p0_W[both], axis=1)
+    assert np.median(shift_W) > 8e-3
+    # Perception still finds the object, offset in W by about that much.
+    cfg = load_segmentation_config()
+    o0 = segment_object(p0_W, st0.X_WC, cfg, np.random.default_rng(0))
+    o1 = segment_object(p1_W, st1.X_WC, cfg, np.random.default_rng(0))
+    offset = np.linalg.norm(o1.X_WO[:3, 3] - o0.X_WO[:3, 3])
+    assert 3e-3 < offset < 3e-2
+    np.testing.assert_allclose(o1.X_WO[:3, :3], st1.X_WC.rotation().matrix(), atol=1e-12)  # O is parallel to C'
+
+
+def test_camera_noise_config_validates():
+    from dexgrasp_system.station.scenario import CameraNoiseConfig
+
+    with pytest.raises(ValueError, match="edge_dropout_prob"):
+        Scenario(camera_noise=CameraNoiseConfig(edge_dropout_prob=1.5))
+    assert CameraNoiseConfig(depth_noise=False).depth_noise_model() is None
+
+
+@pytest.mark.slow
+def test_a_trial_runs_on_the_noisy_station(tmp_path, capsys):
+    argv = ["--station", str(paths.STATIONS_DIR / "sim_noisy.yaml"), "--object", "box", "--method", "heuristic",
+            "--json", "--out", str(tmp_path)]
+    assert run_station.main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert not out["failure_reason"].startswith("perception"), out["failure_reason"]
+    assert out["num_candidates"] > 0 and out["ik_attempts"] > 0
 
 
 def test_allegro_state_is_reported_by_joint_name(station):

@@ -43,6 +43,7 @@ from dexgrasp_system.station.sim_station import SimStation, make_sim_station
 class StationEmulator:
     diagram: object
     sim: SimStation  # the simulated station inside (its plant, X_WC, ...)
+    simulator: object = None  # the Simulator advancing it, once a trial has made one (pick_and_rotate.run_trial)
 
 
 def make_station_emulator(scenario: Scenario, lcm, meshcat=None) -> StationEmulator:

@@ -4,7 +4,12 @@ Exported ports (the same names as the simulated station, station/sim_station.py;
   inputs   panda.position_commanded (7, rad), allegro.position_commanded (16, rad, joint_0..15)
   outputs  panda.state_estimated (14: [q; v]), allegro.state_estimated (32: [q; v] by joint name),
            camera0.point_cloud (a Drake PointCloud in W)
+           hardware.status (a watchdog.StatusReport: are the robot's status messages fresh?)
 ``camera0.depth_image`` is not exported: the camera driver sends point clouds, not images.
+
+Watchdog (station/watchdog.py): the command inputs reach the senders through a ``StatusWatchdog``. If
+the Panda or Allegro status goes older than ``hardware.status_timeout_s`` (no new message), the arm
+command holds the last measured position, the hand its last command, and ``hardware.status`` says why.
 
 Messages (channels from ``scenario.hardware``):
   Panda    lcmt_panda_command / lcmt_panda_status through pydrake's PandaCommandSender (position mode)
@@ -13,7 +18,9 @@ Messages (channels from ``scenario.hardware``):
   Camera   lcmt_point_cloud with float32 fields x, y, z (any point_step; other fields are ignored,
            non-finite points dropped). A message whose frame_name is "world" is already in W; any
            other frame_name is the camera frame C and is moved into W with ``hardware.X_WC``.
-Until the first status message arrives the robot states are zeros and the cloud is empty.
+Until the first status message arrives the robot states are zeros and the cloud is empty, and the
+command senders publish from the first step: start the Simulator only once a status has arrived
+(``wait_for_status``), so that nothing commands zeros.
 
 The LCM instance is a collaborator. If it is an ``LcmInterfaceSystem`` (already in a parent
 diagram), this diagram uses it as is; otherwise an ``LcmInterfaceSystem`` is added here to pump it.
@@ -42,6 +49,7 @@ from pydrake.systems.primitives import Multiplexer
 
 from dexgrasp_system.station.lcm_allegro import AllegroCommandSender, AllegroStatusReceiver
 from dexgrasp_system.station.scenario import HardwareConfig, Scenario
+from dexgrasp_system.station.watchdog import StatusWatchdog
 
 NUM_PANDA_JOINTS = 7
 WORLD_FRAME_NAME = "world"
@@ -51,6 +59,30 @@ WORLD_FRAME_NAME = "world"
 class HardwareStation:
     diagram: object
     X_WC: RigidTransform  # the camera pose from the scenario (calibration)
+    watchdog: StatusWatchdog | None = None
+    status_subscribers: tuple = ()  # the Panda and Allegro status LcmSubscriberSystems (see wait_for_status)
+    lcm: object = None  # the LCM it was built on (a DrakeLcmInterface or an LcmInterfaceSystem)
+
+
+def wait_for_status(station: HardwareStation, timeout_s: float, pump=None) -> None:
+    """Blocks until every status subscriber of ``station`` has received a message (or raises).
+
+    ``pump()`` (optional) is called between waits, e.g. to advance an in-process emulator; without it,
+    the LCM is handled here (``HandleSubscriptions``) as a robot's drivers publish on their own.
+    """
+    import time
+
+    t0 = time.monotonic()
+    while True:
+        waiting = [s.get_name() for s in station.status_subscribers if s.WaitForMessage(0, timeout=1e-6) < 1]
+        if not waiting:
+            return
+        if time.monotonic() - t0 > timeout_s:
+            raise RuntimeError(f"no robot status within {timeout_s:.1f} s on {waiting}: are the Panda and Allegro "
+                               "drivers running on this LCM bus (hardware.lcm_url)?")
+        if pump is not None:
+            pump()
+        station.lcm.HandleSubscriptions(10)  # a DrakeLcm or an LcmInterfaceSystem: both have it
 
 
 def decode_point_cloud(msg, X_WC: RigidTransform) -> np.ndarray:
@@ -114,7 +146,11 @@ def make_hardware_station(scenario: Scenario, lcm) -> HardwareStation:
         hw.panda_command_channel, lcmt_panda_command, bus, publish_period=hw.command_period,
         use_cpp_serializer=True))
     builder.Connect(panda_cmd.get_output_port(), panda_pub.get_input_port())
-    builder.ExportInput(panda_cmd.get_input_port(), "panda.position_commanded")
+    watchdog = builder.AddNamedSystem("watchdog", StatusWatchdog(
+        hw.status_timeout_s, hw.status_startup_timeout_s, hw.watchdog_period,
+        hw.panda_status_channel, hw.allegro_status_channel))
+    builder.ExportInput(watchdog.GetInputPort("panda.position_commanded"), "panda.position_commanded")
+    builder.Connect(watchdog.GetOutputPort("panda.position"), panda_cmd.get_input_port())
     panda_sub = builder.AddNamedSystem("panda.status_subscriber", LcmSubscriberSystem.Make(
         hw.panda_status_channel, lcmt_panda_status, bus, use_cpp_serializer=True))
     panda_status = builder.AddNamedSystem("panda.status_receiver", PandaStatusReceiver(NUM_PANDA_JOINTS))
@@ -123,6 +159,10 @@ def make_hardware_station(scenario: Scenario, lcm) -> HardwareStation:
     builder.Connect(panda_status.GetOutputPort("position_measured"), panda_x.get_input_port(0))
     builder.Connect(panda_status.GetOutputPort("velocity_measured"), panda_x.get_input_port(1))
     builder.ExportOutput(panda_x.get_output_port(), "panda.state_estimated")
+    # The watchdog reads utime and the measured position from the Python message (a second subscriber).
+    panda_sub_py = builder.AddNamedSystem("panda.status_subscriber_py", LcmSubscriberSystem.Make(
+        hw.panda_status_channel, lcmt_panda_status, bus))
+    builder.Connect(panda_sub_py.get_output_port(), watchdog.GetInputPort("panda_status"))
 
     # Allegro (Python lcmtypes: our systems are Python).
     hand_cmd = builder.AddNamedSystem("allegro.command_sender",
@@ -130,12 +170,15 @@ def make_hardware_station(scenario: Scenario, lcm) -> HardwareStation:
     hand_pub = builder.AddNamedSystem("allegro.command_publisher", LcmPublisherSystem.Make(
         hw.allegro_command_channel, lcmt_allegro_command, bus, publish_period=hw.command_period))
     builder.Connect(hand_cmd.get_output_port(), hand_pub.get_input_port())
-    builder.ExportInput(hand_cmd.get_input_port(), "allegro.position_commanded")
+    builder.ExportInput(watchdog.GetInputPort("allegro.position_commanded"), "allegro.position_commanded")
+    builder.Connect(watchdog.GetOutputPort("allegro.position"), hand_cmd.get_input_port())
     hand_sub = builder.AddNamedSystem("allegro.status_subscriber", LcmSubscriberSystem.Make(
         hw.allegro_status_channel, lcmt_allegro_status, bus))
     hand_status = builder.AddNamedSystem("allegro.status_receiver",
                                          AllegroStatusReceiver(hw.allegro_message_joint_names))
     builder.Connect(hand_sub.get_output_port(), hand_status.get_input_port())
+    builder.Connect(hand_sub.get_output_port(), watchdog.GetInputPort("allegro_status"))
+    builder.ExportOutput(watchdog.GetOutputPort("status"), "hardware.status")
     builder.ExportOutput(hand_status.get_output_port(), "allegro.state_estimated")
 
     # Camera.
@@ -149,4 +192,4 @@ def make_hardware_station(scenario: Scenario, lcm) -> HardwareStation:
 
     diagram = builder.Build()
     diagram.set_name("hardware_station")
-    return HardwareStation(diagram, X_WC)
+    return HardwareStation(diagram, X_WC, watchdog, (panda_sub, hand_sub), bus)

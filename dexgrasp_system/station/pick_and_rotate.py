@@ -1,10 +1,29 @@
-"""The pick-and-rotate trial: observe -> plan -> IK -> approach -> close -> lift -> rotate -> judge.
+"""The pick-and-rotate trial on any station: observe -> plan -> IK -> approach -> close -> lift -> carry ->
+rotate -> judge.
 
-The trial runs on any station that exports the DESIGN port names; judging reads ``sim_only.body_poses``
-and so needs the simulated station. The planner is a collaborator: any callable
-``plan(p_OP (N, 3)) -> (grasps_O (B, 25) best first, planner_ms)``; ``cloud_heuristic_planner`` is the
-stand-in used until trained weights ship, and ``GraspPlanner.plan`` plugs in unchanged.
-Timing and judging numbers live in ``controllers/trial.yaml``.
+The trial is a Diagram: the station (simulated or the hardware interface; both export the DESIGN
+port names) + a ``TrialSupervisor`` (station/supervisor.py: the state machine, commands and report)
++ a ``GraspPlannerSystem`` (station/planner_system.py: plans once when the supervisor asks). The
+planner is a collaborator: any callable ``plan(p_OP (N, 3)) -> (grasps_O (B, 25) best first,
+planner_ms)``; ``None`` means ``cloud_heuristic_planner`` (the stand-in used until trained weights
+ship), made once the observation frame is known. ``GraspPlanner.plan`` plugs in wrapped like that.
+Timing and judging numbers live in ``controllers/trial.yaml`` (trial_motion.TrialConfig).
+
+How it runs on each station
+  SimStation       one Simulator over the trial diagram; the default judge reads ``sim_only.body_poses``.
+  HardwareStation  the trial diagram holds the LCM interface (with its status watchdog). Before the
+                   Simulator starts, the first Panda and Allegro status messages are waited for (so no
+                   command is ever sent before the robot's position is known). The default judge is
+                   ``VisionJudge`` (the camera cloud after the rotation).
+    + emulator     ``run_trial_with_emulator``: the emulator (station/emulator.py, the simulated station
+                   behind the same LCM messages) is a second Diagram with its own Simulator on the same
+                   in-process ``memq://`` DrakeLcm. The two are advanced alternately in steps of
+                   ``hardware.command_period`` (emulator first), each pumping the shared LCM through its
+                   own LcmInterfaceSystem, so every status is at most one step old when the trial sees
+                   it and every command reaches the emulator one step later. The judge reads the
+                   emulator's ground truth. ``stall_emulator_at`` (trial seconds) stops advancing the
+                   emulator from then on: its robot freezes and its status stops (the watchdog test).
+    (no emulator)  on the robot: the Simulator runs at real time (target_realtime_rate 1).
 """
 
 from __future__ import annotations
@@ -12,69 +31,21 @@ from __future__ import annotations
 import dataclasses as dc
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
-import trimesh
-import yaml
-from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import TrajectorySource
-from pydrake.trajectories import PiecewisePolynomial
 
-from dexgrasp_system import paths
-from dexgrasp_system.grasp.frames import grasp_poses, transform_grasps
-from dexgrasp_system.objects.model import ObjectModel, ObjectSpec
-from dexgrasp_system.perception.segmentation import SegmentationError, load_segmentation_config, segment_object
-from dexgrasp_system.planning.ik import GraspFeasibility
+from dexgrasp_system.grasp.frames import grasp_poses
+from dexgrasp_system.station.judges import GroundTruthJudge, VisionJudge
+from dexgrasp_system.station.planner_system import GraspPlannerSystem
+from dexgrasp_system.station.supervisor import TrialSupervisor, new_report
+from dexgrasp_system.station.trial_motion import TRIAL_CONFIG, TrialConfig, cloud_object, load_trial_config
 
-TRIAL_CONFIG = paths.CONTROLLERS_DIR / "trial.yaml"
-
-
-@dc.dataclass(frozen=True)
-class TrialConfig:
-    approach_s: float
-    grasp_s: float
-    close_s: float
-    settle_s: float
-    squeeze_rad: float
-    squeeze_joints: tuple[int, ...]
-    lift_s: float
-    lift_height_m: float
-    rotate_s: float
-    rotate_rad: float
-    success_min_lift_m: float
-    success_max_hand_distance_m: float
-
-    def __post_init__(self):
-        for f in dc.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, float) and not v > 0:
-                raise ValueError(f"trial config: {f.name}={v} must be > 0")
-
-
-def load_trial_config(path: str | Path = TRIAL_CONFIG) -> TrialConfig:
-    raw = yaml.safe_load(paths.require_file(path, "trial config").read_text())
-    raw["squeeze_joints"] = tuple(raw["squeeze_joints"])
-    return TrialConfig(**{k: (float(v) if isinstance(v, int | float) and k != "squeeze_joints" else v)
-                          for k, v in raw.items()})
-
-
-def cloud_object(p_OP: np.ndarray, X_WO: np.ndarray, name: str = "observed") -> ObjectModel:
-    """A solid stand-in for the seen object, in O: the hull of the cloud and its shadow on the table (z = 0 in W).
-
-    Used for collision checks in IK and by the heuristic planner; never for judging.
-    """
-    R_WO, p_WO = X_WO[:3, :3], X_WO[:3, 3]
-    p_WP = p_OP @ R_WO.T + p_WO
-    shadow_W = p_WP.copy()
-    shadow_W[:, 2] = 0.0
-    pts_O = (np.concatenate([p_WP, shadow_W]) - p_WO) @ R_WO
-    hull = trimesh.convex.convex_hull(pts_O)
-    mass = 0.3
-    return ObjectModel(ObjectSpec(name, "observed_hull"), hull, [np.asarray(hull.vertices)], mass,
-                       hull.moment_inertia * (mass / hull.mass) if hull.volume > 0 else np.eye(3) * 1e-4)
+__all__ = ["TRIAL_CONFIG", "TrialConfig", "TrialDiagram", "build_trial_diagram", "cloud_heuristic_planner",
+           "cloud_object", "load_trial_config", "run_trial", "run_trial_with_emulator"]
+MAX_EXTRA_SIM_S = 30.0  # beyond the motion: observation, planning waits; a guard against a stuck trial
+POST_ABORT_S = 0.1  # after a failure on hardware: keep running so the held commands go out
 
 
 def cloud_heuristic_planner(X_WO: np.ndarray, num_grasps: int = 8, seed: int = 0) -> Callable:
@@ -98,116 +69,188 @@ def cloud_heuristic_planner(X_WO: np.ndarray, num_grasps: int = 8, seed: int = 0
     return plan
 
 
-def _station_with_commands(station):
+@dc.dataclass
+class TrialDiagram:
+    diagram: object
+    supervisor: TrialSupervisor
+    planner: GraspPlannerSystem
+    station: object
+
+
+def _is_hardware(station) -> bool:
+    return station.diagram.HasOutputPort("hardware.status")
+
+
+def default_judge(station, scenario, config: TrialConfig):
+    """Ground truth on the simulated station; the camera (VisionJudge) on the hardware interface."""
+    if station.diagram.HasOutputPort("sim_only.body_poses"):
+        return GroundTruthJudge.for_station(station, scenario.object.name, config)
+    return VisionJudge(station.X_WC)
+
+
+def build_trial_diagram(station, scenario, plan: Callable | None = None, config: TrialConfig | None = None,
+                        judge=None, seed: int = 0) -> TrialDiagram:
+    """The station + supervisor + planner Diagram (see the module docstring)."""
+    cfg = config or load_trial_config()
+    judge = judge if judge is not None else default_judge(station, scenario, cfg)
     builder = DiagramBuilder()
-    st = builder.AddSystem(station.diagram)
-    hold = PiecewisePolynomial(np.zeros((7, 1)))
-    arm = builder.AddSystem(TrajectorySource(hold))
-    hand = builder.AddSystem(TrajectorySource(PiecewisePolynomial(np.zeros((16, 1)))))
-    builder.Connect(arm.get_output_port(), st.GetInputPort("panda.position_commanded"))
-    builder.Connect(hand.get_output_port(), st.GetInputPort("allegro.position_commanded"))
-    for name in ("sim_only.body_poses", "camera0.point_cloud", "panda.state_estimated"):
-        builder.ExportOutput(st.GetOutputPort(name), name)
-    return builder.Build(), arm, hand
+    st = builder.AddNamedSystem("station", station.diagram)
+    model = station.diagram.GetOutputPort(judge.input_port).Allocate() if judge.input_port else None
+    sup = builder.AddNamedSystem("supervisor", TrialSupervisor(scenario, station.X_WC, cfg, judge, seed, model))
+    factory = None if plan is not None else (lambda X_WO: cloud_heuristic_planner(X_WO, seed=seed))
+    planner = builder.AddNamedSystem("planner", GraspPlannerSystem(plan, factory, period=cfg.tick_s))
+    cam = scenario.camera.name
+    for src, dst in (("panda.state_estimated", "panda.state"), ("allegro.state_estimated", "allegro.state"),
+                     (f"{cam}.point_cloud", "point_cloud")):
+        builder.Connect(st.GetOutputPort(src), sup.GetInputPort(dst))
+    for name in ("panda.position_commanded", "allegro.position_commanded"):
+        builder.Connect(sup.GetOutputPort(name), st.GetInputPort(name))
+    builder.Connect(sup.GetOutputPort("cloud"), planner.GetInputPort("cloud"))
+    builder.Connect(sup.GetOutputPort("plan_trigger"), planner.GetInputPort("trigger"))
+    builder.Connect(planner.GetOutputPort("grasps"), sup.GetInputPort("grasps"))
+    if _is_hardware(station):
+        builder.Connect(st.GetOutputPort("hardware.status"), sup.GetInputPort("status"))
+    if judge.input_port:
+        builder.Connect(st.GetOutputPort(judge.input_port), sup.GetInputPort("judge"))
+    diagram = builder.Build()
+    diagram.set_name("pick_and_rotate")
+    return TrialDiagram(diagram, sup, planner, station)
 
 
-def _spline(times, knots) -> PiecewisePolynomial:
-    return PiecewisePolynomial.FirstOrderHold(np.asarray(times), np.asarray(knots).T)
+def _draw(meshcat, supervisor, planner, context, report):
+    from dexgrasp_system import viz
+
+    obs = supervisor.state(context).observed
+    if not len(obs.p_OP):
+        return
+    viz.draw_cloud(meshcat, "trial/cloud_O", obs.p_OP, X_WF=obs.X_WO)
+    g = planner.GetOutputPort("grasps").Eval(planner.GetMyContextFromRoot(context))
+    if len(g.grasps_O):
+        viz.draw_hands(meshcat, "trial/top_grasps", g.grasps_O[:5], X_WF=obs.X_WO)
+    if report.get("chosen_index") is not None:
+        viz.draw_hands(meshcat, "trial/chosen", g.grasps_O[report["chosen_index"]][None], X_WF=obs.X_WO,
+                       colors=[viz.GREEN])
 
 
 def run_trial(station, scenario, plan: Callable | None = None, config: TrialConfig | None = None,
-              meshcat=None, seed: int = 0) -> dict:
-    """Runs one trial on a built SimStation; returns the DESIGN summary dict (plus extra keys)."""
+              meshcat=None, seed: int = 0, judge=None, emulator=None, stall_emulator_at: float | None = None) -> dict:
+    """Runs one trial on a built SimStation or HardwareStation; returns the DESIGN summary dict (plus extra keys).
+
+    A station serves one trial: its diagram becomes part of the trial's Diagram.
+
+    ``judge``: see station/judges.py (default: ``default_judge``). ``emulator``: a StationEmulator on the
+    hardware station's LCM, advanced in lockstep (see the module docstring; run_trial_with_emulator
+    builds both). Extra keys: ``outcome``, ``phases_s`` ({phase: {"sim_s", "wall_s"}}),
+    ``real_time_factor`` (simulated / wall seconds of the motion phases, i.e. without perception,
+    planning and IK), ``chosen_grasp_O`` / ``chosen_grasp_W``,
+    ``max_tracking_error_rad`` (per phase), ``hardware_status`` (hardware only).
+    """
     cfg = config or load_trial_config()
     t_start = time.perf_counter()
-    diagram, arm_src, hand_src = _station_with_commands(station)
-    q_home, q_hand_home = np.array(scenario.q_home_panda), np.array(scenario.q_home_allegro)
-    arm_src.UpdateTrajectory(PiecewisePolynomial(q_home[:, None]))
-    hand_src.UpdateTrajectory(PiecewisePolynomial(q_hand_home[:, None]))
-    sim = Simulator(diagram)
+    hardware = _is_hardware(station)
+    td = build_trial_diagram(station, scenario, plan, cfg, judge, seed)
+    sim = Simulator(td.diagram)
     ctx = sim.get_mutable_context()
-    plant, pctx = station.plant, station.plant.GetMyContextFromRoot(ctx)
-    body = plant.GetBodyByName(scenario.object.name, station.object_instance)
-    p_WM0 = plant.EvalBodyPoseInWorld(pctx, body).translation()
-    out = {"success": False, "failure_reason": "", "planner_ms": None, "ik_ms": None, "ik_attempts": 0,
-           "num_candidates": 0, "chosen_index": None}
+    emu_sim = emu_offset = None
+    if hardware:
+        from dexgrasp_system.station.hardware_station import wait_for_status
 
-    def finish(reason=""):
-        out["failure_reason"] = reason
-        out["success"] = not reason
-        out["trial_wall_s"] = time.perf_counter() - t_start
+        dt = scenario.hardware.command_period
+        if emulator is not None:
+            emu_sim = emulator.simulator = Simulator(emulator.diagram)
+            emu_sim.Initialize()
+            pump = lambda: emu_sim.AdvanceTo(emu_sim.get_context().get_time() + dt)  # noqa: E731
+        else:
+            pump = None
+        try:
+            wait_for_status(station, scenario.hardware.status_startup_timeout_s, pump)
+        except RuntimeError as e:  # no robot: an outcome, not a crash
+            out = new_report()
+            out.update(outcome="controller error", failure_reason=f"controller error: {e}",
+                       trial_wall_s=time.perf_counter() - t_start)
+            return out
+        if emu_sim is not None:
+            emu_offset = emu_sim.get_context().get_time()
+    else:
+        dt = 0.1
+    viewer = station.visualizer if not hardware else (emulator.sim.visualizer if emulator is not None else None)
+    if meshcat is not None and viewer is not None:
+        viewer.StartRecording()
+    sim.Initialize()
+    if hardware and emulator is None:
+        sim.set_target_realtime_rate(1.0)
+    t_loop = time.perf_counter()
+    t_max = sum(f for f in (cfg.to_above_s, cfg.approach_s, cfg.grasp_s, cfg.close_s, cfg.settle_s, cfg.lift_s,
+                            cfg.carry_s, 3 * cfg.rotate_s, cfg.hold_s)) + cfg.observe_timeout_s + MAX_EXTRA_SIM_S
+    t_done = None
+    while True:
+        t = ctx.get_time()
+        if t_done is None and td.supervisor.done(ctx):
+            t_done = t
+        if t_done is not None and (not hardware or t >= t_done + POST_ABORT_S
+                                   or td.supervisor.report(ctx)["success"]):
+            break
+        if t >= t_max:
+            break
+        t_next = t + dt
+        if emu_sim is not None and (stall_emulator_at is None or t_next <= stall_emulator_at):
+            emu_sim.AdvanceTo(t_next + emu_offset)
+        sim.AdvanceTo(t_next)
+    wall_loop = time.perf_counter() - t_loop
+    out = td.supervisor.report(ctx)
+    if t_done is None:
+        out.update(success=False, outcome="controller error",
+                   failure_reason=f"controller error: the trial did not finish within {t_max:.0f} s simulated")
         out["sim_time_s"] = ctx.get_time()
-        return out
+    if meshcat is not None and viewer is not None:
+        viewer.StopRecording()
+        viewer.PublishRecording()
+    if meshcat is not None:
+        _draw(meshcat, td.supervisor, td.planner, ctx, out)
+    if hardware:
+        status = td.diagram.GetSubsystemByName("station").GetOutputPort("hardware.status").Eval(
+            td.diagram.GetSubsystemByName("station").GetMyContextFromRoot(ctx))
+        out["hardware_status"] = dc.asdict(status)
+    motion = [v for k, v in out["phases_s"].items() if k not in ("observe", "plan", "feasibility")]
+    sim_s, wall_s = (sum(v["sim_s"] for v in motion), sum(v["wall_s"] for v in motion)) if motion \
+        else (ctx.get_time(), wall_loop)
+    out["real_time_factor"] = sim_s / wall_s if wall_s > 0 else None
+    out["trial_wall_s"] = time.perf_counter() - t_start
+    return out
 
-    # Observe.
-    cloud = diagram.GetOutputPort("camera0.point_cloud").Eval(ctx).xyzs().T
-    try:
-        obs = segment_object(cloud, station.X_WC, load_segmentation_config(), np.random.default_rng(seed))
-    except SegmentationError as e:
-        return finish(f"perception: {e}")
-    out["object_points"] = obs.num_points
-    # Plan.
-    plan = plan or cloud_heuristic_planner(obs.X_WO, seed=seed)
-    grasps_O, out["planner_ms"] = plan(obs.p_OP)
-    out["num_candidates"] = len(grasps_O)
-    if not len(grasps_O):
-        return finish("planner: no grasp candidates")
-    # Feasibility, on a hull of the cloud standing in for the object.
-    t0 = time.perf_counter()
-    feas = GraspFeasibility(RigidTransform(obs.X_WO), cloud_object(obs.p_OP, obs.X_WO), q_home_panda=q_home)
-    idx, res = feas.first_feasible(grasps_O, q_panda_current=q_home)
-    out["ik_ms"] = 1000 * (time.perf_counter() - t0)
-    out["ik_attempts"] = res.attempts if res is not None else 0
-    if idx is None:
-        return finish(f"ik: none of {len(grasps_O)} grasps is feasible (last: {res.reason if res else 'n/a'})")
-    out["chosen_index"] = int(idx)
-    g_O = grasps_O[idx]
-    # Lift: the same hand pose raised in W.
-    X_WH = res.X_WH_grasp.GetAsMatrix4()
-    X_lift = X_WH.copy()
-    X_lift[2, 3] += cfg.lift_height_m
-    g_lift_O = transform_grasps(np.linalg.inv(obs.X_WO) @ X_lift @ np.linalg.inv(X_WH) @ obs.X_WO, g_O[None])[0]
-    lift = feas.check(g_lift_O, q_panda_current=res.q_panda_grasp)
-    if lift.q_panda_grasp is None:
-        return finish(f"ik: lift pose {lift.reason}")
-    q_grasp, q_pre, q_lift = res.q_panda_grasp, res.q_panda_pregrasp, lift.q_panda_grasp
-    lo7, hi7 = -2.8973, 2.8973
-    q_up = q_lift.copy()
-    q_up[6] = np.clip(q_lift[6] + cfg.rotate_rad, lo7, hi7)
-    q_down = q_lift.copy()
-    q_down[6] = np.clip(q_lift[6] - cfg.rotate_rad, lo7, hi7)
-    squeeze = np.zeros(16)
-    squeeze[list(cfg.squeeze_joints)] = cfg.squeeze_rad
-    q_closed = res.q_allegro_grasp + squeeze
-    q_open = res.q_allegro_pregrasp
-    t = np.cumsum([0, cfg.approach_s, cfg.grasp_s, cfg.close_s + cfg.settle_s, cfg.lift_s, cfg.rotate_s,
-                   2 * cfg.rotate_s, cfg.settle_s])
-    arm_src.UpdateTrajectory(_spline(t, [q_home, q_pre, q_grasp, q_grasp, q_lift, q_up, q_down, q_down]))
-    t_close = t[2] + cfg.close_s
-    hand_src.UpdateTrajectory(_spline([0, t[1], t[2], t_close, t[-1]],
-                                      [q_hand_home, q_open, q_open, q_closed, q_closed]))
-    out["phases_s"] = {"pregrasp": t[1], "grasp": t[2], "lift_start": t[3], "lift_end": t[4], "end": t[-1]}
-    if meshcat is not None and station.visualizer is not None:
-        from dexgrasp_system import viz
 
-        viz.draw_cloud(meshcat, "trial/cloud_O", obs.p_OP, X_WF=obs.X_WO)
-        viz.draw_hands(meshcat, "trial/top_grasps", grasps_O[:5], X_WF=obs.X_WO)
-        viz.draw_hands(meshcat, "trial/chosen", g_O[None], X_WF=obs.X_WO, colors=[viz.GREEN])
-        station.visualizer.StartRecording()
-    H = plant.GetFrameByName("hand_root")
+def run_trial_with_emulator(scenario, plan: Callable | None = None, config: TrialConfig | None = None,
+                            meshcat=None, seed: int = 0, judge=None, lcm=None,
+                            stall_emulator_at: float | None = None) -> dict:
+    """A trial through the hardware interface of ``scenario`` (it needs a ``hardware:`` section) against an
+    in-process emulator of the robot, both on one ``memq://`` LCM (``lcm``, a DrakeLcm("memq://") by
+    default; never multicast). The judge defaults to the emulator's ground truth, so the outcome is
+    comparable with a direct simulated trial. Adds ``lcm_messages`` ({channel: messages seen}) to the result.
+    """
+    from pydrake.lcm import DrakeLcm
 
-    def held(min_lift):
-        p_WM = plant.EvalBodyPoseInWorld(pctx, body).translation()
-        p_WH = plant.CalcRelativeTransform(pctx, plant.world_frame(), H).translation()
-        return p_WM[2] - p_WM0[2] >= min_lift and np.linalg.norm(p_WM - p_WH) <= cfg.success_max_hand_distance_m
+    from dexgrasp_system.station.emulator import make_station_emulator
+    from dexgrasp_system.station.hardware_station import make_hardware_station
 
-    sim.AdvanceTo(t[4])
-    if not held(cfg.success_min_lift_m):
-        return finish("dropped: not in the hand after the lift")
-    sim.AdvanceTo(t[-1])
-    if meshcat is not None and station.visualizer is not None:
-        station.visualizer.StopRecording()
-        station.visualizer.PublishRecording()
-    if not held(cfg.success_min_lift_m):
-        return finish("dropped: lost during the rotation")
-    return finish("")
+    if scenario.hardware is None:
+        raise ValueError("run_trial_with_emulator needs a scenario with a `hardware:` section "
+                         "(e.g. stations/hardware.yaml)")
+    cfg = config or load_trial_config()
+    lcm = lcm if lcm is not None else DrakeLcm("memq://")
+    if not lcm.get_lcm_url().startswith("memq://"):
+        raise ValueError(f"run_trial_with_emulator runs in-process only: pass a DrakeLcm('memq://'), "
+                         f"got {lcm.get_lcm_url()}")
+    hw = scenario.hardware
+    counts = {}
+    for channel in (hw.panda_command_channel, hw.panda_status_channel, hw.allegro_command_channel,
+                    hw.allegro_status_channel, hw.point_cloud_channel):
+        counts[channel] = 0
+        lcm.Subscribe(channel, lambda data, c=channel: counts.__setitem__(c, counts[c] + 1))
+    emulator = make_station_emulator(scenario, lcm, meshcat)
+    station = make_hardware_station(scenario, lcm)
+    if judge is None:  # the emulator's ground truth, read from its Simulator (made by run_trial)
+        judge = GroundTruthJudge.for_station(emulator.sim, scenario.object.name, cfg, read_poses=lambda: (
+            emulator.diagram.GetOutputPort("sim_only.body_poses").Eval(emulator.simulator.get_context())))
+    out = run_trial(station, scenario, plan, cfg, meshcat, seed, judge, emulator, stall_emulator_at)
+    out["lcm_messages"] = dict(counts)
+    return out

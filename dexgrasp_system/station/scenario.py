@@ -20,10 +20,52 @@ class CameraConfig:
 
 
 @dc.dataclass
+class CameraNoiseConfig:
+    """Imperfections of the simulated camera (e.g. stations/sim_noisy.yaml); absent: a perfect camera.
+
+    Depth noise: the fields named as in ``perception.noise.DepthNoise`` (range-dependent Gaussian noise,
+    edge dropout, flying pixels) are applied to every rendered depth image, so ``camera0.depth_image``
+    and ``camera0.point_cloud`` are both noisy. Each image's noise is drawn from
+    np.random.default_rng((seed, round(t * 1e6))), so it is reproducible.
+
+    Calibration error: ``calibration_error`` is X_CC', the pose of the *believed* camera frame C' in the
+    true optical frame C. The camera renders from the true X_WC (look-at of ``camera.p_WC``, ``p_WT``);
+    perception (the point cloud in W, segmentation, the observation frame O) uses X_WC' = X_WC * X_CC',
+    as a real station uses its (slightly wrong) extrinsic calibration.
+    """
+
+    depth_noise: bool = True  # False: no depth noise (calibration error only)
+    sigma_min_m: float = 0.0015
+    sigma_quadratic_m_per_m2: float = 0.002
+    sigma_reference_depth_m: float = 0.5
+    edge_jump_m: float = 0.02
+    edge_dropout_prob: float = 0.5
+    flying_pixel_prob: float = 0.1
+    flying_pixel_max_behind_m: float = 0.05
+    seed: int = 0
+    calibration_error: Transform = dc.field(default_factory=Transform)  # X_CC'; identity: a perfect calibration
+
+    def depth_noise_model(self):
+        """The perception.noise.DepthNoise of these fields (validates them), or None when depth_noise is off."""
+        from dexgrasp_system.perception.noise import DepthNoise
+
+        if not self.depth_noise:
+            return None
+        return DepthNoise(**{f.name: getattr(self, f.name) for f in dc.fields(DepthNoise) if f.name != "enabled"})
+
+    def X_CCbelieved(self):
+        """X_CC' as a RigidTransform."""
+        return self.calibration_error.GetDeterministicValue()
+
+
+@dc.dataclass
 class BoxObjectConfig:
-    """The object on the table: a box of ``size`` and ``mass``, or an object of the library by name."""
+    """The object on the table: a box of ``size`` and ``mass``, an object of the library by name, or a
+    user's mesh file (``mesh_file``, imported with ``objects.import_mesh``; it wins over ``library``)."""
 
     library: str = ""  # an object name from `python -m dexgrasp_system.objects list` (empty: the box)
+    mesh_file: str = ""  # an OBJ/STL/PLY file (empty: no user mesh); a relative path is from the working dir
+    mesh_scale: float = 1.0  # converts the mesh file's units to metres (0.001 for millimetres)
     name: str = "box"
     size: list[float] = dc.field(default_factory=lambda: [0.06, 0.09, 0.16])  # extents, m
     mass: float = 0.4  # kg
@@ -53,12 +95,20 @@ class HardwareConfig:
     command_period: float = 0.005  # how often the station sends Panda and Allegro commands, s
     # X_WC: the calibrated camera pose; applied to clouds whose frame_name is not "world".
     X_WC: Transform = dc.field(default_factory=Transform)
+    # Watchdog (station/watchdog.py): a Panda or Allegro status with no new message for longer than
+    # status_timeout_s (status_startup_timeout_s before the first one) trips it: the arm holds its last
+    # measured position and the trial aborts ("controller error: status stale (...)"). Checked every
+    # watchdog_period. Seconds, on the trial diagram's clock (real time on the robot).
+    status_timeout_s: float = 0.1
+    status_startup_timeout_s: float = 2.0
+    watchdog_period: float = 0.005
     # Emulator only (simulation): how often it publishes robot status and point clouds, s.
     emulator_status_period: float = 0.005
     emulator_camera_period: float = 0.1
 
     def __post_init__(self):
-        for name in ("command_period", "emulator_status_period", "emulator_camera_period"):
+        for name in ("command_period", "emulator_status_period", "emulator_camera_period", "status_timeout_s",
+                     "status_startup_timeout_s", "watchdog_period"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"hardware.{name}={getattr(self, name)} must be > 0 (seconds)")
         names = self.allegro_message_joint_names
@@ -76,6 +126,7 @@ class Scenario:
     q_home_panda: list[float] = dc.field(default_factory=lambda: [0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785])  # rad
     q_home_allegro: list[float] = dc.field(default_factory=lambda: [0.0] * 12 + [0.6, 0.0, 0.0, 0.0])  # rad
     camera: CameraConfig = dc.field(default_factory=CameraConfig)
+    camera_noise: CameraNoiseConfig | None = None  # None: a perfect camera (depth noise, calibration error)
     object: BoxObjectConfig = dc.field(default_factory=BoxObjectConfig)
     random_seed: int = 0
     hardware: HardwareConfig | None = None  # None: the simulated station; else the real robot over LCM
@@ -86,6 +137,8 @@ class Scenario:
         if len(self.q_home_panda) != 7 or len(self.q_home_allegro) != 16:
             raise ValueError(f"home poses need 7 Panda and 16 Allegro angles, got "
                              f"{len(self.q_home_panda)} and {len(self.q_home_allegro)}")
+        if self.camera_noise is not None:
+            self.camera_noise.depth_noise_model()  # ValueError naming a bad noise parameter
 
     def resolve(self, relative: str) -> Path:
         p = Path(relative)

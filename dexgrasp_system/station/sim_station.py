@@ -5,6 +5,11 @@ Exported ports (the hardware interface exports the same names, except ``sim_only
   outputs  panda.state_estimated (14), allegro.state_estimated (32, [q; v] by joint name),
            camera0.depth_image, camera0.point_cloud (in W),
            sim_only.body_poses (ground truth, simulation only)
+
+Camera imperfections (``scenario.camera_noise``, e.g. stations/sim_noisy.yaml): depth noise is applied
+to the rendered depth image before it is exported or turned into a cloud, and the cloud is put in W
+with the believed (calibrated) X_WC' = X_WC * X_CC', while the camera renders from the true X_WC.
+``SimStation.X_WC`` is the pose perception uses (X_WC'); ``SimStation.X_WC_true`` the rendering one.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
     MakeRenderEngineVtk,
     MeshcatVisualizer,
@@ -22,9 +28,9 @@ from pydrake.geometry import (
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig
 from pydrake.perception import DepthImageToPointCloud
-from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import MatrixGain
-from pydrake.systems.sensors import PixelType, RgbdSensor
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import ConstantValueSource, MatrixGain
+from pydrake.systems.sensors import ImageDepth32F, PixelType, RgbdSensor
 
 from dexgrasp_system import robot_models
 from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
@@ -40,8 +46,39 @@ class SimStation:
     scene_graph: object
     instances: robot_models.RobotInstances
     object_instance: object
-    X_WC: RigidTransform
+    X_WC: RigidTransform  # the camera pose perception uses (calibrated; = X_WC_true without calibration error)
     visualizer: object = None  # MeshcatVisualizer, when built with meshcat
+    X_WC_true: RigidTransform | None = None  # the pose the camera renders from (simulation ground truth)
+    object_model: object = None  # the ObjectModel of a library or mesh-file object; None for the box
+
+
+class DepthNoiseSystem(LeafSystem):
+    """Depth image (ImageDepth32F, metres) -> the same image with ``perception.noise`` depth noise.
+
+    Each evaluation draws from np.random.default_rng((seed, round(t * 1e6))): one image per time is
+    reproducible, and images at different times get independent noise.
+    """
+
+    def __init__(self, noise, seed: int, width: int, height: int, depth_range_m: tuple[float, float]):
+        super().__init__()
+        self._noise, self._seed, self._range = noise, int(seed), depth_range_m
+        self._in = self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F(width, height)))
+        self.DeclareAbstractOutputPort("depth_image", lambda: AbstractValue.Make(ImageDepth32F(width, height)),
+                                       self._calc, prerequisites_of_calc={self._in.ticket()})
+
+    def _calc(self, context, output):
+        from dexgrasp_system.perception.noise import apply_depth_noise
+
+        image = self._in.Eval(context)
+        depth = np.array(image.data[:, :, 0], dtype=np.float32)
+        lo, hi = self._range
+        depth[~((depth >= lo) & (depth <= hi))] = np.nan  # Drake: 0 too close, inf too far
+        rng = np.random.default_rng((self._seed, int(round(context.get_time() * 1e6))))
+        noisy = apply_depth_noise(depth, self._noise, rng)
+        noisy[~((noisy >= lo) & (noisy <= hi))] = np.inf  # out of range after the noise: no return
+        out = output.get_mutable_value()
+        out.resize(image.width(), image.height())
+        out.mutable_data[:, :, 0] = noisy
 
 
 def box_sdf(cfg: BoxObjectConfig) -> str:
@@ -66,28 +103,41 @@ def object_default_pose(cfg: BoxObjectConfig) -> RigidTransform:
                           [cfg.p_WO[0], cfg.p_WO[1], cfg.size[2] / 2])
 
 
-def add_library_object(plant, cfg: BoxObjectConfig):
-    """Adds a library object (its convex pieces for contact and for looks), resting on the table.
+def object_model(cfg: BoxObjectConfig):
+    """The ObjectModel of a mesh-file object (``cfg.mesh_file``) or a library object (``cfg.library``).
 
-    Returns (model instance, X_WM). ``cfg.name`` becomes the body's name. Call before Finalize().
+    ValueError / FileNotFoundError (from the object library or mesh import) say what is wrong.
+    """
+    from dexgrasp_system.objects import build_object, find_object, import_mesh
+
+    if cfg.mesh_file:
+        return import_mesh(cfg.mesh_file, name=cfg.name, scale=cfg.mesh_scale)
+    if not cfg.library:
+        raise ValueError("the object is the scenario's box: it has neither a library name nor a mesh file")
+    return build_object(find_object(cfg.library))
+
+
+def add_library_object(plant, cfg: BoxObjectConfig, model=None):
+    """Adds a library or mesh-file object (its convex pieces for contact and for looks), resting on the table.
+
+    Returns (model instance, X_WM, ObjectModel). ``cfg.name`` becomes the body's name. ``model``: an
+    ObjectModel already built from cfg (else built here). Call before Finalize().
     """
     from pydrake.geometry import Convex
     from pydrake.multibody.tree import RotationalInertia, SpatialInertia
 
-    from dexgrasp_system.objects import build_object, find_object
-
-    model = build_object(find_object(cfg.library))
+    model = model if model is not None else object_model(cfg)
     instance = plant.AddModelInstance(cfg.name)
     I = np.asarray(model.inertia_M)
     body = plant.AddRigidBody(cfg.name, instance, SpatialInertia.MakeFromCentralInertia(
         model.mass_kg, np.zeros(3), RotationalInertia(I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2])))
     for i, piece in enumerate(model.convex_pieces_M):
-        shape = Convex(np.asarray(piece, float).T, f"{cfg.library}_piece{i}")
+        shape = Convex(np.asarray(piece, float).T, f"{cfg.name}_piece{i}")
         plant.RegisterCollisionGeometry(body, RigidTransform(), shape, f"piece{i}", CoulombFriction(1.0, 1.0))
         plant.RegisterVisualGeometry(body, RigidTransform(), shape, f"visual{i}", np.asarray(cfg.rgba, float))
     X_WM = RigidTransform(RollPitchYaw(0, 0, np.radians(cfg.yaw_deg)),
                           [cfg.p_WO[0], cfg.p_WO[1], -float(model.mesh.bounds[0][2])])
-    return instance, X_WM
+    return instance, X_WM, model
 
 
 def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
@@ -103,8 +153,9 @@ def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
     robot_models.apply_pd_gains(plant, instances.panda, gains["panda"])
     robot_models.apply_pd_gains(plant, instances.allegro, gains["allegro"])
     parser = robot_models.make_parser(plant)
-    if scenario.object.library:
-        obj, X_WM = add_library_object(plant, scenario.object)
+    model = None
+    if scenario.object.library or scenario.object.mesh_file:
+        obj, X_WM, model = add_library_object(plant, scenario.object)
     else:
         (obj,) = parser.AddModelsFromString(box_sdf(scenario.object), "sdf")
         X_WM = object_default_pose(scenario.object)
@@ -131,17 +182,31 @@ def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
         builder.ExportOutput(S.get_output_port(), f"{prefix}.state_estimated")
 
     scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams()))
-    cam = scenario.camera
-    X_WC = look_at(cam.p_WC, cam.p_WT)
+    cam, noise = scenario.camera, scenario.camera_noise
+    X_WC_true = look_at(cam.p_WC, cam.p_WT)
+    X_WC = X_WC_true if noise is None else X_WC_true.multiply(noise.X_CCbelieved())
     sensor = builder.AddNamedSystem(cam.name, RgbdSensor(
-        parent_id=scene_graph.world_frame_id(), X_PB=X_WC,
+        parent_id=scene_graph.world_frame_id(), X_PB=X_WC_true,
         depth_camera=AZURE_KINECT_NFOV.drake_depth_camera("vtk"), show_window=False))
     builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+    depth_port = sensor.depth_image_32F_output_port()
+    depth_noise = None if noise is None else noise.depth_noise_model()
+    if depth_noise is not None:
+        noisy = builder.AddNamedSystem(f"{cam.name}.depth_noise", DepthNoiseSystem(
+            depth_noise, noise.seed, AZURE_KINECT_NFOV.width, AZURE_KINECT_NFOV.height,
+            (AZURE_KINECT_NFOV.min_depth_m, AZURE_KINECT_NFOV.max_depth_m)))
+        builder.Connect(depth_port, noisy.get_input_port())
+        depth_port = noisy.get_output_port()
     to_cloud = builder.AddNamedSystem(f"{cam.name}.to_point_cloud", DepthImageToPointCloud(
         AZURE_KINECT_NFOV.drake_camera_info(), PixelType.kDepth32F))
-    builder.Connect(sensor.depth_image_32F_output_port(), to_cloud.depth_image_input_port())
-    builder.Connect(sensor.body_pose_in_world_output_port(), to_cloud.camera_pose_input_port())
-    builder.ExportOutput(sensor.depth_image_32F_output_port(), f"{cam.name}.depth_image")
+    builder.Connect(depth_port, to_cloud.depth_image_input_port())
+    if noise is None:
+        builder.Connect(sensor.body_pose_in_world_output_port(), to_cloud.camera_pose_input_port())
+    else:  # the calibrated pose, not the true one
+        X_WC_source = builder.AddNamedSystem(f"{cam.name}.calibrated_pose",
+                                             ConstantValueSource(AbstractValue.Make(X_WC)))
+        builder.Connect(X_WC_source.get_output_port(), to_cloud.camera_pose_input_port())
+    builder.ExportOutput(depth_port, f"{cam.name}.depth_image")
     builder.ExportOutput(to_cloud.point_cloud_output_port(), f"{cam.name}.point_cloud")
     builder.ExportOutput(plant.get_body_poses_output_port(), "sim_only.body_poses")
     visualizer = None
@@ -150,4 +215,4 @@ def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
             builder, scene_graph, meshcat, MeshcatVisualizerParams(role=Role.kIllustration, prefix="scene"))
     diagram = builder.Build()
     diagram.set_name("sim_station")
-    return SimStation(diagram, plant, scene_graph, instances, obj, X_WC, visualizer)
+    return SimStation(diagram, plant, scene_graph, instances, obj, X_WC, visualizer, X_WC_true, model)

@@ -1,0 +1,148 @@
+"""Judges of a pick-and-rotate trial: is the object still in the hand?
+
+A judge is a collaborator of the trial supervisor (station/supervisor.py) with
+  ``input_port``   the name of a station output the supervisor connects to its ``judge`` input
+                   (None: the judge reads nothing from the trial diagram)
+  ``start(value, q_arm)``          called once, at the observation, before anything moves
+  ``check(phase, value, q_arm)``   called after the lift (phase "lift"), at the carry pose ("carry") and
+                                   after the rotation ("rotation", the verdict); returns "" while the
+                                   object is held, else why not (the supervisor prefixes the outcome)
+``value`` is the judge input's value at that moment (None without an input); ``q_arm`` the measured
+Panda position (7,).
+
+* ``GroundTruthJudge`` (simulation): the object body's pose from ``sim_only.body_poses``, or from any
+  ``read_poses()`` callable (the in-process emulator's diagram). Held: the object's centre rose at least
+  ``success_min_lift_m`` and stays within ``success_max_hand_distance_m`` of hand_root.
+* ``VisionJudge`` (hardware): decides from ``camera0.point_cloud`` after the rotation; see its docstring.
+* ``OperatorJudge`` (hardware): asks y/n on stdin after the rotation (never in tests).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+
+import numpy as np
+
+
+class GroundTruthJudge:
+    """Reads the simulation's true object pose. ``plant``: the simulated plant the poses index."""
+
+    def __init__(self, plant, object_body, min_lift_m: float, max_hand_distance_m: float,
+                 read_poses: Callable | None = None, input_port: str | None = "sim_only.body_poses"):
+        self._plant, self._body = plant, object_body
+        self._hand = plant.GetFrameByName("hand_root")
+        self._min_lift, self._max_dist = float(min_lift_m), float(max_hand_distance_m)
+        self._read = read_poses
+        self.input_port = None if read_poses is not None else input_port
+        self._z0 = None
+
+    @classmethod
+    def for_station(cls, sim_station, object_name: str, cfg, read_poses: Callable | None = None):
+        body = sim_station.plant.GetBodyByName(object_name, sim_station.object_instance)
+        return cls(sim_station.plant, body, cfg.success_min_lift_m, cfg.success_max_hand_distance_m, read_poses)
+
+    def _poses(self, value):
+        poses = self._read() if self._read is not None else value
+        X_WM = poses[int(self._body.index())]
+        X_WB = poses[int(self._hand.body().index())]
+        p_WH = X_WB.multiply(self._hand.GetFixedPoseInBodyFrame()).translation()
+        return X_WM.translation(), p_WH
+
+    def start(self, value, q_arm) -> None:
+        self._z0 = self._poses(value)[0][2]
+
+    def check(self, phase: str, value, q_arm) -> str:
+        p_WM, p_WH = self._poses(value)
+        rise, dist = p_WM[2] - self._z0, np.linalg.norm(p_WM - p_WH)
+        if rise < self._min_lift:
+            return f"the object rose {100 * rise:.1f} cm < {100 * self._min_lift:.1f} cm"
+        if dist > self._max_dist:
+            return f"the object is {100 * dist:.1f} cm from the hand > {100 * self._max_dist:.1f} cm"
+        return ""
+
+
+class VisionJudge:
+    """Decides from the camera cloud (in W) after the rotation; the lift and carry checks pass.
+
+    Fails when segmentation still finds an object on the table (it fell), or when fewer than
+    ``min_points`` cloud points lie within ``radius_m`` of where the held object should be: its
+    observed centre carried along with the hand, by forward kinematics of the measured arm pose.
+    Weaker than ground truth: the hand's own points near the object count too.
+    """
+
+    input_port = "camera0.point_cloud"
+
+    def __init__(self, X_WC, min_points: int = 200, radius_m: float = 0.08, seed: int = 0):
+        from pydrake.multibody.plant import MultibodyPlant
+
+        from dexgrasp_system import robot_models
+
+        self._X_WC, self._min_points, self._radius, self._seed = X_WC, int(min_points), float(radius_m), seed
+        self._plant = MultibodyPlant(0.0)
+        robot_models.add_robot(self._plant)
+        self._plant.Finalize()
+        self._ctx = self._plant.CreateDefaultContext()
+        self._arm = robot_models.position_indices(self._plant, robot_models.PANDA_JOINT_NAMES)
+        self._H = self._plant.GetFrameByName("hand_root")
+        self._p_HO = None
+
+    def _X_WH(self, q_arm):
+        q = self._plant.GetPositions(self._ctx)
+        q[self._arm] = q_arm
+        self._plant.SetPositions(self._ctx, q)
+        return self._plant.CalcRelativeTransform(self._ctx, self._plant.world_frame(), self._H)
+
+    def start(self, value, q_arm) -> None:
+        self._p_HO = None
+
+    def grasped(self, p_WO, q_arm) -> None:
+        """Called by the supervisor once the hand has closed: where the object sits in H."""
+        self._p_HO = self._X_WH(q_arm).inverse().multiply(np.asarray(p_WO, float))
+
+    def check(self, phase: str, value, q_arm) -> str:
+        if phase != "rotation":
+            return ""
+        from dexgrasp_system.perception.segmentation import (
+            SegmentationError,
+            load_segmentation_config,
+            segment_object,
+        )
+
+        p_WP = value.xyzs().T
+        p_WP = p_WP[np.isfinite(p_WP).all(axis=1)]
+        try:
+            segment_object(p_WP, self._X_WC, load_segmentation_config(), np.random.default_rng(self._seed))
+            return "the camera sees an object on the table"
+        except SegmentationError:
+            pass
+        if self._p_HO is None:
+            return "no grasp was recorded"
+        p_W = self._X_WH(q_arm).multiply(self._p_HO)
+        near = int((np.linalg.norm(p_WP - p_W, axis=1) < self._radius).sum())
+        if near < self._min_points:
+            return f"the camera sees {near} points near the hand < {self._min_points}"
+        return ""
+
+
+class OperatorJudge:
+    """Asks the operator after the rotation (y/n on stdin). Not for tests."""
+
+    input_port = None
+
+    def __init__(self, stream_in=None, stream_out=None):
+        self._in, self._out = stream_in or sys.stdin, stream_out or sys.stderr
+
+    def start(self, value, q_arm) -> None:
+        pass
+
+    def check(self, phase: str, value, q_arm) -> str:
+        if phase != "rotation":
+            return ""
+        while True:
+            print("Is the object still in the hand? [y/n] ", end="", file=self._out, flush=True)
+            answer = self._in.readline().strip().lower()
+            if answer in ("y", "yes"):
+                return ""
+            if answer in ("n", "no", ""):
+                return "the operator says the object is not in the hand"

@@ -1,0 +1,299 @@
+"""The pick-and-rotate trial supervisor: a state machine that sequences the trial and commands the robot.
+
+Stages (a periodic unrestricted update every ``tick_s`` advances them):
+  start        latch the measured arm and hand positions (the commands hold them until the motion)
+  observe      segment the camera cloud into the object cloud in O (perception.segmentation); an empty
+               cloud is waited for up to ``observe_timeout_s``
+  plan         raise the ``plan_trigger`` output and wait for the GraspPlannerSystem's answer
+  feasibility  (within the tick that receives the grasps) the first grasp, best first, that
+               GraspFeasibility accepts and whose waypoints (trial_motion.plan_motion) solve
+  motion       follow the trial's trajectories (phases in trial_motion); the judge checks after the
+               lift, at the carry pose and after the rotation (the verdict)
+  done         the report is final; the commands hold (frozen where a failure happened)
+Outcomes (``report["outcome"]``; ``failure_reason`` carries the detail):
+  "success", "no object" (reason "perception: ..."), "no feasible grasp", "planner error",
+  "dropped during lift" (after the lift or at the carry pose), "dropped during rotation",
+  "collision with the table", "controller error" (a stale robot status from the hardware watchdog, or
+  an arm tracking error beyond ``max_tracking_error_rad`` away from the table).
+A tracking error beyond that bound while a hand body is within ``table_clearance_m`` of the table top
+is "collision with the table".
+
+Ports
+  inputs   panda.state (14), allegro.state (32), point_cloud (PointCloud in W), grasps (PlannedGrasps),
+           status (watchdog.StatusReport; optional: unconnected on the simulated station),
+           judge (only when the judge names an ``input_port``; its type is that port's)
+  outputs  panda.position_commanded (7), allegro.position_commanded (16), cloud (ObservedCloud),
+           plan_trigger (1)
+Heavy work (segmentation, IK) runs inside the tick's event, so simulated time does not advance meanwhile.
+One supervisor runs one trial; ``report(context)`` reads the result.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses as dc
+import time
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.perception import PointCloud
+from pydrake.systems.framework import LeafSystem
+
+from dexgrasp_system.perception.segmentation import SegmentationError, load_segmentation_config, segment_object
+from dexgrasp_system.station.planner_system import ObservedCloud, PlannedGrasps
+from dexgrasp_system.station.trial_motion import TrialConfig, TrialMotion, cloud_object, plan_motion
+from dexgrasp_system.station.watchdog import StatusReport
+
+CHECKS = {"lift": ("lift", "dropped during lift"), "carry": ("carry", "dropped during lift"),
+          "hold": ("rotation", "dropped during rotation")}
+
+
+@dc.dataclass
+class _State:
+    stage: str = "start"
+    t_stage: float = 0.0  # sim time the stage began
+    wall_stage: float = 0.0  # perf_counter when the stage (or motion phase) began
+    q_arm: np.ndarray | None = None  # held commands outside the motion
+    q_hand: np.ndarray | None = None
+    observed: ObservedCloud = dc.field(default_factory=ObservedCloud)
+    request: int = 0
+    motion: TrialMotion | None = None
+    t_motion: float = 0.0
+    phase: int = 0
+    t_freeze: float | None = None
+    report: dict = dc.field(default_factory=dict)
+
+
+def new_report() -> dict:
+    return {"success": False, "failure_reason": "", "outcome": "", "planner_ms": None, "ik_ms": None,
+            "ik_attempts": 0, "num_candidates": 0, "chosen_index": None, "object_points": None,
+            "phases_s": {}, "max_tracking_error_rad": {}, "sim_time_s": 0.0}
+
+
+class TrialSupervisor(LeafSystem):
+    """See the module docstring. ``judge``: a judges.* object; ``judge_model``: an AbstractValue of the
+    type of the station port the judge reads (``port.Allocate()``), needed when it names one."""
+
+    def __init__(self, scenario, X_WC, config: TrialConfig, judge=None, seed: int = 0, judge_model=None,
+                 segmentation_config=None):
+        super().__init__()
+        self._cfg, self._judge, self._seed = config, judge, int(seed)
+        self._X_WC = RigidTransform(X_WC)
+        self._q_home = np.array(scenario.q_home_panda, float)
+        self._seg = segmentation_config or load_segmentation_config()
+        self._feas = None
+        self._panda = self.DeclareVectorInputPort("panda.state", 14)
+        self._hand = self.DeclareVectorInputPort("allegro.state", 32)
+        self._cloud = self.DeclareAbstractInputPort("point_cloud", AbstractValue.Make(PointCloud()))
+        self._grasps = self.DeclareAbstractInputPort("grasps", AbstractValue.Make(PlannedGrasps()))
+        self._status = self.DeclareAbstractInputPort("status", AbstractValue.Make(StatusReport()))
+        self._judge_in = None
+        if judge is not None and judge.input_port is not None:
+            if judge_model is None:
+                raise ValueError(f"the judge reads '{judge.input_port}': pass judge_model (that port's Allocate())")
+            self._judge_in = self.DeclareAbstractInputPort("judge", judge_model)
+        self._s = self.DeclareAbstractState(AbstractValue.Make(_State(report=new_report())))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(config.tick_s, 0.0, self._tick)
+        state = {self.abstract_state_ticket(self._s)}
+        cmd = state | {self.time_ticket()}
+        self.DeclareVectorOutputPort("panda.position_commanded", 7, self._calc_arm,
+                                     prerequisites_of_calc=cmd | {self.input_port_ticket(self._panda.get_index())})
+        self.DeclareVectorOutputPort("allegro.position_commanded", 16, self._calc_hand,
+                                     prerequisites_of_calc=cmd | {self.input_port_ticket(self._hand.get_index())})
+        self.DeclareAbstractOutputPort("cloud", lambda: AbstractValue.Make(ObservedCloud()), self._calc_cloud,
+                                       prerequisites_of_calc=state)
+        self.DeclareVectorOutputPort("plan_trigger", 1, self._calc_trigger, prerequisites_of_calc=state)
+
+    # ---- public -----------------------------------------------------------------------------------
+
+    def state(self, root_context) -> _State:
+        """The supervisor's state in the trial diagram's (root) Context."""
+        return self.GetMyContextFromRoot(root_context).get_abstract_state(self._s).get_value()
+
+    def report(self, root_context) -> dict:
+        return copy.deepcopy(self.state(root_context).report)
+
+    def done(self, root_context) -> bool:
+        return self.state(root_context).stage == "done"
+
+    # ---- outputs ----------------------------------------------------------------------------------
+
+    def _command(self, context, which):
+        s = context.get_abstract_state(self._s).get_value()
+        if s.motion is not None:
+            t = context.get_time() if s.t_freeze is None else s.t_freeze
+            traj = s.motion.arm if which == "arm" else s.motion.hand
+            return traj.value(t - s.t_motion)[:, 0]
+        held = s.q_arm if which == "arm" else s.q_hand
+        if held is not None:
+            return held
+        # Before the first tick: hold where the robot is (no jump, on any station).
+        return self._panda.Eval(context)[:7] if which == "arm" else self._hand.Eval(context)[:16]
+
+    def _calc_arm(self, context, output):
+        output.SetFromVector(self._command(context, "arm"))
+
+    def _calc_hand(self, context, output):
+        output.SetFromVector(self._command(context, "hand"))
+
+    def _calc_cloud(self, context, output):
+        output.set_value(context.get_abstract_state(self._s).get_value().observed)
+
+    def _calc_trigger(self, context, output):
+        output.SetFromVector([context.get_abstract_state(self._s).get_value().request])
+
+    # ---- the state machine ------------------------------------------------------------------------
+
+    def _tick(self, context, state):
+        s = context.get_abstract_state(self._s).get_value()
+        if s.stage == "done":
+            return
+        new = copy.copy(s)
+        new.report = copy.deepcopy(s.report)
+        if getattr(self, f"_{s.stage}")(context, new, context.get_time()):
+            state.get_mutable_abstract_state(self._s).set_value(new)
+
+    def _phase_done(self, s: _State, name: str, t: float):
+        now = time.perf_counter()
+        s.report["phases_s"][name] = {"sim_s": t - s.t_stage, "wall_s": now - s.wall_stage}
+        s.t_stage, s.wall_stage = t, now
+
+    def _fail(self, s: _State, t: float, outcome: str, reason: str) -> bool:
+        s.stage, s.t_freeze = "done", t
+        s.report.update(success=False, outcome=outcome, failure_reason=reason, sim_time_s=t)
+        return True
+
+    def _status_failure(self, context, s, t) -> bool:
+        if self._status.HasValue(context):
+            status = self._status.Eval(context)
+            if not status.ok:
+                return self._fail(s, t, "controller error", f"controller error: {status.reason}")
+        return False
+
+    def _judge_value(self, context):
+        return self._judge_in.Eval(context) if self._judge_in is not None else None
+
+    def _start(self, context, s, t) -> bool:
+        if self._status_failure(context, s, t):
+            return True
+        s.q_arm, s.q_hand = self._panda.Eval(context)[:7].copy(), self._hand.Eval(context)[:16].copy()
+        s.stage, s.t_stage, s.wall_stage = "observe", t, time.perf_counter()
+        return True
+
+    def _observe(self, context, s, t) -> bool:
+        if self._status_failure(context, s, t):
+            return True
+        p_WP = self._cloud.Eval(context).xyzs().T
+        p_WP = p_WP[np.isfinite(p_WP).all(axis=1)]
+        if not len(p_WP):
+            if t - s.t_stage < self._cfg.observe_timeout_s:
+                return False  # the camera driver has not sent a cloud yet
+            return self._fail(s, t, "no object", f"perception: no camera points within "
+                              f"{self._cfg.observe_timeout_s} s")
+        try:
+            obs = segment_object(p_WP, self._X_WC, self._seg, np.random.default_rng(self._seed))
+        except SegmentationError as e:
+            self._phase_done(s, "observe", t)
+            return self._fail(s, t, "no object", f"perception: {e}")
+        s.report["object_points"] = obs.num_points
+        s.observed = ObservedCloud(obs.p_OP, obs.X_WO, obs.num_points)
+        if self._judge is not None:
+            self._judge.start(self._judge_value(context), s.q_arm)
+        self._phase_done(s, "observe", t)
+        s.stage, s.request = "plan", s.request + 1
+        return True
+
+    def _plan(self, context, s, t) -> bool:
+        if self._status_failure(context, s, t):
+            return True
+        g: PlannedGrasps = self._grasps.Eval(context)
+        if g.request != s.request:
+            return False  # the planner runs at its next update
+        self._phase_done(s, "plan", t)
+        s.report["phases_s"]["plan"]["wall_s"] = (g.wall_ms or 0.0) / 1000
+        s.report.update(planner_ms=g.planner_ms, num_candidates=len(g.grasps_O))
+        if g.error:
+            return self._fail(s, t, "planner error", f"planner error: {g.error}")
+        if not len(g.grasps_O):
+            return self._fail(s, t, "no feasible grasp", "no feasible grasp: the planner gave no candidates")
+        return self._feasibility(context, s, t, g)
+
+    def _feasibility(self, context, s, t, g: PlannedGrasps) -> bool:
+        from dexgrasp_system.planning.ik import GraspFeasibility
+
+        t0 = time.perf_counter()
+        obs = s.observed
+        feas = self._feas = GraspFeasibility(RigidTransform(obs.X_WO), cloud_object(obs.p_OP, obs.X_WO),
+                                             q_home_panda=self._q_home)
+        start, attempts, last, motion, idx = 0, 0, "n/a", None, None
+        while start < len(g.grasps_O):
+            i, res = feas.first_feasible(g.grasps_O[start:], q_panda_current=s.q_arm)
+            attempts += res.attempts if res is not None else 0
+            if i is None:
+                last = res.reason if res is not None else "n/a"
+                break
+            idx = start + i
+            motion = plan_motion(feas, res, s.q_arm, s.q_hand, self._cfg)
+            if isinstance(motion, TrialMotion):
+                break
+            last, motion, idx, start = f"grasp #{idx}: {motion}", None, None, start + i + 1
+        s.report.update(ik_ms=1000 * (time.perf_counter() - t0), ik_attempts=attempts)
+        self._phase_done(s, "feasibility", t)
+        if motion is None:
+            return self._fail(s, t, "no feasible grasp", f"no feasible grasp: none of {len(g.grasps_O)} grasps "
+                              f"is feasible (last: {last})")
+        s.report.update(chosen_index=int(idx), chosen_grasp_O=g.grasps_O[idx].tolist(),
+                        chosen_grasp_W=g.grasps_W[idx].tolist(), motion_duration_s=motion.duration)
+        if g.scores is not None:
+            s.report["chosen_score"] = float(g.scores[idx])
+        s.stage, s.motion, s.t_motion, s.phase = "motion", motion, t, 0
+        return True
+
+    def _motion(self, context, s, t) -> bool:
+        if self._status_failure(context, s, t):
+            return True
+        t_rel = t - s.t_motion
+        name = s.motion.phases[s.phase][0]
+        q_meas = self._panda.Eval(context)[:7]
+        err = np.abs(q_meas - s.motion.arm.value(t_rel)[:, 0])
+        track = s.report["max_tracking_error_rad"]
+        changed = err.max() > track.get(name, 0.0)
+        if changed:
+            track[name] = float(err.max())
+        if err.max() > self._cfg.max_tracking_error_rad:
+            j = int(err.argmax())
+            detail = f"panda_joint{j + 1} is {err[j]:.2f} rad off its command (> {self._cfg.max_tracking_error_rad})"
+            z = self._lowest_hand_z(q_meas, s.motion.hand.value(t_rel)[:, 0])
+            if z < self._cfg.table_clearance_m:
+                return self._fail(s, t, "collision with the table", f"collision with the table: {detail}, the hand "
+                                  f"{100 * z:.1f} cm above it during {name}")
+            return self._fail(s, t, "controller error", f"controller error: tracking: {detail} during {name}")
+        while s.phase < len(s.motion.phases) and t_rel >= s.motion.phases[s.phase][1] - 1e-9:
+            name = s.motion.phases[s.phase][0]
+            self._phase_done(s, name, t)
+            s.phase += 1
+            changed = True
+            if name == "close" and hasattr(self._judge, "grasped"):
+                self._judge.grasped(s.observed.X_WO[:3, 3], q_meas)
+            if name in CHECKS and self._judge is not None:
+                phase, outcome = CHECKS[name]
+                why = self._judge.check(phase, self._judge_value(context), q_meas)
+                if why:
+                    where = " (at the carry pose)" if name == "carry" else ""
+                    return self._fail(s, t, outcome, f"{outcome}{where}: {why}")
+        if s.phase == len(s.motion.phases):
+            s.stage = "done"
+            s.report.update(success=True, outcome="success", failure_reason="", sim_time_s=t)
+        return changed
+
+    def _lowest_hand_z(self, q_arm, q_hand) -> float:
+        """Lowest origin of an Allegro body (forward kinematics on the IK plant), m above the table."""
+        feas = self._feas
+        plant = feas.plant
+        ctx = feas.scene.plant_context(feas.scene.pregrasp_context)
+        q = plant.GetPositions(ctx)
+        q[feas.arm_indices], q[feas.hand_indices] = q_arm, q_hand
+        plant.SetPositions(ctx, q)
+        return min(plant.EvalBodyPoseInWorld(ctx, plant.get_body(b)).translation()[2]
+                   for b in plant.GetBodyIndices(feas.scene.instances.allegro))

@@ -1,0 +1,216 @@
+"""The pick-and-rotate trial through the hardware interface against the in-process emulator.
+
+Never multicast: every DrakeLcm here is "memq://" (in-process). The planner is a fixed list of two
+grasps in O on the default box (what cloud_heuristic_planner gives for it, rounded): the first is not
+feasible, the second is, so the feasibility search and its attempt count are exercised as well.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from drake import lcmt_panda_command, lcmt_panda_status
+from pydrake.lcm import DrakeLcm
+
+from dexgrasp_system import paths
+from dexgrasp_system.station.pick_and_rotate import run_trial, run_trial_with_emulator
+from dexgrasp_system.station.planner_system import GraspPlannerSystem, ObservedCloud
+from dexgrasp_system.station.scenario import load_scenario
+
+BOX_GRASPS_O = np.array([
+    [-0.04008, -0.07205, 0.05851, 0.36486, 0.92406, -0.11393, 0.91713, -0.33561, 0.21502,
+     0.0, 1.08, 1.08, 1.08, 0.0, 1.02, 1.02, 1.02, 0.0, 1.16, 1.16, 1.16, 0.70, 0.0, 0.40, 0.40],
+    [-0.08657, -0.00433, -0.04390, 0.85261, 0.49496, 0.16753, -0.42004, 0.45846, 0.78319,
+     0.0, 0.84, 0.84, 0.84, 0.0, 0.82, 0.82, 0.82, 0.0, 0.84, 0.84, 0.84, 0.76, 0.0, 0.46, 0.46],
+])
+STALL_AT_S = 1.0  # trial time at which the emulator stops (during the move to above the pre-grasp)
+
+
+def fixed_plan(p_OP):
+    return BOX_GRASPS_O.copy(), 0.5
+
+
+def no_grasps(p_OP):
+    return np.zeros((0, 25)), 0.5
+
+
+@pytest.fixture(scope="module")
+def hw_scenario():
+    return load_scenario(paths.STATIONS_DIR / "hardware.yaml")
+
+
+def _record(lcm, channel, lcm_type):
+    seen = []
+    lcm.Subscribe(channel, lambda data: seen.append(lcm_type.decode(data)))
+    return seen
+
+
+def test_planner_system_plans_once_per_trigger():
+    from pydrake.systems.analysis import Simulator
+
+    calls = []
+
+    def plan(p_OP):
+        calls.append(len(p_OP))
+        return BOX_GRASPS_O, 1.25, np.array([0.9, 0.1])
+
+    system = GraspPlannerSystem(plan, period=0.01)
+    simulator = Simulator(system)
+    ctx = simulator.get_mutable_context()
+    X_WO = np.eye(4)
+    X_WO[:3, 3] = [0.5, 0.1, 0.08]
+    system.GetInputPort("cloud").FixValue(ctx, ObservedCloud(np.zeros((7, 3)), X_WO, 7))
+    trigger = system.GetInputPort("trigger")
+    trigger.FixValue(ctx, [0.0])
+    simulator.AdvanceTo(0.05)
+    assert calls == [] and system.GetOutputPort("grasps").Eval(ctx).request == 0
+    trigger.FixValue(ctx, [1.0])
+    simulator.AdvanceTo(0.2)
+    for _ in range(5):
+        out = system.GetOutputPort("grasps").Eval(ctx)
+    assert calls == [7] and system.num_plans == 1  # once for the trigger, not per step or evaluation
+    assert out.request == 1 and out.planner_ms == 1.25 and np.allclose(out.scores, [0.9, 0.1])
+    np.testing.assert_allclose(out.grasps_W[:, :3], BOX_GRASPS_O[:, :3] + X_WO[:3, 3])  # R_WO = I here
+    trigger.FixValue(ctx, [2.0])
+    simulator.AdvanceTo(0.3)
+    assert calls == [7, 7] and system.GetOutputPort("grasps").Eval(ctx).request == 2
+
+
+def test_planner_system_reports_a_failing_planner():
+    from pydrake.systems.analysis import Simulator
+
+    def plan(p_OP):
+        raise RuntimeError("no weights")
+
+    system = GraspPlannerSystem(plan)
+    simulator = Simulator(system)
+    ctx = simulator.get_mutable_context()
+    system.GetInputPort("cloud").FixValue(ctx, ObservedCloud())
+    system.GetInputPort("trigger").FixValue(ctx, [1.0])
+    simulator.AdvanceTo(0.05)
+    out = system.GetOutputPort("grasps").Eval(ctx)
+    assert out.request == 1 and out.error == "RuntimeError: no weights" and len(out.grasps_O) == 0
+    with pytest.raises(ValueError, match="exactly one"):
+        GraspPlannerSystem()
+
+
+def test_hardware_trial_without_candidates_reports_it_and_the_lcm_traffic_flows(hw_scenario):
+    lcm = DrakeLcm("memq://")
+    out = run_trial_with_emulator(hw_scenario, plan=no_grasps, lcm=lcm)
+    assert out["success"] is False and out["outcome"] == "no feasible grasp", out["failure_reason"]
+    assert out["failure_reason"] == "no feasible grasp: the planner gave no candidates"
+    assert out["object_points"] > 1000 and out["num_candidates"] == 0 and out["ik_attempts"] == 0
+    counts = out["lcm_messages"]
+    hw = hw_scenario.hardware
+    for channel in (hw.panda_command_channel, hw.panda_status_channel, hw.allegro_command_channel,
+                    hw.allegro_status_channel, hw.point_cloud_channel):
+        assert counts[channel] >= 1, counts
+    assert out["hardware_status"]["ok"] is True
+
+
+def test_stale_status_aborts_the_trial_and_the_arm_holds_its_last_measured_position(hw_scenario):
+    lcm = DrakeLcm("memq://")
+    hw = hw_scenario.hardware
+    commands = _record(lcm, hw.panda_command_channel, lcmt_panda_command)
+    statuses = _record(lcm, hw.panda_status_channel, lcmt_panda_status)
+    out = run_trial_with_emulator(hw_scenario, plan=fixed_plan, lcm=lcm, stall_emulator_at=STALL_AT_S)
+    lcm.HandleSubscriptions(0)
+    assert out["success"] is False and out["outcome"] == "controller error"
+    assert out["failure_reason"].startswith("controller error: status stale ("), out["failure_reason"]
+    assert hw.panda_status_channel in out["failure_reason"]
+    assert out["chosen_index"] == 1  # the motion had started
+    tripped = out["hardware_status"]["tripped_at_s"]
+    assert tripped is not None and STALL_AT_S < tripped < STALL_AT_S + 2 * hw.status_timeout_s
+    assert out["sim_time_s"] >= tripped
+    # Commands published after the trip: all equal to the last measured position, exactly.
+    last_measured = np.array(statuses[-1].joint_position)
+    after = [np.array(c.joint_position) for c in commands if c.utime > round(tripped * 1e6)]
+    before = [np.array(c.joint_position) for c in commands if c.utime <= round(tripped * 1e6)]
+    assert len(after) >= 5 and len(before) > 100
+    for q in after:
+        np.testing.assert_array_equal(q, last_measured)
+    # No jump: the hold is near the last command before it (the arm lags its command a little).
+    assert np.abs(before[-1] - last_measured).max() < 0.3
+
+
+@pytest.mark.slow
+def test_hardware_trial_matches_a_direct_sim_trial(hw_scenario):
+    """The whole trial through LCM + emulator, and the same trial on the simulated station (about 2 min)."""
+    from dexgrasp_system.station.sim_station import make_sim_station
+
+    lcm = DrakeLcm("memq://")
+    hw_out = run_trial_with_emulator(hw_scenario, plan=fixed_plan, lcm=lcm)
+    sim_scenario = load_scenario()
+    sim_out = run_trial(make_sim_station(sim_scenario), sim_scenario, plan=fixed_plan)
+    for out in (hw_out, sim_out):
+        assert out["success"] is True, out["failure_reason"]
+        assert out["outcome"] == "success" and out["chosen_index"] == 1 and out["num_candidates"] == 2
+        assert set(out["phases_s"]) >= {"observe", "plan", "feasibility", "to_above", "approach", "grasp", "close",
+                                        "lift", "carry", "rotate_up", "rotate_down", "hold"}
+    assert hw_out["ik_attempts"] == sim_out["ik_attempts"]
+    np.testing.assert_allclose(hw_out["chosen_grasp_W"], sim_out["chosen_grasp_W"], atol=2e-3)
+    assert hw_out["sim_time_s"] == pytest.approx(sim_out["sim_time_s"], abs=0.05)
+    counts = hw_out["lcm_messages"]
+    hw = hw_scenario.hardware
+    steps = hw_out["sim_time_s"] / hw.command_period
+    for channel in (hw.panda_command_channel, hw.allegro_command_channel, hw.panda_status_channel,
+                    hw.allegro_status_channel):
+        assert counts[channel] > 0.9 * steps, counts
+    assert counts[hw.point_cloud_channel] > 0.9 * hw_out["sim_time_s"] / hw.emulator_camera_period
+    assert hw_out["hardware_status"]["ok"] is True
+
+
+def _cloud(p_W):
+    from pydrake.perception import PointCloud
+
+    cloud = PointCloud(len(p_W))
+    cloud.mutable_xyzs()[:] = np.asarray(p_W, np.float32).T
+    return cloud
+
+
+def test_vision_judge_decides_from_the_cloud_after_the_rotation(hw_scenario, rng):
+    from dexgrasp_system.station.judges import VisionJudge
+
+    judge = VisionJudge(hw_scenario.hardware.X_WC.GetDeterministicValue(), min_points=200, radius_m=0.08)
+    q_grasp = np.array(hw_scenario.q_home_panda)
+    q_after = q_grasp.copy()
+    q_after[[0, 6]] += [0.3, 1.5]  # turned: the held object goes with the hand
+    judge.start(None, q_grasp)
+    p_WO = judge._X_WH(q_grasp).multiply([0.08, 0.0, 0.05])  # in front of the palm (the IK plant's FK)
+    judge.grasped(p_WO, q_grasp)
+    g = np.arange(-0.3, 0.3, 0.005)
+    table = np.stack(np.meshgrid(g + 0.55, g, [0.0]), axis=-1).reshape(-1, 3)
+    assert judge.check("lift", _cloud(table), q_after) == ""  # only the verdict looks
+    p_HO = judge._X_WH(q_grasp).inverse().multiply(p_WO)
+    held = judge._X_WH(q_after).multiply(p_HO) + rng.normal(scale=0.02, size=(500, 3))
+    assert judge.check("rotation", _cloud(np.concatenate([table, held])), q_after) == ""
+    assert judge.check("rotation", _cloud(table), q_after).startswith("the camera sees 0 points near the hand")
+    box = rng.uniform([0.52, -0.045, 0.01], [0.58, 0.045, 0.12], size=(3000, 3))  # fell back onto the table
+    assert judge.check("rotation", _cloud(np.concatenate([table, box])), q_after) == \
+        "the camera sees an object on the table"
+
+
+def test_hardware_trial_without_a_robot_is_a_controller_error(hw_scenario):
+    import dataclasses as dc
+
+    from dexgrasp_system.station.hardware_station import make_hardware_station
+
+    sc = dc.replace(hw_scenario, hardware=dc.replace(hw_scenario.hardware, status_startup_timeout_s=0.2))
+    out = run_trial(make_hardware_station(sc, DrakeLcm("memq://")), sc, plan=fixed_plan)  # nobody publishes
+    assert out["success"] is False and out["outcome"] == "controller error"
+    assert out["failure_reason"].startswith("controller error: no robot status within 0.2 s")
+
+
+@pytest.mark.parametrize("clearance_m, outcome", [(1.0, "collision with the table"), (1e-3, "controller error")])
+def test_tracking_error_aborts_as_a_table_collision_near_the_table_else_a_controller_error(clearance_m, outcome):
+    """A tracking bound far below the normal lag trips at once; where the hand is decides the outcome."""
+    import dataclasses as dc
+
+    from dexgrasp_system.station.pick_and_rotate import load_trial_config
+    from dexgrasp_system.station.sim_station import make_sim_station
+
+    sc = load_scenario()
+    cfg = dc.replace(load_trial_config(), max_tracking_error_rad=0.01, table_clearance_m=clearance_m)
+    out = run_trial(make_sim_station(sc), sc, plan=fixed_plan, config=cfg)
+    assert out["outcome"] == outcome and "panda_joint" in out["failure_reason"], out["failure_reason"]
+    assert out["failure_reason"].endswith("to_above") and out["sim_time_s"] < 1.0
