@@ -165,3 +165,22 @@ def test_weights_hash_ties_the_pair(tmp_path):
     a.write_bytes(b.read_bytes())
     with pytest.raises(ValueError, match="do not match the hash"):
         load_checkpoint(a)
+
+
+def test_float16_storage_halves_the_file_and_loads_back_within_half_precision(tmp_path):
+    from dexgrasp_system.models.dexevaluator import DexEvaluator, DexEvaluatorConfig
+
+    torch.manual_seed(0)
+    m = DexEvaluator(DexEvaluatorConfig(num_bps=64, width=32, num_blocks=1)).eval()
+    full = save_checkpoint(tmp_path / "full", m)
+    half = save_checkpoint(tmp_path / "half", m, weights_dtype="float16")
+    assert half.stat().st_size < 0.6 * full.stat().st_size
+    back = load_checkpoint(tmp_path / "half").model
+    for (k, a), (_, b) in zip(m.state_dict().items(), back.state_dict().items(), strict=True):
+        assert a.dtype == b.dtype, k  # float32 parameters again, int64 BatchNorm counters untouched
+        if a.is_floating_point():
+            torch.testing.assert_close(b, a.half().float(), rtol=0, atol=0)
+        else:
+            assert torch.equal(a, b)
+    with pytest.raises(ValueError, match="weights_dtype"):
+        save_checkpoint(tmp_path / "bad", m, weights_dtype="int8")

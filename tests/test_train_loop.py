@@ -67,8 +67,9 @@ def test_every_kind_trains_and_round_trips(tmp_path, source, model):
     assert p["metrics"]["train_loss"] is not None and "val_loss" in p["metrics"]
     if model.endswith("evaluator"):
         assert {"val_accuracy", "val_recall_pos", "val_recall_neg"} <= set(p["metrics"])
+    assert c.save_dtype == "float16"  # the default: weights stored at half precision, loaded back as float32
     for (k, a), (_, b) in zip(r.model.state_dict().items(), ck.model.state_dict().items(), strict=True):
-        assert torch.equal(a, b), k
+        assert torch.equal(a.half().to(a.dtype) if a.is_floating_point() else a, b), k
     assert any((tmp_path / "runs" / c.name).glob("events.out.tfevents.*"))  # TensorBoard scalars
 
 

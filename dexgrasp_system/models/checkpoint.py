@@ -62,15 +62,25 @@ def _sha256(path: Path) -> str:
 
 
 def save_checkpoint(path, model: torch.nn.Module, normalizer: GraspNormalizer | None = None,
-                    bps: BpsBasis | None = None, provenance: dict | None = None) -> Path:
-    """Writes PATH.safetensors and PATH.json atomically; returns the weights path."""
+                    bps: BpsBasis | None = None, provenance: dict | None = None,
+                    weights_dtype: str = "float32") -> Path:
+    """Writes PATH.safetensors and PATH.json atomically; returns the weights path.
+
+    weights_dtype "float16" stores the model's floating-point tensors at half precision (half the
+    file; loading casts them back to the model's float32 parameters). The normaliser and the BPS
+    basis always stay float32/float64, integer buffers keep their type.
+    """
+    if weights_dtype not in ("float32", "float16"):
+        raise ValueError(f"{weights_dtype=} must be 'float32' or 'float16'")
     from safetensors.torch import save_file
 
     family = getattr(model, "family", None)
     if family not in MODEL_FAMILIES:
         raise ValueError(f"cannot save {type(model).__name__}: not one of the families {sorted(MODEL_FAMILIES)}")
     weights_path, json_path = _paths(path)
-    tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    half = weights_dtype == "float16"
+    tensors = {k: (v.detach().cpu().half() if half and v.is_floating_point() else v.detach().cpu()).contiguous()
+               for k, v in model.state_dict().items()}
     if any(k.startswith(_EXTRA_PREFIXES) for k in tensors):
         raise ValueError(f"model state keys must not start with {_EXTRA_PREFIXES}")
     if normalizer is not None:
@@ -78,6 +88,7 @@ def save_checkpoint(path, model: torch.nn.Module, normalizer: GraspNormalizer | 
     if bps is not None:
         tensors.update(bps.state_dict())
     sidecar = {"format": FORMAT, "family": family, "config": config_to_dict(model.config),
+               "weights_dtype": weights_dtype,
                "provenance": dict(provenance or {})}
     json.dumps(sidecar)  # fail on non-JSON provenance before touching any file
     weights_path.parent.mkdir(parents=True, exist_ok=True)

@@ -54,6 +54,7 @@ class TrainConfig:
     # Batches drawn from this many views (train/loops.ViewGroupedStream); None: grasps drawn uniformly.
     # "auto" picks 4 for the PN2 sampler (its encoder's cost grows with distinct clouds per batch).
     views_per_batch: int | None | Literal["auto"] = "auto"
+    save_dtype: str = "float16"  # checkpoint storage of the weights (half the size; resume casts back to float32)
     progress: bool = True  # tqdm bars (rank 0 only)
     tensorboard: bool = True  # TensorBoard scalars under runs/<name>/ (rank 0 only)
 

@@ -383,7 +383,7 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
                 "model_kind": config.model, "steps": step, "seed": config.seed, "batch_size": config.batch_size,
                 "world_size": info.world_size, "lr": config.lr, "weight_decay": config.effective_weight_decay,
                 "wall_s": round(time.time() - started, 1), "metrics": dict(metrics)}
-        save_checkpoint(ckpt_path, model, normalizer, bps, prov)
+        save_checkpoint(ckpt_path, model, normalizer, bps, prov, weights_dtype=config.save_dtype)
         save_state(state_path, {"step": step, "optimizer": opt.state_dict(), "epoch": stream.epoch,
                                 "scheduler": sched.state_dict() if sched is not None else None})
 
