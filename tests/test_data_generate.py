@@ -24,6 +24,7 @@ from dexgrasp_system.data.generate import (
     fake_synthesize,
     main,
     run_job,
+    select_objects,
 )
 from dexgrasp_system.data.manifest import read_manifest
 from dexgrasp_system.data.shards import (
@@ -83,7 +84,8 @@ def test_rerun_skips_finished_shards_and_redoes_a_corrupt_one(ray_job, tmp_path)
     config, _ = ray_job
     root = tmp_path / "copy"
     shutil.copytree(config.out, root)
-    good, bad = shard_path(root, "train", "train_box_0000"), shard_path(root, "train", "train_box_0001")
+    first, second = (spec.name for _, spec in select_objects(("train",), 2))  # what the 2-object job made
+    good, bad = shard_path(root, "train", first), shard_path(root, "train", second)
     sha_bad = verify_shard(bad)
     bad.write_bytes(bad.read_bytes()[:100])
     mtime = good.stat().st_mtime_ns
@@ -142,7 +144,7 @@ def test_cli_and_config_reject_bad_input(capsys):
 
 
 def test_object_order_interleaves_families_so_any_prefix_is_diverse():
-    from dexgrasp_system.data.generate import interleave_families, select_objects
+    from dexgrasp_system.data.generate import interleave_families
     from dexgrasp_system.objects.sets import object_set
 
     specs = object_set("train")
