@@ -11,7 +11,12 @@ it run unchanged against a simulation:
               lcmt_point_cloud (Drake's PointCloudToLcm: x, y, z float32 in the camera frame C,
               frame_name = the camera's name, unorganised, the finite points of the depth image only;
               about 130k points, 1.6 MB, for the 640 x 576 camera at the default scene: not subsampled,
-              which in-process memq:// handles easily) every ``hardware.emulator_camera_period``.
+              which in-process memq:// handles easily) every ``hardware.emulator_camera_period``;
+              or, when ``hardware.camera_source`` is "depth_image", lcmt_image_array instead (Drake's
+              ImageToLcmImageArrayT: the one ImageDepth32F depth image in metres, frame name the
+              camera's, zlib-compressed if ``hardware.emulator_depth_image_zlib``; 1.5 MB raw) on
+              ``hardware.depth_image_channel`` at the same period. (For "pyk4a" the hardware side reads
+              a real Azure Kinect: the emulator still publishes point clouds, which nobody reads.)
 The simulated camera's pose comes from ``scenario.camera``; ``hardware.X_WC`` should equal it (it does
 in stations/hardware.yaml) for the hardware station's clouds to land where the simulated ones are.
 
@@ -24,13 +29,20 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from drake import lcmt_allegro_command, lcmt_allegro_status, lcmt_panda_command, lcmt_panda_status, lcmt_point_cloud
+from drake import (
+    lcmt_allegro_command,
+    lcmt_allegro_status,
+    lcmt_image_array,
+    lcmt_panda_command,
+    lcmt_panda_status,
+    lcmt_point_cloud,
+)
 from pydrake.manipulation import PandaCommandReceiver, PandaControlMode, PandaStatusSender
 from pydrake.perception import DepthImageToPointCloud, PointCloudToLcm
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.lcm import LcmPublisherSystem, LcmSubscriberSystem
 from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer
-from pydrake.systems.sensors import PixelType
+from pydrake.systems.sensors import ImageToLcmImageArrayT, PixelType
 
 from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV
 from dexgrasp_system.station.hardware_station import NUM_PANDA_JOINTS, pumped_lcm
@@ -96,17 +108,27 @@ def make_station_emulator(scenario: Scenario, lcm, meshcat=None) -> StationEmula
         hw.allegro_status_channel, lcmt_allegro_status, bus, publish_period=hw.emulator_status_period))
     builder.Connect(hand_status.get_output_port(), hand_pub.get_input_port())
 
-    # Camera driver stand-in: the depth image back-projected in C (no camera pose input: X_CC).
+    # Camera driver stand-in.
     cam = scenario.camera.name
-    to_cloud = builder.AddNamedSystem(f"{cam}.to_point_cloud_C", DepthImageToPointCloud(
-        AZURE_KINECT_NFOV.drake_camera_info(), PixelType.kDepth32F))
-    builder.Connect(station.GetOutputPort(f"{cam}.depth_image"), to_cloud.depth_image_input_port())
-    to_lcm = builder.AddNamedSystem(f"{cam}.to_lcm", PointCloudToLcm(frame_name=cam))
-    builder.Connect(to_cloud.point_cloud_output_port(), to_lcm.get_input_port())
-    cloud_pub = builder.AddNamedSystem(f"{cam}.point_cloud_publisher", LcmPublisherSystem.Make(
-        hw.point_cloud_channel, lcmt_point_cloud, bus, publish_period=hw.emulator_camera_period,
-        use_cpp_serializer=True))
-    builder.Connect(to_lcm.get_output_port(), cloud_pub.get_input_port())
+    if hw.camera_source == "depth_image":  # the depth image itself
+        to_lcm = builder.AddNamedSystem(f"{cam}.to_lcm_image_array",
+                                        ImageToLcmImageArrayT(do_compress=hw.emulator_depth_image_zlib))
+        depth_in = to_lcm.DeclareImageInputPort[PixelType.kDepth32F](cam)
+        builder.Connect(station.GetOutputPort(f"{cam}.depth_image"), depth_in)
+        image_pub = builder.AddNamedSystem(f"{cam}.depth_image_publisher", LcmPublisherSystem.Make(
+            hw.depth_image_channel, lcmt_image_array, bus, publish_period=hw.emulator_camera_period,
+            use_cpp_serializer=True))
+        builder.Connect(to_lcm.get_output_port(), image_pub.get_input_port())
+    else:  # the depth image back-projected in C (no camera pose input: X_CC)
+        to_cloud = builder.AddNamedSystem(f"{cam}.to_point_cloud_C", DepthImageToPointCloud(
+            AZURE_KINECT_NFOV.drake_camera_info(), PixelType.kDepth32F))
+        builder.Connect(station.GetOutputPort(f"{cam}.depth_image"), to_cloud.depth_image_input_port())
+        to_lcm = builder.AddNamedSystem(f"{cam}.to_lcm", PointCloudToLcm(frame_name=cam))
+        builder.Connect(to_cloud.point_cloud_output_port(), to_lcm.get_input_port())
+        cloud_pub = builder.AddNamedSystem(f"{cam}.point_cloud_publisher", LcmPublisherSystem.Make(
+            hw.point_cloud_channel, lcmt_point_cloud, bus, publish_period=hw.emulator_camera_period,
+            use_cpp_serializer=True))
+        builder.Connect(to_lcm.get_output_port(), cloud_pub.get_input_port())
 
     for i in range(sim.diagram.num_output_ports()):
         name = sim.diagram.get_output_port(i).get_name()

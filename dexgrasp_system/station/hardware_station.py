@@ -5,7 +5,8 @@ Exported ports (the same names as the simulated station, station/sim_station.py;
   outputs  panda.state_estimated (14: [q; v]), allegro.state_estimated (32: [q; v] by joint name),
            camera0.point_cloud (a Drake PointCloud in W)
            hardware.status (a watchdog.StatusReport: are the robot's status messages fresh?)
-``camera0.depth_image`` is not exported: the camera driver sends point clouds, not images.
+``camera0.depth_image`` is not exported, whatever the camera source: the port set is the same for all
+three (below), and perception reads the cloud.
 
 Watchdog (station/watchdog.py): the command inputs reach the senders through a ``StatusWatchdog``. If
 the Panda or Allegro status goes older than ``hardware.status_timeout_s`` (no new message), the arm
@@ -15,9 +16,20 @@ Messages (channels from ``scenario.hardware``):
   Panda    lcmt_panda_command / lcmt_panda_status through pydrake's PandaCommandSender (position mode)
            and PandaStatusReceiver; state = [position_measured; velocity_measured].
   Allegro  lcmt_allegro_command / lcmt_allegro_status through station/lcm_allegro.py, by joint name.
-  Camera   lcmt_point_cloud with float32 fields x, y, z (any point_step; other fields are ignored,
-           non-finite points dropped). A message whose frame_name is "world" is already in W; any
-           other frame_name is the camera frame C and is moved into W with ``hardware.X_WC``.
+  Camera   by ``hardware.camera_source``:
+           "point_cloud" (default): lcmt_point_cloud on ``point_cloud_channel`` with float32 fields
+             x, y, z (any point_step; other fields are ignored, non-finite points dropped). A message
+             whose frame_name is "world" is already in W; any other frame_name is the camera frame C
+             and is moved into W with ``hardware.X_WC``.
+           "depth_image": lcmt_image_array (Drake's camera-driver message, e.g. from
+             ImageToLcmImageArrayT) on ``depth_image_channel``; its first PIXEL_FORMAT_DEPTH image,
+             16U millimetres or 32F metres, uncompressed, zlib or (16U) PNG, any row_stride and byte
+             order, is back-projected with the Azure Kinect NFOV model (perception/camera.py; the image
+             must be its 640 x 576) in C and moved into W with ``hardware.X_WC``. Pixels that are not
+             finite or not > 0 (the driver's "no depth") are dropped. A malformed message raises a
+             ValueError naming the problem (``decode_depth_image``). Color and label images are ignored.
+           "pyk4a": an Azure Kinect read in this process (station/azure_kinect.py, AzureKinectSource;
+             needs the optional ``pyk4a`` package and the Azure Kinect SDK); no camera LCM.
 Until the first status message arrives the robot states are zeros and the cloud is empty, and the
 command senders publish from the first step: start the Simulator only once a status has arrived
 (``wait_for_status``), so that nothing commands zeros.
@@ -34,6 +46,8 @@ import numpy as np
 from drake import (
     lcmt_allegro_command,
     lcmt_allegro_status,
+    lcmt_image,
+    lcmt_image_array,
     lcmt_panda_command,
     lcmt_panda_status,
     lcmt_point_cloud,
@@ -47,6 +61,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
 from pydrake.systems.primitives import Multiplexer
 
+from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV, CameraModel
 from dexgrasp_system.station.lcm_allegro import AllegroCommandSender, AllegroStatusReceiver
 from dexgrasp_system.station.scenario import HardwareConfig, Scenario
 from dexgrasp_system.station.watchdog import StatusWatchdog
@@ -117,10 +132,128 @@ class PointCloudReceiver(LeafSystem):
         self.DeclareAbstractOutputPort("point_cloud", lambda: AbstractValue.Make(PointCloud()), self._calc)
 
     def _calc(self, context, output):
-        p_WP = decode_point_cloud(self.get_input_port(0).Eval(context), self._X_WC)
-        cloud = PointCloud(p_WP.shape[1], Fields(BaseField.kXYZs))
-        cloud.mutable_xyzs()[:] = p_WP
-        output.set_value(cloud)
+        output.set_value(points_cloud(decode_point_cloud(self.get_input_port(0).Eval(context), self._X_WC)))
+
+
+def points_cloud(p_WP: np.ndarray) -> PointCloud:
+    """A Drake PointCloud (xyz) of p_WP (3, N)."""
+    cloud = PointCloud(p_WP.shape[1], Fields(BaseField.kXYZs))
+    cloud.mutable_xyzs()[:] = p_WP
+    return cloud
+
+
+def back_project_depth(depth_m: np.ndarray, X_WC: RigidTransform, model: CameraModel = AZURE_KINECT_NFOV) -> np.ndarray:
+    """Depth image (H, W) in metres -> p_WP (3, N) of its valid pixels (finite and > 0), row by row.
+
+    The pinhole of ``model`` (pixel centres at integer (u, v), as ``CameraModel.depth_to_points_C`` and
+    Drake's DepthImageToPointCloud with ``model.drake_camera_info()``), then p_WP = X_WC p_CP. Unlike
+    ``depth_to_points_C`` it does not clip to the model's nominal range: a driver's own "no depth" is
+    0 (16U) or non-finite (32F), and those are what it drops.
+    """
+    depth = np.asarray(depth_m, dtype=np.float64)
+    if depth.shape != (model.height, model.width):
+        raise ValueError(f"depth image is {depth.shape[1]} x {depth.shape[0]} (W x H) but the camera model is "
+                         f"{model.width} x {model.height}: run the camera in NFOV unbinned mode")
+    with np.errstate(invalid="ignore"):
+        v, u = np.nonzero(np.isfinite(depth) & (depth > 0))
+    z = depth[v, u]
+    p_CP = np.stack([(u - model.cx) * z / model.fx, (v - model.cy) * z / model.fy, z])
+    return X_WC.multiply(p_CP) if p_CP.shape[1] else np.zeros((3, 0))
+
+
+_DEPTH_CHANNEL_TYPES = {lcmt_image.CHANNEL_TYPE_UINT16: ("u2", 1e-3, "16U millimetres"),
+                        lcmt_image.CHANNEL_TYPE_FLOAT32: ("f4", 1.0, "32F metres")}
+
+
+def _constant_names(prefix: str) -> dict:
+    return {getattr(lcmt_image, n): n[len(prefix):] for n in dir(lcmt_image) if n.startswith(prefix)}
+
+
+def decode_depth_image(msg, model: CameraModel = AZURE_KINECT_NFOV) -> np.ndarray | None:
+    """The depth image (H, W) float64 in metres of an lcmt_image_array (see the module docstring).
+
+    None for an empty array (what a subscriber holds before its first message); a ValueError naming
+    the problem for an array without a depth image or with one this cannot read.
+    """
+    if msg.num_images == 0:
+        return None
+    formats, channels, methods = (_constant_names(p) for p in ("PIXEL_FORMAT_", "CHANNEL_TYPE_",
+                                                                "COMPRESSION_METHOD_"))
+    depth = [im for im in msg.images[:msg.num_images] if im.pixel_format == lcmt_image.PIXEL_FORMAT_DEPTH]
+    if not depth:
+        raise ValueError(f"lcmt_image_array has no depth image (PIXEL_FORMAT_DEPTH); its pixel formats are "
+                         f"{[formats.get(im.pixel_format, im.pixel_format) for im in msg.images[:msg.num_images]]}")
+    im = depth[0]
+    what = f"lcmt_image depth image '{im.header.frame_name}'"
+    if im.channel_type not in _DEPTH_CHANNEL_TYPES:
+        raise ValueError(f"{what} has channel type {channels.get(im.channel_type, im.channel_type)}; a depth image "
+                         "must be UINT16 (millimetres) or FLOAT32 (metres)")
+    code, scale, kind = _DEPTH_CHANNEL_TYPES[im.channel_type]
+    if (im.width, im.height) != (model.width, model.height):
+        raise ValueError(f"{what} is {im.width} x {im.height} (W x H) but the camera model (Azure Kinect NFOV "
+                         f"unbinned) is {model.width} x {model.height}: set the camera driver to NFOV unbinned")
+    dtype = np.dtype(code).newbyteorder(">" if im.bigendian else "<")
+    data = bytes(im.data[:im.size])
+    method = im.compression_method
+    if method == lcmt_image.COMPRESSION_METHOD_ZLIB:
+        import zlib
+
+        try:
+            data = zlib.decompress(data)
+        except zlib.error as e:
+            raise ValueError(f"{what}: zlib decompression failed ({e})") from e
+    elif method == lcmt_image.COMPRESSION_METHOD_PNG:
+        return _decode_png_depth(data, im, what, scale)
+    elif method != lcmt_image.COMPRESSION_METHOD_NOT_COMPRESSED:
+        raise ValueError(f"{what} has compression method {methods.get(method, method)}; supported are "
+                         "NOT_COMPRESSED, ZLIB and PNG (JPEG is lossy: no good for depth)")
+    row_bytes = im.width * dtype.itemsize
+    stride = im.row_stride if im.row_stride > 0 else row_bytes
+    if stride < row_bytes:
+        raise ValueError(f"{what} has row_stride {im.row_stride} < {row_bytes} bytes per row of {im.width} {kind}")
+    needed = stride * (im.height - 1) + row_bytes
+    if len(data) < needed:
+        raise ValueError(f"{what} has {len(data)} bytes of pixel data (after decompression) but {im.width} x "
+                         f"{im.height} {kind} with row_stride {stride} needs {needed}")
+    rows = np.frombuffer(data[:needed] + bytes(stride - row_bytes), np.uint8).reshape(im.height, stride)
+    return rows[:, :row_bytes].copy().view(dtype).astype(np.float64) * scale
+
+
+def _decode_png_depth(data: bytes, im, what: str, scale: float) -> np.ndarray:
+    if im.channel_type != lcmt_image.CHANNEL_TYPE_UINT16:
+        raise ValueError(f"{what}: PNG depth must be UINT16 (millimetres), not FLOAT32")
+    try:
+        import io
+
+        from PIL import Image
+    except ImportError as e:
+        raise ImportError(f"{what} is PNG-compressed; decoding it needs Pillow (pip install pillow)") from e
+    try:
+        png = np.asarray(Image.open(io.BytesIO(data)))
+    except Exception as e:  # Pillow raises several kinds for a corrupt stream
+        raise ValueError(f"{what}: PNG decoding failed ({e})") from e
+    if png.shape != (im.height, im.width):
+        raise ValueError(f"{what}: the PNG is {png.shape} (rows, cols[, channels]); the header says "
+                         f"{im.height} x {im.width} single-channel")
+    return png.astype(np.float64) * scale
+
+
+class DepthImageReceiver(LeafSystem):
+    """Input ``lcmt_image_array`` (Python lcmtype) -> output ``point_cloud`` (Drake PointCloud in W).
+
+    Empty until the first message; see ``decode_depth_image`` and ``back_project_depth``.
+    """
+
+    def __init__(self, X_WC: RigidTransform, model: CameraModel = AZURE_KINECT_NFOV):
+        super().__init__()
+        self._X_WC, self._model = X_WC, model
+        self.DeclareAbstractInputPort("lcmt_image_array", AbstractValue.Make(lcmt_image_array()))
+        self.DeclareAbstractOutputPort("point_cloud", lambda: AbstractValue.Make(PointCloud()), self._calc)
+
+    def _calc(self, context, output):
+        depth = decode_depth_image(self.get_input_port(0).Eval(context), self._model)
+        output.set_value(points_cloud(np.zeros((3, 0)) if depth is None else
+                                      back_project_depth(depth, self._X_WC, self._model)))
 
 
 def pumped_lcm(builder: DiagramBuilder, lcm):
@@ -184,10 +317,24 @@ def make_hardware_station(scenario: Scenario, lcm) -> HardwareStation:
     # Camera.
     X_WC = hw.X_WC.GetDeterministicValue()
     cam = scenario.camera.name
-    cloud_sub = builder.AddNamedSystem(f"{cam}.point_cloud_subscriber", LcmSubscriberSystem.Make(
-        hw.point_cloud_channel, lcmt_point_cloud, bus))
-    cloud = builder.AddNamedSystem(f"{cam}.point_cloud_receiver", PointCloudReceiver(X_WC))
-    builder.Connect(cloud_sub.get_output_port(), cloud.get_input_port())
+    if hw.camera_source == "pyk4a":
+        from dexgrasp_system.station.azure_kinect import AzureKinectSource
+
+        cloud = builder.AddNamedSystem(f"{cam}.azure_kinect", AzureKinectSource(
+            X_WC, device_id=hw.pyk4a_device_id, period=hw.pyk4a_period, timeout_s=hw.pyk4a_timeout_s,
+            intrinsics=hw.pyk4a_intrinsics))
+    else:
+        if hw.camera_source == "depth_image":
+            sub = LcmSubscriberSystem.Make(hw.depth_image_channel, lcmt_image_array, bus)
+            receiver = DepthImageReceiver(X_WC)
+            names = (f"{cam}.depth_image_subscriber", f"{cam}.depth_image_receiver")
+        else:
+            sub = LcmSubscriberSystem.Make(hw.point_cloud_channel, lcmt_point_cloud, bus)
+            receiver = PointCloudReceiver(X_WC)
+            names = (f"{cam}.point_cloud_subscriber", f"{cam}.point_cloud_receiver")
+        cloud_sub = builder.AddNamedSystem(names[0], sub)
+        cloud = builder.AddNamedSystem(names[1], receiver)
+        builder.Connect(cloud_sub.get_output_port(), cloud.get_input_port())
     builder.ExportOutput(cloud.get_output_port(), f"{cam}.point_cloud")
 
     diagram = builder.Build()

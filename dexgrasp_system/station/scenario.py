@@ -74,6 +74,10 @@ class BoxObjectConfig:
     rgba: list[float] = dc.field(default_factory=lambda: [0.85, 0.55, 0.1, 1.0])
 
 
+CAMERA_SOURCES = ("point_cloud", "depth_image", "pyk4a")  # HardwareConfig.camera_source
+PYK4A_INTRINSICS = ("camera_model", "factory")  # HardwareConfig.pyk4a_intrinsics
+
+
 @dc.dataclass
 class HardwareConfig:
     """The real robot's LCM interface (dexgrasp_system/station/hardware_station.py).
@@ -88,7 +92,21 @@ class HardwareConfig:
     panda_status_channel: str = "PANDA_STATUS"  # lcmt_panda_status
     allegro_command_channel: str = "ALLEGRO_COMMAND"  # lcmt_allegro_command
     allegro_status_channel: str = "ALLEGRO_STATUS"  # lcmt_allegro_status
+    # Where camera0.point_cloud comes from (one of CAMERA_SOURCES):
+    #   "point_cloud"  lcmt_point_cloud on point_cloud_channel (a driver that sends clouds)
+    #   "depth_image"  lcmt_image_array (Drake's camera-driver message) on depth_image_channel: the depth
+    #                  image (16U mm or 32F m, raw, zlib or PNG) back-projected with the Azure Kinect model
+    #   "pyk4a"        an Azure Kinect read directly in this process (station/azure_kinect.py; needs pyk4a)
+    camera_source: str = "point_cloud"
     point_cloud_channel: str = "DRAKE_POINT_CLOUD_camera0"  # lcmt_point_cloud from the camera driver
+    depth_image_channel: str = "DRAKE_RGBD_CAMERA_IMAGES_camera0"  # lcmt_image_array from the camera driver
+    # camera_source "pyk4a" only: which device (k4a device index), how often it is read (s), how long a
+    # capture may take (s), and the back-projection: "camera_model" (perception.camera.AZURE_KINECT_NFOV,
+    # as for depth images) or "factory" (the device's own calibration, with lens distortion).
+    pyk4a_device_id: int = 0
+    pyk4a_period: float = 0.1
+    pyk4a_timeout_s: float = 1.0
+    pyk4a_intrinsics: str = "camera_model"
     # The Allegro driver's joint order in its messages, by our joint names (empty: joint_0..joint_15,
     # i.e. index, middle, ring, thumb; four joints each from the palm outwards).
     allegro_message_joint_names: list[str] = dc.field(default_factory=list)
@@ -102,13 +120,20 @@ class HardwareConfig:
     status_timeout_s: float = 0.1
     status_startup_timeout_s: float = 2.0
     watchdog_period: float = 0.005
-    # Emulator only (simulation): how often it publishes robot status and point clouds, s.
+    # Emulator only (simulation): how often it publishes robot status and camera messages, s. The
+    # emulator publishes depth images (lcmt_image_array, 32F metres; zlib-compressed if
+    # emulator_depth_image_zlib) when camera_source is "depth_image", else point clouds.
     emulator_status_period: float = 0.005
     emulator_camera_period: float = 0.1
+    emulator_depth_image_zlib: bool = False
 
     def __post_init__(self):
+        if self.camera_source not in CAMERA_SOURCES:
+            raise ValueError(f"hardware.camera_source={self.camera_source!r} must be one of {CAMERA_SOURCES}")
+        if self.pyk4a_intrinsics not in PYK4A_INTRINSICS:
+            raise ValueError(f"hardware.pyk4a_intrinsics={self.pyk4a_intrinsics!r} must be one of {PYK4A_INTRINSICS}")
         for name in ("command_period", "emulator_status_period", "emulator_camera_period", "status_timeout_s",
-                     "status_startup_timeout_s", "watchdog_period"):
+                     "status_startup_timeout_s", "watchdog_period", "pyk4a_period", "pyk4a_timeout_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"hardware.{name}={getattr(self, name)} must be > 0 (seconds)")
         names = self.allegro_message_joint_names
