@@ -59,7 +59,7 @@ def run_emulator(scenario, lcm, duration: float | None = None, realtime_rate: fl
 
     hw = scenario.hardware
     counts = {c: 0 for c in (hw.panda_command_channel, hw.panda_status_channel, hw.allegro_command_channel,
-                             hw.allegro_status_channel, hw.point_cloud_channel)}
+                             hw.allegro_status_channel, hw.camera_channel) if c is not None}
     for channel in counts:
         lcm.Subscribe(channel, lambda data, c=channel: counts.__setitem__(c, counts[c] + 1))
     emulator = make_station_emulator(scenario, lcm, meshcat)

@@ -243,7 +243,9 @@ def run_trial_with_emulator(scenario, plan: Callable | None = None, config: Tria
     hw = scenario.hardware
     counts = {}
     for channel in (hw.panda_command_channel, hw.panda_status_channel, hw.allegro_command_channel,
-                    hw.allegro_status_channel, hw.point_cloud_channel):
+                    hw.allegro_status_channel, hw.camera_channel):
+        if channel is None:  # the direct pyk4a camera sends nothing over LCM
+            continue
         counts[channel] = 0
         lcm.Subscribe(channel, lambda data, c=channel: counts.__setitem__(c, counts[c] + 1))
     emulator = make_station_emulator(scenario, lcm, meshcat)

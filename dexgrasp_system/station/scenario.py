@@ -140,6 +140,12 @@ class HardwareConfig:
         if names and (len(names) != 16 or len(set(names)) != 16):
             raise ValueError(f"hardware.allegro_message_joint_names must name 16 distinct joints, got {names}")
 
+    @property
+    def camera_channel(self) -> str | None:
+        """The LCM channel the camera data arrives on (None for the direct pyk4a source)."""
+        return {"point_cloud": self.point_cloud_channel, "depth_image": self.depth_image_channel}.get(
+            self.camera_source)
+
 
 @dc.dataclass
 class Scenario:
