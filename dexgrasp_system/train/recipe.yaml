@@ -3,10 +3,10 @@
 # Sized so that `make train` finishes in about an hour on this project's 2-core CPU machine
 # (one process, one torch thread). Measured, on the committed dataset:
 # - sampler: lr 1e-3 reached train/val eps-loss 0.507/0.538 at 1500 steps; lr 1e-4 0.547/0.553 at 2000.
-# - sampler-pn2: ~0.3 s per step (4 clouds per batch through PointNet++), so fewer steps.
+# - sampler-pn2: ~0.3 s per step (4 clouds per batch through PointNet++, ~0.5 s beside other jobs), so fewer steps.
 # - evaluators overfit the small dataset (val loss rising after ~1000 steps at lr 1e-4).
 sampler: {steps: 8000, lr: 1.0e-3}
-sampler-pn2: {steps: 3000, lr: 1.0e-3}
+sampler-pn2: {steps: 2000, lr: 1.0e-3}
 evaluator: {steps: 3000, lr: 1.0e-4}
 ffhnet: {steps: 6000, lr: 1.0e-4}
 ffhnet-evaluator: {steps: 3000, lr: 1.0e-4}
