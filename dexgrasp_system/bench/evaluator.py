@@ -72,7 +72,8 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = 
                          "steps": result.steps})
     n_pos = int(table.label.sum())
     notes = (f"Labels: `{protocol}` protocol. Trained {n_steps} steps each (batch {base.batch_size}, seed "
-             f"{base.seed}) on the `train` objects; scored on {len(table)} grasps ({n_pos} positive, "
-             f"{len(table) - n_pos} negative) of {len(names)} `test` objects at D > 0.5; val_accuracy is on "
+             f"{base.seed}) on the `train` objects; scored on {len(table)} (view, grasp) pairs ({n_pos} positive, "
+             f"{len(table) - n_pos} negative) of {len(names)} `test` objects at D > 0.5 (each grasp seen from "
+             "every view of its object); val_accuracy is on "
              "the held-out 10% of `train` objects. Percent. The paper's (10, 4, 0) accuracy is 80.91%.")
     return write_report("evaluator", rows, json_path, notes)
