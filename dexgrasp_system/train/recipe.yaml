@@ -5,7 +5,8 @@
 # - sampler: lr 1e-3 reached train/val eps-loss 0.507/0.538 at 1500 steps; lr 1e-4 0.547/0.553 at 2000.
 # - sampler-pn2: ~0.3 s per step (4 clouds per batch through PointNet++, ~0.5 s beside other jobs), so fewer steps.
 # - evaluators overfit the small dataset (val loss rising after ~1000 steps at lr 1e-4).
-sampler: {steps: 8000, lr: 1.0e-3}
+# - sampler at lr 1e-3 overfits too: val eps-loss 0.529 at 1500 steps, 0.543 at 2000, 0.587 at 8000.
+sampler: {steps: 2000, lr: 1.0e-3}
 sampler-pn2: {steps: 2000, lr: 1.0e-3}
 evaluator: {steps: 3000, lr: 1.0e-4}
 ffhnet: {steps: 6000, lr: 1.0e-4}
