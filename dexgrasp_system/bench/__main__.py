@@ -27,6 +27,7 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", default=None, help="comma-separated methods (grasps, station, planner)")
     ap.add_argument("--objects", type=int, default=None, help="objects per set (grasps, station)")
     ap.add_argument("--views", type=int, default=None, help="views per object (grasps)")
+    ap.add_argument("--yaws", type=int, default=None, help="the first N of the 5 object yaws (station)")
     ap.add_argument("--weights", default=None, help="checkpoint folder (default: the shipped weights)")
     ap.add_argument("--workers", type=int, default=None, help="local Ray CPUs (default: all)")
     ap.add_argument("--steps", type=int, default=None, help="training steps per model (evaluator)")
@@ -35,7 +36,8 @@ def main(argv=None) -> int:
         ap.error(f"suite '{args.suite}' is not built yet; available: {', '.join(sorted(SUITES))}")
     module = importlib.import_module(SUITES[args.suite])
     extra = {"methods": tuple(args.methods.split(",")) if args.methods else None, "objects_per_set": args.objects,
-             "views": args.views, "weights": args.weights, "workers": args.workers, "steps": args.steps}
+             "views": args.views, "yaws": args.yaws, "weights": args.weights, "workers": args.workers,
+             "steps": args.steps}
     accepted = inspect.signature(module.run).parameters
     given = {k: v for k, v in extra.items() if v is not None}
     unsupported = sorted(k for k in given if k not in accepted)

@@ -75,12 +75,15 @@ def summarize(trials: list[dict], methods, objects, yaws) -> list[dict]:
 
 
 def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, ...] | None = None,
-        objects_per_set: int | None = None, weights: str | None = None, workers: int | None = None) -> dict:
+        objects_per_set: int | None = None, yaws: int | None = None, weights: str | None = None,
+        workers: int | None = None) -> dict:
     if mesh_dir is not None:
         raise ValueError("bench station uses the ycb_like objects; --mesh-dir does not apply")
     methods = tuple(methods or METHODS)
     n_obj = objects_per_set or (2 if quick else len(OBJECTS))
-    objects, yaws = OBJECTS[:n_obj], (YAWS[:1] if quick else YAWS)
+    if yaws is not None and not 1 <= yaws <= len(YAWS):
+        raise ValueError(f"--yaws {yaws} must be in [1, {len(YAWS)}]")
+    objects, yaws = OBJECTS[:n_obj], YAWS[:yaws or (1 if quick else len(YAWS))]
     jobs = [(m, o, y) for o in objects for y in yaws for m in methods]
     trials: list[dict] = []
     bar = tqdm(total=len(jobs), desc="bench station", unit="trial")
