@@ -59,5 +59,5 @@ def run(quick: bool = False, json_path=None, mesh_dir=None) -> dict:
         rows.append(row)
     notes = ("Fresh weights (compute time does not depend on them); one torch thread; medians of "
              f"{repeats} runs after a warm-up. `compact` = the default DexSampler (256 wide, 2 blocks), `paper` = "
-             "512 wide, 4 blocks, 8 heads of 64. DDPM uses 100 steps, DDIM 20; ESR 100 steps per phase.")
+             "512 wide, 4 blocks, 8 heads of 64. DDPM uses 100 steps, DDIM 20; ESR 25 steps per phase.")
     return write_report("planner", rows, json_path, notes)

@@ -71,9 +71,14 @@ def parse_method(name: str) -> MethodSpec:
 class PlannerConfig:
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)  # must match the sampler's training
     ddim_steps: int | None = None  # denoising steps of the -ddim methods; None: diffusion.ddim_steps (20)
-    egd_lambda: float = 1.0  # EGD's lambda (dimensionless; a tuning parameter, FACTS section 4)
+    # EGD's lambda (dimensionless; FACTS 4 leaves it to tuning). Measured (bench grasps, 6 objects x 40 grasps):
+    # 0.001 and 0.01 match unguided sampling; 0.1 drops dexdiffuser success to 10-19 %; >= 1 pushes every
+    # grasp off the object (0 %). The (10, 4, 0) encoding's 2^9 frequencies make the gradient large.
+    egd_lambda: float = 0.01
     egd_scale_by_variance: bool = True  # multiply the guidance by beta~_t, as the public code does
-    esr_steps: int = 100  # MH steps per ESR phase
+    # MH steps per ESR phase. The public default is 100; 25 measured the same success (bench grasps) in a
+    # quarter of the time. With delta = 0.001 a chain moves little either way.
+    esr_steps: int = 25
     esr_delta: float = 0.001  # ESR proposal half-width, normalised grasp units
 
     def __post_init__(self):
