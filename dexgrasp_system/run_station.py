@@ -73,6 +73,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--record", default=None, metavar="FILE.html", help="write the HTML replay here instead")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the text summary")
     ap.add_argument("--traceback", action="store_true", help="on an error, show the full traceback")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch CPU threads for the planner (default 1: two intra-op threads that share a core "
+                         "with another job run many times slower)")
     args = ap.parse_args(argv)
     if args.object is not None and args.object_mesh is not None:
         ap.error("pass either --object or --object-mesh, not both")
@@ -85,6 +88,8 @@ def parse_args(argv=None) -> argparse.Namespace:
             ap.error(f"unknown --object '{args.object}': {e}")
     if not (np.isfinite(args.mesh_scale) and args.mesh_scale > 0):
         ap.error(f"--mesh-scale must be > 0, got {args.mesh_scale}")
+    if args.threads < 1:
+        ap.error(f"--threads must be >= 1, got {args.threads}")
     if args.object_mesh is not None:
         from dexgrasp_system.objects.mesh_import import load_mesh_file
 
@@ -402,6 +407,9 @@ def _main(args: argparse.Namespace) -> dict:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    import torch
+
+    torch.set_num_threads(args.threads)
     try:
         summary = _main(args)
     except KeyboardInterrupt:

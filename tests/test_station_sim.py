@@ -199,6 +199,7 @@ def test_sim_station_places_a_mesh_object_on_the_table(tmp_path):
     (["--object", "box", "--object-mesh", "x.obj"], "either --object or --object-mesh"),
     (["--mesh-scale", "0"], "--mesh-scale must be > 0"),
     (["--duration", "0"], "--duration must be > 0"),
+    (["--threads", "0"], "--threads must be >= 1"),
     (["--record", "out.png"], ".html"),
     (["--method", "dexs-nope"], "unknown --method"),
     (["--station", "nope.yaml"], "no such scenario file"),
