@@ -156,3 +156,17 @@ def test_object_order_interleaves_families_so_any_prefix_is_diverse():
         assert [s.name for s in order if s.family == f] == [s.name for s in specs if s.family == f]
     picked = select_objects(("test",), 5)
     assert len(picked) == 5 and len({spec.family for _, spec in picked}) == 5
+
+
+def test_sets_advance_in_proportion_so_a_stopped_job_is_balanced():
+    from dexgrasp_system.data.generate import interleave_sets
+
+    items = [("train", f"a{k}") for k in range(9)] + [("test", f"b{k}") for k in range(3)]
+    order = interleave_sets(items)
+    assert sorted(order) == sorted(items)  # a permutation
+    for s in ("train", "test"):  # each set keeps its own order
+        assert [x for x in order if x[0] == s] == [x for x in items if x[0] == s]
+    for n in range(1, len(order) + 1):  # every prefix holds each set in proportion, to within one item
+        prefix = order[:n]
+        assert abs(sum(x[0] == "train" for x in prefix) - 0.75 * n) <= 1
+    assert interleave_sets([]) == []

@@ -9,6 +9,7 @@ import trimesh
 
 from dexgrasp_system.data.object_sdf import ObjectSdf
 from dexgrasp_system.data.synthesis import GraspEnergy, initial_grasps, load_synthesis_config, synthesize
+from dexgrasp_system.grasp.rotations import rot6d_to_matrix
 from dexgrasp_system.objects.model import ObjectModel, ObjectSpec
 
 
@@ -57,6 +58,27 @@ def test_energy_terms_have_their_meaning():
     inside = g.clone()
     inside[:, :3] += 0.03 * g[:, 3:6]  # rot6d's first column is R_MH's x axis
     assert (energy(energy.norm.normalize(inside), c)["pen"] > e["pen"]).all()
+
+
+def test_penetration_energy_equals_a_dense_reference():
+    """E_pen = sum relu(-phi_hand) over object points + sum relu(-phi_object) over hand points,
+    recomputed here densely with per-point poses (the energy culls and groups points by link)."""
+    obj = _box_model()
+    cfg = load_synthesis_config(batch_size=6, iterations=1)
+    energy = GraspEnergy(obj, cfg)
+    g = torch.as_tensor(initial_grasps(obj, 6, cfg, np.random.default_rng(1)), dtype=torch.float32)
+    g[:, :3] += 0.06 * g[:, 3:6]  # 6 cm towards the box along the palm normal, so that both terms are active
+    c = torch.zeros(6, cfg.num_contacts, dtype=torch.long)
+    e = energy(energy.norm.normalize(g), c)
+    t, R, q = g[:, :3], rot6d_to_matrix(g[:, 3:9]).to(g), g[:, 9:]
+    p_HQ = torch.einsum("bji,bpj->bpi", R, energy.p_MQ[None] - t[:, None])
+    ref = torch.relu(-energy.hand_sdf(q, p_HQ)).sum(1)
+    X = energy.kin.forward(q)[:, energy.hand_pts.link_idx]
+    p_HP = (X[..., :3, :3] @ energy.hand_pts.p_LP.to(g)[None, ..., None])[..., 0] + X[..., :3, 3]
+    p_MP = torch.einsum("bij,bpj->bpi", R, p_HP) + t[:, None]
+    ref = ref + torch.relu(-energy.obj_sdf(p_MP)).sum(1)
+    assert (ref > 0).all()
+    assert torch.allclose(e["pen"], ref, rtol=1e-4, atol=1e-6)
 
 
 def test_synthesis_lowers_the_energy_and_is_seeded():

@@ -84,6 +84,29 @@ def test_sdf_matches_drake_signed_distance_and_signs(kin, hand_plant, rng):
     assert sdf(torch.zeros(1, 16, dtype=torch.float64), far).item() > 0.9
 
 
+def test_culled_penetration_equals_the_dense_sdf_in_value_and_gradient(kin, rng):
+    """HandSdf.penetration evaluates only points within a primitive's bounding sphere; the result
+    and its gradients must equal relu(-phi) summed over every point, computed densely."""
+    sdf = HandSdf(kin)
+    q = random_q(kin, 6, rng).requires_grad_(True)
+    # Points around the hand, many of them inside the palm and fingers (and some far away).
+    p = torch.as_tensor(rng.normal(scale=0.05, size=(6, 300, 3)) + [0.0, 0.0, 0.07]).requires_grad_(True)
+    dense = torch.relu(-sdf(q, p)).sum(1)
+    culled = sdf.penetration(q, p)
+    assert (dense > 0).all()  # the check is not vacuous
+    assert torch.allclose(culled, dense, atol=1e-12)
+    for a, b in zip(torch.autograd.grad(dense.sum(), (q, p)), torch.autograd.grad(culled.sum(), (q, p)), strict=True):
+        assert torch.allclose(a, b, atol=1e-10)
+    # All points far outside: zero penetration, zero (not missing) gradients.
+    far = (p.detach() + 5.0).requires_grad_(True)
+    out = sdf.penetration(q, far)
+    assert (out == 0).all()
+    g_q, g_p = torch.autograd.grad(out.sum(), (q, far))
+    assert (g_q == 0).all() and (g_p == 0).all()
+    with pytest.raises(ValueError, match="p_HQ must have shape"):
+        sdf.penetration(q, p[:, :, :2])
+
+
 def test_contact_candidates_lie_on_the_grasping_surfaces(kin, rng):
     cand = contact_candidates(kin)
     assert len(cand) == len(contact_candidates(kin))  # fixed, deterministic

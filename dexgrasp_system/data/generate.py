@@ -4,7 +4,8 @@
 [--grasps-per-object K] [--negatives-per-positive J] [--random-per-object R] [--num-workers W]
 [--ray-address ADDR] [--out DIR] [--seed S]``
 
-One Ray task per object (a local Ray with all cores by default, ``--ray-address`` for a cluster;
+The objects still to do run with the sets interleaved in proportion to what each has left
+(``interleave_sets``), each set in family-interleaved order. One Ray task per object (a local Ray with all cores by default, ``--ray-address`` for a cluster;
 ``--num-workers 1`` runs the objects one after another in this process, without Ray). A task builds
 the object, runs the synthesiser, keeps the grasps that passed its filters, labels them under both
 protocols, jitters the successful ones (under either protocol) into J negatives each, adds R random
@@ -284,6 +285,20 @@ def interleave_families(specs) -> list[ObjectSpec]:
     return out
 
 
+def interleave_sets(items: list[tuple[str, ObjectSpec]]) -> list[tuple[str, ObjectSpec]]:
+    """(set, spec) pairs reordered so that every set advances in proportion to its size: the k-th of a
+    set's n items goes at fraction (k + 0.5) / n of the run, ties in the given set order. Each set
+    keeps its own order. A job that stops early then leaves, say, train and test equally far along."""
+    counts: dict[str, int] = {}
+    keyed = []
+    for i, (s, spec) in enumerate(items):
+        keyed.append((s, counts.get(s, 0), i, spec))
+        counts[s] = counts.get(s, 0) + 1
+    first = {s: n for n, s in enumerate(dict.fromkeys(s for s, _ in items))}
+    keyed.sort(key=lambda k: ((k[1] + 0.5) / counts[k[0]], first[k[0]], k[2]))
+    return [(s, spec) for s, _, _, spec in keyed]
+
+
 def select_objects(sets, max_objects: int | None) -> list[tuple[str, ObjectSpec]]:
     """(set, spec) of the first max_objects objects of each set in family-interleaved order
     (interleave_families), sets in the given order."""
@@ -303,7 +318,7 @@ def run_job(config: JobConfig, synthesize_fn=None, command: str | None = None, p
     entries, invalid = scan_shards(root)  # verifies what is there; invalid shards are redone
     objects = select_objects(config.sets, config.max_objects)
     rel = {(s, spec.name): shard_path(root, s, spec.name).relative_to(root).as_posix() for s, spec in objects}
-    todo = [(s, spec) for s, spec in objects if rel[(s, spec.name)] not in entries]
+    todo = interleave_sets([(s, spec) for s, spec in objects if rel[(s, spec.name)] not in entries])
     write_manifest(root, build_manifest(entries, invalid, command))
     summary = {"root": str(root), "objects": len(objects), "skipped": len(objects) - len(todo), "done": 0,
                "failed": {}, "grasps": 0, "counts": {}}

@@ -113,6 +113,16 @@ class GraspEnergy:
         self.p_MQ = torch.as_tensor(np.asarray(pts), dtype=torch.float32)
         self.cand = contact_candidates(self.kin)
         self.hand_pts = sample_surface_points(self.kin, cfg.hand_points, seed=seed)
+        # The hand points grouped by link, padded to the largest group, so that one einsum places them all.
+        hp_idx = self.hand_pts.link_idx
+        self.hp_links = torch.unique(hp_idx)
+        groups = [self.hand_pts.p_LP[hp_idx == k] for k in self.hp_links]
+        width = max(len(g) for g in groups)
+        self.hp_p_LP = torch.zeros(len(groups), width, 3, dtype=self.hand_pts.p_LP.dtype)
+        valid = torch.zeros(len(groups), width, dtype=torch.bool)
+        for i, g in enumerate(groups):
+            self.hp_p_LP[i, :len(g)], valid[i, :len(g)] = g, True
+        self.hp_valid = torch.nonzero(valid.reshape(-1))[:, 0]
         key_idx, finger = [], []
         for f, links in enumerate(KEYPOINT_LINKS.values()):
             for link in links:
@@ -148,10 +158,11 @@ class GraspEnergy:
         # on a sparse set) and hand-surface points inside the object (object grid SDF, cheap, dense), so
         # that a finger cannot slip between sparse object points.
         p_HQ = ((self.p_MQ.to(x)[None] - t[:, None]) @ R)  # R^T (p - t), row-vector form
-        e_pen = torch.relu(-self.hand_sdf(q, p_HQ)).sum(1)
-        Xh = X_HL[:, self.hand_pts.link_idx]
-        p_HP = (Xh[..., :3, :3] @ self.hand_pts.p_LP.to(x)[None, :, :, None])[..., 0] + Xh[..., :3, 3]
-        p_MP = (R[:, None] @ p_HP[..., None])[..., 0] + t[:, None]
+        e_pen = self.hand_sdf.penetration(q, p_HQ, X_HL)  # = relu(-phi).sum(1), culled by bounding spheres
+        Xh = X_HL[:, self.hp_links]  # (B, Lp, 4, 4): links that carry hand points, points padded per link
+        p_HP = torch.einsum("blij,lpj->blpi", Xh[..., :3, :3], self.hp_p_LP.to(x)) + Xh[..., None, :3, 3]
+        p_HP = p_HP.reshape(len(x), -1, 3)[:, self.hp_valid]
+        p_MP = torch.einsum("bij,bpj->bpi", R, p_HP) + t[:, None]
         e_pen = e_pen + torch.relu(-self.obj_sdf(p_MP)).sum(1)
         # Self-penetration between fingers.
         Xk = X_HL[:, self.key_idx]

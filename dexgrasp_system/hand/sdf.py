@@ -61,3 +61,38 @@ class HandSdf:
     def __call__(self, q: torch.Tensor, p_HQ: torch.Tensor) -> torch.Tensor:
         """q (B, 16), p_HQ (B, N, 3) -> phi (B, N), metres."""
         return self.per_shape(q, p_HQ).min(dim=-1).values
+
+    def penetration(self, q: torch.Tensor, p_HQ: torch.Tensor, X_HL: torch.Tensor | None = None) -> torch.Tensor:
+        """q (B, 16), p_HQ (B, N, 3) -> (B,) summed depth of the points inside the hand, sum_n relu(-phi).
+
+        Equal to ``relu(-self(q, p_HQ)).sum(1)``, values and gradients, but only the (grasp, point,
+        primitive) triples whose point lies within the primitive's bounding sphere are evaluated
+        exactly: a point outside every bounding sphere is outside the hand and adds nothing. The test
+        for that runs without autograd. ``X_HL`` (B, L, 4, 4) reuses forward kinematics already computed.
+        """
+        q = self.kin.check_q(q)
+        if p_HQ.ndim != 3 or p_HQ.shape[0] != q.shape[0] or p_HQ.shape[2] != 3:
+            raise ValueError(f"p_HQ must have shape (B={q.shape[0]}, N, 3), got {tuple(p_HQ.shape)}")
+        p_HQ = p_HQ.to(q)
+        X_HL = self.kin.forward(q) if X_HL is None else X_HL
+        X_HS = X_HL[:, self._link_idx] @ self._X_LS.to(q)  # (B, S, 4, 4)
+        R_HS, p_HS = X_HS[..., :3, :3], X_HS[..., :3, 3]
+        bound = torch.empty(len(self._link_idx), dtype=q.dtype)
+        bound[self._box] = torch.linalg.vector_norm(self._half.to(q), dim=-1)
+        bound[self._sphere] = self._radius.to(q)
+        with torch.no_grad():
+            b, n, s = torch.nonzero(torch.cdist(p_HQ, p_HS) < bound, as_tuple=True)
+        out = torch.zeros(q.shape[0], p_HQ.shape[1], dtype=q.dtype)
+        if len(b) == 0:
+            return out.sum(1) + 0.0 * (p_HQ.sum((1, 2)) + p_HS.sum((1, 2)))  # keeps the graph connected
+        p_SQ = torch.einsum("kji,kj->ki", R_HS[b, s], p_HQ[b, n] - p_HS[b, s])  # R_SH (p_HQ - p_HS)
+        is_box = torch.zeros(len(bound), dtype=torch.bool)
+        is_box[self._box] = True
+        half = torch.zeros(len(bound), 3, dtype=q.dtype)
+        half[self._box] = self._half.to(q)
+        radius = torch.zeros(len(bound), dtype=q.dtype)
+        radius[self._sphere] = self._radius.to(q)
+        d = torch.where(is_box[s], box_sdf(p_SQ, half[s]), torch.linalg.vector_norm(p_SQ, dim=-1) - radius[s])
+        depth = torch.relu(-d)  # the deepest primitive decides a point's penetration: max_s relu(-d_s)
+        flat = out.reshape(-1).scatter_reduce(0, b * p_HQ.shape[1] + n, depth, reduce="amax", include_self=True)
+        return flat.reshape(out.shape).sum(1)
