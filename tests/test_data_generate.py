@@ -170,3 +170,35 @@ def test_sets_advance_in_proportion_so_a_stopped_job_is_balanced():
         prefix = order[:n]
         assert abs(sum(x[0] == "train" for x in prefix) - 0.75 * n) <= 1
     assert interleave_sets([]) == []
+
+
+def test_dataset_stats_count_every_grasp_and_report_corrupt_shards(ray_job, tmp_path):
+    from dexgrasp_system.bench import datagen
+    from dexgrasp_system.data.stats import dataset_stats
+    from dexgrasp_system.data.stats import main as stats_main
+
+    config, summary = ray_job
+    stats = dataset_stats(config.out)
+    shards = [read_shard(p) for _, p in find_shards(config.out)]
+    total = stats["total"]
+    assert total["objects"] == 2 and total["grasps"] == summary["grasps"] == sum(s.num_grasps for s in shards)
+    for P in LABEL_PROTOCOLS:
+        assert total["positives"][P] == sum(int(s.labels[P].sum()) for s in shards)
+        syn = [s.labels[P][s.source == SOURCE_SYNTHESISED] for s in shards]
+        want = np.concatenate(syn).mean()
+        assert stats["total"]["by_source"]["synthesised"][f"success_{P}"] == pytest.approx(want)
+        assert stats["sets"]["train"]["positives_per_object_mean"][P] == pytest.approx(total["positives"][P] / 2)
+    # bench datagen --objects 0 reports the same dataset, without synthesising anything.
+    report = datagen.run(json_path=tmp_path / "datagen.json", objects_per_set=0, data_root=config.out)
+    rows = [r for r in report["rows"] if r["stage"].startswith("dataset all") and r["source"] == "all"]
+    assert {r["protocol"]: r["num_grasps"] for r in rows} == {P: total["grasps"] for P in LABEL_PROTOCOLS}
+    # A truncated shard is named and left out; the other still counts; the CLI exits 1.
+    root = tmp_path / "copy"
+    shutil.copytree(config.out, root)
+    _, victim = find_shards(root)[0]
+    victim.write_bytes(victim.read_bytes()[:50])
+    broken = dataset_stats(root)
+    assert broken["total"]["objects"] == 1 and len(broken["corrupt"]) == 1 and victim.name in broken["corrupt"][0]
+    assert stats_main(["--root", str(root), "--json", str(tmp_path / "s.json")]) == 1
+    assert json.loads((tmp_path / "s.json").read_text())["total"]["objects"] == 1
+    assert stats_main(["--root", str(tmp_path / "nothing")]) == 1

@@ -3,7 +3,8 @@
 On objects of the `test` set: synthesise K grasps (data/synthesis.py, its YAML defaults), draw K
 random hand poses near the surface (data/negatives.py), simulate both sets under both protocols,
 and report grasps per core-minute (one process, torch on one thread), success rates, penetration
-and joint-angle diversity.
+and joint-angle diversity. ``--objects N`` synthesises on N objects (0: none); the rows marked
+``dataset`` summarise the committed dataset (data/stats.py), every source under both protocols.
 """
 
 from __future__ import annotations
@@ -35,9 +36,47 @@ def _pick_objects(num: int):
     return picked
 
 
-def run(quick: bool = False, json_path=None, mesh_dir=None) -> dict:
+def run(quick: bool = False, json_path=None, mesh_dir=None, objects_per_set: int | None = None,
+        data_root=None) -> dict:
     torch.set_num_threads(1)
     num_objects, K = (2, 16) if quick else (6, 32)
+    num_objects = num_objects if objects_per_set is None else objects_per_set
+    if num_objects < 0:
+        raise ValueError(f"objects={num_objects} must be >= 0")
+    rows = _measured_rows(num_objects, K) if num_objects else []
+    rows += _dataset_rows(data_root)
+    notes = (f"Measured rows: {num_objects} `test` objects, {K} synthesised (filtered) and {K} random grasps each, one "
+             "process on one thread. Penetration is the mean over grasps of the deepest hand-surface point inside the "
+             "object; diversity is the joint-angle entropy (bits, 100 bins) over the successful synthesised grasps. "
+             "`dataset` rows: every grasp of the committed dataset (`python -m dexgrasp_system.data.stats`); "
+             "jittered grasps are perturbations of successful synthesised ones.")
+    return write_report("datagen", rows, json_path, notes)
+
+
+def _dataset_rows(root) -> list[dict]:
+    from dexgrasp_system.data.stats import dataset_stats
+
+    try:
+        stats = dataset_stats(root)
+    except FileNotFoundError:
+        return []
+    rows = []
+    for set_name, s in {**stats["sets"], "all": stats["total"]}.items():
+        scope = f"dataset {set_name} ({s['objects']} objects)"
+        for src, b in s["by_source"].items():
+            for p in PROTOCOLS:
+                rows.append({"stage": scope, "source": src, "protocol": p, "num_grasps": b["grasps"],
+                             "success_rate": b[f"success_{p}"]})
+        for p in PROTOCOLS:
+            row = {"stage": scope, "source": "all", "protocol": p, "num_grasps": s["grasps"],
+                   "success_rate": s["positive_fraction"][p]}
+            if "positives_per_object_mean" in s:
+                row["positives_per_object"] = s["positives_per_object_mean"][p]
+            rows.append(row)
+    return rows
+
+
+def _measured_rows(num_objects: int, K: int) -> list[dict]:
     lo, hi = (v.numpy() for v in allegro_kinematics().limits(dtype=torch.float64))
     synth_s = label_s = 0.0
     n_synth = n_passed = n_labelled = 0
@@ -75,15 +114,12 @@ def run(quick: bool = False, json_path=None, mesh_dir=None) -> dict:
     ]
     for (src, p), parts in by.items():
         s = np.concatenate(parts) if parts else np.zeros(0, bool)
-        row = {"stage": "success", "source": src, "protocol": p, "success_rate": metrics.success_rate(s),
-               "num_grasps": int(len(s)), "grasps_per_core_min": 60 * n_labelled / label_s}
+        row = {"stage": "measured", "source": src, "protocol": p, "success_rate": metrics.success_rate(s),
+               "num_grasps": int(len(s))}
         if pen[src]:
             row["max_penetration_cm"] = metrics.mean_max_penetration_cm(np.concatenate(pen[src]))
         if src == "synthesised" and q_ok[p]:
             q = np.concatenate(q_ok[p])
             row["diversity_H_mean"], row["diversity_H_std"] = metrics.diversity(q, lo, hi)
         rows.append(row)
-    notes = (f"{num_objects} `test` objects, {K} synthesised (filtered) and {K} random grasps each. Penetration is the "
-             "mean over grasps of the deepest hand-surface point inside the object; diversity is the joint-angle "
-             "entropy (bits, 100 bins) over the successful synthesised grasps.")
-    return write_report("datagen", rows, json_path, notes)
+    return rows

@@ -5,12 +5,13 @@
 [--ray-address ADDR] [--out DIR] [--seed S]``
 
 The objects still to do run with the sets interleaved in proportion to what each has left
-(``interleave_sets``), each set in family-interleaved order. One Ray task per object (a local Ray with all cores by default, ``--ray-address`` for a cluster;
-``--num-workers 1`` runs the objects one after another in this process, without Ray). A task builds
-the object, runs the synthesiser, keeps the grasps that passed its filters, labels them under both
-protocols, jitters the successful ones (under either protocol) into J negatives each, adds R random
-baseline grasps, labels those too, samples the view camera poses and returns the shard. The driver
-writes it atomically (so a cluster needs no shared filesystem) and rewrites the manifest after each.
+(``interleave_sets``), each set in family-interleaved order. One Ray task per object (a local Ray
+with all cores by default, ``--ray-address`` for a cluster; ``--num-workers 1`` runs the objects one
+after another in this process, without Ray). A task builds the object, runs the synthesiser, keeps
+the grasps that passed its filters, labels them under both protocols, jitters the successful ones
+(under either protocol) into J perturbed grasps each, adds R random baseline grasps, labels those
+too, samples the view camera poses and returns the shard. The driver writes it atomically (so a
+cluster needs no shared filesystem) and rewrites the manifest after each.
 
 Resumable: objects whose shard exists and verifies are skipped; corrupt shards are redone. A kill
 loses at most the shards in flight. Measured: the simulator costs about 0.1 s (strict) + 0.25 s
