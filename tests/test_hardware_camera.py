@@ -81,44 +81,46 @@ def _array(*images):
     return lcmt_image_array.decode(msg.encode())  # as a subscriber would hand it over
 
 
-def _drake_image_array(depth: np.ndarray, do_compress: bool) -> lcmt_image_array:
-    """``depth`` through Drake's ImageToLcmImageArrayT and a memq LCM, as the Python message."""
+def _publish_depth_over_memq(depth: np.ndarray, channel: str, lcm_type, add_converter):
+    """``depth`` as a constant ImageDepth32F, through the systems ``add_converter(builder, image_port)``
+    adds (returning their message output port), published once on a memq LCM; the decoded message."""
     lcm = DrakeLcm("memq://")
     got = []
-    lcm.Subscribe("IMAGES", lambda data: got.append(lcmt_image_array.decode(data)))
+    lcm.Subscribe(channel, lambda data: got.append(lcm_type.decode(data)))
     builder = DiagramBuilder()
     image = ImageDepth32F(W, H)
     image.mutable_data[:, :, 0] = depth
     source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(image)))
-    to_lcm = builder.AddSystem(ImageToLcmImageArrayT(do_compress=do_compress))
-    builder.Connect(source.get_output_port(), to_lcm.DeclareImageInputPort[PixelType.kDepth32F]("camera0"))
-    pub = builder.AddSystem(LcmPublisherSystem.Make("IMAGES", lcmt_image_array, lcm, use_cpp_serializer=True))
-    builder.Connect(to_lcm.get_output_port(), pub.get_input_port())
+    message_port = add_converter(builder, source.get_output_port())
+    pub = builder.AddSystem(LcmPublisherSystem.Make(channel, lcm_type, lcm, use_cpp_serializer=True))
+    builder.Connect(message_port, pub.get_input_port())
     diagram = builder.Build()
     diagram.ForcedPublish(diagram.CreateDefaultContext())
     assert lcm.HandleSubscriptions(0) == 1
     return got[0]
+
+
+def _drake_image_array(depth: np.ndarray, do_compress: bool) -> lcmt_image_array:
+    """``depth`` through Drake's ImageToLcmImageArrayT and a memq LCM, as the Python message."""
+    def convert(builder, image_port):
+        to_lcm = builder.AddSystem(ImageToLcmImageArrayT(do_compress=do_compress))
+        builder.Connect(image_port, to_lcm.DeclareImageInputPort[PixelType.kDepth32F]("camera0"))
+        return to_lcm.get_output_port()
+
+    return _publish_depth_over_memq(depth, "IMAGES", lcmt_image_array, convert)
 
 
 def _drake_point_cloud_message(depth: np.ndarray) -> lcmt_point_cloud:
     """``depth`` the emulator's way: DepthImageToPointCloud (in C) + PointCloudToLcm, over memq."""
-    lcm = DrakeLcm("memq://")
-    got = []
-    lcm.Subscribe("CLOUD", lambda data: got.append(lcmt_point_cloud.decode(data)))
-    builder = DiagramBuilder()
-    image = ImageDepth32F(W, H)
-    image.mutable_data[:, :, 0] = depth
-    source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(image)))
-    to_cloud = builder.AddSystem(DepthImageToPointCloud(AZURE_KINECT_NFOV.drake_camera_info(), PixelType.kDepth32F))
-    builder.Connect(source.get_output_port(), to_cloud.depth_image_input_port())
-    to_lcm = builder.AddSystem(PointCloudToLcm(frame_name="camera0"))
-    builder.Connect(to_cloud.point_cloud_output_port(), to_lcm.get_input_port())
-    pub = builder.AddSystem(LcmPublisherSystem.Make("CLOUD", lcmt_point_cloud, lcm, use_cpp_serializer=True))
-    builder.Connect(to_lcm.get_output_port(), pub.get_input_port())
-    diagram = builder.Build()
-    diagram.ForcedPublish(diagram.CreateDefaultContext())
-    assert lcm.HandleSubscriptions(0) == 1
-    return got[0]
+    def convert(builder, image_port):
+        to_cloud = builder.AddSystem(DepthImageToPointCloud(AZURE_KINECT_NFOV.drake_camera_info(),
+                                                            PixelType.kDepth32F))
+        builder.Connect(image_port, to_cloud.depth_image_input_port())
+        to_lcm = builder.AddSystem(PointCloudToLcm(frame_name="camera0"))
+        builder.Connect(to_cloud.point_cloud_output_port(), to_lcm.get_input_port())
+        return to_lcm.get_output_port()
+
+    return _publish_depth_over_memq(depth, "CLOUD", lcmt_point_cloud, convert)
 
 
 def _receive(system, msg):

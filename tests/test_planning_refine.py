@@ -18,6 +18,7 @@ from dexgrasp_system.planning.refine import (
     esr1,
     esr2,
     make_egd_guidance,
+    rows_per_grasp,
 )
 
 torch.set_num_threads(1)
@@ -169,3 +170,18 @@ def test_esr_rejects_bad_arguments():
         esr(score, x0, mask=torch.ones(3, dtype=torch.bool))
     with pytest.raises(ValueError, match="score_fn"):
         esr(lambda x: x[:, :2], x0)
+
+
+def test_rows_per_grasp_repeats_cloud_rows_or_keeps_one_for_broadcast():
+    cond = torch.arange(6.0).reshape(2, 3)  # two clouds
+    rows = rows_per_grasp(cond, 6)  # cloud-major: grasps 0-2 on cloud 0, 3-5 on cloud 1
+    assert torch.equal(rows, torch.stack([cond[0]] * 3 + [cond[1]] * 3))
+    assert rows_per_grasp(rows, 6) is rows
+    one = cond[:1]
+    assert torch.equal(rows_per_grasp(one, 4), one.expand(4, 3))
+    assert rows_per_grasp(one, 4, keep_single=True) is one
+    with pytest.raises(ValueError, match="cannot be split evenly"):
+        rows_per_grasp(cond, 5)
+    with pytest.raises(ValueError, match="must have shape"):
+        rows_per_grasp(cond[0], 2)
+

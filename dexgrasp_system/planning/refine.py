@@ -44,11 +44,12 @@ POSE_MASK = _mask(P_SLICE, R_SLICE)  # dims 0:9, p and rot6d
 JOINT_MASK = _mask(Q_SLICE)  # dims 9:25, q
 
 
-def rows_per_grasp(cond: torch.Tensor, num_rows: int) -> torch.Tensor:
-    """cond (B, K) or (B_c, K) -> (B, K): per-cloud rows repeated for cloud-major grasps (as `sample`)."""
+def rows_per_grasp(cond: torch.Tensor, num_rows: int, keep_single: bool = False) -> torch.Tensor:
+    """cond (B, K) or (B_c, K) -> (B, K): per-cloud rows repeated for cloud-major grasps (as `sample`).
+    With ``keep_single`` one row is returned as (1, K), for consumers that broadcast it (the evaluator)."""
     if cond.ndim != 2:
         raise ValueError(f"condition must have shape (B, K) or (B_c, K), got {tuple(cond.shape)}")
-    if cond.shape[0] == num_rows:
+    if cond.shape[0] == num_rows or (keep_single and cond.shape[0] == 1):
         return cond
     if cond.shape[0] == 0 or num_rows % cond.shape[0]:
         raise ValueError(f"{num_rows} grasps cannot be split evenly over {cond.shape[0]} condition rows")
@@ -84,7 +85,7 @@ def make_egd_guidance(evaluator: SuccessGradient, cond: torch.Tensor, lam: float
         scale = lam * egd_time_weight(int(t), num_train_timesteps)
         if scale_by_variance:
             scale *= posterior_variance(scheduler, int(t))
-        rows = cond if cond.shape[0] == 1 else rows_per_grasp(cond, x_t.shape[0])  # one cloud broadcasts
+        rows = rows_per_grasp(cond, x_t.shape[0], keep_single=True)  # one cloud's row broadcasts
         grad = evaluator.log_prob_success_grad(x_t, rows.to(x_t.device))
         return scale * grad
 
