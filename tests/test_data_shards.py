@@ -159,3 +159,26 @@ def test_read_manifest_reports_a_broken_file(tmp_path):
     (tmp_path / "manifest.json").write_text("{not json")
     with pytest.raises(ValueError, match="not valid JSON"):
         read_manifest(tmp_path)
+
+
+def test_the_committed_dataset_matches_its_manifest():
+    """The shards in git verify, every grasp carries both protocols' labels, and the manifest's counts
+    and content hash are those of the shards (scan_shards recomputes them from the files)."""
+    from dexgrasp_system.data.manifest import build_manifest, default_root
+
+    root = default_root()
+    manifest = read_manifest(root)
+    entries, invalid = scan_shards(root)
+    assert not invalid and not manifest["invalid_shards"]
+    listed = {e["file"] for e in manifest["shards"]}
+    on_disk = set(entries)
+    # A data job may be adding shards while this runs: every listed shard is on disk and verifies.
+    assert listed <= on_disk
+    rebuilt = build_manifest({f: entries[f] for f in listed}, [], manifest["command"])
+    for key in ("objects", "grasps_total", "positives", "negatives", "content_hash"):
+        assert rebuilt[key] == manifest[key], key
+    assert manifest["objects"]["train"] >= 1 and manifest["objects"]["test"] >= 1
+    for e in manifest["shards"][:: max(1, len(manifest["shards"]) // 20)]:  # a spread of shards, read in full
+        s = read_shard(root / e["file"])
+        for P in LABEL_PROTOCOLS:
+            assert s.labels[P].shape == (s.num_grasps,) and np.array_equal(s.failure[P] == 0, s.labels[P])
