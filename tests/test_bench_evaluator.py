@@ -8,13 +8,14 @@ import pytest
 
 from dexgrasp_system.bench import evaluator as bench_evaluator
 from dexgrasp_system.data.generate import JobConfig, fake_synthesize, run_job
+from dexgrasp_system.data.negatives import JitterConfig
 
 
 @pytest.fixture(scope="module")
 def tiny_dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("tiny_dataset")
     cfg = JobConfig(sets=("train", "test"), max_objects=2, grasps_per_object=4, random_per_object=4, num_views=2,
-                    num_workers=1, out=out)
+                    num_workers=1, jitter=JitterConfig(num_per_grasp=1), out=out)
     run_job(cfg, fake_synthesize, command="test", progress=False)
     return out
 
@@ -36,7 +37,7 @@ def test_every_table_i_encoding_is_trained_and_scored_on_the_test_split(tiny_dat
 def test_no_test_split_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setenv("DEXGRASP_CACHE", str(tmp_path / "cache"))
     cfg = JobConfig(sets=("train",), max_objects=2, grasps_per_object=4, random_per_object=4, num_views=1,
-                    num_workers=1, out=tmp_path / "d")
+                    num_workers=1, jitter=JitterConfig(num_per_grasp=1), out=tmp_path / "d")
     run_job(cfg, fake_synthesize, command="test", progress=False)
     with pytest.raises(ValueError, match=r"no valid shards for sets \[.test.\]"):
         bench_evaluator.run(json_path=tmp_path / "e.json", steps=1, data=tmp_path / "d")

@@ -27,6 +27,7 @@ from dexgrasp_system.data.generate import (
     select_objects,
 )
 from dexgrasp_system.data.manifest import read_manifest
+from dexgrasp_system.data.negatives import JitterConfig
 from dexgrasp_system.data.shards import (
     LABEL_PROTOCOLS,
     SOURCE_JITTERED,
@@ -39,8 +40,10 @@ from dexgrasp_system.data.shards import (
 )
 from dexgrasp_system.paths import REPO_DIR
 
-TINY = dict(sets=("train",), grasps_per_object=3, random_per_object=2, num_views=3)
+TINY = dict(sets=("train",), grasps_per_object=3, random_per_object=2, num_views=3,
+            jitter=JitterConfig(num_per_grasp=1))
 CLI = ["--sets", "train", "--grasps-per-object", "3", "--random-per-object", "2", "--num-views", "3",
+       "--negatives-per-positive", "1",
        "--synthesizer", "fake", "--no-progress"]
 
 

@@ -176,11 +176,13 @@ def test_view_grouped_batches_cover_every_item_once_per_epoch_from_few_views():
 
 def test_generators_never_learn_the_random_baseline_grasps_but_evaluators_see_them(tmp_path):
     from dexgrasp_system.data.generate import JobConfig, fake_synthesize, run_job
+    from dexgrasp_system.data.negatives import JitterConfig
     from dexgrasp_system.data.shards import SOURCE_NAMES
     from dexgrasp_system.train.loops import load_source
 
     run_job(JobConfig(sets=("train",), max_objects=1, grasps_per_object=3, random_per_object=4, num_views=1,
-                      num_workers=1, out=tmp_path), fake_synthesize, command="test", progress=False)
+                      num_workers=1, jitter=JitterConfig(num_per_grasp=1), out=tmp_path),
+            fake_synthesize, command="test", progress=False)
     random_code = SOURCE_NAMES.index("random")
     gen = load_source(TrainConfig(model="sampler", data=tmp_path)).object_grasps(0)
     ev = load_source(TrainConfig(model="evaluator", data=tmp_path)).object_grasps(0)

@@ -82,7 +82,9 @@ class JobConfig:
     sets: tuple[str, ...] = SET_NAMES  # object sets to generate
     max_objects: int | None = None  # at most this many objects per set (family-interleaved order), None for all
     grasps_per_object: int = 64  # K: grasps asked of the synthesiser per object
-    jitter: JitterConfig = JitterConfig()  # num_per_grasp = J jittered negatives per successful grasp
+    # J = jitter.num_per_grasp perturbed copies of each successful grasp, all labelled. 8 since 2026-12-14 22:10
+    # (4 before, 1 at first): a copy costs one trial per protocol, a synthesised grasp ~1 s of optimisation.
+    jitter: JitterConfig = JitterConfig(num_per_grasp=8)
     random_per_object: int = 16  # R: random baseline grasps per object
     random: RandomGraspConfig = RandomGraspConfig()
     num_views: int = 10  # camera poses per object
