@@ -26,3 +26,16 @@ def require_file(path: Path, what: str) -> Path:
     if not path.is_file():
         raise FileNotFoundError(f"{what} not found at '{path}'. Is this a complete checkout of dexgrasp_system?")
     return path
+
+
+def repo_relative(path) -> str:
+    """``path`` relative to the repository when it lies inside it (as recorded in provenance, so that
+    a clone elsewhere reads the same), else absolute; '' for an empty path."""
+    if not str(path):
+        return ""
+    p = Path(path).resolve()
+    try:
+        return p.relative_to(REPO_DIR).as_posix()
+    except ValueError:
+        return str(p)
+

@@ -55,6 +55,15 @@ def test_cli_trains_on_shards_and_records_the_dataset_hash(root):
     assert prov["dataset_hash"] == manifest["content_hash"] and prov["steps"] == 2
     assert prov["dataset"]["train_objects"] == 1 and len(prov["dataset"]["val_objects"]) == 1
     assert 0.0 <= prov["metrics"]["val_accuracy"] <= 1.0
+    assert prov["dataset"]["root"] == str((root / "data").resolve())  # outside the repository: absolute
+
+
+def test_provenance_paths_inside_the_repository_are_relative():
+    from dexgrasp_system.paths import REPO_DIR, repo_relative
+
+    assert repo_relative(REPO_DIR / "data" / "grasps") == "data/grasps"
+    assert repo_relative("/nonexistent/elsewhere") == "/nonexistent/elsewhere"
+    assert repo_relative("") == ""
 
 
 def test_trained_checkpoints_load_into_the_planner(root):
