@@ -375,7 +375,8 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
         metrics.update(train_loss=sum(window) / len(window) if window else None, lr=opt.param_groups[0]["lr"])
         if not main:
             return
-        dataset = {"root": paths.repo_relative(getattr(source, "root", "")), "sets": list(config.sets), "protocol": config.protocol,
+        dataset = {"root": paths.repo_relative(getattr(source, "root", "")), "sets": list(config.sets),
+                   "protocol": config.protocol,
                    "train_objects": len(train_t.objects), "val_objects": val_t.objects, "train_grasps": len(train_t),
                    "val_grasps": len(val_t), "positives_only": not config.is_classifier}
         prov = {"command": command if command is not None else " ".join(sys.argv), "git_commit": git_commit(),
