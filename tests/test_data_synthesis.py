@@ -79,6 +79,16 @@ def test_penetration_energy_equals_a_dense_reference():
     ref = ref + torch.relu(-energy.obj_sdf(p_MP)).sum(1)
     assert (ref > 0).all()
     assert torch.allclose(e["pen"], ref, rtol=1e-4, atol=1e-6)
+    dense = GraspEnergy(obj, cfg, culled_penetration=False)(energy.norm.normalize(g), c)
+    assert torch.allclose(dense["pen"], e["pen"], rtol=1e-5, atol=1e-7)
+
+
+def test_bench_datagen_times_both_penetration_paths():
+    from dexgrasp_system.bench.datagen import _energy_rows
+
+    rows = _energy_rows(batch=4, repeats=2)
+    assert [r["source"] for r in rows] == ["culled", "dense"]
+    assert all(r["median_ms"] > 0 and np.isfinite(r["speedup"]) for r in rows)
 
 
 def test_synthesis_lowers_the_energy_and_is_seeded():

@@ -43,7 +43,7 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, objects_per_set: int
     num_objects = num_objects if objects_per_set is None else objects_per_set
     if num_objects < 0:
         raise ValueError(f"objects={num_objects} must be >= 0")
-    rows = _measured_rows(num_objects, K) if num_objects else []
+    rows = (_energy_rows() + _measured_rows(num_objects, K)) if num_objects else []
     rows += _dataset_rows(data_root)
     notes = (f"Measured rows: {num_objects} `test` objects, {K} synthesised (filtered) and {K} random grasps each, one "
              "process on one thread. Penetration is the mean over grasps of the deepest hand-surface point inside the "
@@ -51,6 +51,30 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, objects_per_set: int
              "`dataset` rows: every grasp of the committed dataset (`python -m dexgrasp_system.data.stats`); "
              "jittered grasps are perturbations of successful synthesised ones.")
     return write_report("datagen", rows, json_path, notes)
+
+
+def _energy_rows(batch: int = 64, repeats: int = 15) -> list[dict]:
+    """Median wall time of one energy + gradient evaluation (a synthesis step's cost) with the culled
+    hand-SDF penetration and with the dense reference, interleaved in one run on one object."""
+    from dexgrasp_system.data.synthesis import GraspEnergy, initial_grasps, load_synthesis_config
+
+    obj = build_object(_pick_objects(1)[0])
+    cfg = load_synthesis_config(batch_size=batch)
+    energies = {"culled": GraspEnergy(obj, cfg), "dense": GraspEnergy(obj, cfg, culled_penetration=False)}
+    g = torch.as_tensor(initial_grasps(obj, batch, cfg, np.random.default_rng(0)), dtype=torch.float32)
+    x0 = energies["culled"].norm.normalize(g)
+    contacts = torch.randint(len(energies["culled"].cand), (batch, cfg.num_contacts),
+                             generator=torch.Generator().manual_seed(0))
+    times = {k: [] for k in energies}
+    for _ in range(repeats):
+        for k, energy in energies.items():
+            t0 = time.perf_counter()
+            x = x0.clone().requires_grad_(True)
+            torch.autograd.grad(energy(x, contacts)["total"].sum(), x)
+            times[k].append(time.perf_counter() - t0)
+    med = {k: float(np.median(v)) * 1000 for k, v in times.items()}
+    return [{"stage": f"energy+gradient, batch {batch}", "source": k, "median_ms": med[k],
+             "speedup": med["dense"] / med[k]} for k in energies]
 
 
 def _dataset_rows(root) -> list[dict]:

@@ -103,8 +103,9 @@ def _skew(v: torch.Tensor) -> torch.Tensor:
 class GraspEnergy:
     """E(x, contacts) for normalised grasps x (B, 25) and contact indices (B, n) into the candidates."""
 
-    def __init__(self, obj: ObjectModel, cfg: SynthesisConfig, seed: int = 0):
+    def __init__(self, obj: ObjectModel, cfg: SynthesisConfig, seed: int = 0, culled_penetration: bool = True):
         self.cfg = cfg
+        self.culled_penetration = culled_penetration  # False: the dense reference (every point, every primitive)
         self.kin = allegro_kinematics()
         self.hand_sdf = HandSdf(self.kin)
         self.norm = GraspNormalizer.from_kinematics(self.kin)
@@ -158,7 +159,10 @@ class GraspEnergy:
         # on a sparse set) and hand-surface points inside the object (object grid SDF, cheap, dense), so
         # that a finger cannot slip between sparse object points.
         p_HQ = ((self.p_MQ.to(x)[None] - t[:, None]) @ R)  # R^T (p - t), row-vector form
-        e_pen = self.hand_sdf.penetration(q, p_HQ, X_HL)  # = relu(-phi).sum(1), culled by bounding spheres
+        if self.culled_penetration:  # = relu(-phi).sum(1), culled by bounding spheres; 2-3x faster in synthesis
+            e_pen = self.hand_sdf.penetration(q, p_HQ, X_HL)
+        else:
+            e_pen = torch.relu(-self.hand_sdf(q, p_HQ)).sum(1)
         Xh = X_HL[:, self.hp_links]  # (B, Lp, 4, 4): links that carry hand points, points padded per link
         p_HP = torch.einsum("blij,lpj->blpi", Xh[..., :3, :3], self.hp_p_LP.to(x)) + Xh[..., None, :3, 3]
         p_HP = p_HP.reshape(len(x), -1, 3)[:, self.hp_valid]
