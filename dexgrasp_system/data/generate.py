@@ -341,8 +341,8 @@ def run_job(config: JobConfig, synthesize_fn=None, command: str | None = None, p
             summary["counts"][k] = summary["counts"].get(k, 0) + stats[k]
         (log.debug if progress else log.info)(
             "%s/%s: %d grasps (%d synthesised of %d, %d jittered, %d random), synthesis %.0f s, labels %.0f s",
-                 *key, stats["total"], stats["passed"], stats["synthesised"], stats["jittered"], stats["random"],
-                 stats["synthesis_s"], stats["label_s"])
+            *key, stats["total"], stats["passed"], stats["synthesised"], stats["jittered"], stats["random"],
+            stats["synthesis_s"], stats["label_s"])
         bar.update(1)
         bar.set_postfix(grasps_per_s=f"{summary['grasps'] / max(time.perf_counter() - t0, 1e-9):.2f}")
 

@@ -18,6 +18,16 @@ from dexgrasp_system.data.manifest import default_root
 from dexgrasp_system.data.shards import LABEL_PROTOCOLS, SOURCE_NAMES, ShardError, find_shards, read_shard
 
 
+def _with_rates(by_source: dict[str, dict]) -> dict[str, dict]:
+    """Each source's counts plus ``success_<protocol>`` = positives / grasps (None without grasps)."""
+    return {k: {**v, **{f"success_{P}": v[P] / v["grasps"] if v["grasps"] else None for P in LABEL_PROTOCOLS}}
+            for k, v in by_source.items()}
+
+
+def _fractions(positives: dict[str, int], grasps: int) -> dict[str, float]:
+    return {P: positives[P] / max(grasps, 1) for P in LABEL_PROTOCOLS}
+
+
 def dataset_stats(root: str | Path | None = None) -> dict:
     """Per set and overall: objects, grasps, positives per protocol, positives per object, and for each
     grasp source (synthesised, jittered, random) the count and the success rate under each protocol."""
@@ -51,10 +61,9 @@ def dataset_stats(root: str | Path | None = None) -> dict:
         pos = {P: int(sum(v)) for P, v in s["per_object"].items()}
         out["sets"][set_name] = {
             "objects": s["objects"], "grasps": s["grasps"], "positives": pos,
-            "positive_fraction": {P: pos[P] / max(s["grasps"], 1) for P in LABEL_PROTOCOLS},
+            "positive_fraction": _fractions(pos, s["grasps"]),
             "positives_per_object_mean": {P: float(np.mean(v)) for P, v in s["per_object"].items()},
-            "by_source": {k: {**v, **{f"success_{P}": v[P] / v["grasps"] if v["grasps"] else None
-                                      for P in LABEL_PROTOCOLS}} for k, v in s["by_source"].items()},
+            "by_source": _with_rates(s["by_source"]),
         }
         total["objects"] += s["objects"]
         total["grasps"] += s["grasps"]
@@ -64,9 +73,8 @@ def dataset_stats(root: str | Path | None = None) -> dict:
             t = total["by_source"].setdefault(k, {"grasps": 0, **{P: 0 for P in LABEL_PROTOCOLS}})
             for f in v:
                 t[f] += v[f]
-    total["positive_fraction"] = {P: total["positives"][P] / max(total["grasps"], 1) for P in LABEL_PROTOCOLS}
-    total["by_source"] = {k: {**v, **{f"success_{P}": v[P] / v["grasps"] if v["grasps"] else None
-                                      for P in LABEL_PROTOCOLS}} for k, v in total["by_source"].items()}
+    total["positive_fraction"] = _fractions(total["positives"], total["grasps"])
+    total["by_source"] = _with_rates(total["by_source"])
     out["total"] = total
     return out
 

@@ -40,15 +40,28 @@ class HandSdf:
         self._radius = torch.as_tensor([float(shapes[i].size[0]) for i in self._sphere.tolist()])  # (Ss,)
         # Position of each shape's distance in the output, so that columns follow kin.model.shapes.
         self._order = torch.argsort(torch.cat([self._box, self._sphere]))
+        # Per primitive, in kin.model.shapes order (for penetration): kind, box half extents or sphere
+        # radius, and the radius of a bounding sphere about the primitive's centre.
+        S = len(shapes)
+        self._is_box = torch.as_tensor(is_box)
+        self._half_all = torch.zeros(S, 3, dtype=self._half.dtype)
+        self._half_all[self._box] = self._half
+        self._radius_all = torch.zeros(S, dtype=self._radius.dtype)
+        self._radius_all[self._sphere] = self._radius
+        self._bound = torch.where(self._is_box, torch.linalg.vector_norm(self._half_all, dim=-1), self._radius_all)
 
-    def per_shape(self, q: torch.Tensor, p_HQ: torch.Tensor) -> torch.Tensor:
-        """q (B, 16), p_HQ (B, N, 3) -> (B, N, S) signed distances to every primitive."""
+    def _shape_poses(self, q: torch.Tensor, p_HQ: torch.Tensor, X_HL: torch.Tensor | None = None):
+        """Checked (q, p_HQ) and every primitive's pose X_HS (B, S, 4, 4); X_HL reuses computed FK."""
         q = self.kin.check_q(q)
         if p_HQ.ndim != 3 or p_HQ.shape[0] != q.shape[0] or p_HQ.shape[2] != 3:
             raise ValueError(f"p_HQ must have shape (B={q.shape[0]}, N, 3), got {tuple(p_HQ.shape)}")
-        X_HS = self.kin.forward(q)[:, self._link_idx] @ self._X_LS.to(q)  # (B, S, 4, 4)
+        X_HL = self.kin.forward(q) if X_HL is None else X_HL
+        return q, p_HQ.to(q), X_HL[:, self._link_idx] @ self._X_LS.to(q)
+
+    def per_shape(self, q: torch.Tensor, p_HQ: torch.Tensor) -> torch.Tensor:
+        """q (B, 16), p_HQ (B, N, 3) -> (B, N, S) signed distances to every primitive."""
+        q, p_HQ, X_HS = self._shape_poses(q, p_HQ)
         R_HS, p_HS = X_HS[..., :3, :3], X_HS[..., :3, 3]
-        p_HQ = p_HQ.to(q)
         # Boxes, all at once: p_SQ = R_SH (p_HQ - p_HS), shapes (B, N, Sb, 3).
         Rb, pb = R_HS[:, self._box], p_HS[:, self._box]
         p_SQ = torch.einsum("bsji,bnsj->bnsi", Rb, p_HQ[:, :, None, :] - pb[:, None])
@@ -70,29 +83,16 @@ class HandSdf:
         exactly: a point outside every bounding sphere is outside the hand and adds nothing. The test
         for that runs without autograd. ``X_HL`` (B, L, 4, 4) reuses forward kinematics already computed.
         """
-        q = self.kin.check_q(q)
-        if p_HQ.ndim != 3 or p_HQ.shape[0] != q.shape[0] or p_HQ.shape[2] != 3:
-            raise ValueError(f"p_HQ must have shape (B={q.shape[0]}, N, 3), got {tuple(p_HQ.shape)}")
-        p_HQ = p_HQ.to(q)
-        X_HL = self.kin.forward(q) if X_HL is None else X_HL
-        X_HS = X_HL[:, self._link_idx] @ self._X_LS.to(q)  # (B, S, 4, 4)
+        q, p_HQ, X_HS = self._shape_poses(q, p_HQ, X_HL)
         R_HS, p_HS = X_HS[..., :3, :3], X_HS[..., :3, 3]
-        bound = torch.empty(len(self._link_idx), dtype=q.dtype)
-        bound[self._box] = torch.linalg.vector_norm(self._half.to(q), dim=-1)
-        bound[self._sphere] = self._radius.to(q)
         with torch.no_grad():
-            b, n, s = torch.nonzero(torch.cdist(p_HQ, p_HS) < bound, as_tuple=True)
+            b, n, s = torch.nonzero(torch.cdist(p_HQ, p_HS) < self._bound.to(q), as_tuple=True)
         out = torch.zeros(q.shape[0], p_HQ.shape[1], dtype=q.dtype)
         if len(b) == 0:
             return out.sum(1) + 0.0 * (p_HQ.sum((1, 2)) + p_HS.sum((1, 2)))  # keeps the graph connected
         p_SQ = torch.einsum("kji,kj->ki", R_HS[b, s], p_HQ[b, n] - p_HS[b, s])  # R_SH (p_HQ - p_HS)
-        is_box = torch.zeros(len(bound), dtype=torch.bool)
-        is_box[self._box] = True
-        half = torch.zeros(len(bound), 3, dtype=q.dtype)
-        half[self._box] = self._half.to(q)
-        radius = torch.zeros(len(bound), dtype=q.dtype)
-        radius[self._sphere] = self._radius.to(q)
-        d = torch.where(is_box[s], box_sdf(p_SQ, half[s]), torch.linalg.vector_norm(p_SQ, dim=-1) - radius[s])
+        d = torch.where(self._is_box[s], box_sdf(p_SQ, self._half_all.to(q)[s]),
+                        torch.linalg.vector_norm(p_SQ, dim=-1) - self._radius_all.to(q)[s])
         depth = torch.relu(-d)  # the deepest primitive decides a point's penetration: max_s relu(-d_s)
         flat = out.reshape(-1).scatter_reduce(0, b * p_HQ.shape[1] + n, depth, reduce="amax", include_self=True)
         return flat.reshape(out.shape).sum(1)
