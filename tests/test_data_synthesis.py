@@ -79,8 +79,16 @@ def test_penetration_energy_equals_a_dense_reference():
     ref = ref + torch.relu(-energy.obj_sdf(p_MP)).sum(1)
     assert (ref > 0).all()
     assert torch.allclose(e["pen"], ref, rtol=1e-4, atol=1e-6)
-    dense = GraspEnergy(obj, cfg, culled_penetration=False)(energy.norm.normalize(g), c)
+    dense_energy = GraspEnergy(obj, cfg, culled_penetration=False)
+    dense = dense_energy(energy.norm.normalize(g), c)
     assert torch.allclose(dense["pen"], e["pen"], rtol=1e-5, atol=1e-7)
+    # Gradients too: the culled path places and tests points without autograd, then re-places the few inside.
+    grads = []
+    for en in (energy, dense_energy):
+        x = energy.norm.normalize(g).requires_grad_(True)
+        grads.append(torch.autograd.grad(en(x, c)["pen"].sum(), x)[0])
+    assert grads[0].abs().max() > 0
+    assert torch.allclose(grads[0], grads[1], rtol=1e-4, atol=1e-5 * grads[1].abs().max().item())
 
 
 def test_bench_datagen_times_both_penetration_paths():
@@ -113,3 +121,18 @@ def test_synthesis_config_rejects_bad_values(tmp_path):
         load_synthesis_config(not_a_field=1)
     with pytest.raises(ValueError, match="num_grasps"):
         synthesize(_box_model(), 0, seed=0)
+
+
+def test_penetration_energy_is_zero_with_a_gradient_when_nothing_penetrates():
+    """Far from the object, no hand point is inside it (the culled path selects none) and no object
+    point is inside the hand: E_pen is exactly 0 and the energy still differentiates."""
+    obj = _box_model()
+    cfg = load_synthesis_config(batch_size=3, iterations=1)
+    energy = GraspEnergy(obj, cfg)
+    g = torch.as_tensor(initial_grasps(obj, 3, cfg, np.random.default_rng(2)), dtype=torch.float32)
+    g[:, :3] += 1.0  # a metre away
+    x = energy.norm.normalize(g).requires_grad_(True)
+    e = energy(x, torch.zeros(3, cfg.num_contacts, dtype=torch.long))
+    assert (e["pen"] == 0).all()
+    (grad,) = torch.autograd.grad(e["total"].sum(), x)
+    assert torch.isfinite(grad).all() and grad.abs().max() > 0

@@ -114,16 +114,9 @@ class GraspEnergy:
         self.p_MQ = torch.as_tensor(np.asarray(pts), dtype=torch.float32)
         self.cand = contact_candidates(self.kin)
         self.hand_pts = sample_surface_points(self.kin, cfg.hand_points, seed=seed)
-        # The hand points grouped by link, padded to the largest group, so that one einsum places them all.
-        hp_idx = self.hand_pts.link_idx
-        self.hp_links = torch.unique(hp_idx)
-        groups = [self.hand_pts.p_LP[hp_idx == k] for k in self.hp_links]
-        width = max(len(g) for g in groups)
-        self.hp_p_LP = torch.zeros(len(groups), width, 3, dtype=self.hand_pts.p_LP.dtype)
-        valid = torch.zeros(len(groups), width, dtype=torch.bool)
-        for i, g in enumerate(groups):
-            self.hp_p_LP[i, :len(g)], valid[i, :len(g)] = g, True
-        self.hp_valid = torch.nonzero(valid.reshape(-1))[:, 0]
+        # The hand points in homogeneous form (P, 4), so that one einsum over their links' poses places them.
+        p_LP = self.hand_pts.p_LP
+        self.hp_p_LP1 = torch.cat([p_LP, torch.ones_like(p_LP[:, :1])], 1)
         key_idx, finger = [], []
         for f, links in enumerate(KEYPOINT_LINKS.values()):
             for link in links:
@@ -160,14 +153,10 @@ class GraspEnergy:
         # that a finger cannot slip between sparse object points.
         p_HQ = ((self.p_MQ.to(x)[None] - t[:, None]) @ R)  # R^T (p - t), row-vector form
         if self.culled_penetration:  # = relu(-phi).sum(1), culled by bounding spheres; 2-3x faster in synthesis
-            e_pen = self.hand_sdf.penetration(q, p_HQ, X_HL)
+            e_pen = self.hand_sdf.penetration(q, p_HQ, X_HL) + self._hand_points_inside(X_HL, R, t)
         else:
-            e_pen = torch.relu(-self.hand_sdf(q, p_HQ)).sum(1)
-        Xh = X_HL[:, self.hp_links]  # (B, Lp, 4, 4): links that carry hand points, points padded per link
-        p_HP = torch.einsum("blij,lpj->blpi", Xh[..., :3, :3], self.hp_p_LP.to(x)) + Xh[..., None, :3, 3]
-        p_HP = p_HP.reshape(len(x), -1, 3)[:, self.hp_valid]
-        p_MP = torch.einsum("bij,bpj->bpi", R, p_HP) + t[:, None]
-        e_pen = e_pen + torch.relu(-self.obj_sdf(p_MP)).sum(1)
+            p_MP = self._place_hand_points(X_HL, R, t)
+            e_pen = torch.relu(-self.hand_sdf(q, p_HQ)).sum(1) + torch.relu(-self.obj_sdf(p_MP)).sum(1)
         # Self-penetration between fingers.
         Xk = X_HL[:, self.key_idx]
         p_HK = (Xk[..., :3, :3] @ self.key_p.to(x)[..., None])[..., 0] + Xk[..., :3, 3]
@@ -176,6 +165,24 @@ class GraspEnergy:
         e_joints = (torch.relu(q - self.q_hi.to(x)) + torch.relu(self.q_lo.to(x) - q)).sum(1)
         total = e_fc + cfg.w_dis * e_dis + cfg.w_pen * e_pen + cfg.w_spen * e_spen + cfg.w_joints * e_joints
         return {"fc": e_fc, "dis": e_dis, "pen": e_pen, "spen": e_spen, "joints": e_joints, "total": total}
+
+
+    def _place_hand_points(self, X_HL, R, t, b=None, p=None) -> torch.Tensor:
+        """The hand-surface points in M, (B, P, 3); or only the pairs (grasp b[k], point p[k]), (K, 3)."""
+        p_LP1, link = self.hp_p_LP1.to(R), self.hand_pts.link_idx
+        if b is None:
+            p_HP = torch.einsum("bpij,pj->bpi", X_HL[:, link, :3], p_LP1)
+            return torch.einsum("bij,bpj->bpi", R, p_HP) + t[:, None]
+        p_HP = torch.einsum("kij,kj->ki", X_HL[b, link[p], :3], p_LP1[p])
+        return torch.einsum("kij,kj->ki", R[b], p_HP) + t[b]
+
+    def _hand_points_inside(self, X_HL, R, t) -> torch.Tensor:
+        """(B,) sum over hand points of relu(-phi_object), equal (values and gradients) to the dense sum:
+        the points are placed and tested without autograd, and only those inside are placed again with it."""
+        with torch.no_grad():
+            b, p = torch.nonzero(self.obj_sdf(self._place_hand_points(X_HL, R, t)) < 0, as_tuple=True)
+        depth = torch.relu(-self.obj_sdf(self._place_hand_points(X_HL, R, t, b, p)))
+        return torch.zeros(len(R), dtype=R.dtype).index_add(0, b, depth)
 
 
 def initial_grasps(obj: ObjectModel, num: int, cfg: SynthesisConfig, rng: np.random.Generator) -> np.ndarray:

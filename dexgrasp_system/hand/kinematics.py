@@ -20,16 +20,6 @@ ALLEGRO_JOINT_NAMES = tuple(f"joint_{i}" for i in range(NUM_JOINTS))
 FINGER_TIP_LINKS = ("link_3_tip", "link_7_tip", "link_11_tip", "link_15_tip")
 
 
-def axis_angle_matrix(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
-    """Rodrigues' formula. axis (3,) unit, angle (B,) -> (B, 3, 3)."""
-    x, y, z = axis
-    K = torch.stack([torch.stack([0 * x, -z, y]), torch.stack([z, 0 * x, -x]),
-                     torch.stack([-y, x, 0 * x])]).to(angle)
-    s, c = torch.sin(angle)[:, None, None], torch.cos(angle)[:, None, None]
-    eye = torch.eye(3, dtype=angle.dtype, device=angle.device)
-    return eye + s * K + (1 - c) * (K @ K)
-
-
 class HandKinematics:
     """Forward kinematics of a tree of revolute and fixed joints (the Allegro hand by default).
 
@@ -48,6 +38,41 @@ class HandKinematics:
         self.link_index = {name: i for i, name in enumerate(self.links)}
         self._lower = np.array([by_name[n].lower for n in self.joint_names])
         self._upper = np.array([by_name[n].upper for n in self.joint_names])
+        self._levels = self._tree_levels()
+        self._constants: dict = {}  # (dtype, device) -> the levels' constants as tensors
+
+    def _tree_levels(self) -> list[dict]:
+        """The joints grouped by their child's depth in the tree, so that forward() poses a whole level
+        (e.g. the same joint of every finger) with one batched op. A level's parents are all on the
+        level before. Fixed joints read a zero angle (index J) through a zero axis."""
+        depth = {self.model.root: 0}
+        for j in self.model.joints:
+            depth[j.child] = depth[j.parent] + 1
+        order = [[self.model.root]]
+        levels = []
+        for d in range(1, max(depth.values()) + 1):
+            joints = [j for j in self.model.joints if depth[j.child] == d]
+            parent_pos = [order[-1].index(j.parent) for j in joints]
+            K = np.zeros((len(joints), 3, 3))
+            for k, j in enumerate(joints):
+                x, y, z = j.axis_J if j.kind == "revolute" else np.zeros(3)
+                K[k] = [[0, -z, y], [z, 0, -x], [-y, x, 0]]
+            q_idx = [self._q_index[j.name] if j.kind == "revolute" else self.num_joints for j in joints]
+            levels.append({"parent_pos": np.array(parent_pos), "q_idx": np.array(q_idx), "K": K, "K2": K @ K,
+                           "R_PJ": np.stack([j.X_PJ[:3, :3] for j in joints]),
+                           "p_PJ": np.stack([j.X_PJ[:3, 3] for j in joints])})
+            order.append([j.child for j in joints])
+        flat = sum(order, [])
+        self._out_perm = np.array([flat.index(name) for name in self.links])  # level order -> self.links order
+        return levels
+
+    def _tensors(self, dtype, device) -> tuple[list[dict], torch.Tensor]:
+        key = (dtype, device)
+        if key not in self._constants:
+            levels = [{k: torch.as_tensor(v, dtype=torch.long if k in ("parent_pos", "q_idx") else dtype,
+                                          device=device) for k, v in lv.items()} for lv in self._levels]
+            self._constants[key] = levels, torch.as_tensor(self._out_perm, device=device)
+        return self._constants[key]
 
     @property
     def num_joints(self) -> int:
@@ -68,23 +93,29 @@ class HandKinematics:
         return q
 
     def forward(self, q: torch.Tensor) -> torch.Tensor:
-        """q (B, J) radians -> X_HL (B, L, 4, 4), links ordered as ``self.links``."""
+        """q (B, J) radians -> X_HL (B, L, 4, 4), links ordered as ``self.links``.
+
+        Level by level: R_HC = R_HP R_PJ Rot(axis, q) (Rodrigues: I + sin q K + (1 - cos q) K^2) and
+        p_HC = R_HP p_PJ + p_HP, batched over the joints of a level."""
         q = self.check_q(q)
         B = q.shape[0]
-        eye = torch.eye(4, dtype=q.dtype, device=q.device).expand(B, 4, 4)
-        poses = {self.model.root: eye}
-        for j in self.model.joints:
-            X_PJ = torch.as_tensor(j.X_PJ, dtype=q.dtype, device=q.device)
-            X_HJ = poses[j.parent] @ X_PJ
-            if j.kind == "revolute":
-                axis = torch.as_tensor(j.axis_J, dtype=q.dtype, device=q.device)
-                R = axis_angle_matrix(axis, q[:, self._q_index[j.name]])
-                X_JC = torch.zeros(B, 4, 4, dtype=q.dtype, device=q.device)
-                X_JC[:, :3, :3] = R
-                X_JC[:, 3, 3] = 1
-                X_HJ = X_HJ @ X_JC
-            poses[j.child] = X_HJ
-        return torch.stack([poses[name] for name in self.links], dim=1)
+        levels, perm = self._tensors(q.dtype, q.device)
+        q_ext = torch.cat([q, q.new_zeros(B, 1)], dim=1)  # column J: the fixed joints' angle
+        R = torch.eye(3, dtype=q.dtype, device=q.device).expand(B, 1, 3, 3)
+        p = q.new_zeros(B, 1, 3)
+        Rs, ps = [R], [p]
+        for lv in levels:
+            a = q_ext[:, lv["q_idx"], None, None]  # (B, n, 1, 1)
+            R_JC = torch.sin(a) * lv["K"] + (1 - torch.cos(a)) * lv["K2"]  # Rodrigues minus the identity
+            R_PC = lv["R_PJ"] + lv["R_PJ"] @ R_JC
+            R_HP, p_HP = R[:, lv["parent_pos"]], p[:, lv["parent_pos"]]
+            R = R_HP @ R_PC
+            p = (R_HP @ lv["p_PJ"][..., None])[..., 0] + p_HP
+            Rs.append(R)
+            ps.append(p)
+        R, p = torch.cat(Rs, 1)[:, perm], torch.cat(ps, 1)[:, perm]
+        bottom = q.new_tensor([0.0, 0.0, 0.0, 1.0]).expand(B, R.shape[1], 1, 4)
+        return torch.cat([torch.cat([R, p[..., None]], -1), bottom], -2)
 
     def transform_points(self, q: torch.Tensor, link_idx: torch.Tensor, p_LP: torch.Tensor) -> torch.Tensor:
         """Points fixed to links, in H. link_idx (P,) long, p_LP (P, 3) -> p_HP (B, P, 3)."""
