@@ -114,9 +114,6 @@ class GraspEnergy:
         self.p_MQ = torch.as_tensor(np.asarray(pts), dtype=torch.float32)
         self.cand = contact_candidates(self.kin)
         self.hand_pts = sample_surface_points(self.kin, cfg.hand_points, seed=seed)
-        # The hand points in homogeneous form (P, 4), so that one einsum over their links' poses places them.
-        p_LP = self.hand_pts.p_LP
-        self.hp_p_LP1 = torch.cat([p_LP, torch.ones_like(p_LP[:, :1])], 1)
         key_idx, finger = [], []
         for f, links in enumerate(KEYPOINT_LINKS.values()):
             for link in links:
@@ -153,35 +150,33 @@ class GraspEnergy:
         # that a finger cannot slip between sparse object points.
         p_HQ = ((self.p_MQ.to(x)[None] - t[:, None]) @ R)  # R^T (p - t), row-vector form
         if self.culled_penetration:  # = relu(-phi).sum(1), culled by bounding spheres; 2-3x faster in synthesis
-            e_pen = self.hand_sdf.penetration(q, p_HQ, X_HL) + self._hand_points_inside(X_HL, R, t)
+            e_pen = self.hand_sdf.penetration(q, p_HQ, X_HL) + self._hand_points_inside(q, X_HL, R, t)
         else:
-            p_MP = self._place_hand_points(X_HL, R, t)
+            p_MP = self._place_hand_points(q, X_HL, R, t)
             e_pen = torch.relu(-self.hand_sdf(q, p_HQ)).sum(1) + torch.relu(-self.obj_sdf(p_MP)).sum(1)
         # Self-penetration between fingers.
-        Xk = X_HL[:, self.key_idx]
-        p_HK = (Xk[..., :3, :3] @ self.key_p.to(x)[..., None])[..., 0] + Xk[..., :3, 3]
+        p_HK = self.kin.transform_points(q, self.key_idx, self.key_p, X_HL)
         dk = torch.cdist(p_HK, p_HK)
         e_spen = (torch.relu(cfg.spen_threshold_m - dk) * self.pair_mask.to(x)).sum((1, 2)) / 2
         e_joints = (torch.relu(q - self.q_hi.to(x)) + torch.relu(self.q_lo.to(x) - q)).sum(1)
         total = e_fc + cfg.w_dis * e_dis + cfg.w_pen * e_pen + cfg.w_spen * e_spen + cfg.w_joints * e_joints
         return {"fc": e_fc, "dis": e_dis, "pen": e_pen, "spen": e_spen, "joints": e_joints, "total": total}
 
-
-    def _place_hand_points(self, X_HL, R, t, b=None, p=None) -> torch.Tensor:
+    def _place_hand_points(self, q, X_HL, R, t, b=None, p=None) -> torch.Tensor:
         """The hand-surface points in M, (B, P, 3); or only the pairs (grasp b[k], point p[k]), (K, 3)."""
-        p_LP1, link = self.hp_p_LP1.to(R), self.hand_pts.link_idx
         if b is None:
-            p_HP = torch.einsum("bpij,pj->bpi", X_HL[:, link, :3], p_LP1)
+            p_HP = self.kin.transform_points(q, self.hand_pts.link_idx, self.hand_pts.p_LP, X_HL)
             return torch.einsum("bij,bpj->bpi", R, p_HP) + t[:, None]
-        p_HP = torch.einsum("kij,kj->ki", X_HL[b, link[p], :3], p_LP1[p])
+        X = X_HL[b, self.hand_pts.link_idx[p]]  # (K, 4, 4)
+        p_HP = (X[:, :3, :3] @ self.hand_pts.p_LP.to(R)[p, :, None])[..., 0] + X[:, :3, 3]
         return torch.einsum("kij,kj->ki", R[b], p_HP) + t[b]
 
-    def _hand_points_inside(self, X_HL, R, t) -> torch.Tensor:
+    def _hand_points_inside(self, q, X_HL, R, t) -> torch.Tensor:
         """(B,) sum over hand points of relu(-phi_object), equal (values and gradients) to the dense sum:
         the points are placed and tested without autograd, and only those inside are placed again with it."""
         with torch.no_grad():
-            b, p = torch.nonzero(self.obj_sdf(self._place_hand_points(X_HL, R, t)) < 0, as_tuple=True)
-        depth = torch.relu(-self.obj_sdf(self._place_hand_points(X_HL, R, t, b, p)))
+            b, p = torch.nonzero(self.obj_sdf(self._place_hand_points(q, X_HL, R, t)) < 0, as_tuple=True)
+        depth = torch.relu(-self.obj_sdf(self._place_hand_points(q, X_HL, R, t, b, p)))
         return torch.zeros(len(R), dtype=R.dtype).index_add(0, b, depth)
 
 

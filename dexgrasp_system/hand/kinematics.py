@@ -38,13 +38,14 @@ class HandKinematics:
         self.link_index = {name: i for i, name in enumerate(self.links)}
         self._lower = np.array([by_name[n].lower for n in self.joint_names])
         self._upper = np.array([by_name[n].upper for n in self.joint_names])
-        self._levels = self._tree_levels()
+        self._levels, self._out_perm = self._tree_levels()
         self._constants: dict = {}  # (dtype, device) -> the levels' constants as tensors
 
-    def _tree_levels(self) -> list[dict]:
+    def _tree_levels(self) -> tuple[list[dict], np.ndarray]:
         """The joints grouped by their child's depth in the tree, so that forward() poses a whole level
         (e.g. the same joint of every finger) with one batched op. A level's parents are all on the
-        level before. Fixed joints read a zero angle (index J) through a zero axis."""
+        level before. Fixed joints read a zero angle (index J) through a zero axis. Also returns the
+        permutation from level order to ``self.links`` order."""
         depth = {self.model.root: 0}
         for j in self.model.joints:
             depth[j.child] = depth[j.parent] + 1
@@ -63,8 +64,7 @@ class HandKinematics:
                            "p_PJ": np.stack([j.X_PJ[:3, 3] for j in joints])})
             order.append([j.child for j in joints])
         flat = sum(order, [])
-        self._out_perm = np.array([flat.index(name) for name in self.links])  # level order -> self.links order
-        return levels
+        return levels, np.array([flat.index(name) for name in self.links])
 
     def _tensors(self, dtype, device) -> tuple[list[dict], torch.Tensor]:
         key = (dtype, device)
@@ -117,10 +117,12 @@ class HandKinematics:
         bottom = q.new_tensor([0.0, 0.0, 0.0, 1.0]).expand(B, R.shape[1], 1, 4)
         return torch.cat([torch.cat([R, p[..., None]], -1), bottom], -2)
 
-    def transform_points(self, q: torch.Tensor, link_idx: torch.Tensor, p_LP: torch.Tensor) -> torch.Tensor:
-        """Points fixed to links, in H. link_idx (P,) long, p_LP (P, 3) -> p_HP (B, P, 3)."""
-        X_HL = self.forward(q)[:, link_idx]  # (B, P, 4, 4)
-        p_LP = p_LP.to(q)
+    def transform_points(self, q: torch.Tensor, link_idx: torch.Tensor, p_LP: torch.Tensor,
+                         X_HL: torch.Tensor | None = None) -> torch.Tensor:
+        """Points fixed to links, in H. link_idx (P,) long, p_LP (P, 3) -> p_HP (B, P, 3).
+        ``X_HL`` (B, L, 4, 4) reuses forward kinematics already computed for q."""
+        X_HL = (self.forward(q) if X_HL is None else X_HL)[:, link_idx]  # (B, P, 4, 4)
+        p_LP = p_LP.to(X_HL)
         return (X_HL[..., :3, :3] @ p_LP[None, :, :, None])[..., 0] + X_HL[..., :3, 3]
 
 
