@@ -82,9 +82,10 @@ class JobConfig:
     sets: tuple[str, ...] = SET_NAMES  # object sets to generate
     max_objects: int | None = None  # at most this many objects per set (family-interleaved order), None for all
     grasps_per_object: int = 64  # K: grasps asked of the synthesiser per object
-    # J = jitter.num_per_grasp perturbed copies of each successful grasp, all labelled. 8 since 2026-12-14 22:10
-    # (4 before, 1 at first): a copy costs one trial per protocol, a synthesised grasp ~1 s of optimisation.
-    jitter: JitterConfig = JitterConfig(num_per_grasp=8)
+    # J = jitter.num_per_grasp perturbed copies of each successful grasp, all labelled: a copy costs one trial
+    # per protocol, a synthesised grasp ~1 s of optimisation. 15 since 2026-12-14 (the jobs that grew the
+    # committed dataset past 100k grasps; earlier shards used 8, 4 and 1, and each shard records its own J).
+    jitter: JitterConfig = JitterConfig(num_per_grasp=15)
     random_per_object: int = 16  # R: random baseline grasps per object
     random: RandomGraspConfig = RandomGraspConfig()
     num_views: int = 10  # camera poses per object
