@@ -191,6 +191,20 @@ def test_dataset_stats_count_every_grasp_and_report_corrupt_shards(ray_job, tmp_
         want = np.concatenate(syn).mean()
         assert stats["total"]["by_source"]["synthesised"][f"success_{P}"] == pytest.approx(want)
         assert stats["sets"]["train"]["positives_per_object_mean"][P] == pytest.approx(total["positives"][P] / 2)
+    # Per family: the families partition the objects and grasps; synthesised success per family from the shards.
+    fams = stats["families"]
+    assert sum(f["objects"] for f in fams.values()) == 2 and sum(f["grasps"] for f in fams.values()) == total["grasps"]
+    for name, f in fams.items():
+        mine = [s for s in shards if json.loads(s.spec_json)["family"] == name]
+        syn = np.concatenate([s.labels["strict"][s.source == SOURCE_SYNTHESISED] for s in mine])
+        assert f["synthesised"] == len(syn) and f["synthesised_per_object"] == pytest.approx(len(syn) / len(mine))
+        assert f["synthesised_success"]["strict"] == (pytest.approx(syn.mean()) if len(syn) else None)
+    # The CLI writes the tables and the figure.
+    md, png = tmp_path / "s.md", tmp_path / "fam.png"
+    assert stats_main(["--root", str(config.out), "--markdown", str(md), "--plot", str(png)]) == 0
+    text = md.read_text()
+    assert f"| **all** | 2 | {total['grasps']} |" in text and all(f"| {name} | " in text for name in fams)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # bench datagen --objects 0 reports the same dataset, without synthesising anything.
     report = datagen.run(json_path=tmp_path / "datagen.json", objects_per_set=0, data_root=config.out)
     rows = [r for r in report["rows"] if r["stage"].startswith("dataset all") and r["source"] == "all"]

@@ -1,8 +1,10 @@
 """What a grasp dataset holds: counts, label balance and success rates by source, from its shards.
 
-``python -m dexgrasp_system.data.stats [--root DIR] [--json FILE]`` prints the summary. It reads
-every shard (checksums verified; corrupt shards are reported and left out), so the figures are
-those of the data as committed, not of the manifest's cached counts.
+``python -m dexgrasp_system.data.stats [--root DIR] [--json FILE] [--markdown FILE] [--plot PNG]``
+prints the summary. It reads every shard (checksums verified; corrupt shards are reported and left
+out), so the figures are those of the data as committed, not of the manifest's cached counts.
+``--markdown`` writes the tables the README shows (per set, per grasp source, per object family);
+``--plot`` draws the per-family figures.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ def dataset_stats(root: str | Path | None = None) -> dict:
     if not paths:
         raise FileNotFoundError(f"no grasp shards under '{root}'; run `make data` first")
     per_set: dict[str, dict] = {}
+    per_family: dict[str, dict] = {}
     corrupt = []
     for set_name, path in paths:
         try:
@@ -55,6 +58,7 @@ def dataset_stats(root: str | Path | None = None) -> dict:
             b["grasps"] += int(mask.sum())
             for P in LABEL_PROTOCOLS:
                 b[P] += int(shard.labels[P][mask].sum())
+        _add_family(per_family, shard)
     out = {"root": str(root), "sets": {}, "corrupt": corrupt}
     total = {"objects": 0, "grasps": 0, "positives": {P: 0 for P in LABEL_PROTOCOLS}, "by_source": {}}
     for set_name, s in sorted(per_set.items()):
@@ -76,7 +80,90 @@ def dataset_stats(root: str | Path | None = None) -> dict:
     total["positive_fraction"] = _fractions(total["positives"], total["grasps"])
     total["by_source"] = _with_rates(total["by_source"])
     out["total"] = total
+    out["families"] = {name: _family_summary(f) for name, f in sorted(per_family.items())}
     return out
+
+
+def _add_family(per_family: dict[str, dict], shard) -> None:
+    """Accumulate one shard into its object family's counts (all sets together)."""
+    family = json.loads(shard.spec_json).get("family", "unknown")
+    f = per_family.setdefault(family, {"objects": 0, "grasps": 0, "synthesised": 0,
+                                       "synthesised_positives": {P: 0 for P in LABEL_PROTOCOLS},
+                                       "positives": {P: 0 for P in LABEL_PROTOCOLS}})
+    syn = shard.source == SOURCE_NAMES.index("synthesised")
+    f["objects"] += 1
+    f["grasps"] += len(shard.grasps_M)
+    f["synthesised"] += int(syn.sum())
+    for P in LABEL_PROTOCOLS:
+        f["synthesised_positives"][P] += int(shard.labels[P][syn].sum())
+        f["positives"][P] += int(shard.labels[P].sum())
+
+
+def _family_summary(f: dict) -> dict:
+    n, syn = f["objects"], f["synthesised"]
+    return {**f, "synthesised_per_object": syn / n,
+            "synthesised_success": {P: f["synthesised_positives"][P] / syn if syn else None for P in LABEL_PROTOCOLS},
+            "positives_per_object": {P: f["positives"][P] / n for P in LABEL_PROTOCOLS}}
+
+
+def _pct(x: float | None) -> str:
+    return "–" if x is None else f"{100 * x:.1f} %"
+
+
+def _positives(s: dict, P: str) -> str:
+    return f"{s['positives'][P]} ({_pct(s['positive_fraction'][P])})"
+
+
+def to_markdown(stats: dict) -> str:
+    """The summary as three markdown tables: per set, per grasp source, per object family."""
+    P0, P1 = LABEL_PROTOCOLS[0], LABEL_PROTOCOLS[-1]
+    lines = [f"| set | objects | grasps | positives `{P0}` | positives `{P1}` | `{P1}` positives per object |",
+             "|---|---|---|---|---|---|"]
+    for name, s in stats["sets"].items():
+        lines.append(f"| {name} | {s['objects']} | {s['grasps']} | {_positives(s, P0)} | {_positives(s, P1)} "
+                     f"| {s['positives_per_object_mean'][P1]:.0f} |")
+    t = stats["total"]
+    lines.append(f"| **all** | {t['objects']} | {t['grasps']} | {_positives(t, P0)} | {_positives(t, P1)} | |")
+    lines += ["", f"| source | grasps | `{P0}` success | `{P1}` success |", "|---|---|---|---|"]
+    for name, b in t["by_source"].items():
+        lines.append(f"| {name} | {b['grasps']} | {_pct(b['success_' + P0])} | {_pct(b['success_' + P1])} |")
+    lines += ["", f"| family | objects | synthesised grasps per object | synthesised `{P0}` success "
+                  f"| synthesised `{P1}` success | `{P1}` positives per object |", "|---|---|---|---|---|---|"]
+    for name, f in stats.get("families", {}).items():
+        lines.append(f"| {name} | {f['objects']} | {f['synthesised_per_object']:.1f} "
+                     f"| {_pct(f['synthesised_success'][P0])} | {_pct(f['synthesised_success'][P1])} "
+                     f"| {f['positives_per_object'][P1]:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_families(stats: dict, path: Path) -> Path:
+    """Bar charts per object family: synthesised grasps kept per object, and their success rates."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fams = stats["families"]
+    names = list(fams)
+    y = np.arange(len(names))
+    fig, (a0, a1) = plt.subplots(1, 2, figsize=(10, 0.35 * len(names) + 1.5), sharey=True)
+    a0.barh(y, [fams[n]["synthesised_per_object"] for n in names], color="tab:blue")
+    a0.set_xlabel("synthesised grasps per object that pass the energy filters")
+    a0.set_yticks(y, names)
+    a0.invert_yaxis()
+    h = 0.4
+    for k, (P, c) in enumerate(zip(LABEL_PROTOCOLS, ("tab:red", "tab:green"), strict=True)):
+        rates = [fams[n]["synthesised_success"][P] for n in names]
+        a1.barh(y + (k - 0.5) * h, [np.nan if r is None else r for r in rates], height=h, color=c, label=P)
+    a1.set_xlim(0, 1)
+    a1.set_xlabel("sim success of synthesised grasps")
+    a1.legend(loc="upper center", bbox_to_anchor=(0.5, -0.08 - 2.0 / (len(names) + 4)), ncol=2)
+    fig.suptitle(f"{stats['total']['objects']} objects, {stats['total']['grasps']} grasps")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -84,6 +171,8 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--root", type=Path, default=None, help=f"dataset root (default {default_root()})")
     ap.add_argument("--json", type=Path, default=None, help="also write the summary here")
+    ap.add_argument("--markdown", type=Path, default=None, help="also write the summary tables here")
+    ap.add_argument("--plot", type=Path, default=None, help="also draw the per-family figures into this PNG")
     args = ap.parse_args(argv)
     try:
         stats = dataset_stats(args.root)
@@ -93,6 +182,10 @@ def main(argv: list[str] | None = None) -> int:
     text = json.dumps(stats, indent=1)
     if args.json:
         args.json.write_text(text + "\n")
+    if args.markdown:
+        args.markdown.write_text(to_markdown(stats))
+    if args.plot:
+        plot_families(stats, args.plot)
     print(text)
     return 1 if stats["corrupt"] else 0
 
