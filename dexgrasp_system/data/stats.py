@@ -18,6 +18,7 @@ import numpy as np
 
 from dexgrasp_system.data.manifest import default_root
 from dexgrasp_system.data.shards import LABEL_PROTOCOLS, SOURCE_NAMES, ShardError, find_shards, read_shard
+from dexgrasp_system.paths import repo_relative
 
 
 def _with_rates(by_source: dict[str, dict]) -> dict[str, dict]:
@@ -59,7 +60,7 @@ def dataset_stats(root: str | Path | None = None) -> dict:
             for P in LABEL_PROTOCOLS:
                 b[P] += int(shard.labels[P][mask].sum())
         _add_family(per_family, shard)
-    out = {"root": str(root), "sets": {}, "corrupt": corrupt}
+    out = {"root": repo_relative(root), "sets": {}, "corrupt": corrupt}
     total = {"objects": 0, "grasps": 0, "positives": {P: 0 for P in LABEL_PROTOCOLS}, "by_source": {}}
     for set_name, s in sorted(per_set.items()):
         pos = {P: int(sum(v)) for P, v in s["per_object"].items()}
