@@ -31,15 +31,36 @@ def _fractions(positives: dict[str, int], grasps: int) -> dict[str, float]:
     return {P: positives[P] / max(grasps, 1) for P in LABEL_PROTOCOLS}
 
 
+def _new_group() -> dict:
+    return {"objects": 0, "grasps": 0, "positives": {P: 0 for P in LABEL_PROTOCOLS},
+            "by_source": {name: {"grasps": 0, **{P: 0 for P in LABEL_PROTOCOLS}} for name in SOURCE_NAMES}}
+
+
+def _accumulate(group: dict, shard) -> None:
+    """Add one shard to a group's counts (a set, a family or the whole dataset)."""
+    group["objects"] += 1
+    group["grasps"] += len(shard.grasps_M)
+    for P in LABEL_PROTOCOLS:
+        group["positives"][P] += int(shard.labels[P].sum())
+    for code, name in enumerate(SOURCE_NAMES):
+        mask = shard.source == code
+        b = group["by_source"][name]
+        b["grasps"] += int(mask.sum())
+        for P in LABEL_PROTOCOLS:
+            b[P] += int(shard.labels[P][mask].sum())
+
+
 def dataset_stats(root: str | Path | None = None) -> dict:
-    """Per set and overall: objects, grasps, positives per protocol, positives per object, and for each
-    grasp source (synthesised, jittered, random) the count and the success rate under each protocol."""
+    """Per set, per object family and overall: objects, grasps, positives per protocol, positives per
+    object, and for each grasp source (synthesised, jittered, random) the count and the success rate
+    under each protocol."""
     root = Path(root if root is not None else default_root())
     paths = find_shards(root)
     if not paths:
         raise FileNotFoundError(f"no grasp shards under '{root}'; run `make data` first")
     per_set: dict[str, dict] = {}
     per_family: dict[str, dict] = {}
+    total = _new_group()
     corrupt = []
     for set_name, path in paths:
         try:
@@ -47,63 +68,29 @@ def dataset_stats(root: str | Path | None = None) -> dict:
         except (ShardError, OSError, ValueError) as e:
             corrupt.append(f"{path.name}: {e}")
             continue
-        s = per_set.setdefault(set_name, {"objects": 0, "grasps": 0, "per_object": {P: [] for P in LABEL_PROTOCOLS},
-                                          "by_source": {}})
-        s["objects"] += 1
-        s["grasps"] += len(shard.grasps_M)
-        for P in LABEL_PROTOCOLS:
-            s["per_object"][P].append(int(shard.labels[P].sum()))
-        for code, name in enumerate(SOURCE_NAMES):
-            mask = shard.source == code
-            b = s["by_source"].setdefault(name, {"grasps": 0, **{P: 0 for P in LABEL_PROTOCOLS}})
-            b["grasps"] += int(mask.sum())
-            for P in LABEL_PROTOCOLS:
-                b[P] += int(shard.labels[P][mask].sum())
-        _add_family(per_family, shard)
+        family = json.loads(shard.spec_json).get("family", "unknown")
+        for group in (per_set.setdefault(set_name, _new_group()), per_family.setdefault(family, _new_group()), total):
+            _accumulate(group, shard)
     out = {"root": repo_relative(root), "sets": {}, "corrupt": corrupt}
-    total = {"objects": 0, "grasps": 0, "positives": {P: 0 for P in LABEL_PROTOCOLS}, "by_source": {}}
     for set_name, s in sorted(per_set.items()):
-        pos = {P: int(sum(v)) for P, v in s["per_object"].items()}
         out["sets"][set_name] = {
-            "objects": s["objects"], "grasps": s["grasps"], "positives": pos,
-            "positive_fraction": _fractions(pos, s["grasps"]),
-            "positives_per_object_mean": {P: float(np.mean(v)) for P, v in s["per_object"].items()},
+            **s, "positive_fraction": _fractions(s["positives"], s["grasps"]),
+            "positives_per_object_mean": {P: s["positives"][P] / s["objects"] for P in LABEL_PROTOCOLS},
             "by_source": _with_rates(s["by_source"]),
         }
-        total["objects"] += s["objects"]
-        total["grasps"] += s["grasps"]
-        for P in LABEL_PROTOCOLS:
-            total["positives"][P] += pos[P]
-        for k, v in s["by_source"].items():
-            t = total["by_source"].setdefault(k, {"grasps": 0, **{P: 0 for P in LABEL_PROTOCOLS}})
-            for f in v:
-                t[f] += v[f]
-    total["positive_fraction"] = _fractions(total["positives"], total["grasps"])
-    total["by_source"] = _with_rates(total["by_source"])
-    out["total"] = total
+    out["total"] = {**total, "positive_fraction": _fractions(total["positives"], total["grasps"]),
+                    "by_source": _with_rates(total["by_source"])}
     out["families"] = {name: _family_summary(f) for name, f in sorted(per_family.items())}
     return out
 
 
-def _add_family(per_family: dict[str, dict], shard) -> None:
-    """Accumulate one shard into its object family's counts (all sets together)."""
-    family = json.loads(shard.spec_json).get("family", "unknown")
-    f = per_family.setdefault(family, {"objects": 0, "grasps": 0, "synthesised": 0,
-                                       "synthesised_positives": {P: 0 for P in LABEL_PROTOCOLS},
-                                       "positives": {P: 0 for P in LABEL_PROTOCOLS}})
-    syn = shard.source == SOURCE_NAMES.index("synthesised")
-    f["objects"] += 1
-    f["grasps"] += len(shard.grasps_M)
-    f["synthesised"] += int(syn.sum())
-    for P in LABEL_PROTOCOLS:
-        f["synthesised_positives"][P] += int(shard.labels[P][syn].sum())
-        f["positives"][P] += int(shard.labels[P].sum())
-
-
 def _family_summary(f: dict) -> dict:
-    n, syn = f["objects"], f["synthesised"]
-    return {**f, "synthesised_per_object": syn / n,
-            "synthesised_success": {P: f["synthesised_positives"][P] / syn if syn else None for P in LABEL_PROTOCOLS},
+    """A family's counts, reported for its synthesised grasps: how many per object and how many succeed."""
+    n, syn = f["objects"], _with_rates(f["by_source"])["synthesised"]
+    return {"objects": n, "grasps": f["grasps"], "synthesised": syn["grasps"],
+            "synthesised_positives": {P: syn[P] for P in LABEL_PROTOCOLS}, "positives": f["positives"],
+            "synthesised_per_object": syn["grasps"] / n,
+            "synthesised_success": {P: syn[f"success_{P}"] for P in LABEL_PROTOCOLS},
             "positives_per_object": {P: f["positives"][P] / n for P in LABEL_PROTOCOLS}}
 
 
@@ -130,7 +117,7 @@ def to_markdown(stats: dict) -> str:
         lines.append(f"| {name} | {b['grasps']} | {_pct(b['success_' + P0])} | {_pct(b['success_' + P1])} |")
     lines += ["", f"| family | objects | synthesised grasps per object | synthesised `{P0}` success "
                   f"| synthesised `{P1}` success | `{P1}` positives per object |", "|---|---|---|---|---|---|"]
-    for name, f in stats.get("families", {}).items():
+    for name, f in stats["families"].items():
         lines.append(f"| {name} | {f['objects']} | {f['synthesised_per_object']:.1f} "
                      f"| {_pct(f['synthesised_success'][P0])} | {_pct(f['synthesised_success'][P1])} "
                      f"| {f['positives_per_object'][P1]:.0f} |")
