@@ -4,9 +4,19 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench data train clean-venv
+.PHONY: run test lint bench data train clean-venv prereqs prereqs-test
+# The set-up steps run in order (system packages, then pip); never two apt-gets at once.
+.NOTPARALLEL:
 
-$(STAMP): pyproject.toml
+# System packages the wheels need (setup/install_prereqs; installs them as root or with password-less
+# sudo, else prints the apt-get command). Run every time: a no-op check when all are installed.
+prereqs:
+	@PYTHON=$(PYTHON) setup/install_prereqs
+# ...and those the tests need too (Chromium, for the replay's browser test).
+prereqs-test:
+	@PYTHON=$(PYTHON) setup/install_prereqs --test
+
+$(STAMP): pyproject.toml | prereqs
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch first and exact: the local CPU wheel, never a multi-GB CUDA build.
@@ -17,9 +27,10 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(PY) -m dexgrasp_system.run_station $(ARGS)
 
-test: $(STAMP)
+# DEXGRASP_REQUIRE_BROWSER: the browser test fails instead of skipping when Chromium is missing.
+test: prereqs-test $(STAMP)
 	$(VENV)/bin/ruff check .
-	$(VENV)/bin/pytest $(PYTEST_ARGS)
+	DEXGRASP_REQUIRE_BROWSER=1 $(VENV)/bin/pytest $(PYTEST_ARGS)
 
 # The dataset job: resumable, one Ray task per object; pass e.g. ARGS="--max-objects 20 --num-workers 2".
 data: $(STAMP)

@@ -11,8 +11,10 @@ controller smoke test).
 Every run prints a summary and writes ``result.json`` and a standalone Meshcat replay ``replay.html``
 (robot, object, segmented cloud, the top grasps as ghost hands, the chosen grasp in green, and the
 motion) to ``runs/<UTC timestamp>/`` (``--out DIR`` to choose; ``--record FILE.html`` puts the replay
-there instead). Exit status: 0 when the trial ran, whether or not the grasp held; 1 with a one-line
-``error:`` on stderr when it could not run (missing weights, a bad mesh, a crash); 2 for bad arguments.
+there instead). A simulated trial also writes ``filmstrip.png`` beside the replay: the scene at the
+end of each phase, labelled (station/filmstrip.py). Exit status: 0 when the trial ran, whether or not
+the grasp held; 1 with a one-line ``error:`` on stderr when it could not run (missing weights, a bad
+mesh, a crash); 2 for bad arguments.
 
 Methods: the DexDiffuser methods (``dexs-bps-esr2``, ...; see planning.planner.METHODS) need the
 weights `make train` writes; ``heuristic`` (a learning-free stand-in: enclosing grasps on the hull of
@@ -149,13 +151,13 @@ def show_cloud(meshcat, path: str, cloud, max_points: int = 20000, seed: int = 0
     viz.draw_cloud(meshcat, path, xyz.T, point_size=0.004)
 
 
-def _meshcat(args):
+def _meshcat(args, scenario):
     if not (args.meshcat or args.record):
         return None
     from dexgrasp_system import viz
 
     meshcat = viz.local_meshcat()  # never bound beyond loopback
-    viz.set_default_camera(meshcat)
+    viz.aim_camera(meshcat, *scenario.viewer.pose(scenario.object.p_WO))  # on the object and the hand
     if args.meshcat:
         print(f"Meshcat: {meshcat.web_url()}", file=sys.stderr)
     return meshcat
@@ -181,7 +183,7 @@ def run_hold(args: argparse.Namespace) -> dict:
     apply_object_args(scenario, args)
     if args.seed is not None:
         scenario.random_seed = int(args.seed)
-    meshcat = _meshcat(args)
+    meshcat = _meshcat(args, scenario)
     t0 = time.perf_counter()
     station = make_sim_station(scenario, meshcat=meshcat)
     diagram, plant = station.diagram, station.plant
@@ -319,14 +321,15 @@ def run_trial_cli(args: argparse.Namespace) -> dict:
     info: dict = {}
     plan = None if args.method == "heuristic" else make_planner(args.method, None, seed,
                                                                 getattr(args, "weights", None), info)
-    meshcat = _meshcat(args)
+    meshcat = _meshcat(args, scenario)
     if hardware:
         summary = run_emulated(scenario, plan=plan, meshcat=meshcat, seed=seed)
     else:
         from dexgrasp_system.station.sim_station import make_sim_station
 
         station = make_sim_station(scenario, meshcat=meshcat)
-        summary = run_trial(station, scenario, plan=plan, meshcat=meshcat, seed=seed)
+        filmstrip = Path(args.record).with_name("filmstrip.png") if args.record else None
+        summary = run_trial(station, scenario, plan=plan, meshcat=meshcat, seed=seed, filmstrip_path=filmstrip)
     replay = _write_replay(meshcat, args.record)
     summary.update({"method": args.method, "object": scenario.object.name, "yaw_deg": scenario.object.yaw_deg,
                     "seed": seed, "replay_path": replay, "station": str(args.station),
@@ -352,6 +355,8 @@ def format_trial(s: dict) -> str:
         f"  simulated {s.get('sim_time_s') or 0:.1f} s in {s['trial_wall_s']:.1f} s wall",
         f"  replay: {s['replay_path']}" if s["replay_path"] else "  replay: (none)",
     ]
+    if s.get("filmstrip_path"):
+        lines.append(f"  filmstrip: {s['filmstrip_path']} ({len(s['filmstrip_frames'])} frames)")
     if s.get("result_path"):
         lines.append(f"  result: {s['result_path']}")
     return "\n".join(lines)

@@ -1,14 +1,15 @@
 """Drawing the project's things in Meshcat: object meshes, clouds and posed Allegro hands.
 
-Hands are drawn from the URDF's collision primitives posed by our torch kinematics, so any
-number of grasps can be shown without a MultibodyPlant. Paths are Meshcat scene-tree paths.
+Hands are drawn from the URDF's visual primitives (rounded links, fingertips) posed by our torch
+kinematics, so any number of grasps can be shown without a MultibodyPlant. Paths are Meshcat
+scene-tree paths.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import torch
-from pydrake.geometry import Box, Meshcat, MeshcatParams, Rgba, Sphere
+from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Meshcat, MeshcatParams, Rgba, Sphere
 from pydrake.math import RigidTransform
 from pydrake.perception import PointCloud
 
@@ -29,9 +30,10 @@ def local_meshcat() -> Meshcat:
     return Meshcat(MeshcatParams(host="localhost"))
 
 
-def set_default_camera(meshcat: Meshcat) -> None:
-    """The station overview: from the front right, looking at the table in front of the robot."""
-    meshcat.SetCameraPose(camera_in_world=[1.25, -0.75, 0.65], target_in_world=[0.45, 0.0, 0.2])
+def aim_camera(meshcat: Meshcat, p_WC, p_WT) -> None:
+    """Meshcat's camera at p_WC, orbiting the target p_WT (both in W, metres); e.g. a station's
+    ``scenario.viewer.pose(...)``, which aims at the object's place so the replay opens on the action."""
+    meshcat.SetCameraPose(camera_in_world=np.asarray(p_WC, float), target_in_world=np.asarray(p_WT, float))
 
 
 def draw_mesh(meshcat: Meshcat, path: str, vertices: np.ndarray, faces: np.ndarray, X_WM=None,
@@ -51,10 +53,17 @@ def draw_cloud(meshcat: Meshcat, path: str, p_FP: np.ndarray, X_WF=None, rgba: R
     meshcat.SetTransform(path, RigidTransform(np.asarray(X_WF)) if X_WF is not None else RigidTransform())
 
 
-def draw_hands(meshcat: Meshcat, path: str, grasps_F, X_WF=None, colors=None) -> None:
-    """One Allegro hand per grasp (B, 25) expressed in frame F, drawn as its collision primitives.
+def _visual_shape(visual):
+    """The Drake shape of a hand/urdf.UrdfVisual."""
+    size = [float(v) for v in visual.size]
+    return {"box": Box, "sphere": Sphere, "cylinder": Cylinder, "capsule": Capsule,
+            "ellipsoid": Ellipsoid}[visual.kind](*size)
 
-    colors: one Rgba per grasp; default GHOST (see-through) for every grasp."""
+
+def draw_hands(meshcat: Meshcat, path: str, grasps_F, X_WF=None, colors=None) -> None:
+    """One Allegro hand per grasp (B, 25) expressed in frame F, drawn as its URDF visuals.
+
+    colors: one Rgba per grasp (the whole hand in it); default GHOST (see-through) for every grasp."""
     g = check_grasps(grasps_F).double()
     kin = allegro_kinematics()
     with torch.no_grad():
@@ -63,10 +72,9 @@ def draw_hands(meshcat: Meshcat, path: str, grasps_F, X_WF=None, colors=None) ->
     X_WF = np.eye(4) if X_WF is None else np.asarray(X_WF)
     for b in range(g.shape[0]):
         rgba = colors[b] if colors is not None else GHOST
-        for k, shape in enumerate(kin.model.shapes):
-            X_WS = X_WF @ X_FH[b] @ X_HL[b, kin.link_index[shape.link]] @ shape.X_LS
-            geom = Sphere(float(shape.size[0])) if shape.kind == "sphere" else Box(*map(float, shape.size))
-            p = f"{path}/grasp_{b:03d}/{shape.link}_{k}"
-            meshcat.SetObject(p, geom, rgba)
+        for k, visual in enumerate(kin.model.visuals):
+            X_WS = X_WF @ X_FH[b] @ X_HL[b, kin.link_index[visual.link]] @ visual.X_LS
+            p = f"{path}/grasp_{b:03d}/{visual.link}_{k}"
+            meshcat.SetObject(p, _visual_shape(visual), rgba)
             meshcat.SetTransform(p, RigidTransform(X_WS))
 

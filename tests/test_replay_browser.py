@@ -1,11 +1,13 @@
 """The Meshcat HTML replay renders in a real browser: headless Chromium screenshots a short --hold replay.
 
-Skipped when no Chromium is installed (`sudo apt-get install chromium`; .ci/run installs it).
+`make test` installs Chromium (setup/install_prereqs --test) and sets DEXGRASP_REQUIRE_BROWSER=1, so
+there a missing browser is a failure. A bare `pytest` without Chromium skips these tests.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 
@@ -15,6 +17,14 @@ import pytest
 from dexgrasp_system import run_station
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+REQUIRED = os.environ.get("DEXGRASP_REQUIRE_BROWSER") == "1"
+needs_chromium = pytest.mark.skipif(CHROMIUM is None and not REQUIRED,
+                                    reason="no chromium on PATH: run setup/install_prereqs --test")
+
+
+def _chromium() -> str:
+    assert CHROMIUM is not None, "no chromium on PATH: `make test` installs it with setup/install_prereqs --test"
+    return CHROMIUM
 
 
 def screenshot(html, png, tmp_path, size=(1200, 900)) -> None:
@@ -23,7 +33,7 @@ def screenshot(html, png, tmp_path, size=(1200, 900)) -> None:
     --timeout, not --virtual-time-budget: Meshcat's render loop never lets virtual time run out, and
     with the budget Chromium hung (over 100 s) on the 2-core reference machine.
     """
-    cmd = [CHROMIUM, "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    cmd = [_chromium(), "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
            "--disable-background-networking", "--disable-component-update", "--disable-sync",
            f"--user-data-dir={tmp_path / 'chromium-profile'}", f"--window-size={size[0]},{size[1]}",
            "--timeout=10000", f"--screenshot={png}", html.resolve().as_uri()]
@@ -31,7 +41,7 @@ def screenshot(html, png, tmp_path, size=(1200, 900)) -> None:
     assert proc.returncode == 0 and png.is_file(), f"chromium failed ({proc.returncode}): {proc.stderr[-2000:]}"
 
 
-@pytest.mark.skipif(CHROMIUM is None, reason="no chromium on PATH: sudo apt-get install chromium")
+@needs_chromium
 def test_replay_renders_the_station_in_headless_chromium(tmp_path):
     from PIL import Image
 
@@ -51,10 +61,16 @@ def test_replay_renders_the_station_in_headless_chromium(tmp_path):
     cloud = (b > 150) & (b - r > 80)
     assert box.sum() > 300, "the object (orange box) is not visible"
     assert cloud.sum() > 1000, "the camera's point cloud (blue) is not visible"
+    # The replay opens on the action: the box (at the window's centre line) is in the middle third.
+    ys, xs = np.nonzero(box)
+    assert 400 < np.median(xs) < 800 and 300 < np.median(ys) < 750, "the camera is not aimed at the object"
+    # The Allegro in its usual black (the background never gets that dark; the table's edge is brown).
+    black = (img.max(axis=2) < 45) & (np.abs(r - b) < 15)
+    assert black.sum() > 2000, f"the hand covers only {black.sum()} black pixels"
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(CHROMIUM is None, reason="no chromium on PATH: sudo apt-get install chromium")
+@needs_chromium
 def test_trial_replay_shows_the_chosen_grasp_in_green(tmp_path):
     """The default trial's replay (shipped weights): the chosen grasp is drawn in green (viz.GREEN)."""
     from PIL import Image

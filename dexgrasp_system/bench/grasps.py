@@ -24,7 +24,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from dexgrasp_system.bench.common import write_report
+from dexgrasp_system.bench.common import RESULTS_DIR, write_report
+from dexgrasp_system.bench.plots import plot_grasps
 from dexgrasp_system.grasp.frames import transform_grasps
 from dexgrasp_system.hand import allegro_kinematics
 from dexgrasp_system.objects import build_object, import_mesh, object_set
@@ -194,5 +195,7 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
              "entropy (bits, 100 bins) over all the method's grasps; pen_cm the mean over grasps of the deepest "
              "hand point inside the object; plan_ms the median planning time per view (all stages, one thread, "
              f"{grasps_per_view} grasps).\n\nGoals (test + egad_like):\n{goal_notes(rows)}")
-    return write_report("grasps", rows, json_path, notes)
+    report = write_report("grasps", rows, json_path, notes)
+    plot_grasps(rows, (Path(json_path) if json_path else RESULTS_DIR / "grasps.json").with_suffix(".png"))
+    return report
 

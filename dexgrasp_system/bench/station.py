@@ -7,7 +7,8 @@ grasps) -> collision-aware IK (first feasible) -> approach, close, lift, rotate 
 
 Reports: ``station.json/.md`` with one row per method (per-object success counts out of the yaws, the
 average, median planner ms, IK ms and attempts, trial wall time, sim real-time factor and failure
-reasons), and ``station_trials.json/.md`` with every trial. ``--quick``: 2 objects x 1 yaw.
+reasons), ``station_trials.json/.md`` with every trial, and ``station_trials.png`` (success per object
+and method, bench/plots.py). ``--quick``: 2 objects x 1 yaw.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from dexgrasp_system.bench.common import write_report
+from dexgrasp_system.bench.common import RESULTS_DIR, write_report
+from dexgrasp_system.bench.plots import plot_station
 
 OBJECTS = ("cracker_box", "sugar_box", "mustard_bottle", "bleach_cleanser", "spray_bottle", "metal_mug", "goblet",
            "toy_plane", "pringles")
@@ -104,9 +106,10 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
     bar.close()
     trials.sort(key=lambda t: (methods.index(t["method"]), objects.index(t["object"]), t["yaw_deg"]))
     rows = summarize(trials, methods, objects, yaws)
-    jp = Path(json_path) if json_path else None
-    write_report("station_trials", trials, jp.with_name(jp.stem + "_trials.json") if jp else None,
-                 "Every trial of `bench station`.")
+    jp = Path(json_path) if json_path else RESULTS_DIR / "station.json"
+    trials_json = jp.with_name(jp.stem + "_trials.json")
+    write_report("station_trials", trials, trials_json, "Every trial of `bench station`.")
+    plot_station(trials, trials_json.with_suffix(".png"))
     notes = (f"Columns per object: successes out of {len(yaws)} yaw(s) ({', '.join(f'{y:.0f}' for y in yaws)} deg); "
              "avg_% over all trials. planner_ms: GraspPlanner.plan for 200 grasps, all stages; ik_ms / ik_attempts: "
              "collision-aware IK until the first feasible grasp; medians over trials. real_time_factor: simulated "

@@ -1,8 +1,9 @@
-"""A small URDF reader: the joint tree, limits and primitive collision shapes.
+"""A small URDF reader: the joint tree, limits, primitive collision shapes and primitive visuals.
 
 It exists so that torch kinematics read the *same* file Drake parses: no kinematic number is
 written twice. Only what the hand needs is supported (revolute and fixed joints; box and sphere
-collisions); anything else raises a ValueError that names the element.
+collisions; box, sphere, cylinder and Drake's capsule and ellipsoid visuals); anything else raises
+a ValueError that names the element.
 """
 
 from __future__ import annotations
@@ -35,12 +36,29 @@ class UrdfShape:
 
 
 @dataclass(frozen=True)
+class UrdfVisual:
+    """A visual primitive (what a viewer draws; never used for contact or kinematics)."""
+
+    link: str
+    kind: str  # "box", "sphere", "cylinder", "capsule" or "ellipsoid"
+    X_LS: np.ndarray  # 4x4, shape frame S in its link frame L (cylinders and capsules lie along z of S)
+    size: np.ndarray  # box: extents (3,); sphere: (radius,); cylinder, capsule: (radius, length); ellipsoid: (a, b, c)
+    rgba: np.ndarray  # (4,), the material colour (opaque grey if none)
+
+
+DRAKE_NS = "{http://drake.mit.edu}"
+_VISUAL_ATTRS = {"box": ("size",), "sphere": ("radius",), "cylinder": ("radius", "length"),
+                 f"{DRAKE_NS}capsule": ("radius", "length"), f"{DRAKE_NS}ellipsoid": ("a", "b", "c")}
+
+
+@dataclass(frozen=True)
 class UrdfModel:
     name: str
     root: str
     links: tuple[str, ...]
     joints: tuple[UrdfJoint, ...]  # topologically ordered: a parent link is posed before its child
     shapes: tuple[UrdfShape, ...]
+    visuals: tuple[UrdfVisual, ...] = ()
 
     @property
     def revolute(self) -> tuple[UrdfJoint, ...]:
@@ -115,4 +133,21 @@ def read_urdf(path: str | Path) -> UrdfModel:
             else:
                 tag = geo[0].tag if len(geo) else "<empty>"
                 raise ValueError(f"URDF '{path}': link '{link.get('name')}' has unsupported collision '{tag}'")
-    return UrdfModel(robot.get("name"), roots[0], links, tuple(ordered), tuple(shapes))
+    return UrdfModel(robot.get("name"), roots[0], links, tuple(ordered), tuple(shapes), _visuals(robot, path))
+
+
+def _visuals(robot, path: Path) -> tuple[UrdfVisual, ...]:
+    out = []
+    for link in robot.findall("link"):
+        for v in link.findall("visual"):
+            geo = v.find("geometry")
+            elem = geo[0] if geo is not None and len(geo) else None
+            if elem is None or elem.tag not in _VISUAL_ATTRS:
+                tag = elem.tag.replace(DRAKE_NS, "drake:") if elem is not None else "<empty>"
+                raise ValueError(f"URDF '{path}': link '{link.get('name')}' has unsupported visual '{tag}'")
+            size = np.array([float(x) for a in _VISUAL_ATTRS[elem.tag] for x in elem.get(a).split()])
+            color = v.find("material/color")
+            rgba = np.array([float(x) for x in color.get("rgba").split()]) if color is not None \
+                else np.array([0.6, 0.6, 0.6, 1.0])
+            out.append(UrdfVisual(link.get("name"), elem.tag.replace(DRAKE_NS, ""), _origin(v), size, rgba))
+    return tuple(out)

@@ -75,6 +75,27 @@ class TrialDiagram:
     supervisor: TrialSupervisor
     planner: GraspPlannerSystem
     station: object
+    filmstrip: object = None  # a FilmstripRecorder, when asked for on a simulated station
+
+
+def _add_filmstrip(builder, st, sup, station, scenario, cfg: TrialConfig):
+    """A FilmstripRecorder on the station's viewer camera (station/filmstrip.py), or None without one."""
+    from dexgrasp_system.station.filmstrip import FilmstripRecorder
+
+    if not station.diagram.HasOutputPort("sim_only.viewer_image"):
+        return None
+    body = station.plant.GetBodyByName(scenario.object.name, station.object_instance)
+    if station.object_model is not None:
+        p_MV = np.asarray(station.object_model.mesh.vertices)
+    else:  # the scenario's box: its corners
+        half = np.asarray(scenario.object.size, float) / 2
+        p_MV = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+    v = scenario.viewer
+    rec = builder.AddNamedSystem("filmstrip", FilmstripRecorder(body.index(), p_MV, v.width, v.height, cfg.tick_s))
+    builder.Connect(st.GetOutputPort("sim_only.viewer_image"), rec.GetInputPort("viewer_image"))
+    builder.Connect(st.GetOutputPort("sim_only.body_poses"), rec.GetInputPort("body_poses"))
+    builder.Connect(sup.GetOutputPort("progress"), rec.GetInputPort("progress"))
+    return rec
 
 
 def _is_hardware(station) -> bool:
@@ -89,8 +110,9 @@ def default_judge(station, scenario, config: TrialConfig):
 
 
 def build_trial_diagram(station, scenario, plan: Callable | None = None, config: TrialConfig | None = None,
-                        judge=None, seed: int = 0) -> TrialDiagram:
-    """The station + supervisor + planner Diagram (see the module docstring)."""
+                        judge=None, seed: int = 0, filmstrip: bool = False) -> TrialDiagram:
+    """The station + supervisor + planner Diagram (see the module docstring); with ``filmstrip``, also a
+    FilmstripRecorder when the station has a viewer camera (the simulated one does)."""
     cfg = config or load_trial_config()
     judge = judge if judge is not None else default_judge(station, scenario, cfg)
     builder = DiagramBuilder()
@@ -112,9 +134,32 @@ def build_trial_diagram(station, scenario, plan: Callable | None = None, config:
         builder.Connect(st.GetOutputPort("hardware.status"), sup.GetInputPort("status"))
     if judge.input_port:
         builder.Connect(st.GetOutputPort(judge.input_port), sup.GetInputPort("judge"))
+    recorder = _add_filmstrip(builder, st, sup, station, scenario, cfg) if filmstrip else None
     diagram = builder.Build()
     diagram.set_name("pick_and_rotate")
-    return TrialDiagram(diagram, sup, planner, station)
+    return TrialDiagram(diagram, sup, planner, station, recorder)
+
+
+def write_filmstrip(td: TrialDiagram, context, scenario, report: dict, path) -> list[str]:
+    """Composes the recorder's frames into a PNG at ``path``; returns the frames' labels ([] and no file
+    when the trial recorded none)."""
+    from pathlib import Path
+
+    from dexgrasp_system.perception.camera import look_at
+    from dexgrasp_system.station.filmstrip import compose_filmstrip
+
+    frames = td.filmstrip.frames(context)
+    if not frames:
+        return []
+    v = scenario.viewer
+    X_WC = look_at(*v.pose(scenario.object.p_WO))
+    outcome = report.get("outcome") or ""
+    verdict = "SUCCESS" if report.get("success") else f"FAILURE ({report.get('failure_reason') or outcome})"
+    title = f"{scenario.object.name} at yaw {scenario.object.yaw_deg:.0f} deg: {verdict}"
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    compose_filmstrip(frames, X_WC, v.fov_y_deg, title, outcome).save(path)
+    return [f.label for f in frames]
 
 
 def _draw(meshcat, supervisor, planner, context, report):
@@ -133,7 +178,8 @@ def _draw(meshcat, supervisor, planner, context, report):
 
 
 def run_trial(station, scenario, plan: Callable | None = None, config: TrialConfig | None = None,
-              meshcat=None, seed: int = 0, judge=None, emulator=None, stall_emulator_at: float | None = None) -> dict:
+              meshcat=None, seed: int = 0, judge=None, emulator=None, stall_emulator_at: float | None = None,
+              filmstrip_path=None) -> dict:
     """Runs one trial on a built SimStation or HardwareStation; returns the DESIGN summary dict (plus extra keys).
 
     A station serves one trial: its diagram becomes part of the trial's Diagram.
@@ -143,12 +189,13 @@ def run_trial(station, scenario, plan: Callable | None = None, config: TrialConf
     builds both). Extra keys: ``outcome``, ``phases_s`` ({phase: {"sim_s", "wall_s"}}),
     ``real_time_factor`` (simulated / wall seconds of the motion phases, i.e. without perception,
     planning and IK), ``chosen_grasp_O`` / ``chosen_grasp_W``,
-    ``max_tracking_error_rad`` (per phase), ``hardware_status`` (hardware only).
+    ``max_tracking_error_rad`` (per phase), ``hardware_status`` (hardware only), ``filmstrip_path`` and
+    ``filmstrip_frames`` (the frames' labels) when ``filmstrip_path`` is given and the station is simulated.
     """
     cfg = config or load_trial_config()
     t_start = time.perf_counter()
     hardware = _is_hardware(station)
-    td = build_trial_diagram(station, scenario, plan, cfg, judge, seed)
+    td = build_trial_diagram(station, scenario, plan, cfg, judge, seed, filmstrip=filmstrip_path is not None)
     sim = Simulator(td.diagram)
     ctx = sim.get_mutable_context()
     emu_sim = emu_offset = None
@@ -207,6 +254,9 @@ def run_trial(station, scenario, plan: Callable | None = None, config: TrialConf
         viewer.PublishRecording()
     if meshcat is not None:
         _draw(meshcat, td.supervisor, td.planner, ctx, out)
+    if td.filmstrip is not None:
+        out["filmstrip_frames"] = write_filmstrip(td, ctx, scenario, out, filmstrip_path)
+        out["filmstrip_path"] = str(filmstrip_path) if out["filmstrip_frames"] else None
     if hardware:
         status = td.diagram.GetSubsystemByName("station").GetOutputPort("hardware.status").Eval(
             td.diagram.GetSubsystemByName("station").GetMyContextFromRoot(ctx))

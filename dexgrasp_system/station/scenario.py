@@ -20,6 +20,31 @@ class CameraConfig:
 
 
 @dc.dataclass
+class ViewerConfig:
+    """Where a person watches a trial from: the Meshcat replay's camera and the filmstrip camera (a
+    simulation-only colour camera, ``sim_only.viewer_image``). Both look at the object's place on the
+    table raised by ``target_height_m``, so the object and the hand fill the view, not the room."""
+
+    offset_m: list[float] = dc.field(default_factory=lambda: [0.7, -0.6, 0.15])  # camera minus target, in W, m
+    target_height_m: float = 0.25  # the target: the object's (x, y) on the table, this high, m
+    width: int = 480  # filmstrip frame size, pixels
+    height: int = 360
+    fov_y_deg: float = 60.0  # filmstrip camera's vertical field of view, degrees
+
+    def __post_init__(self):
+        if len(self.offset_m) != 3 or not sum(v * v for v in self.offset_m) > 0.01:
+            raise ValueError(f"viewer.offset_m={self.offset_m} must be 3 values, at least 0.1 m from the target")
+        if not (self.width > 0 and self.height > 0 and 0 < self.fov_y_deg < 180):
+            raise ValueError(f"viewer: need width, height > 0 and 0 < fov_y_deg < 180, got {self.width=}, "
+                             f"{self.height=}, {self.fov_y_deg=}")
+
+    def pose(self, p_WO_xy) -> tuple[list[float], list[float]]:
+        """(p_WC, p_WT): the camera position and its target for an object at p_WO_xy (x, y) on the table."""
+        p_WT = [float(p_WO_xy[0]), float(p_WO_xy[1]), self.target_height_m]
+        return [t + d for t, d in zip(p_WT, self.offset_m, strict=True)], p_WT
+
+
+@dc.dataclass
 class CameraNoiseConfig:
     """Imperfections of the simulated camera (e.g. stations/sim_noisy.yaml); absent: a perfect camera.
 
@@ -157,6 +182,7 @@ class Scenario:
     q_home_panda: list[float] = dc.field(default_factory=lambda: [0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785])  # rad
     q_home_allegro: list[float] = dc.field(default_factory=lambda: [0.0] * 12 + [0.6, 0.0, 0.0, 0.0])  # rad
     camera: CameraConfig = dc.field(default_factory=CameraConfig)
+    viewer: ViewerConfig = dc.field(default_factory=ViewerConfig)  # the replay's and the filmstrip's view
     camera_noise: CameraNoiseConfig | None = None  # None: a perfect camera (depth noise, calibration error)
     object: BoxObjectConfig = dc.field(default_factory=BoxObjectConfig)
     random_seed: int = 0
@@ -168,6 +194,7 @@ class Scenario:
         if len(self.q_home_panda) != 7 or len(self.q_home_allegro) != 16:
             raise ValueError(f"home poses need 7 Panda and 16 Allegro angles, got "
                              f"{len(self.q_home_panda)} and {len(self.q_home_allegro)}")
+        self.viewer.__post_init__()  # nested: yaml_load_typed fills its fields after constructing it
         if self.camera_noise is not None:
             self.camera_noise.depth_noise_model()  # ValueError naming a bad noise parameter
 
@@ -178,4 +205,6 @@ class Scenario:
 
 def load_scenario(path: str | Path = paths.DEFAULT_STATION) -> Scenario:
     path = paths.require_file(path, "station scenario")
-    return yaml_load_typed(schema=Scenario, filename=str(path), defaults=Scenario())
+    scenario = yaml_load_typed(schema=Scenario, filename=str(path), defaults=Scenario())
+    scenario.__post_init__()  # yaml_load_typed sets the fields after construction, so check them now
+    return scenario

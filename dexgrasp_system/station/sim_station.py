@@ -4,7 +4,11 @@ Exported ports (the hardware interface exports the same names, except ``sim_only
   inputs   panda.position_commanded (7), allegro.position_commanded (16, joint_0..15)
   outputs  panda.state_estimated (14), allegro.state_estimated (32, [q; v] by joint name),
            camera0.depth_image, camera0.point_cloud (in W),
-           sim_only.body_poses (ground truth, simulation only)
+           sim_only.body_poses (ground truth, simulation only),
+           sim_only.viewer_image (ImageRgba8U: a colour camera placed for a person, ``scenario.viewer``;
+           renders only when evaluated; the filmstrip's source, simulation only)
+
+The Panda wears its published link meshes when rtb-data is installed (robot_visuals.dress_panda).
 
 Camera imperfections (``scenario.camera_noise``, e.g. stations/sim_noisy.yaml): depth noise is applied
 to the rendered depth image before it is exported or turned into a cloud, and the cloud is put in W
@@ -19,9 +23,12 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
+    ClippingRange,
+    ColorRenderCamera,
     MakeRenderEngineVtk,
     MeshcatVisualizer,
     MeshcatVisualizerParams,
+    RenderCameraCore,
     RenderEngineVtkParams,
     Role,
 )
@@ -30,9 +37,9 @@ from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, Multibod
 from pydrake.perception import DepthImageToPointCloud
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantValueSource, MatrixGain
-from pydrake.systems.sensors import ImageDepth32F, PixelType, RgbdSensor
+from pydrake.systems.sensors import CameraInfo, ImageDepth32F, PixelType, RgbdSensor
 
-from dexgrasp_system import robot_models
+from dexgrasp_system import robot_models, robot_visuals
 from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
 from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV, look_at
 from dexgrasp_system.station.gravity_compensation import GravityCompensation
@@ -140,6 +147,18 @@ def add_library_object(plant, cfg: BoxObjectConfig, model=None):
     return instance, X_WM, model
 
 
+def viewer_camera(scenario: Scenario, scene_graph) -> RgbdSensor:
+    """The person's colour camera (``scenario.viewer``, aimed at the object's place); simulation only."""
+    v = scenario.viewer
+    p_WC, p_WT = v.pose(scenario.object.p_WO)
+    core = RenderCameraCore("vtk", CameraInfo(v.width, v.height, np.radians(v.fov_y_deg)),
+                            ClippingRange(0.02, 10.0), RigidTransform())
+    color = ColorRenderCamera(core, show_window=False)
+    depth = AZURE_KINECT_NFOV.drake_depth_camera("vtk")  # unused; RgbdSensor wants one
+    return RgbdSensor(parent_id=scene_graph.world_frame_id(), X_PB=look_at(p_WC, p_WT), color_camera=color,
+                      depth_camera=depth)
+
+
 def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
     """Builds the simulated station Diagram. ``meshcat`` (optional) receives live visualisation."""
     builder = DiagramBuilder()
@@ -149,6 +168,7 @@ def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
         builder)
     plant.set_name("plant")
     instances = robot_models.add_robot(plant, scenario.resolve(scenario.directives))
+    robot_visuals.dress_panda(plant, scene_graph, instances.panda)
     gains = robot_models.load_gains(scenario.resolve(scenario.gains))
     robot_models.apply_pd_gains(plant, instances.panda, gains["panda"])
     robot_models.apply_pd_gains(plant, instances.allegro, gains["allegro"])
@@ -209,6 +229,9 @@ def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
     builder.ExportOutput(depth_port, f"{cam.name}.depth_image")
     builder.ExportOutput(to_cloud.point_cloud_output_port(), f"{cam.name}.point_cloud")
     builder.ExportOutput(plant.get_body_poses_output_port(), "sim_only.body_poses")
+    viewer = builder.AddNamedSystem("viewer_camera", viewer_camera(scenario, scene_graph))
+    builder.Connect(scene_graph.get_query_output_port(), viewer.query_object_input_port())
+    builder.ExportOutput(viewer.color_image_output_port(), "sim_only.viewer_image")
     visualizer = None
     if meshcat is not None:
         visualizer = MeshcatVisualizer.AddToBuilder(

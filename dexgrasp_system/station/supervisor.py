@@ -23,7 +23,8 @@ Ports
            status (watchdog.StatusReport; optional: unconnected on the simulated station),
            judge (only when the judge names an ``input_port``; its type is that port's)
   outputs  panda.position_commanded (7), allegro.position_commanded (16), cloud (ObservedCloud),
-           plan_trigger (1)
+           plan_trigger (1), progress (TrialProgress: the phases finished so far and the outcome, for
+           observers such as the filmstrip recorder)
 Heavy work (segmentation, IK) runs inside the tick's event, so simulated time does not advance meanwhile.
 One supervisor runs one trial; ``report(context)`` reads the result.
 """
@@ -65,6 +66,21 @@ class _State:
     report: dict = dc.field(default_factory=dict)
 
 
+@dc.dataclass(frozen=True)
+class TrialProgress:
+    """What an observer of the trial may know: the phases finished (in order), the outcome once there is
+    one ("" before), the observed cloud and the chosen grasp in W (None before the feasibility phase)."""
+
+    phases_done: tuple[str, ...] = ()
+    outcome: str = ""
+    failure_reason: str = ""
+    done: bool = False
+    t_end: float | None = None  # sim time the trial ended (None while it runs)
+    t_last_phase_end: float = 0.0  # sim time the last of phases_done finished
+    observed: ObservedCloud = dc.field(default_factory=ObservedCloud)
+    chosen_grasp_W: np.ndarray | None = None
+
+
 def new_report() -> dict:
     return {"success": False, "failure_reason": "", "outcome": "", "planner_ms": None, "ik_ms": None,
             "ik_attempts": 0, "num_candidates": 0, "chosen_index": None, "object_points": None,
@@ -104,6 +120,8 @@ class TrialSupervisor(LeafSystem):
         self.DeclareAbstractOutputPort("cloud", lambda: AbstractValue.Make(ObservedCloud()), self._calc_cloud,
                                        prerequisites_of_calc=state)
         self.DeclareVectorOutputPort("plan_trigger", 1, self._calc_trigger, prerequisites_of_calc=state)
+        self.DeclareAbstractOutputPort("progress", lambda: AbstractValue.Make(TrialProgress()), self._calc_progress,
+                                       prerequisites_of_calc=state)
 
     # ---- public -----------------------------------------------------------------------------------
 
@@ -139,6 +157,15 @@ class TrialSupervisor(LeafSystem):
 
     def _calc_cloud(self, context, output):
         output.set_value(context.get_abstract_state(self._s).get_value().observed)
+
+    def _calc_progress(self, context, output):
+        s = context.get_abstract_state(self._s).get_value()
+        r = s.report
+        chosen = r.get("chosen_grasp_W")
+        done = s.stage == "done"
+        output.set_value(TrialProgress(tuple(r["phases_s"]), r["outcome"], r["failure_reason"], done,
+                                       r["sim_time_s"] if done else None, s.t_stage, s.observed,
+                                       None if chosen is None else np.asarray(chosen)))
 
     def _calc_trigger(self, context, output):
         output.SetFromVector([context.get_abstract_state(self._s).get_value().request])

@@ -3,7 +3,9 @@
      shared/FACTS.md section 2 (Wonik allegro_hand_ros_v4 URDF, Drake Allegro model).
      Frames: hand_root (H, the wrist mount) carries palm_link 0.095 m along +z.
      The palm faces +x of palm_link; fingers flex (positive joints 1-3) towards +x of their links.
-     Collision geometry is primitive: boxes for the palm and links, spheres for fingertips.
+     Collision geometry is primitive: boxes for the palm and links, spheres for fingertips. Visuals are
+     rounded stand-ins for the real hand's look (black capsules and palm, white fingertips); they give
+     nothing to contact or kinematics.
      Approximations (not published): inertias are those of the collision primitives with the
      published masses; the thumb base box centre; the effort limit; the hand_root is massless. -->
 <robot name="allegro_hand_right" xmlns:drake="http://drake.mit.edu">
@@ -11,7 +13,8 @@
   </link>
   <link name="palm_link">
     <inertial><origin xyz="-0.0093 0 -0.0475" rpy="0 0 0"/><mass value="0.4154"/><inertia ixx="0.000754436" ixy="0" ixz="0" iyy="0.00037004" iyz="0" izz="0.000499645"/></inertial>
-    <visual><origin xyz="-0.0093 0 -0.0475" rpy="0 0 0"/><geometry><box size="0.0408 0.113 0.095"/></geometry><material name="palm"><color rgba="0.2 0.2 0.2 1"/></material></visual>
+    <visual><origin xyz="-0.0093 0 -0.0475" rpy="0 0 0"/><geometry><box size="0.0408 0.0722 0.095"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
+    <visual><origin xyz="-0.0093 0.0361 -0.0475" rpy="0 0 0"/><geometry><cylinder radius="0.0204" length="0.095"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual><visual><origin xyz="-0.0093 -0.0361 -0.0475" rpy="0 0 0"/><geometry><cylinder radius="0.0204" length="0.095"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
     <collision><origin xyz="-0.0093 0 -0.0475" rpy="0 0 0"/><geometry><box size="0.0408 0.113 0.095"/></geometry></collision>
   </link>
   <joint name="hand_root_to_palm" type="fixed">
@@ -21,7 +24,7 @@
   <!-- finger with base joint_0 -->
   <link name="link_0">
     <inertial><origin xyz="0 0 0.0082" rpy="0 0 0"/><mass value="0.0119"/><inertia ixx="1.01667e-06" ixy="0" ixz="0" iyy="6.47677e-07" iyz="0" izz="1.13091e-06"/></inertial>
-    <visual><origin xyz="0 0 0.0082" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0164"/></geometry><material name="link"><color rgba="0.15 0.15 0.15 1"/></material></visual>
+    <visual><origin xyz="0 0 0.0082" rpy="0 0 0"/><geometry><drake:capsule radius="0.0118" length="0.0046"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
     <collision><origin xyz="0 0 0.0082" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0164"/></geometry></collision>
   </link>
   <joint name="joint_0" type="revolute">
@@ -33,7 +36,7 @@
   </joint>
   <link name="link_1">
     <inertial><origin xyz="0 0 0.027" rpy="0 0 0"/><mass value="0.065"/><inertia ixx="1.98914e-05" ixy="0" ixz="0" iyy="1.78759e-05" iyz="0" izz="6.17722e-06"/></inertial>
-    <visual><origin xyz="0 0 0.027" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.054"/></geometry><material name="link"><color rgba="0.15 0.15 0.15 1"/></material></visual>
+    <visual><origin xyz="0 0 0.027" rpy="0 0 0"/><geometry><drake:capsule radius="0.0118" length="0.0422"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
     <collision><origin xyz="0 0 0.027" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.054"/></geometry></collision>
   </link>
   <joint name="joint_1" type="revolute">
@@ -45,7 +48,7 @@
   </joint>
   <link name="link_2">
     <inertial><origin xyz="0 0 0.0192" rpy="0 0 0"/><mass value="0.0355"/><inertia ixx="6.59948e-06" ixy="0" ixz="0" iyy="5.49871e-06" iyz="0" izz="3.37371e-06"/></inertial>
-    <visual><origin xyz="0 0 0.0192" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0384"/></geometry><material name="link"><color rgba="0.15 0.15 0.15 1"/></material></visual>
+    <visual><origin xyz="0 0 0.0192" rpy="0 0 0"/><geometry><drake:capsule radius="0.0118" length="0.0266"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
     <collision><origin xyz="0 0 0.0192" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0384"/></geometry></collision>
   </link>
   <joint name="joint_2" type="revolute">
@@ -57,7 +60,7 @@
   </joint>
   <link name="link_3">
     <inertial><origin xyz="0 0 0.01335" rpy="0 0 0"/><mass value="0.0096"/><inertia ixx="1.17531e-06" ixy="0" ixz="0" iyy="8.7764e-07" iyz="0" izz="9.12328e-07"/></inertial>
-    <visual><origin xyz="0 0 0.01335" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0267"/></geometry><material name="link"><color rgba="0.15 0.15 0.15 1"/></material></visual>
+    <visual><origin xyz="0 0 0.01335" rpy="0 0 0"/><geometry><drake:capsule radius="0.0118" length="0.0149"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
     <collision><origin xyz="0 0 0.01335" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0267"/></geometry></collision>
   </link>
   <joint name="joint_3" type="revolute">
@@ -69,7 +72,7 @@
   </joint>
   <link name="link_3_tip">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.0168"/><inertia ixx="9.6768e-07" ixy="0" ixz="0" iyy="9.6768e-07" iyz="0" izz="9.6768e-07"/></inertial>
-    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.012"/></geometry><material name="tip"><color rgba="0.9 0.9 0.9 1"/></material></visual>
+    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.012"/></geometry><material name="allegro_white"><color rgba="0.94 0.94 0.92 1"/></material></visual>
     <collision><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.012"/></geometry></collision>
   </link>
   <joint name="joint_3_tip" type="fixed">
@@ -79,7 +82,7 @@
   <!-- finger with base joint_4 -->
   <link name="link_4">
     <inertial><origin xyz="0 0 0.0082" rpy="0 0 0"/><mass value="0.0119"/><inertia ixx="1.01667e-06" ixy="0" ixz="0" iyy="6.47677e-07" iyz="0" izz="1.13091e-06"/></inertial>
-    <visual><origin xyz="0 0 0.0082" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0164"/></geometry><material name="link"><color rgba="0.15 0.15 0.15 1"/></material></visual>
+    <visual><origin xyz="0 0 0.0082" rpy="0 0 0"/><geometry><drake:capsule radius="0.0118" length="0.0046"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
     <collision><origin xyz="0 0 0.0082" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0164"/></geometry></collision>
   </link>
   <joint name="joint_4" type="revolute">
@@ -91,7 +94,7 @@
   </joint>
   <link name="link_5">
     <inertial><origin xyz="0 0 0.027" rpy="0 0 0"/><mass value="0.065"/><inertia ixx="1.98914e-05" ixy="0" ixz="0" iyy="1.78759e-05" iyz="0" izz="6.17722e-06"/></inertial>
-    <visual><origin xyz="0 0 0.027" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.054"/></geometry><material name="link"><color rgba="0.15 0.15 0.15 1"/></material></visual>
+    <visual><origin xyz="0 0 0.027" rpy="0 0 0"/><geometry><drake:capsule radius="0.0118" length="0.0422"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
     <collision><origin xyz="0 0 0.027" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.054"/></geometry></collision>
   </link>
   <joint name="joint_5" type="revolute">
@@ -103,7 +106,7 @@
   </joint>
   <link name="link_6">
     <inertial><origin xyz="0 0 0.0192" rpy="0 0 0"/><mass value="0.0355"/><inertia ixx="6.59948e-06" ixy="0" ixz="0" iyy="5.49871e-06" iyz="0" izz="3.37371e-06"/></inertial>
-    <visual><origin xyz="0 0 0.0192" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0384"/></geometry><material name="link"><color rgba="0.15 0.15 0.15 1"/></material></visual>
+    <visual><origin xyz="0 0 0.0192" rpy="0 0 0"/><geometry><drake:capsule radius="0.0118" length="0.0266"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
     <collision><origin xyz="0 0 0.0192" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0384"/></geometry></collision>
   </link>
   <joint name="joint_6" type="revolute">
@@ -115,7 +118,7 @@
   </joint>
   <link name="link_7">
     <inertial><origin xyz="0 0 0.01335" rpy="0 0 0"/><mass value="0.0096"/><inertia ixx="1.17531e-06" ixy="0" ixz="0" iyy="8.7764e-07" iyz="0" izz="9.12328e-07"/></inertial>
-    <visual><origin xyz="0 0 0.01335" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0267"/></geometry><material name="link"><color rgba="0.15 0.15 0.15 1"/></material></visual>
+    <visual><origin xyz="0 0 0.01335" rpy="0 0 0"/><geometry><drake:capsule radius="0.0118" length="0.0149"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
     <collision><origin xyz="0 0 0.01335" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0267"/></geometry></collision>
   </link>
   <joint name="joint_7" type="revolute">
@@ -127,7 +130,7 @@
   </joint>
   <link name="link_7_tip">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.0168"/><inertia ixx="9.6768e-07" ixy="0" ixz="0" iyy="9.6768e-07" iyz="0" izz="9.6768e-07"/></inertial>
-    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.012"/></geometry><material name="tip"><color rgba="0.9 0.9 0.9 1"/></material></visual>
+    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.012"/></geometry><material name="allegro_white"><color rgba="0.94 0.94 0.92 1"/></material></visual>
     <collision><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.012"/></geometry></collision>
   </link>
   <joint name="joint_7_tip" type="fixed">
@@ -137,7 +140,7 @@
   <!-- finger with base joint_8 -->
   <link name="link_8">
     <inertial><origin xyz="0 0 0.0082" rpy="0 0 0"/><mass value="0.0119"/><inertia ixx="1.01667e-06" ixy="0" ixz="0" iyy="6.47677e-07" iyz="0" izz="1.13091e-06"/></inertial>
-    <visual><origin xyz="0 0 0.0082" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0164"/></geometry><material name="link"><color rgba="0.15 0.15 0.15 1"/></material></visual>
+    <visual><origin xyz="0 0 0.0082" rpy="0 0 0"/><geometry><drake:capsule radius="0.0118" length="0.0046"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
     <collision><origin xyz="0 0 0.0082" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0164"/></geometry></collision>
   </link>
   <joint name="joint_8" type="revolute">
@@ -149,7 +152,7 @@
   </joint>
   <link name="link_9">
     <inertial><origin xyz="0 0 0.027" rpy="0 0 0"/><mass value="0.065"/><inertia ixx="1.98914e-05" ixy="0" ixz="0" iyy="1.78759e-05" iyz="0" izz="6.17722e-06"/></inertial>
-    <visual><origin xyz="0 0 0.027" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.054"/></geometry><material name="link"><color rgba="0.15 0.15 0.15 1"/></material></visual>
+    <visual><origin xyz="0 0 0.027" rpy="0 0 0"/><geometry><drake:capsule radius="0.0118" length="0.0422"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
     <collision><origin xyz="0 0 0.027" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.054"/></geometry></collision>
   </link>
   <joint name="joint_9" type="revolute">
@@ -161,7 +164,7 @@
   </joint>
   <link name="link_10">
     <inertial><origin xyz="0 0 0.0192" rpy="0 0 0"/><mass value="0.0355"/><inertia ixx="6.59948e-06" ixy="0" ixz="0" iyy="5.49871e-06" iyz="0" izz="3.37371e-06"/></inertial>
-    <visual><origin xyz="0 0 0.0192" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0384"/></geometry><material name="link"><color rgba="0.15 0.15 0.15 1"/></material></visual>
+    <visual><origin xyz="0 0 0.0192" rpy="0 0 0"/><geometry><drake:capsule radius="0.0118" length="0.0266"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
     <collision><origin xyz="0 0 0.0192" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0384"/></geometry></collision>
   </link>
   <joint name="joint_10" type="revolute">
@@ -173,7 +176,7 @@
   </joint>
   <link name="link_11">
     <inertial><origin xyz="0 0 0.01335" rpy="0 0 0"/><mass value="0.0096"/><inertia ixx="1.17531e-06" ixy="0" ixz="0" iyy="8.7764e-07" iyz="0" izz="9.12328e-07"/></inertial>
-    <visual><origin xyz="0 0 0.01335" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0267"/></geometry><material name="link"><color rgba="0.15 0.15 0.15 1"/></material></visual>
+    <visual><origin xyz="0 0 0.01335" rpy="0 0 0"/><geometry><drake:capsule radius="0.0118" length="0.0149"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
     <collision><origin xyz="0 0 0.01335" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0267"/></geometry></collision>
   </link>
   <joint name="joint_11" type="revolute">
@@ -185,7 +188,7 @@
   </joint>
   <link name="link_11_tip">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.0168"/><inertia ixx="9.6768e-07" ixy="0" ixz="0" iyy="9.6768e-07" iyz="0" izz="9.6768e-07"/></inertial>
-    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.012"/></geometry><material name="tip"><color rgba="0.9 0.9 0.9 1"/></material></visual>
+    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.012"/></geometry><material name="allegro_white"><color rgba="0.94 0.94 0.92 1"/></material></visual>
     <collision><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.012"/></geometry></collision>
   </link>
   <joint name="joint_11_tip" type="fixed">
@@ -195,7 +198,7 @@
   <!-- thumb -->
   <link name="link_12">
     <inertial><origin xyz="-0.0179 0.009 0.0145" rpy="0 0 0"/><mass value="0.0176"/><inertia ixx="4.73183e-06" ixy="0" ixz="0" iyy="4.91611e-06" iyz="0" izz="3.57521e-06"/></inertial>
-    <visual><origin xyz="-0.0179 0.009 0.0145" rpy="0 0 0"/><geometry><box size="0.0358 0.034 0.0455"/></geometry><material name="base"><color rgba="0.25 0.25 0.3 1"/></material></visual>
+    <visual><origin xyz="-0.0179 0.009 0.0145" rpy="0 0 0"/><geometry><drake:ellipsoid a="0.01790" b="0.0170" c="0.02275"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
     <collision><origin xyz="-0.0179 0.009 0.0145" rpy="0 0 0"/><geometry><box size="0.0358 0.034 0.0455"/></geometry></collision>
   </link>
   <joint name="joint_12" type="revolute">
@@ -207,7 +210,7 @@
   </joint>
   <link name="link_13">
     <inertial><origin xyz="0 0 0.00885" rpy="0 0 0"/><mass value="0.0119"/><inertia ixx="1.06063e-06" ixy="0" ixz="0" iyy="6.91638e-07" iyz="0" izz="1.13091e-06"/></inertial>
-    <visual><origin xyz="0 0 0.00885" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0177"/></geometry><material name="link"><color rgba="0.15 0.15 0.15 1"/></material></visual>
+    <visual><origin xyz="0 0 0.00885" rpy="0 0 0"/><geometry><drake:capsule radius="0.0118" length="0.0059"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
     <collision><origin xyz="0 0 0.00885" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0177"/></geometry></collision>
   </link>
   <joint name="joint_13" type="revolute">
@@ -219,7 +222,7 @@
   </joint>
   <link name="link_14">
     <inertial><origin xyz="0 0 0.0257" rpy="0 0 0"/><mass value="0.038"/><inertia ixx="1.0761e-05" ixy="0" ixz="0" iyy="9.58271e-06" iyz="0" izz="3.6113e-06"/></inertial>
-    <visual><origin xyz="0 0 0.0257" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0514"/></geometry><material name="link"><color rgba="0.15 0.15 0.15 1"/></material></visual>
+    <visual><origin xyz="0 0 0.0257" rpy="0 0 0"/><geometry><drake:capsule radius="0.0118" length="0.0396"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
     <collision><origin xyz="0 0 0.0257" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0514"/></geometry></collision>
   </link>
   <joint name="joint_14" type="revolute">
@@ -231,7 +234,7 @@
   </joint>
   <link name="link_15">
     <inertial><origin xyz="0 0 0.02115" rpy="0 0 0"/><mass value="0.0388"/><inertia ixx="8.23058e-06" ixy="0" ixz="0" iyy="7.02749e-06" iyz="0" izz="3.68733e-06"/></inertial>
-    <visual><origin xyz="0 0 0.02115" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0423"/></geometry><material name="link"><color rgba="0.15 0.15 0.15 1"/></material></visual>
+    <visual><origin xyz="0 0 0.02115" rpy="0 0 0"/><geometry><drake:capsule radius="0.0118" length="0.0305"/></geometry><material name="allegro_black"><color rgba="0.08 0.08 0.09 1"/></material></visual>
     <collision><origin xyz="0 0 0.02115" rpy="0 0 0"/><geometry><box size="0.0196 0.0275 0.0423"/></geometry></collision>
   </link>
   <joint name="joint_15" type="revolute">
@@ -243,7 +246,7 @@
   </joint>
   <link name="link_15_tip">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.0168"/><inertia ixx="9.6768e-07" ixy="0" ixz="0" iyy="9.6768e-07" iyz="0" izz="9.6768e-07"/></inertial>
-    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.012"/></geometry><material name="tip"><color rgba="0.9 0.9 0.9 1"/></material></visual>
+    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.012"/></geometry><material name="allegro_white"><color rgba="0.94 0.94 0.92 1"/></material></visual>
     <collision><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.012"/></geometry></collision>
   </link>
   <joint name="joint_15_tip" type="fixed">

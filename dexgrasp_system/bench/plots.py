@@ -1,0 +1,116 @@
+"""Figures of the bench reports: success per object and method (``station``), and per set, protocol and
+method (``grasps``). The suites draw them next to their JSON; this module also redraws them from
+reports already written:
+
+    python -m dexgrasp_system.bench.plots bench_results/station_trials.json bench_results/grasps.json
+
+A figure goes next to its report, with the same name and ``.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _grouped_bars(ax, groups: list[str], series: dict[str, list[float]], ylabel: str) -> None:
+    x = np.arange(len(groups))
+    width = 0.8 / max(1, len(series))
+    for k, (name, values) in enumerate(series.items()):
+        ax.bar(x + (k - (len(series) - 1) / 2) * width, values, width, label=name)
+    ax.set_xticks(x, groups, rotation=30, ha="right")
+    ax.set_ylabel(ylabel)
+    ax.set_ylim(0, 100)
+    ax.grid(axis="y", alpha=0.3)
+
+
+def plot_station(trials: list[dict], path: str | Path) -> Path:
+    """Success (%) per object and method over a ``station_trials`` report's rows, plus the average."""
+    plt = _pyplot()
+    methods = list(dict.fromkeys(t["method"] for t in trials))
+    objects = list(dict.fromkeys(t["object"] for t in trials))
+    series = {}
+    for m in methods:
+        mine = [t for t in trials if t["method"] == m]
+        per = [100 * np.mean([bool(t["success"]) for t in mine if t["object"] == o] or [np.nan]) for o in objects]
+        series[f"{m} ({100 * np.mean([bool(t['success']) for t in mine]):.0f}%)"] = per + [
+            100 * np.mean([bool(t["success"]) for t in mine])]
+    yaws = sorted({t["yaw_deg"] for t in trials})
+    fig, ax = plt.subplots(figsize=(max(8, 1.1 * (len(objects) + 1)), 4.6))
+    _grouped_bars(ax, [*objects, "average"], series, "pick-and-rotate success (%)")
+    ax.set_title(f"bench station: {len(objects)} objects x {len(yaws)} yaw(s), one trial each")
+    ax.legend(fontsize=8, ncol=min(3, len(series)), loc="upper left")
+    return _save(fig, plt, path)
+
+
+def plot_grasps(rows: list[dict], path: str | Path) -> Path:
+    """Success (%) per set and protocol (one panel each protocol) for every method of a ``grasps`` report."""
+    plt = _pyplot()
+    rows = [r for r in rows if "error" not in r]
+    cells = list(dict.fromkeys(k for r in rows for k in r if "/" in k))
+    protocols = list(dict.fromkeys(c.split("/")[1] for c in cells))
+    sets = list(dict.fromkeys(c.split("/")[0] for c in cells))
+    methods = [r["method"] for r in rows]
+    fig, axes = plt.subplots(1, len(protocols), figsize=(max(8, 0.7 * len(methods)) * len(protocols) / 1.4, 4.8),
+                             squeeze=False)
+    for ax, p in zip(axes[0], protocols, strict=True):
+        series = {s: [r.get(f"{s}/{p}", np.nan) for r in rows] for s in sets}
+        _grouped_bars(ax, methods, series, f"grasp success under `{p}` (%)")
+        ax.set_title(f"protocol {p}")
+    axes[0, -1].legend(title="set", fontsize=8, bbox_to_anchor=(1.01, 1.0), loc="upper left")
+    fig.suptitle("bench grasps: simulated grasp success per method, set and protocol")
+    return _save(fig, plt, path)
+
+
+def _save(fig, plt, path) -> Path:
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+PLOTTERS = {"station_trials": plot_station, "grasps": plot_grasps}
+
+
+def plot_report(json_path: str | Path) -> Path:
+    """Draws the figure of one report file next to it; ValueError for a suite without a figure."""
+    json_path = Path(json_path)
+    report = json.loads(json_path.read_text())
+    suite = report.get("suite")
+    if suite not in PLOTTERS:
+        raise ValueError(f"'{json_path}': suite {suite!r} has no figure; these do: {', '.join(PLOTTERS)}")
+    if not report.get("rows"):
+        raise ValueError(f"'{json_path}' has no rows to draw")
+    return PLOTTERS[suite](report["rows"], json_path.with_suffix(".png"))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m dexgrasp_system.bench.plots", description=__doc__.split("\n\n")[0])
+    ap.add_argument("reports", nargs="+", help="bench report JSON files (station_trials, grasps)")
+    args = ap.parse_args(argv)
+    for r in args.reports:
+        try:
+            print(plot_report(r))
+        except (OSError, ValueError, KeyError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
