@@ -64,6 +64,7 @@ def test_tiny_bench_grasps_plans_simulates_and_reports_every_set(tiny_weights, t
     saved = json.loads(out.read_text())
     assert saved["suite"] == "grasps" and len(saved["rows"]) == 3
     assert "goal" in out.with_suffix(".md").read_text().lower()
+    assert out.with_suffix(".png").stat().st_size > 10_000  # the figure, next to the report
 
 
 def test_bench_cli_rejects_options_a_suite_does_not_take_and_missing_weights(tmp_path, capsys):
