@@ -39,6 +39,9 @@ DEFAULT_OBJECT = "mustard_bottle"
 DEFAULT_METHOD = "dexs-bps-esr2"
 SCENARIO_OBJECT = "box"  # --object box: the object exactly as the station YAML describes it
 KNOWN_OBJECTS = (SCENARIO_OBJECT,)
+# Planners of the station itself, not of GraspPlanner: the learning-free stand-in, and the execution
+# ceiling (station/oracle.py: the dataset's own held grasps; simulation only).
+STATION_PLANNERS = ("heuristic", "oracle")
 RUNS_DIR = paths.REPO_DIR / "runs"
 
 
@@ -61,7 +64,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--yaw", type=float, default=None, help="object yaw about W's z, degrees (default 0)")
     ap.add_argument("--method", default=DEFAULT_METHOD,
                     help=f"grasp planning method (default {DEFAULT_METHOD}): a DexDiffuser method, which needs "
-                         "the shipped weights, or heuristic (no weights)")
+                         "the shipped weights; heuristic (no weights); or oracle (simulation only: the dataset's "
+                         "own strict-held grasps of the object, the execution ceiling)")
     ap.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
     ap.add_argument("--weights", default=None, help="folder of trained checkpoints (default dexgrasp_system/weights)")
     ap.add_argument("--hold", action="store_true", help="hold the home pose instead of running the trial")
@@ -107,11 +111,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         ap.error(f"--station: no such scenario file '{args.station}'")
     if args.with_emulator and args.hold:
         ap.error("--with-emulator runs a trial; it does not combine with --hold")
-    if args.method != "heuristic" and not args.hold:
+    if args.method not in STATION_PLANNERS and not args.hold:
         from dexgrasp_system.planning import METHODS
 
         if args.method not in METHODS:
-            ap.error(f"unknown --method '{args.method}'; choose heuristic or one of {', '.join(METHODS)}")
+            ap.error(f"unknown --method '{args.method}'; choose {', '.join(STATION_PLANNERS)} or one of "
+                     f"{', '.join(METHODS)}")
     return args
 
 
@@ -319,8 +324,11 @@ def run_trial_cli(args: argparse.Namespace) -> dict:
                            "built yet; run the simulated station instead (stations/sim.yaml)")
     # Load the planner before building anything, so that missing weights fail fast.
     info: dict = {}
-    plan = None if args.method == "heuristic" else make_planner(args.method, None, seed,
-                                                                getattr(args, "weights", None), info)
+    if args.method == "oracle" and hardware:
+        raise CliError("--method oracle is simulation only (it replays the dataset's held grasps through the "
+                       "true object pose); use a learned method or heuristic on the hardware path")
+    plan = None if args.method in STATION_PLANNERS else make_planner(args.method, None, seed,
+                                                                     getattr(args, "weights", None), info)
     meshcat = _meshcat(args, scenario)
     if hardware:
         summary = run_emulated(scenario, plan=plan, meshcat=meshcat, seed=seed)
@@ -328,8 +336,17 @@ def run_trial_cli(args: argparse.Namespace) -> dict:
         from dexgrasp_system.station.sim_station import make_sim_station
 
         station = make_sim_station(scenario, meshcat=meshcat)
+        factory = None
+        if args.method == "oracle":
+            from dexgrasp_system.station.oracle import OracleError, oracle_plan_factory
+
+            try:
+                factory = oracle_plan_factory(station, scenario)
+            except OracleError as e:
+                raise CliError(str(e)) from e
         filmstrip = Path(args.record).with_name("filmstrip.png") if args.record else None
-        summary = run_trial(station, scenario, plan=plan, meshcat=meshcat, seed=seed, filmstrip_path=filmstrip)
+        summary = run_trial(station, scenario, plan=plan, meshcat=meshcat, seed=seed, filmstrip_path=filmstrip,
+                            plan_factory=factory)
     replay = _write_replay(meshcat, args.record)
     summary.update({"method": args.method, "object": scenario.object.name, "yaw_deg": scenario.object.yaw_deg,
                     "seed": seed, "replay_path": replay, "station": str(args.station),

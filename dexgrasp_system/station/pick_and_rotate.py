@@ -76,6 +76,23 @@ class TrialDiagram:
     planner: GraspPlannerSystem
     station: object
     filmstrip: object = None  # a FilmstripRecorder, when asked for on a simulated station
+    probe: object = None  # a TrialProbe (station/probe.py), on a simulated station
+
+
+def _add_probe(builder, st, sup, station, scenario):
+    """A TrialProbe of the object (station/probe.py) on a simulated station, else None."""
+    from dexgrasp_system.station.probe import TrialProbe
+
+    if not station.diagram.HasOutputPort("sim_only.contact_results"):
+        return None
+    plant = station.plant
+    body = plant.GetBodyByName(scenario.object.name, station.object_instance)
+    hand = {b: plant.get_body(b).name() for b in plant.GetBodyIndices(station.instances.allegro)}
+    probe = builder.AddNamedSystem("probe", TrialProbe(body.index(), hand))
+    for port in ("body_poses", "contact_results"):
+        builder.Connect(st.GetOutputPort(f"sim_only.{port}"), probe.GetInputPort(port))
+    builder.Connect(sup.GetOutputPort("progress"), probe.GetInputPort("progress"))
+    return probe
 
 
 def _add_filmstrip(builder, st, sup, station, scenario, cfg: TrialConfig):
@@ -110,16 +127,22 @@ def default_judge(station, scenario, config: TrialConfig):
 
 
 def build_trial_diagram(station, scenario, plan: Callable | None = None, config: TrialConfig | None = None,
-                        judge=None, seed: int = 0, filmstrip: bool = False) -> TrialDiagram:
+                        judge=None, seed: int = 0, filmstrip: bool = False,
+                        plan_factory: Callable | None = None) -> TrialDiagram:
     """The station + supervisor + planner Diagram (see the module docstring); with ``filmstrip``, also a
-    FilmstripRecorder when the station has a viewer camera (the simulated one does)."""
+    FilmstripRecorder when the station has a viewer camera (the simulated one does). ``plan_factory``
+    (``X_WO -> plan``, e.g. station/oracle.py's) replaces ``plan`` for planners that need the
+    observation frame; with neither, the heuristic planner."""
     cfg = config or load_trial_config()
     judge = judge if judge is not None else default_judge(station, scenario, cfg)
     builder = DiagramBuilder()
     st = builder.AddNamedSystem("station", station.diagram)
     model = station.diagram.GetOutputPort(judge.input_port).Allocate() if judge.input_port else None
     sup = builder.AddNamedSystem("supervisor", TrialSupervisor(scenario, station.X_WC, cfg, judge, seed, model))
-    factory = None if plan is not None else (lambda X_WO: cloud_heuristic_planner(X_WO, seed=seed))
+    if plan is not None and plan_factory is not None:
+        raise ValueError("build_trial_diagram takes plan or plan_factory, not both")
+    factory = plan_factory if plan_factory is not None or plan is not None else (
+        lambda X_WO: cloud_heuristic_planner(X_WO, seed=seed))
     planner = builder.AddNamedSystem("planner", GraspPlannerSystem(plan, factory, period=cfg.tick_s))
     cam = scenario.camera.name
     for src, dst in (("panda.state_estimated", "panda.state"), ("allegro.state_estimated", "allegro.state"),
@@ -135,9 +158,10 @@ def build_trial_diagram(station, scenario, plan: Callable | None = None, config:
     if judge.input_port:
         builder.Connect(st.GetOutputPort(judge.input_port), sup.GetInputPort("judge"))
     recorder = _add_filmstrip(builder, st, sup, station, scenario, cfg) if filmstrip else None
+    probe = _add_probe(builder, st, sup, station, scenario)
     diagram = builder.Build()
     diagram.set_name("pick_and_rotate")
-    return TrialDiagram(diagram, sup, planner, station, recorder)
+    return TrialDiagram(diagram, sup, planner, station, recorder, probe)
 
 
 def write_filmstrip(td: TrialDiagram, context, scenario, report: dict, path) -> list[str]:
@@ -179,7 +203,7 @@ def _draw(meshcat, supervisor, planner, context, report):
 
 def run_trial(station, scenario, plan: Callable | None = None, config: TrialConfig | None = None,
               meshcat=None, seed: int = 0, judge=None, emulator=None, stall_emulator_at: float | None = None,
-              filmstrip_path=None) -> dict:
+              filmstrip_path=None, plan_factory: Callable | None = None) -> dict:
     """Runs one trial on a built SimStation or HardwareStation; returns the DESIGN summary dict (plus extra keys).
 
     A station serves one trial: its diagram becomes part of the trial's Diagram.
@@ -190,12 +214,15 @@ def run_trial(station, scenario, plan: Callable | None = None, config: TrialConf
     ``real_time_factor`` (simulated / wall seconds of the motion phases, i.e. without perception,
     planning and IK), ``chosen_grasp_O`` / ``chosen_grasp_W``,
     ``max_tracking_error_rad`` (per phase), ``hardware_status`` (hardware only), ``filmstrip_path`` and
-    ``filmstrip_frames`` (the frames' labels) when ``filmstrip_path`` is given and the station is simulated.
+    ``filmstrip_frames`` (the frames' labels) when ``filmstrip_path`` is given and the station is simulated;
+    on a simulated station also the TrialProbe's keys (station/probe.py: the object's displacement while
+    approaching and closing, the hand-object contacts after closing, its height through the lift).
     """
     cfg = config or load_trial_config()
     t_start = time.perf_counter()
     hardware = _is_hardware(station)
-    td = build_trial_diagram(station, scenario, plan, cfg, judge, seed, filmstrip=filmstrip_path is not None)
+    td = build_trial_diagram(station, scenario, plan, cfg, judge, seed, filmstrip=filmstrip_path is not None,
+                             plan_factory=plan_factory)
     sim = Simulator(td.diagram)
     ctx = sim.get_mutable_context()
     emu_sim = emu_offset = None
@@ -254,6 +281,8 @@ def run_trial(station, scenario, plan: Callable | None = None, config: TrialConf
         viewer.PublishRecording()
     if meshcat is not None:
         _draw(meshcat, td.supervisor, td.planner, ctx, out)
+    if td.probe is not None:
+        out.update(td.probe.summary(ctx))
     if td.filmstrip is not None:
         out["filmstrip_frames"] = write_filmstrip(td, ctx, scenario, out, filmstrip_path)
         out["filmstrip_path"] = str(filmstrip_path) if out["filmstrip_frames"] else None

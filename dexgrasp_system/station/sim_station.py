@@ -4,7 +4,7 @@ Exported ports (the hardware interface exports the same names, except ``sim_only
   inputs   panda.position_commanded (7), allegro.position_commanded (16, joint_0..15)
   outputs  panda.state_estimated (14), allegro.state_estimated (32, [q; v] by joint name),
            camera0.depth_image, camera0.point_cloud (in W),
-           sim_only.body_poses (ground truth, simulation only),
+           sim_only.body_poses (ground truth, simulation only), sim_only.contact_results (the plant's),
            sim_only.viewer_image (ImageRgba8U: a colour camera placed for a person, ``scenario.viewer``;
            renders only when evaluated; the filmstrip's source, simulation only)
 
@@ -229,6 +229,7 @@ def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
     builder.ExportOutput(depth_port, f"{cam.name}.depth_image")
     builder.ExportOutput(to_cloud.point_cloud_output_port(), f"{cam.name}.point_cloud")
     builder.ExportOutput(plant.get_body_poses_output_port(), "sim_only.body_poses")
+    builder.ExportOutput(plant.get_contact_results_output_port(), "sim_only.contact_results")
     viewer = builder.AddNamedSystem("viewer_camera", viewer_camera(scenario, scene_graph))
     builder.Connect(scene_graph.get_query_output_port(), viewer.query_object_input_port())
     builder.ExportOutput(viewer.color_image_output_port(), "sim_only.viewer_image")

@@ -1,0 +1,67 @@
+"""The execution ceiling: a planner that knows the answer (simulation only).
+
+``oracle`` plans with the committed dataset's own ``strict``-held grasps of the object on the table
+(its shard, grasps in the mesh frame M), moved to the observation frame O with the simulator's true
+object pose: X_OH = X_OW . X_WM . X_MH. Those grasps held in the hand-only grasp trial, so a station
+trial that drops one measures the execution (IK, motion, closing, lift), not the planner. Order:
+synthesised grasps by synthesis energy (lowest first), then jittered ones by initial penetration.
+
+It needs ground truth, so it refuses the hardware station, and objects without a shard.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from dexgrasp_system.data.manifest import default_root
+from dexgrasp_system.data.shards import SOURCE_SYNTHESISED, find_shards, read_shard
+from dexgrasp_system.grasp.frames import transform_grasps
+
+ORACLE = "oracle"
+ORACLE_PROTOCOL = "strict"
+
+
+class OracleError(ValueError):
+    """The oracle cannot plan here (hardware, or no shard for the object); the message says why."""
+
+
+def held_grasps_M(object_name: str, root=None) -> np.ndarray:
+    """The object's ``strict``-held grasps (N, 25) in M, best first (see the module docstring)."""
+    root = default_root() if root is None else root
+    found = [p for _, p in find_shards(root) if p.stem == object_name]
+    if not found:
+        raise OracleError(f"--method {ORACLE}: object '{object_name}' has no dataset shard under "
+                          f"{root}/shards; the oracle replays a shard's held grasps (the ycb_like, train and "
+                          "test objects have them; a mesh file does not)")
+    shard = read_shard(found[0])
+    held = np.flatnonzero(shard.labels[ORACLE_PROTOCOL])
+    if not len(held):
+        raise OracleError(f"--method {ORACLE}: the shard of '{object_name}' has no {ORACLE_PROTOCOL}-held grasp")
+    synth = shard.source[held] == SOURCE_SYNTHESISED
+    energy = np.where(synth, shard.energies["total"][held], np.inf)
+    order = np.lexsort((shard.pen_m[held], energy, ~synth))  # synthesised first, then energy, then penetration
+    return np.asarray(shard.grasps_M[held[order]], dtype=np.float64)
+
+
+def oracle_plan_factory(station, scenario, root=None) -> Callable:
+    """``plan_factory(X_WO) -> plan(p_OP)`` for GraspPlannerSystem, on a simulated station (sim only)."""
+    if not station.diagram.HasOutputPort("sim_only.body_poses"):
+        raise OracleError(f"--method {ORACLE} is simulation only: it reads the true object pose, which the "
+                          "hardware station does not have")
+    g_M = held_grasps_M(scenario.object.name, root)
+    body = station.plant.GetBodyByName(scenario.object.name, station.object_instance)
+    X_WM = station.plant.GetDefaultFloatingBaseBodyPose(body).GetAsMatrix4()  # at rest, before the trial
+
+    def factory(X_WO):
+        g_O = transform_grasps(np.linalg.inv(np.asarray(X_WO)) @ X_WM, g_M)
+
+        def plan(p_OP):
+            t0 = time.perf_counter()
+            return g_O.copy(), 1000 * (time.perf_counter() - t0)
+
+        return plan
+
+    return factory
