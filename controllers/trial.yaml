@@ -30,4 +30,4 @@ max_tracking_error_rad: 0.4  # |q_measured - q_commanded| beyond this aborts the
 table_clearance_m: 0.03  # ... as "collision with the table" if a hand body is this close to it
 # Judging (GroundTruthJudge): the object's centre must end at least this far above where it started ...
 success_min_lift_m: 0.05
-success_max_hand_distance_m: 0.20  # ... and within this of hand_root
+success_max_hand_distance_m: 0.20  # ... and its nearest surface point within this of hand_root

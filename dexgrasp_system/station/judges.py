@@ -12,7 +12,10 @@ Panda position (7,).
 
 * ``GroundTruthJudge`` (simulation): the object body's pose from ``sim_only.body_poses``, or from any
   ``read_poses()`` callable (the in-process emulator's diagram). Held: the object's centre rose at least
-  ``success_min_lift_m`` and stays within ``success_max_hand_distance_m`` of hand_root.
+  ``success_min_lift_m`` and the object stays within ``success_max_hand_distance_m`` of hand_root,
+  measured to the object's nearest surface point (not its centre: a tall object held at one end has
+  its centre farther than that from a hand that holds it firmly; the pringles can held at its top,
+  lifted 18.6 cm, had its centre 21.1 cm from hand_root).
 * ``VisionJudge`` (hardware): decides from ``camera0.point_cloud`` after the rotation; see its docstring.
 * ``OperatorJudge`` (hardware): asks y/n on stdin after the rotation (never in tests).
 """
@@ -29,8 +32,11 @@ class GroundTruthJudge:
     """Reads the simulation's true object pose. ``plant``: the simulated plant the poses index."""
 
     def __init__(self, plant, object_body, min_lift_m: float, max_hand_distance_m: float,
-                 read_poses: Callable | None = None, input_port: str | None = "sim_only.body_poses"):
+                 read_poses: Callable | None = None, input_port: str | None = "sim_only.body_poses",
+                 p_MV: np.ndarray | None = None):
+        """``p_MV`` (N, 3): points of the object's surface in its frame M (default: its origin only)."""
         self._plant, self._body = plant, object_body
+        self._p_MV = np.zeros((1, 3)) if p_MV is None else np.asarray(p_MV, float).reshape(-1, 3)
         self._hand = plant.GetFrameByName("hand_root")
         self._min_lift, self._max_dist = float(min_lift_m), float(max_hand_distance_m)
         self._read = read_poses
@@ -40,21 +46,23 @@ class GroundTruthJudge:
     @classmethod
     def for_station(cls, sim_station, object_name: str, cfg, read_poses: Callable | None = None):
         body = sim_station.plant.GetBodyByName(object_name, sim_station.object_instance)
-        return cls(sim_station.plant, body, cfg.success_min_lift_m, cfg.success_max_hand_distance_m, read_poses)
+        return cls(sim_station.plant, body, cfg.success_min_lift_m, cfg.success_max_hand_distance_m, read_poses,
+                   p_MV=sim_station.object_points_M)
 
     def _poses(self, value):
         poses = self._read() if self._read is not None else value
         X_WM = poses[int(self._body.index())]
         X_WB = poses[int(self._hand.body().index())]
         p_WH = X_WB.multiply(self._hand.GetFixedPoseInBodyFrame()).translation()
-        return X_WM.translation(), p_WH
+        return X_WM, p_WH
 
     def start(self, value, q_arm) -> None:
-        self._z0 = self._poses(value)[0][2]
+        self._z0 = self._poses(value)[0].translation()[2]
 
     def check(self, phase: str, value, q_arm) -> str:
-        p_WM, p_WH = self._poses(value)
-        rise, dist = p_WM[2] - self._z0, np.linalg.norm(p_WM - p_WH)
+        X_WM, p_WH = self._poses(value)
+        p_WV = X_WM.multiply(self._p_MV.T).T
+        rise, dist = X_WM.translation()[2] - self._z0, float(np.linalg.norm(p_WV - p_WH, axis=1).min())
         if rise < self._min_lift:
             return f"the object rose {100 * rise:.1f} cm < {100 * self._min_lift:.1f} cm"
         if dist > self._max_dist:

@@ -102,13 +102,9 @@ def _add_filmstrip(builder, st, sup, station, scenario, cfg: TrialConfig):
     if not station.diagram.HasOutputPort("sim_only.viewer_image"):
         return None
     body = station.plant.GetBodyByName(scenario.object.name, station.object_instance)
-    if station.object_model is not None:
-        p_MV = np.asarray(station.object_model.mesh.vertices)
-    else:  # the scenario's box: its corners
-        half = np.asarray(scenario.object.size, float) / 2
-        p_MV = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
     v = scenario.viewer
-    rec = builder.AddNamedSystem("filmstrip", FilmstripRecorder(body.index(), p_MV, v.width, v.height, cfg.tick_s))
+    rec = builder.AddNamedSystem("filmstrip", FilmstripRecorder(body.index(), station.object_points_M, v.width,
+                                                                v.height, cfg.tick_s))
     builder.Connect(st.GetOutputPort("sim_only.viewer_image"), rec.GetInputPort("viewer_image"))
     builder.Connect(st.GetOutputPort("sim_only.body_poses"), rec.GetInputPort("body_poses"))
     builder.Connect(sup.GetOutputPort("progress"), rec.GetInputPort("progress"))

@@ -57,6 +57,17 @@ class SimStation:
     visualizer: object = None  # MeshcatVisualizer, when built with meshcat
     X_WC_true: RigidTransform | None = None  # the pose the camera renders from (simulation ground truth)
     object_model: object = None  # the ObjectModel of a library or mesh-file object; None for the box
+    object_points_M: np.ndarray | None = None  # (N, 3) points of the object's surface in M (ground truth)
+
+
+def object_points_M(scenario: Scenario, model=None, max_points: int = 2000) -> np.ndarray:
+    """Points of the object in its frame M: the mesh's vertices (evenly subsampled to ``max_points``), or
+    the scenario box's 8 corners. Ground truth, for judging and probing the simulation."""
+    if model is None:
+        half = np.asarray(scenario.object.size, float) / 2
+        return np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+    v = np.asarray(model.mesh.vertices, float)
+    return v[:: max(1, len(v) // max_points)]
 
 
 class DepthNoiseSystem(LeafSystem):
@@ -239,4 +250,5 @@ def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
             builder, scene_graph, meshcat, MeshcatVisualizerParams(role=Role.kIllustration, prefix="scene"))
     diagram = builder.Build()
     diagram.set_name("sim_station")
-    return SimStation(diagram, plant, scene_graph, instances, obj, X_WC, visualizer, X_WC_true, model)
+    return SimStation(diagram, plant, scene_graph, instances, obj, X_WC, visualizer, X_WC_true, model,
+                      object_points_M(scenario, model))
