@@ -4,10 +4,12 @@
 to_above_s: 2.0          # start (home) -> a waypoint above the pre-grasp, joint space (fingers opening)
 approach_s: 1.5          # above -> pre-grasp, joint space
 grasp_s: 1.5             # pre-grasp -> grasp along a straight line of H (approach_waypoints IK waypoints)
-close_s: 1.0             # fingers close from open to the grasp's joints + squeeze
+close_s: 1.0             # fingers close: from the pre-grasp hand to the closing target, then hold
+close_ramp_s: 0.1        # ... the target moves there in this time (the grasp trial steps it)
+# The closing target and preshape are the grasp trial's (Protocol.closing_targets of this protocol:
+# the grasp's joints + squeeze_rad on its squeeze_joints, clipped to the joint limits).
+closing_protocol: strict
 settle_s: 0.5            # hold before lifting
-squeeze_rad: 0.2         # added to the flexion joints' targets, as in the grasp-trial protocols
-squeeze_joints: [1, 2, 3, 5, 6, 7, 9, 10, 11, 13, 14, 15]
 lift_s: 2.0
 lift_height_m: 0.20      # H rises this far in W, along a straight vertical line
 carry_s: 2.0             # lift -> the carry pose, joint space

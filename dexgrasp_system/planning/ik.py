@@ -9,8 +9,10 @@ Each check is up to three SNOPT stages, each tried from several seeds (current a
 random restarts) until one succeeds:
   1. reach:    pose of H within tolerance + joint limits, no collision constraint -> else "unreachable"
   2. grasp:    stage 1 + minimum distance with hand-object pairs filtered       -> else "collision"
-  3. pregrasp: retreated H, open fingers, minimum distance on every pair, a cost
-               |q - q_grasp|^2 so the arm barely moves, seeded from the grasp   -> else "pregrasp_infeasible"
+  3. pregrasp: retreated H, the pre-grasp hand, minimum distance on every pair, a cost |q - q_grasp|^2 so
+               the arm barely moves, seeded from the grasp -> else "pregrasp_infeasible". The hands tried,
+               in order: ``pregrasp_hand(X_WH, q_grasp)`` if given (e.g. planning.preshape's
+               ClearingPreshape), then the config's open hand.
 The collision handling is described in ``dexgrasp_system.planning.scene``.
 """
 
@@ -46,7 +48,7 @@ class FeasibilityResult:
     X_WH_grasp: RigidTransform  # target pose of H at the grasp
     X_WH_pregrasp: RigidTransform  # target pose of H at the pre-grasp
     q_allegro_grasp: np.ndarray  # (16,) joint_0..15 held fixed at the grasp (clipped to the URDF limits), rad
-    q_allegro_pregrasp: np.ndarray  # (16,) the open hand of the config, rad
+    q_allegro_pregrasp: np.ndarray  # (16,) the hand at the pre-grasp (pregrasp_hand's, or the config's open hand), rad
     attempts: int  # SNOPT solves over all stages and seeds
     solve_ms: float  # wall time of the whole check, ms (reported, not a guarantee)
 
@@ -59,10 +61,11 @@ class GraspFeasibility:
     depend on the checks made before it). ``arm_indices`` / ``hand_indices`` index the plant's q by joint
     name (panda_joint1..7, joint_0..15); ``frame_H`` is the hand_root frame.
     The grasp's hand angles are clipped to the Allegro URDF limits before they are fixed.
+    ``pregrasp_hand(X_WH, q_grasp) -> (16,)``: the pre-grasp hand tried first (then the config's open hand).
     """
 
     def __init__(self, X_WM: RigidTransform, obj: ObjectModel, config: IkConfig | None = None,
-                 q_home_panda=None, rng: np.random.Generator | None = None):
+                 q_home_panda=None, rng: np.random.Generator | None = None, pregrasp_hand=None):
         self.config = config if config is not None else load_ik_config()
         self.X_WM = RigidTransform(X_WM)
         self.scene: IkScene = build_ik_scene(self.X_WM, obj)
@@ -81,6 +84,7 @@ class GraspFeasibility:
             raise ValueError(f"IkConfig.pregrasp_q_allegro {q_open.tolist()} is outside the Allegro joint limits "
                              f"[{lo.tolist()}, {hi.tolist()}]; edit controllers/ik.yaml")
         self._q_open = q_open
+        self._pregrasp_hand = pregrasp_hand
         self._rng = rng if rng is not None else np.random.default_rng(self.config.random_seed)
         self.frame_H = plant.GetFrameByName("hand_root", self.scene.instances.allegro)
         self._solver = SnoptSolver()
@@ -137,9 +141,16 @@ class GraspFeasibility:
         q_hand = np.clip(np.asarray(q_hand, dtype=float), self._lower[hand], self._upper[hand])
         attempts = 0
 
+        hands_pre = [self._q_open.copy()]
+        if self._pregrasp_hand is not None:
+            first = np.clip(np.asarray(self._pregrasp_hand(X_WH, q_hand), dtype=float), self._lower[hand],
+                            self._upper[hand])
+            hands_pre = [first] + ([] if np.array_equal(first, hands_pre[0]) else hands_pre)
+        q_hand_pre = hands_pre[0]
+
         def done(reason, q_grasp=None, q_pre=None):
             return FeasibilityResult(reason == "ok", reason, q_grasp, q_pre, X_WH, X_WHpre, q_hand,
-                                     self._q_open.copy(), attempts, 1e3 * (time.perf_counter() - t0))
+                                     q_hand_pre, attempts, 1e3 * (time.perf_counter() - t0))
 
         scene = self.scene
         q_reach, n = self._solve(scene.grasp_context, X_WH, q_hand, None, seeds)
@@ -150,9 +161,12 @@ class GraspFeasibility:
         attempts += n
         if q_grasp is None:
             return done("collision")
-        q_pre, n = self._solve(scene.pregrasp_context, X_WHpre, self._q_open, cfg.pregrasp_min_distance_m,
-                               [q_grasp, *seeds], q_near=q_grasp)
-        attempts += n
+        for q_hand_pre in hands_pre:
+            q_pre, n = self._solve(scene.pregrasp_context, X_WHpre, q_hand_pre, cfg.pregrasp_min_distance_m,
+                                   [q_grasp, *seeds], q_near=q_grasp)
+            attempts += n
+            if q_pre is not None:
+                break
         if q_pre is None:
             return done("pregrasp_infeasible", q_grasp)
         return done("ok", q_grasp, q_pre)

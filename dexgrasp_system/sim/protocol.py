@@ -6,6 +6,8 @@ import dataclasses as dc
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
+import torch
 import yaml
 
 PROTOCOL_DIR = Path(__file__).resolve().parent / "protocols"
@@ -64,6 +66,19 @@ class Protocol:
 
     def direction_vectors(self):
         return [_AXES[d] for d in self.directions]
+
+    def closing_targets(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """How a hand closes on grasp joints q (16,) or (B, 16), rad: (q_start, q_goal), both clipped to the
+        Allegro's URDF limits. q_start is the preshape, ``preshape_open_rad`` more open than q on the
+        ``squeeze_joints``; q_goal the PD target, ``squeeze_rad`` more closed. The grasp trial and the
+        station both close this way (sim/trial.py, station/trial_motion.py)."""
+        from dexgrasp_system.hand.kinematics import allegro_kinematics
+
+        q = np.asarray(q, dtype=np.float64)
+        mask = np.zeros(16)
+        mask[list(self.squeeze_joints)] = 1.0
+        lo, hi = (t.numpy() for t in allegro_kinematics().limits(dtype=torch.float64))
+        return (np.clip(q - self.preshape_open_rad * mask, lo, hi), np.clip(q + self.squeeze_rad * mask, lo, hi))
 
     @property
     def sim_time_s(self) -> float:

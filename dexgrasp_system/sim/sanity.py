@@ -11,15 +11,13 @@ from __future__ import annotations
 import numpy as np
 
 from dexgrasp_system.grasp.representation import make_grasps
+from dexgrasp_system.hand import joint_roles
 from dexgrasp_system.sim.penetration import PenetrationQuery
 
-# Flexion joints per finger, and the links each finger's surface points live on.
-FINGERS = {
-    "index": ((1, 2, 3), ("link_1", "link_2", "link_3", "link_3_tip")),
-    "middle": ((5, 6, 7), ("link_5", "link_6", "link_7", "link_7_tip")),
-    "ring": ((9, 10, 11), ("link_9", "link_10", "link_11", "link_11_tip")),
-    "thumb": ((12, 14, 15), ("link_13", "link_14", "link_15", "link_15_tip")),
-}
+# The joints that close each finger (its flexion joints; for the thumb also its opposition, which swings
+# it towards the palm), and the links its surface points live on: from the one joint-role table.
+FINGERS = {f: (joint_roles.joints(("flexion", "opposition"), f), joint_roles.FINGER_LINKS[f])
+           for f in joint_roles.FINGERS}
 
 
 def close_until_contact(query: PenetrationQuery, X_MH: np.ndarray, q_open: np.ndarray, fingers=tuple(FINGERS),

@@ -12,7 +12,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import torch
 from pydrake.geometry import AddContactMaterial, Convex, ProximityProperties, RoleAssign
 from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialForce
@@ -30,7 +29,7 @@ from pydrake.systems.primitives import MatrixGain
 from dexgrasp_system import robot_models
 from dexgrasp_system.grasp.frames import grasp_poses
 from dexgrasp_system.grasp.representation import Q_SLICE, check_grasps
-from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES, allegro_kinematics
+from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
 from dexgrasp_system.objects.model import ObjectModel
 from dexgrasp_system.sim.penetration import PenetrationQuery
 from dexgrasp_system.sim.protocol import Protocol, load_protocol
@@ -135,8 +134,6 @@ class GraspTrialSimulator:
         self._ctx = self.simulator.get_mutable_context()
         self._plant_ctx = plant.GetMyContextFromRoot(self._ctx)
         self._q_idx = robot_models.position_indices(plant, ALLEGRO_JOINT_NAMES)
-        lo, hi = allegro_kinematics().limits(dtype=torch.float64)
-        self._lo, self._hi = lo.numpy(), hi.numpy()
         self._penetration = PenetrationQuery(obj.mesh)
         if p.disturbance == "acceleration":
             self.push_newtons = self.mass_kg * p.disturbance_magnitude
@@ -164,17 +161,13 @@ class GraspTrialSimulator:
                            np.full((B, D), np.nan), np.full(B, np.nan), self._penetration.penetration_m(g),
                            np.zeros(B), np.zeros(B))
         X_MH = grasp_poses(g)
-        squeeze = np.zeros(16)
-        squeeze[list(p.squeeze_joints)] = 1.0
         for b in range(B):
             t0 = time.perf_counter()
             if p.max_initial_penetration_m is not None and out.initial_penetration_m[b] > p.max_initial_penetration_m:
                 out.failure[b] = FAIL_PENETRATION
                 out.wall_time_s[b] = time.perf_counter() - t0
                 continue
-            q = g[b, Q_SLICE]
-            q_start = np.clip(q - p.preshape_open_rad * squeeze, self._lo, self._hi)
-            q_goal = np.clip(q + p.squeeze_rad * squeeze, self._lo, self._hi)
+            q_start, q_goal = p.closing_targets(g[b, Q_SLICE])
             X_WM0 = RigidTransform(X_MH[b]).inverse()  # W = H
             self._reset(q_start, q_goal, X_WM0)
             self.simulator.AdvanceTo(p.close_duration_s)

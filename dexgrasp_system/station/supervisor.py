@@ -248,11 +248,18 @@ class TrialSupervisor(LeafSystem):
 
     def _feasibility(self, context, s, t, g: PlannedGrasps) -> bool:
         from dexgrasp_system.planning.ik import GraspFeasibility
+        from dexgrasp_system.planning.ik_config import load_ik_config
+        from dexgrasp_system.planning.preshape import ClearingPreshape
+        from dexgrasp_system.sim.protocol import load_protocol
 
         t0 = time.perf_counter()
         obs = s.observed
-        feas = self._feas = GraspFeasibility(RigidTransform(obs.X_WO), cloud_object(obs.p_OP, obs.X_WO),
-                                             q_home_panda=self._q_home)
+        ik = load_ik_config()
+        p_WP = obs.p_OP @ obs.X_WO[:3, :3].T + obs.X_WO[:3, 3]
+        preshape = ClearingPreshape(p_WP, load_protocol(self._cfg.closing_protocol), ik.pregrasp_retreat_m,
+                                    ik.pregrasp_q_allegro, clearance_m=ik.pregrasp_min_distance_m)
+        feas = self._feas = GraspFeasibility(RigidTransform(obs.X_WO), cloud_object(obs.p_OP, obs.X_WO), ik,
+                                             q_home_panda=self._q_home, pregrasp_hand=preshape)
         start, attempts, last, motion, idx = 0, 0, "n/a", None, None
         while start < len(g.grasps_O):
             i, res = feas.first_feasible(g.grasps_O[start:], q_panda_current=s.q_arm)
@@ -271,7 +278,8 @@ class TrialSupervisor(LeafSystem):
             return self._fail(s, t, "no feasible grasp", f"no feasible grasp: none of {len(g.grasps_O)} grasps "
                               f"is feasible (last: {last})")
         s.report.update(chosen_index=int(idx), chosen_grasp_O=g.grasps_O[idx].tolist(),
-                        chosen_grasp_W=g.grasps_W[idx].tolist(), motion_duration_s=motion.duration)
+                        chosen_grasp_W=g.grasps_W[idx].tolist(), motion_duration_s=motion.duration,
+                        pregrasp_q_allegro=motion.knots["hand_pregrasp"].tolist())
         if g.scores is not None:
             s.report["chosen_score"] = float(g.scores[idx])
         s.stage, s.motion, s.t_motion, s.phase = "motion", motion, t, 0

@@ -3,11 +3,14 @@
 Given a feasible grasp (its grasp and pre-grasp arm poses from ``planning.ik.GraspFeasibility``), the
 motion is, in this order (names are the phases the supervisor reports):
   to_above     joint space: the start pose -> a waypoint ``above_clearance_m`` above the pre-grasp
-               (same hand orientation); the fingers open meanwhile
+               (same hand orientation); the fingers take the pre-grasp hand meanwhile (the grasp's
+               preshape, opened just enough to clear the observed cloud: planning.preshape)
   approach     joint space: above -> pre-grasp
   grasp        a straight Cartesian line of H, pre-grasp -> grasp, through ``approach_waypoints``
-               IK waypoints along the approach axis (fingers open)
-  close        the fingers close to the grasp's joints + ``squeeze_rad`` on the flexion joints
+               IK waypoints along the approach axis (the pre-grasp hand)
+  close        the fingers' target moves (in ``close_ramp_s``) to the closing target of the grasp-trial
+               protocol ``closing_protocol`` (Protocol.closing_targets: the grasp's joints + squeeze,
+               clipped to the limits), as the grasp trial closes, and holds
   settle       hold
   lift         a straight vertical line of H, ``lift_height_m`` up, through ``lift_waypoints`` IK waypoints
   carry        joint space: -> ``carry_q_panda`` (joint 7 keeps the lift's angle, clipped so that the
@@ -39,7 +42,8 @@ from dexgrasp_system.objects.model import ObjectModel, ObjectSpec
 TRIAL_CONFIG = paths.CONTROLLERS_DIR / "trial.yaml"
 PANDA_JOINT7_LIMIT = 2.8973  # rad, |panda_joint7| (URDF)
 _INTS = ("approach_waypoints", "lift_waypoints")
-_TUPLES = ("squeeze_joints", "carry_q_panda")
+_TUPLES = ("carry_q_panda",)
+_STRINGS = ("closing_protocol",)
 
 
 @dc.dataclass(frozen=True)
@@ -50,9 +54,9 @@ class TrialConfig:
     approach_s: float
     grasp_s: float
     close_s: float
+    close_ramp_s: float
+    closing_protocol: str
     settle_s: float
-    squeeze_rad: float
-    squeeze_joints: tuple[int, ...]
     lift_s: float
     lift_height_m: float
     carry_s: float
@@ -80,6 +84,11 @@ class TrialConfig:
             raise ValueError(f"trial config: carry_q_panda needs 7 angles, got {len(self.carry_q_panda)}")
         if not self.rotate_rad < PANDA_JOINT7_LIMIT:
             raise ValueError(f"trial config: rotate_rad={self.rotate_rad} must be < {PANDA_JOINT7_LIMIT}")
+        if not self.close_ramp_s < self.close_s:
+            raise ValueError(f"trial config: close_ramp_s={self.close_ramp_s} must be < close_s={self.close_s}")
+        from dexgrasp_system.sim.protocol import load_protocol
+
+        load_protocol(self.closing_protocol)  # ValueError naming an unknown protocol
 
 
 def load_trial_config(path: str | Path = TRIAL_CONFIG) -> TrialConfig:
@@ -90,7 +99,7 @@ def load_trial_config(path: str | Path = TRIAL_CONFIG) -> TrialConfig:
     for k, v in raw.items():
         if k in _INTS:
             raw[k] = int(v)
-        elif isinstance(v, int | float) and k not in _TUPLES:
+        elif isinstance(v, int | float) and k not in _TUPLES + _STRINGS:
             raw[k] = float(v)
     return TrialConfig(**raw)
 
@@ -118,7 +127,8 @@ class TrialMotion:
     arm: PiecewisePolynomial  # (7,) panda_joint1..7, rad
     hand: PiecewisePolynomial  # (16,) joint_0..15, rad
     phases: list[tuple[str, float]]  # (name, end time), in order
-    knots: dict[str, np.ndarray]  # named arm poses (start, above, pregrasp, grasp, lift, carry, ...)
+    knots: dict[str, np.ndarray]  # named arm poses (start, above, pregrasp, grasp, lift, carry, ...) and
+    # hand poses (hand_pregrasp: the approach hand; hand_closed: the closing target)
 
     @property
     def duration(self) -> float:
@@ -166,10 +176,10 @@ def _line(feas, X_from: RigidTransform, X_to: RigidTransform, n: int, q_from, q_
 def plan_motion(feas, res, q_arm0, q_hand0, cfg: TrialConfig) -> TrialMotion | str:
     """The trial's trajectories for one feasible grasp ``res`` (a FeasibilityResult), or why there are none."""
     q_arm0, q_hand0 = np.asarray(q_arm0, float), np.asarray(q_hand0, float)
+    from dexgrasp_system.sim.protocol import load_protocol
+
     q_open, q_pre, q_grasp = res.q_allegro_pregrasp, res.q_panda_pregrasp, res.q_panda_grasp
-    squeeze = np.zeros(16)
-    squeeze[list(cfg.squeeze_joints)] = cfg.squeeze_rad
-    q_closed = res.q_allegro_grasp + squeeze
+    _, q_closed = load_protocol(cfg.closing_protocol).closing_targets(res.q_allegro_grasp)
     X_pre, X_grasp = res.X_WH_pregrasp, res.X_WH_grasp
     up = lambda X, dz: RigidTransform(X.rotation(), X.translation() + [0, 0, dz])  # noqa: E731
     q_above = waypoint_ik(feas, up(X_pre, cfg.above_clearance_m), q_pre, q_open)
@@ -210,8 +220,8 @@ def plan_motion(feas, res, q_arm0, q_hand0, cfg: TrialConfig) -> TrialMotion | s
     arm_to("approach", cfg.approach_s, q_pre)
     arm_to("grasp", cfg.grasp_s, *approach[1:])
     hand_at(times[-1], q_open)
+    hand_at(times[-1] + cfg.close_ramp_s, q_closed)
     arm_to("close", cfg.close_s, q_grasp)
-    hand_at(times[-1], q_closed)
     arm_to("settle", cfg.settle_s, q_grasp)
     arm_to("lift", cfg.lift_s, *lift[1:])
     arm_to("carry", cfg.carry_s, q_carry)
@@ -220,6 +230,7 @@ def plan_motion(feas, res, q_arm0, q_hand0, cfg: TrialConfig) -> TrialMotion | s
     arm_to("hold", cfg.hold_s, q_down)
     hand_at(times[-1], q_closed)
     knots = {"start": q_arm0, "above": q_above, "pregrasp": q_pre, "grasp": q_grasp, "lift": q_lift,
-             "carry": q_carry, "rotate_up": q_up, "rotate_down": q_down}
+             "carry": q_carry, "rotate_up": q_up, "rotate_down": q_down,
+             "hand_pregrasp": np.asarray(q_open, float), "hand_closed": q_closed}
     return TrialMotion(PiecewisePolynomial.FirstOrderHold(times, np.array(arm).T),
                        PiecewisePolynomial.FirstOrderHold(hand_times, np.array(hand).T), phases, knots)

@@ -1,0 +1,83 @@
+"""The hand a grasp is approached with: its own preshape, opened just enough to clear what the camera sees.
+
+The grasp trial starts the hand at the protocol's preshape (``Protocol.closing_targets``: the grasp's
+joints, ``preshape_open_rad`` more open on the squeeze joints) already in place. The station must
+bring that hand in along the approach line, from the pre-grasp H' (``retreat_m`` back along -x of H,
+the palm normal) to the grasp. ``ClearingPreshape`` tries the preshape first, then the same hand
+opened further (``extra_open_rad`` more on the squeeze joints, in turn), and takes the first that
+keeps ``clearance_m`` from every observed point at the pre-grasp and that no observed point enters
+deeper than ``max_depth_m`` anywhere on the approach line before the grasp; if none clears, the
+fully open hand ``q_open``. It only knows the observed cloud (the
+camera's view), never the object's mesh.
+
+Used as ``GraspFeasibility(pregrasp_hand=...)``: ``(X_WH, q_grasp) -> q_hand at the pre-grasp``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from pydrake.math import RigidTransform
+
+from dexgrasp_system.hand.kinematics import allegro_kinematics
+from dexgrasp_system.hand.sdf import HandSdf
+
+
+class ClearingPreshape:
+    """See the module docstring. ``p_WP`` (N, 3): the observed cloud in W; ``protocol``: a sim Protocol."""
+
+    def __init__(self, p_WP: np.ndarray, protocol, retreat_m: float, q_open, extra_open_rad=(0.2, 0.5, 0.9),
+                 max_depth_m: float = 0.005, samples: int = 4, clearance_m: float = 0.0):
+        p = np.asarray(p_WP, dtype=np.float64).reshape(-1, 3)
+        self._p_WP = p[np.isfinite(p).all(axis=1)]
+        self._protocol, self._retreat = protocol, float(retreat_m)
+        self._q_open = np.asarray(q_open, dtype=np.float64)
+        self._extra = tuple(float(e) for e in extra_open_rad)
+        self._max_depth, self._samples, self._clearance = float(max_depth_m), int(samples), float(clearance_m)
+        if self._retreat <= 0 or self._samples < 1 or self._max_depth < 0:
+            raise ValueError(f"ClearingPreshape: need retreat_m > 0, samples >= 1, max_depth_m >= 0; got "
+                             f"{retreat_m=}, {samples=}, {max_depth_m=}")
+        self._sdf = HandSdf(allegro_kinematics())
+        self.last_opening_rad: float | None = None  # extra opening of the last call (None: fully open)
+
+    def candidates(self, q_grasp) -> list[tuple[float | None, np.ndarray]]:
+        """(extra opening, hand) in the order tried: the preshape, then more open, then the open hand."""
+        q_start, _ = self._protocol.closing_targets(q_grasp)
+        mask = np.zeros(16)
+        mask[list(self._protocol.squeeze_joints)] = 1.0
+        lo, hi = (t.numpy() for t in allegro_kinematics().limits(dtype=torch.float64))
+        out = [(0.0, q_start)] + [(e, np.clip(q_start - e * mask, lo, hi)) for e in self._extra]
+        return out + [(None, self._q_open)]
+
+    def depths(self, X_WH: RigidTransform, hands: np.ndarray) -> np.ndarray:
+        """How far each hand (K, 16) misses the approach-line test, m (K,): the deepest observed point inside
+        the hand over the line's samples, minus ``max_depth_m``, or the clearance missing at the pre-grasp,
+        whichever is larger; <= 0 passes."""
+        K = len(hands)
+        fractions = np.arange(1, self._samples + 1) / self._samples  # 1: the pre-grasp; the grasp itself excluded
+        X = X_WH.GetAsMatrix4()
+        worst = np.full(K, -np.inf)
+        if not len(self._p_WP):
+            return np.zeros(K) - 1.0
+        for f in fractions:
+            p_WH = X[:3, 3] - f * self._retreat * X[:3, 0]  # back along -x of H
+            p_HP = (self._p_WP - p_WH) @ X[:3, :3]
+            near = np.linalg.norm(p_HP - [0.0, 0.0, 0.1], axis=1) < 0.25  # the hand fits in this ball about the palm
+            if not near.any():
+                continue
+            pts = torch.as_tensor(np.broadcast_to(p_HP[near], (K, int(near.sum()), 3)).copy())
+            with torch.no_grad():
+                phi = self._sdf(torch.as_tensor(hands), pts).numpy().min(axis=1)  # (K,) nearest point
+            miss = self._clearance - phi if f == 1.0 else -phi - self._max_depth
+            worst = np.maximum(worst, miss)
+        return np.where(np.isfinite(worst), worst, -1.0)
+
+    def __call__(self, X_WH: RigidTransform, q_grasp) -> np.ndarray:
+        cands = self.candidates(q_grasp)
+        miss = self.depths(X_WH, np.stack([q for _, q in cands]))
+        for (extra, q), d in zip(cands, miss, strict=True):
+            if d <= 0:
+                self.last_opening_rad = extra
+                return q
+        self.last_opening_rad = None
+        return self._q_open

@@ -1,0 +1,78 @@
+"""ClearingPreshape: the approach hand is the grasp trial's preshape unless the observed cloud is in its way."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from pydrake.math import RigidTransform, RotationMatrix
+
+from dexgrasp_system.hand.kinematics import allegro_kinematics
+from dexgrasp_system.planning.ik_config import load_ik_config
+from dexgrasp_system.planning.preshape import ClearingPreshape
+from dexgrasp_system.sim.protocol import load_protocol
+
+STRICT = load_protocol("strict")
+IK = load_ik_config()
+X_WH = RigidTransform(RotationMatrix.MakeYRotation(np.pi / 2), [0.5, 0.0, 0.3])  # palm normal (+x of H) down
+Q_GRASP = np.zeros(16)
+Q_GRASP[[1, 2, 3, 5, 6, 7, 9, 10, 11]] = 0.9  # fingers curled, as around an object
+Q_GRASP[[12, 14, 15]] = [1.2, 0.6, 0.6]
+
+
+def _tips_W(q, fraction):
+    """Fingertip centres (4, 3) in W with the hand at ``fraction`` of the way back to the pre-grasp."""
+    kin = allegro_kinematics()
+    X_HL = kin.forward(torch.as_tensor(q[None])).numpy()[0]
+    tips = np.stack([X_HL[kin.link_index[f"link_{k}_tip"], :3, 3] for k in (3, 7, 11, 15)])
+    X = X_WH.GetAsMatrix4()
+    p_WH = X[:3, 3] - fraction * IK.pregrasp_retreat_m * X[:3, 0]
+    return tips @ X[:3, :3].T + p_WH
+
+
+def _preshape(p_WP):
+    return ClearingPreshape(p_WP, STRICT, IK.pregrasp_retreat_m, IK.pregrasp_q_allegro)
+
+
+def test_nothing_in_the_way_keeps_the_grasp_trials_own_preshape():
+    shape = _preshape(np.array([[2.0, 2.0, 2.0], [2.1, 2.0, 2.0]]))
+    q = shape(X_WH, Q_GRASP)
+    assert np.array_equal(q, STRICT.closing_targets(Q_GRASP)[0]) and shape.last_opening_rad == 0.0
+
+
+def test_a_cloud_in_the_fingertips_path_opens_the_hand_just_enough():
+    q_start = STRICT.closing_targets(Q_GRASP)[0]
+    blocker = _tips_W(q_start, 0.5)  # the preshape's fingertips, halfway along the approach
+    rng = np.random.default_rng(0)
+    cloud = np.concatenate([b + rng.normal(0, 0.003, (40, 3)) for b in blocker])
+    shape = _preshape(cloud)
+    q = shape(X_WH, Q_GRASP)
+    assert shape.last_opening_rad is not None and shape.last_opening_rad > 0
+    assert np.all(q <= q_start + 1e-12) and np.any(q < q_start - 0.1)  # only ever more open
+    cands = shape.candidates(Q_GRASP)
+    miss = shape.depths(X_WH, np.stack([c for _, c in cands]))
+    chosen = [i for i, (e, _) in enumerate(cands) if e == shape.last_opening_rad][0]
+    assert miss[0] > 0 and miss[chosen] <= 0 and np.all(miss[:chosen] > 0)
+
+
+def test_a_cloud_everywhere_falls_back_to_the_open_hand():
+    g = np.linspace(-0.3, 0.3, 25)
+    block = np.stack(np.meshgrid(g, g, g), axis=-1).reshape(-1, 3) + [0.5, 0.0, 0.3]
+    shape = _preshape(block)
+    assert np.array_equal(shape(X_WH, Q_GRASP), np.asarray(IK.pregrasp_q_allegro)) and shape.last_opening_rad is None
+
+
+def test_the_pre_grasp_must_keep_its_clearance():
+    q_start = STRICT.closing_targets(Q_GRASP)[0]
+    near = _tips_W(q_start, 1.0) + [0.0, 0.0, 0.015]  # just outside the preshape's fingertips, at the pre-grasp
+    # samples=1: only the pre-grasp itself is tested (the approach would sweep the hand into these points).
+    loose = ClearingPreshape(near, STRICT, IK.pregrasp_retreat_m, IK.pregrasp_q_allegro, clearance_m=0.0, samples=1)
+    tight = ClearingPreshape(near, STRICT, IK.pregrasp_retreat_m, IK.pregrasp_q_allegro, clearance_m=0.01, samples=1)
+    loose(X_WH, Q_GRASP)
+    tight(X_WH, Q_GRASP)
+    assert loose.last_opening_rad == 0.0 and tight.last_opening_rad != 0.0
+
+
+def test_bad_settings_are_named():
+    with pytest.raises(ValueError, match="retreat_m > 0"):
+        ClearingPreshape(np.zeros((1, 3)), STRICT, 0.0, IK.pregrasp_q_allegro)
