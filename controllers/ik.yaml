@@ -21,3 +21,12 @@ solver_margin_fraction: 0.05
 major_iterations_limit: 300          # SNOPT "Major iterations limit" per solve
 major_feasibility_tolerance: 1.0e-6  # SNOPT "Major feasibility tolerance"
 major_optimality_tolerance: 1.0e-4   # SNOPT "Major optimality tolerance"
+# The station's grasp search (station/supervisor.py). Before IK, grasps whose hand (the closing target
+# at the grasp; the preshape halfway back and at the pre-grasp) comes below the table plane by more
+# than -this are dropped (planning/grasp_filter.py), and the approach hands that do are not used
+# (planning/preshape.py), m. 0: the hand may touch the table plane but never cut it.
+table_clearance_m: 0.0
+# The IK search over the remaining grasps stops after this many SNOPT solves or seconds, whichever
+# comes first, and reports "no feasible grasp: the IK search budget ran out".
+search_budget_solves: 400
+search_budget_s: 20.0

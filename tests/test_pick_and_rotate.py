@@ -45,13 +45,25 @@ def test_trial_with_no_candidates_or_none_feasible_is_no_feasible_grasp():
     assert (out["outcome"], out["failure_reason"]) == ("no feasible grasp",
                                                        "no feasible grasp: the planner gave no candidates")
     far = np.zeros((1, 25))
-    far[0, :3] = [3.0, 0.0, 0.0]  # 3 m from the object: out of the arm's reach
+    far[0, :3] = [3.0, -1.0, 0.0]  # 3 m aside and 1 m up (O has the camera's axes, +y down): out of reach
     far[0, 3:9] = [1, 0, 0, 0, 1, 0]
     out = run_trial(make_sim_station(sc), sc, plan=lambda p_OP: (far, 1.0))
     assert out["success"] is False and out["outcome"] == "no feasible grasp"
-    assert out["failure_reason"].startswith("no feasible grasp: none of 1 grasps is feasible (last: unreachable")
+    assert out["failure_reason"].startswith("no feasible grasp: none of 1 grasps is feasible (0 more cut the "
+                                            "table; last: unreachable")
     assert out["ik_attempts"] > 0 and out["ik_ms"] > 0 and out["chosen_index"] is None
     assert set(out["phases_s"]) == {"observe", "plan", "feasibility"}
+    assert out["table_rejected"] == 0 and out["grasps_tried"] == 1 and out["search_budget_exhausted"] is False
+
+
+def test_grasps_that_cut_the_table_never_reach_ik():
+    sc = load_scenario()
+    low = np.zeros((2, 25))
+    low[:, :3] = [0.0, 0.3, 0.0]  # 30 cm below the object's centre (O's +y is the camera's down): in the table
+    low[:, 3:9] = [1, 0, 0, 0, 1, 0]
+    out = run_trial(make_sim_station(sc), sc, plan=lambda p_OP: (low, 1.0))
+    assert out["outcome"] == "no feasible grasp" and out["ik_attempts"] == 0 and out["table_rejected"] == 2
+    assert "all 2 grasps cut the table" in out["failure_reason"]
 
 
 def test_trial_reports_a_planner_error_as_an_outcome():

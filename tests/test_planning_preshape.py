@@ -36,8 +36,10 @@ def _preshape(p_WP):
 
 def test_nothing_in_the_way_keeps_the_grasp_trials_own_preshape():
     shape = _preshape(np.array([[2.0, 2.0, 2.0], [2.1, 2.0, 2.0]]))
-    q = shape(X_WH, Q_GRASP)
-    assert np.array_equal(q, STRICT.closing_targets(Q_GRASP)[0]) and shape.last_opening_rad == 0.0
+    hands = shape(X_WH, Q_GRASP)
+    assert len(hands) == 5  # every candidate passes, most closed first
+    assert np.array_equal(hands[0], STRICT.closing_targets(Q_GRASP)[0]) and shape.last_opening_rad == 0.0
+    assert np.array_equal(hands[-1], np.asarray(IK.pregrasp_q_allegro))
 
 
 def test_a_cloud_in_the_fingertips_path_opens_the_hand_just_enough():
@@ -46,7 +48,7 @@ def test_a_cloud_in_the_fingertips_path_opens_the_hand_just_enough():
     rng = np.random.default_rng(0)
     cloud = np.concatenate([b + rng.normal(0, 0.003, (40, 3)) for b in blocker])
     shape = _preshape(cloud)
-    q = shape(X_WH, Q_GRASP)
+    q = shape(X_WH, Q_GRASP)[0]
     assert shape.last_opening_rad is not None and shape.last_opening_rad > 0
     assert np.all(q <= q_start + 1e-12) and np.any(q < q_start - 0.1)  # only ever more open
     cands = shape.candidates(Q_GRASP)
@@ -55,11 +57,31 @@ def test_a_cloud_in_the_fingertips_path_opens_the_hand_just_enough():
     assert miss[0] > 0 and miss[chosen] <= 0 and np.all(miss[:chosen] > 0)
 
 
-def test_a_cloud_everywhere_falls_back_to_the_open_hand():
+def test_a_cloud_everywhere_leaves_no_hand_to_come_in_with():
     g = np.linspace(-0.3, 0.3, 25)
     block = np.stack(np.meshgrid(g, g, g), axis=-1).reshape(-1, 3) + [0.5, 0.0, 0.3]
     shape = _preshape(block)
-    assert np.array_equal(shape(X_WH, Q_GRASP), np.asarray(IK.pregrasp_q_allegro)) and shape.last_opening_rad is None
+    assert shape(X_WH, Q_GRASP) == [] and shape.last_opening_rad is None
+
+
+def test_hands_that_would_cut_the_table_on_the_way_in_are_left_out():
+    from dexgrasp_system.planning.grasp_filter import TableFilter, retreated
+
+    far = np.array([[2.0, 2.0, 2.0]])
+    free = ClearingPreshape(far, STRICT, IK.pregrasp_retreat_m, IK.pregrasp_q_allegro)
+    cands = np.stack([q for _, q in free.candidates(Q_GRASP)])
+    floor = TableFilter((0.0, 0.0, 1.0, 0.0), IK.pregrasp_retreat_m, STRICT.closing_targets)
+    X = X_WH.GetAsMatrix4()
+    # Each candidate's lowest point over the approach line (the palm-down hand: curled fingers reach lowest).
+    low = np.min([floor.lowest(np.broadcast_to(retreated(X, f * IK.pregrasp_retreat_m), (len(cands), 4, 4)), cands)
+                  for f in (0.25, 0.5, 0.75, 1.0)], axis=0)
+    assert low.max() - low.min() > 0.02
+    height = (low.max() + low.min()) / 2  # a table between them: some hands clear it, some do not
+    table = TableFilter((0.0, 0.0, 1.0, -height), IK.pregrasp_retreat_m, STRICT.closing_targets, clearance_m=0.005)
+    hands = ClearingPreshape(far, STRICT, IK.pregrasp_retreat_m, IK.pregrasp_q_allegro, table=table)(X_WH, Q_GRASP)
+    expected = [q for q, lo in zip(cands, low, strict=True) if lo - height >= 0.005]
+    assert 0 < len(hands) == len(expected) < len(cands)
+    assert all(np.array_equal(a, b) for a, b in zip(hands, expected, strict=True))
 
 
 def test_the_pre_grasp_must_keep_its_clearance():
@@ -68,9 +90,8 @@ def test_the_pre_grasp_must_keep_its_clearance():
     # samples=1: only the pre-grasp itself is tested (the approach would sweep the hand into these points).
     loose = ClearingPreshape(near, STRICT, IK.pregrasp_retreat_m, IK.pregrasp_q_allegro, clearance_m=0.0, samples=1)
     tight = ClearingPreshape(near, STRICT, IK.pregrasp_retreat_m, IK.pregrasp_q_allegro, clearance_m=0.01, samples=1)
-    loose(X_WH, Q_GRASP)
-    tight(X_WH, Q_GRASP)
-    assert loose.last_opening_rad == 0.0 and tight.last_opening_rad != 0.0
+    assert np.array_equal(loose(X_WH, Q_GRASP)[0], q_start) and loose.last_opening_rad == 0.0
+    assert not any(np.array_equal(h, q_start) for h in tight(X_WH, Q_GRASP))
 
 
 def test_bad_settings_are_named():

@@ -11,8 +11,8 @@ random restarts) until one succeeds:
   2. grasp:    stage 1 + minimum distance with hand-object pairs filtered       -> else "collision"
   3. pregrasp: retreated H, the pre-grasp hand, minimum distance on every pair, a cost |q - q_grasp|^2 so
                the arm barely moves, seeded from the grasp -> else "pregrasp_infeasible". The hands tried,
-               in order: ``pregrasp_hand(X_WH, q_grasp)`` if given (e.g. planning.preshape's
-               ClearingPreshape), then the config's open hand.
+               in order: ``pregrasp_hands(X_WH, q_grasp)`` if given (e.g. planning.preshape's
+               ClearingPreshape), else the config's open hand.
 The collision handling is described in ``dexgrasp_system.planning.scene``.
 """
 
@@ -61,11 +61,12 @@ class GraspFeasibility:
     depend on the checks made before it). ``arm_indices`` / ``hand_indices`` index the plant's q by joint
     name (panda_joint1..7, joint_0..15); ``frame_H`` is the hand_root frame.
     The grasp's hand angles are clipped to the Allegro URDF limits before they are fixed.
-    ``pregrasp_hand(X_WH, q_grasp) -> (16,)``: the pre-grasp hand tried first (then the config's open hand).
+    ``pregrasp_hands(X_WH, q_grasp) -> [(16,), ...]``: the pre-grasp hands to try, in order (default: the
+    config's open hand alone).
     """
 
     def __init__(self, X_WM: RigidTransform, obj: ObjectModel, config: IkConfig | None = None,
-                 q_home_panda=None, rng: np.random.Generator | None = None, pregrasp_hand=None):
+                 q_home_panda=None, rng: np.random.Generator | None = None, pregrasp_hands=None):
         self.config = config if config is not None else load_ik_config()
         self.X_WM = RigidTransform(X_WM)
         self.scene: IkScene = build_ik_scene(self.X_WM, obj)
@@ -84,7 +85,7 @@ class GraspFeasibility:
             raise ValueError(f"IkConfig.pregrasp_q_allegro {q_open.tolist()} is outside the Allegro joint limits "
                              f"[{lo.tolist()}, {hi.tolist()}]; edit controllers/ik.yaml")
         self._q_open = q_open
-        self._pregrasp_hand = pregrasp_hand
+        self._pregrasp_hands = pregrasp_hands
         self._rng = rng if rng is not None else np.random.default_rng(self.config.random_seed)
         self.frame_H = plant.GetFrameByName("hand_root", self.scene.instances.allegro)
         self._solver = SnoptSolver()
@@ -141,12 +142,10 @@ class GraspFeasibility:
         q_hand = np.clip(np.asarray(q_hand, dtype=float), self._lower[hand], self._upper[hand])
         attempts = 0
 
-        hands_pre = [self._q_open.copy()]
-        if self._pregrasp_hand is not None:
-            first = np.clip(np.asarray(self._pregrasp_hand(X_WH, q_hand), dtype=float), self._lower[hand],
-                            self._upper[hand])
-            hands_pre = [first] + ([] if np.array_equal(first, hands_pre[0]) else hands_pre)
-        q_hand_pre = hands_pre[0]
+        hands_pre = [self._q_open.copy()] if self._pregrasp_hands is None else [
+            np.clip(np.asarray(h, dtype=float), self._lower[hand], self._upper[hand])
+            for h in self._pregrasp_hands(X_WH, q_hand)]
+        q_hand_pre = hands_pre[0] if hands_pre else self._q_open.copy()
 
         def done(reason, q_grasp=None, q_pre=None):
             return FeasibilityResult(reason == "ok", reason, q_grasp, q_pre, X_WH, X_WHpre, q_hand,
@@ -161,6 +160,7 @@ class GraspFeasibility:
         attempts += n
         if q_grasp is None:
             return done("collision")
+        q_pre = None
         for q_hand_pre in hands_pre:
             q_pre, n = self._solve(scene.pregrasp_context, X_WHpre, q_hand_pre, cfg.pregrasp_min_distance_m,
                                    [q_grasp, *seeds], q_near=q_grasp)

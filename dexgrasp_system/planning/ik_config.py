@@ -31,17 +31,20 @@ class IkConfig:
     major_iterations_limit: int  # SNOPT major iterations per solve
     major_feasibility_tolerance: float  # SNOPT
     major_optimality_tolerance: float  # SNOPT
+    table_clearance_m: float  # the table filter (planning/grasp_filter.py): lowest hand point above the plane, m
+    search_budget_solves: int  # the station's IK search stops after this many SNOPT solves ...
+    search_budget_s: float  # ... or this many seconds, whichever comes first
 
     def __post_init__(self):
         object.__setattr__(self, "pregrasp_q_allegro", tuple(float(x) for x in self.pregrasp_q_allegro))
         positive = ("position_tolerance_m", "orientation_tolerance_rad", "influence_distance_offset_m",
                     "pregrasp_retreat_m", "major_iterations_limit", "major_feasibility_tolerance",
-                    "major_optimality_tolerance")
+                    "major_optimality_tolerance", "search_budget_solves", "search_budget_s")
         for name in positive:
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"IkConfig.{name}={getattr(self, name)!r} must be > 0")
         for name in ("grasp_min_distance_m", "pregrasp_min_distance_m", "pregrasp_joint_cost_weight",
-                     "num_random_restarts"):
+                     "num_random_restarts", "table_clearance_m"):
             if not float(getattr(self, name)) >= 0:
                 raise ValueError(f"IkConfig.{name}={getattr(self, name)!r} must be >= 0")
         if len(self.pregrasp_q_allegro) != 16 or not np.all(np.isfinite(self.pregrasp_q_allegro)):

@@ -4,13 +4,15 @@ The grasp trial starts the hand at the protocol's preshape (``Protocol.closing_t
 joints, ``preshape_open_rad`` more open on the squeeze joints) already in place. The station must
 bring that hand in along the approach line, from the pre-grasp H' (``retreat_m`` back along -x of H,
 the palm normal) to the grasp. ``ClearingPreshape`` tries the preshape first, then the same hand
-opened further (``extra_open_rad`` more on the squeeze joints, in turn), and takes the first that
-keeps ``clearance_m`` from every observed point at the pre-grasp and that no observed point enters
-deeper than ``max_depth_m`` anywhere on the approach line before the grasp; if none clears, the
-fully open hand ``q_open``. It only knows the observed cloud (the
-camera's view), never the object's mesh.
+opened further (``extra_open_rad`` more on the squeeze joints, in turn), and last the fully open
+hand ``q_open``. A hand passes when it keeps ``clearance_m`` from every observed point at the
+pre-grasp, no observed point enters it deeper than ``max_depth_m`` anywhere on the approach line
+before the grasp, and (given the support plane ``table``, a grasp_filter.TableFilter) it stays that
+filter's clearance above the table along the whole line. It only knows the observed cloud (the
+camera's view) and the plane, never the object's mesh.
 
-Used as ``GraspFeasibility(pregrasp_hand=...)``: ``(X_WH, q_grasp) -> q_hand at the pre-grasp``.
+Used as ``GraspFeasibility(pregrasp_hands=...)``: ``(X_WH, q_grasp) -> [hands that pass]``, most
+closed first (an empty list: no hand can come in, the grasp is "pregrasp_infeasible").
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ class ClearingPreshape:
     """See the module docstring. ``p_WP`` (N, 3): the observed cloud in W; ``protocol``: a sim Protocol."""
 
     def __init__(self, p_WP: np.ndarray, protocol, retreat_m: float, q_open, extra_open_rad=(0.2, 0.5, 0.9),
-                 max_depth_m: float = 0.005, samples: int = 4, clearance_m: float = 0.0):
+                 max_depth_m: float = 0.005, samples: int = 4, clearance_m: float = 0.0, table=None):
         p = np.asarray(p_WP, dtype=np.float64).reshape(-1, 3)
         self._p_WP = p[np.isfinite(p).all(axis=1)]
         self._protocol, self._retreat = protocol, float(retreat_m)
@@ -38,7 +40,8 @@ class ClearingPreshape:
             raise ValueError(f"ClearingPreshape: need retreat_m > 0, samples >= 1, max_depth_m >= 0; got "
                              f"{retreat_m=}, {samples=}, {max_depth_m=}")
         self._sdf = HandSdf(allegro_kinematics())
-        self.last_opening_rad: float | None = None  # extra opening of the last call (None: fully open)
+        self._table = table
+        self.last_opening_rad: float | None = None  # extra opening of the last call's first hand (None: open/none)
 
     def candidates(self, q_grasp) -> list[tuple[float | None, np.ndarray]]:
         """(extra opening, hand) in the order tried: the preshape, then more open, then the open hand."""
@@ -72,12 +75,22 @@ class ClearingPreshape:
             worst = np.maximum(worst, miss)
         return np.where(np.isfinite(worst), worst, -1.0)
 
-    def __call__(self, X_WH: RigidTransform, q_grasp) -> np.ndarray:
+    def table_miss(self, X_WH: RigidTransform, hands: np.ndarray) -> np.ndarray:
+        """How far each hand (K, 16) comes below the table filter's clearance along the approach, m (K,)."""
+        if self._table is None:
+            return np.full(len(hands), -1.0)
+        from dexgrasp_system.planning.grasp_filter import retreated
+
+        X = X_WH.GetAsMatrix4()
+        fractions = np.arange(1, self._samples + 1) / self._samples
+        lows = [self._table.lowest(np.broadcast_to(retreated(X, f * self._retreat), (len(hands), 4, 4)), hands)
+                for f in fractions]
+        return self._table.clearance_m - np.min(lows, axis=0)
+
+    def __call__(self, X_WH: RigidTransform, q_grasp) -> list[np.ndarray]:
         cands = self.candidates(q_grasp)
-        miss = self.depths(X_WH, np.stack([q for _, q in cands]))
-        for (extra, q), d in zip(cands, miss, strict=True):
-            if d <= 0:
-                self.last_opening_rad = extra
-                return q
-        self.last_opening_rad = None
-        return self._q_open
+        hands = np.stack([q for _, q in cands])
+        ok = (self.depths(X_WH, hands) <= 0) & (self.table_miss(X_WH, hands) <= 0)
+        passing = [(extra, q) for (extra, q), good in zip(cands, ok, strict=True) if good]
+        self.last_opening_rad = passing[0][0] if passing else None
+        return [q for _, q in passing]

@@ -29,11 +29,13 @@ from dexgrasp_system.grasp.frames import transform_grasps
 
 @dc.dataclass(frozen=True)
 class ObservedCloud:
-    """The segmented object: p_OP (N, 3) in O, and X_WO (4, 4). ``num_points`` before resampling."""
+    """The segmented object: p_OP (N, 3) in O, and X_WO (4, 4). ``num_points`` before resampling; ``plane_W``
+    the support (table) plane perception found, [a, b, c, d] with a x + b y + c z + d = 0 in W, c > 0."""
 
     p_OP: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
     X_WO: np.ndarray = dc.field(default_factory=lambda: np.eye(4))
     num_points: int = 0
+    plane_W: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 0.0)
 
 
 @dc.dataclass(frozen=True)

@@ -224,7 +224,7 @@ class TrialSupervisor(LeafSystem):
             self._phase_done(s, "observe", t)
             return self._fail(s, t, "no object", f"perception: {e}")
         s.report["object_points"] = obs.num_points
-        s.observed = ObservedCloud(obs.p_OP, obs.X_WO, obs.num_points)
+        s.observed = ObservedCloud(obs.p_OP, obs.X_WO, obs.num_points, tuple(float(v) for v in obs.plane_W))
         if self._judge is not None:
             self._judge.start(self._judge_value(context), s.q_arm)
         self._phase_done(s, "observe", t)
@@ -247,6 +247,8 @@ class TrialSupervisor(LeafSystem):
         return self._feasibility(context, s, t, g)
 
     def _feasibility(self, context, s, t, g: PlannedGrasps) -> bool:
+        """Table filter (no IK) -> rank -> IK and waypoints, best first, within the search budget."""
+        from dexgrasp_system.planning.grasp_filter import TableFilter, rank_for_ik
         from dexgrasp_system.planning.ik import GraspFeasibility
         from dexgrasp_system.planning.ik_config import load_ik_config
         from dexgrasp_system.planning.preshape import ClearingPreshape
@@ -254,29 +256,47 @@ class TrialSupervisor(LeafSystem):
 
         t0 = time.perf_counter()
         obs = s.observed
-        ik = load_ik_config()
+        ik, protocol = load_ik_config(), load_protocol(self._cfg.closing_protocol)
+        table_filter = TableFilter(obs.plane_W, ik.pregrasp_retreat_m, protocol.closing_targets,
+                                   ik.table_clearance_m)
+        table = table_filter.check(g.grasps_W)
+        order = [int(i) for i in rank_for_ik(g.grasps_W, g.scores) if table.keep[i]]
+        filter_ms = 1000 * (time.perf_counter() - t0)
         p_WP = obs.p_OP @ obs.X_WO[:3, :3].T + obs.X_WO[:3, 3]
-        preshape = ClearingPreshape(p_WP, load_protocol(self._cfg.closing_protocol), ik.pregrasp_retreat_m,
-                                    ik.pregrasp_q_allegro, clearance_m=ik.pregrasp_min_distance_m)
+        preshape = ClearingPreshape(p_WP, protocol, ik.pregrasp_retreat_m, ik.pregrasp_q_allegro,
+                                    clearance_m=ik.pregrasp_min_distance_m, table=table_filter)
         feas = self._feas = GraspFeasibility(RigidTransform(obs.X_WO), cloud_object(obs.p_OP, obs.X_WO), ik,
-                                             q_home_panda=self._q_home, pregrasp_hand=preshape)
-        start, attempts, last, motion, idx = 0, 0, "n/a", None, None
-        while start < len(g.grasps_O):
-            i, res = feas.first_feasible(g.grasps_O[start:], q_panda_current=s.q_arm)
-            attempts += res.attempts if res is not None else 0
-            if i is None:
-                last = res.reason if res is not None else "n/a"
+                                             q_home_panda=self._q_home, pregrasp_hands=preshape)
+        attempts, tried, last, motion, idx, exhausted = 0, 0, "n/a", None, None, False
+        for i in order:
+            if attempts >= ik.search_budget_solves or time.perf_counter() - t0 >= ik.search_budget_s:
+                exhausted = True
                 break
-            idx = start + i
+            res = feas.check(g.grasps_O[i], q_panda_current=s.q_arm)
+            attempts, tried = attempts + res.attempts, tried + 1
+            if not res.feasible:
+                last = res.reason
+                continue
             motion = plan_motion(feas, res, s.q_arm, s.q_hand, self._cfg)
             if isinstance(motion, TrialMotion):
+                idx = i
                 break
-            last, motion, idx, start = f"grasp #{idx}: {motion}", None, None, start + i + 1
-        s.report.update(ik_ms=1000 * (time.perf_counter() - t0), ik_attempts=attempts)
+            last, motion = f"grasp #{i}: {motion}", None
+        s.report.update(ik_ms=1000 * (time.perf_counter() - t0), ik_attempts=attempts, grasps_tried=tried,
+                        table_rejected=int((~table.keep).sum()), table_filter_ms=filter_ms,
+                        search_budget_exhausted=exhausted)
         self._phase_done(s, "feasibility", t)
         if motion is None:
-            return self._fail(s, t, "no feasible grasp", f"no feasible grasp: none of {len(g.grasps_O)} grasps "
-                              f"is feasible (last: {last})")
+            n = len(g.grasps_O)
+            if exhausted:
+                why = (f"the IK search budget ({ik.search_budget_solves} solves, {ik.search_budget_s:.0f} s) ran "
+                       f"out after {tried} of {len(order)} grasps (last: {last})")
+            elif not order:
+                why = f"all {n} grasps cut the table ({table.reasons(ik.table_clearance_m)[0]} for the first)"
+            else:
+                why = (f"none of {len(order)} grasps is feasible ({n - len(order)} more cut the table; "
+                       f"last: {last})")
+            return self._fail(s, t, "no feasible grasp", f"no feasible grasp: {why}")
         s.report.update(chosen_index=int(idx), chosen_grasp_O=g.grasps_O[idx].tolist(),
                         chosen_grasp_W=g.grasps_W[idx].tolist(), motion_duration_s=motion.duration,
                         pregrasp_q_allegro=motion.knots["hand_pregrasp"].tolist())
