@@ -110,7 +110,9 @@ def test_compose_lays_out_labelled_panels_and_refuses_no_frames():
     frames = _record([("observe", 0.1), ("plan", 0.2), *[(k, 0.3 + 0.1 * i) for i, k in enumerate(PHASES)]],
                      0.9, "success")
     sheet = compose_filmstrip(frames, RigidTransform(), 60.0, "box: SUCCESS", "success", columns=4)
-    assert sheet.size == (4 * 32, 34 + 2 * (24 + 40))
+    assert sheet.size == (4 * 32, 34 + 2 * (24 + 40))  # one title line
+    long = compose_filmstrip(frames, RigidTransform(), 60.0, "x " * 200, "dropped", columns=4)
+    assert long.size[0] == 4 * 32 and long.size[1] > sheet.size[1]  # a long title wraps onto more lines
     with pytest.raises(ValueError, match="no frames"):
         compose_filmstrip([], RigidTransform(), 60.0, "x", "")
 
@@ -137,8 +139,9 @@ def test_the_default_trial_writes_a_filmstrip_with_a_frame_per_phase_reached(tmp
     v = load_scenario().viewer
     n, cols = len(labels), min(3, len(labels))
     img = np.asarray(Image.open(png).convert("RGB"))
-    assert img.shape == (34 + -(-n // cols) * (v.height + 40), cols * v.width, 3)
+    top = img.shape[0] - -(-n // cols) * (v.height + 40)  # the title: one or more 24 px lines
+    assert img.shape[1:] == (cols * v.width, 3) and top in (34, 58, 82)
     for i in range(n):  # every panel is a rendered scene, not a blank
-        y0, x0 = 34 + (i // cols) * (v.height + 40), (i % cols) * v.width
+        y0, x0 = top + (i // cols) * (v.height + 40), (i % cols) * v.width
         panel = img[y0:y0 + v.height, x0:x0 + v.width].reshape(-1, 3)
         assert len(np.unique(panel, axis=0)) > 500, f"panel {i + 1} ({labels[i]}) looks blank"

@@ -180,10 +180,21 @@ class GraspEnergy:
         return torch.zeros(len(R), dtype=R.dtype).index_add(0, b, depth)
 
 
-def initial_grasps(obj: ObjectModel, num: int, cfg: SynthesisConfig, rng: np.random.Generator) -> np.ndarray:
-    """Palms facing random surface points from a small standoff, within init_angle of the normal."""
-    pts, faces = trimesh.sample.sample_surface(obj.mesh, num, seed=int(rng.integers(2**31)))
+def initial_grasps(obj: ObjectModel, num: int, cfg: SynthesisConfig, rng: np.random.Generator,
+                   min_normal_z: float | None = None) -> np.ndarray:
+    """Palms facing random surface points from a small standoff, within init_angle of the normal.
+
+    ``min_normal_z``: only surface points whose outward normal has at least this z component in M (e.g.
+    -0.2: the top and the sides of an object standing on its base, never its underside)."""
+    pts, faces = trimesh.sample.sample_surface(obj.mesh, num if min_normal_z is None else 8 * num,
+                                               seed=int(rng.integers(2**31)))
     normals = obj.mesh.face_normals[faces]
+    if min_normal_z is not None:
+        keep = np.flatnonzero(normals[:, 2] >= min_normal_z)
+        if len(keep) < num:
+            raise ValueError(f"initial_grasps: only {len(keep)} of {len(normals)} surface samples of "
+                             f"'{obj.spec.name}' have normal z >= {min_normal_z}; need {num}")
+        pts, normals = np.asarray(pts)[keep[:num]], normals[keep[:num]]
     out = []
     kin = allegro_kinematics()
     lo, hi = (v.numpy() for v in kin.limits(dtype=torch.float64))
@@ -200,8 +211,9 @@ def initial_grasps(obj: ObjectModel, num: int, cfg: SynthesisConfig, rng: np.ran
 
 
 def synthesize(obj: ObjectModel, num_grasps: int, seed: int, config: SynthesisConfig | None = None,
-               progress: bool = False) -> SynthesisResult:
-    """Optimises ``num_grasps`` grasps (in batches) and returns them with their final energies."""
+               progress: bool = False, min_normal_z: float | None = None) -> SynthesisResult:
+    """Optimises ``num_grasps`` grasps (in batches) and returns them with their final energies.
+    ``min_normal_z``: where the palms start (see ``initial_grasps``); None: anywhere on the surface."""
     cfg = config or load_synthesis_config()
     if num_grasps < 1:
         raise ValueError(f"{num_grasps=} must be >= 1")
@@ -211,7 +223,7 @@ def synthesize(obj: ObjectModel, num_grasps: int, seed: int, config: SynthesisCo
     parts, energies = [], {k: [] for k in ENERGY_NAMES}
     for start in range(0, num_grasps, cfg.batch_size):
         B = min(cfg.batch_size, num_grasps - start)
-        g0 = torch.as_tensor(initial_grasps(obj, B, cfg, rng), dtype=torch.float32)
+        g0 = torch.as_tensor(initial_grasps(obj, B, cfg, rng, min_normal_z), dtype=torch.float32)
         x, e = _optimise(energy, energy.norm.normalize(g0), cfg, gen, progress)
         g = energy.norm.denormalize(x).double().numpy()
         R = rot6d_to_matrix(g[:, 3:9])

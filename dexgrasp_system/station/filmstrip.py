@@ -151,15 +151,20 @@ def compose_filmstrip(frames, X_WC: RigidTransform, fov_y_deg: float, title: str
 
     if not frames:
         raise ValueError("compose_filmstrip: no frames (the trial ended before its first phase)")
+    import textwrap
+
     h, w = frames[0].image.shape[:2]
-    bar, top = 40, 34
+    bar = 40
     cols = min(columns, len(frames))
     rows = -(-len(frames) // cols)
+    font, small = ImageFont.load_default(size=18), ImageFont.load_default(size=14)
+    lines = textwrap.wrap(title, width=max(20, int(cols * w / 9.5)))  # about 9.5 px per character at size 18
+    top = 10 + 24 * len(lines)
     sheet = Image.new("RGB", (cols * w, top + rows * (h + bar)), (250, 250, 250))
     draw = ImageDraw.Draw(sheet)
-    font, small = ImageFont.load_default(size=18), ImageFont.load_default(size=14)
     ok = outcome == "success"
-    draw.text((8, 7), title, fill=(20, 110, 40) if ok else (170, 30, 20), font=font)
+    for k, line in enumerate(lines):
+        draw.text((8, 7 + 24 * k), line, fill=(20, 110, 40) if ok else (170, 30, 20), font=font)
     for i, fr in enumerate(frames):
         x0, y0 = (i % cols) * w, top + (i // cols) * (h + bar)
         panel = Image.fromarray(np.ascontiguousarray(fr.image))

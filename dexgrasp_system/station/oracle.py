@@ -3,8 +3,10 @@
 ``oracle`` plans with the committed dataset's own ``strict``-held grasps of the object on the table
 (its shard, grasps in the mesh frame M), moved to the observation frame O with the simulator's true
 object pose: X_OH = X_OW . X_WM . X_MH. Those grasps held in the hand-only grasp trial, so a station
-trial that drops one measures the execution (IK, motion, closing, lift), not the planner. Order:
-synthesised grasps by synthesis energy (lowest first), then jittered ones by initial penetration.
+trial that drops one measures the execution (IK, motion, closing, lift), not the planner. The
+object's supplement of table-ready held grasps (data/oracle_grasps.py: synthesised from above and
+the sides, where the shard's come from anywhere) joins them. Order: synthesised grasps by synthesis
+energy (lowest first), then jittered ones by initial penetration.
 
 It needs ground truth, so it refuses the hardware station, and objects without a shard.
 """
@@ -17,6 +19,7 @@ from collections.abc import Callable
 import numpy as np
 
 from dexgrasp_system.data.manifest import default_root
+from dexgrasp_system.data.oracle_grasps import read_oracle_grasps
 from dexgrasp_system.data.shards import SOURCE_SYNTHESISED, find_shards, read_shard
 from dexgrasp_system.grasp.frames import transform_grasps
 
@@ -38,12 +41,18 @@ def held_grasps_M(object_name: str, root=None) -> np.ndarray:
                           "test objects have them; a mesh file does not)")
     shard = read_shard(found[0])
     held = np.flatnonzero(shard.labels[ORACLE_PROTOCOL])
-    if not len(held):
-        raise OracleError(f"--method {ORACLE}: the shard of '{object_name}' has no {ORACLE_PROTOCOL}-held grasp")
     synth = shard.source[held] == SOURCE_SYNTHESISED
+    grasps, pen = shard.grasps_M[held], shard.pen_m[held]
     energy = np.where(synth, shard.energies["total"][held], np.inf)
-    order = np.lexsort((shard.pen_m[held], energy, ~synth))  # synthesised first, then energy, then penetration
-    return np.asarray(shard.grasps_M[held[order]], dtype=np.float64)
+    extra = read_oracle_grasps(object_name, root)
+    if extra is not None and len(extra["grasps_M"]):
+        grasps = np.concatenate([grasps, extra["grasps_M"]])
+        energy, pen = np.concatenate([energy, extra["energy_total"]]), np.concatenate([pen, extra["pen_m"]])
+    if not len(grasps):
+        raise OracleError(f"--method {ORACLE}: '{object_name}' has no {ORACLE_PROTOCOL}-held grasp in its shard "
+                          "or its oracle supplement (python -m dexgrasp_system.data.oracle_grasps)")
+    order = np.lexsort((pen, energy))  # synthesised (finite energy) by energy, then jittered by penetration
+    return np.asarray(grasps[order], dtype=np.float64)
 
 
 def oracle_plan_factory(station, scenario, root=None) -> Callable:

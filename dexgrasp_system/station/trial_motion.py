@@ -20,7 +20,9 @@ motion is, in this order (names are the phases the supervisor reports):
   hold         hold, then judge
 Knots are joined by first-order holds (the joint PD controllers smooth them). The waypoint IK has no
 collision constraint: the grasp and pre-grasp ends are collision-checked by GraspFeasibility, and the
-waypoints lie on the straight segment between them (or straight above the grasp).
+waypoints lie on the straight segment between them (or straight above the grasp). The two joint-space
+moves (to_above, approach) are checked by sampling (``joint_path_clearance``): one that sweeps the robot
+through the table or the observed object makes the grasp infeasible.
 """
 
 from __future__ import annotations
@@ -173,6 +175,27 @@ def _line(feas, X_from: RigidTransform, X_to: RigidTransform, n: int, q_from, q_
     return qs, ""
 
 
+def joint_path_clearance(feas, q_from, q_to, q_hand, samples: int = 10) -> float:
+    """Smallest signed distance (m) over the straight joint-space path q_from -> q_to (arm, rad) between any
+    robot body and the table or the observed-object stand-in (the IK scene's pre-grasp context: nothing
+    filtered but pairs within the hand), with the hand at q_hand. Negative: the path collides."""
+    scene, plant = feas.scene, feas.plant
+    ctx = scene.plant_context(scene.pregrasp_context)
+    sg_ctx = scene.scene_graph.GetMyContextFromRoot(scene.pregrasp_context)
+    q = plant.GetPositions(ctx)
+    q[feas.hand_indices] = np.clip(q_hand, plant.GetPositionLowerLimits()[feas.hand_indices],
+                                   plant.GetPositionUpperLimits()[feas.hand_indices])
+    lowest = np.inf
+    for s in np.linspace(0.0, 1.0, samples + 1):
+        q[feas.arm_indices] = (1 - s) * np.asarray(q_from) + s * np.asarray(q_to)
+        plant.SetPositions(ctx, q)
+        query = scene.scene_graph.get_query_output_port().Eval(sg_ctx)
+        pairs = query.ComputeSignedDistancePairwiseClosestPoints(0.05)
+        if pairs:
+            lowest = min(lowest, min(p.distance for p in pairs))
+    return float(lowest)
+
+
 def plan_motion(feas, res, q_arm0, q_hand0, cfg: TrialConfig) -> TrialMotion | str:
     """The trial's trajectories for one feasible grasp ``res`` (a FeasibilityResult), or why there are none."""
     q_arm0, q_hand0 = np.asarray(q_arm0, float), np.asarray(q_hand0, float)
@@ -185,6 +208,10 @@ def plan_motion(feas, res, q_arm0, q_hand0, cfg: TrialConfig) -> TrialMotion | s
     q_above = waypoint_ik(feas, up(X_pre, cfg.above_clearance_m), q_pre, q_open)
     if q_above is None:
         return f"no IK for the waypoint {cfg.above_clearance_m} m above the pre-grasp"
+    for name, (qa, qb) in (("to_above", (q_arm0, q_above)), ("approach", (q_above, q_pre))):
+        d = joint_path_clearance(feas, qa, qb, q_open)
+        if d < 0:  # the joint-space moves are not Cartesian lines: they can sweep the hand through the table
+            return f"the {name} move (joint space) collides ({100 * d:.1f} cm) with the table or the object"
     approach, why = _line(feas, X_pre, X_grasp, cfg.approach_waypoints, q_pre, q_grasp, q_open,
                           cfg.max_waypoint_step_rad)
     if approach is None:

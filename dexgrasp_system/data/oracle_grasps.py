@@ -1,0 +1,107 @@
+"""More ``strict``-held grasps for the station's oracle: from above and the sides, clear of the table.
+
+The dataset's grasps come from a hand-only trial with no table, so many of the held grasps of an
+object come from below, where a station can never go (every held grasp of ``metal_mug`` and
+``toy_plane`` cuts the table). For the execution ceiling (station/oracle.py) this synthesises more
+grasps of an object standing on its base: palms start on the top and the sides only (surface normals
+with z >= ``MIN_NORMAL_Z`` in M), the energy filters of synthesis.yaml apply, grasps whose hand cuts
+the table plane at the object's base (planning/grasp_filter.py, in M) are dropped, and the rest are
+simulated under ``strict``; the held ones are written to ``data/grasps/oracle/<object>.npz``
+(grasps_M, energy_total, pen_m), which the oracle reads after the object's shard. Committed, small.
+
+    python -m dexgrasp_system.data.oracle_grasps --objects metal_mug,toy_plane --num 64
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dexgrasp_system.atomic import atomic_write_bytes
+from dexgrasp_system.data.manifest import default_root
+
+MIN_NORMAL_Z = -0.2  # palms start where the outward normal points at most this far down: top and sides
+PROTOCOL = "strict"
+
+
+def oracle_dir(root=None) -> Path:
+    return Path(default_root() if root is None else root) / "oracle"
+
+
+def table_ready_grasps(obj, num: int, seed: int) -> dict[str, np.ndarray]:
+    """Synthesised grasps of ``obj`` that pass the energy filters and the table, labelled under ``strict``.
+
+    Returns the held ones: {"grasps_M" (N, 25), "energy_total" (N,), "pen_m" (N,)} plus counts."""
+    from dexgrasp_system.data.synthesis import synthesize
+    from dexgrasp_system.planning.grasp_filter import TableFilter
+    from dexgrasp_system.sim.protocol import load_protocol
+    from dexgrasp_system.sim.trial import GraspTrialSimulator
+
+    protocol = load_protocol(PROTOCOL)
+    res = synthesize(obj, num, seed, min_normal_z=MIN_NORMAL_Z)
+    g = res.grasps_M[res.passed]
+    z_base = float(obj.mesh.bounds[0][2])  # the object stands on its base: the table is z = z_base in M
+    table = TableFilter((0.0, 0.0, 1.0, -z_base), 0.08, protocol.closing_targets).check(g) if len(g) else None
+    g_table = g[table.keep] if table is not None else g
+    held = np.zeros(0, bool)
+    pen = np.zeros(0)
+    if len(g_table):
+        out = GraspTrialSimulator(obj, protocol).run(g_table)
+        held, pen = out.success, out.initial_penetration_m
+    energy = res.energies["total"][res.passed][table.keep] if table is not None else np.zeros(0)
+    return {"grasps_M": g_table[held].astype(np.float32), "energy_total": energy[held].astype(np.float32),
+            "pen_m": pen[held].astype(np.float32),
+            "counts": np.array([num, len(g), len(g_table), int(held.sum())], np.int32)}
+
+
+def write_oracle_grasps(name: str, arrays: dict, root=None) -> Path:
+    path = oracle_dir(root) / f"{name}.npz"
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
+def read_oracle_grasps(name: str, root=None) -> dict[str, np.ndarray] | None:
+    """The object's supplement (see the module docstring), or None when it has none."""
+    path = oracle_dir(root) / f"{name}.npz"
+    if not path.is_file():
+        return None
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def main(argv=None) -> int:
+    from dexgrasp_system.objects import build_object, find_object, object_set
+
+    ap = argparse.ArgumentParser(prog="python -m dexgrasp_system.data.oracle_grasps",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--objects", default=None, help="comma-separated object names (default: every ycb_like object)")
+    ap.add_argument("--num", type=int, default=64, help="grasps synthesised per object (default 64)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    if args.num < 1:
+        ap.error(f"--num must be >= 1, got {args.num}")
+    names = args.objects.split(",") if args.objects else [s.name for s in object_set("ycb_like")]
+    for name in names:
+        try:
+            obj = build_object(find_object(name))
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 1
+        t0 = time.perf_counter()
+        arrays = table_ready_grasps(obj, args.num, args.seed)
+        path = write_oracle_grasps(name, arrays)
+        n, passed, clear, held = arrays["counts"].tolist()
+        print(f"{name}: {n} synthesised, {passed} pass the energy filters, {clear} clear the table, {held} held "
+              f"under {PROTOCOL} -> {path} ({time.perf_counter() - t0:.0f} s)", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
