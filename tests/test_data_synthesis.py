@@ -136,3 +136,32 @@ def test_penetration_energy_is_zero_with_a_gradient_when_nothing_penetrates():
     assert (e["pen"] == 0).all()
     (grad,) = torch.autograd.grad(e["total"].sum(), x)
     assert torch.isfinite(grad).all() and grad.abs().max() > 0
+
+
+def test_palms_can_be_started_on_the_top_and_sides_only():
+    """min_normal_z: no palm starts under the object (each faces a point whose normal has z >= the bound)."""
+    obj = _box_model()
+    cfg = load_synthesis_config(batch_size=4, iterations=1)
+    g = initial_grasps(obj, 40, cfg, np.random.default_rng(3), min_normal_z=-0.2)
+    approach_z = g[:, 5]  # rot6d's first column is R_MH's x axis, the palm normal: its z component
+    # The palm faces -n within init_angle of it, so its approach points down or sideways, never up much.
+    assert (approach_z <= np.sin(cfg.init_angle_rad) + 0.2 + 1e-6).all()
+    free = initial_grasps(obj, 40, cfg, np.random.default_rng(3))
+    assert free[:, 5].max() > approach_z.max()  # unrestricted starts include palms facing up at the base
+    with pytest.raises(ValueError, match="have normal z >= 1.5"):
+        initial_grasps(obj, 4, cfg, np.random.default_rng(0), min_normal_z=1.5)
+
+
+def test_a_table_plane_adds_the_hands_depth_below_it_to_the_penetration():
+    obj = _box_model()
+    cfg = load_synthesis_config(batch_size=4, iterations=1)
+    g = torch.as_tensor(initial_grasps(obj, 4, cfg, np.random.default_rng(5)), dtype=torch.float32)
+    c = torch.zeros(4, cfg.num_contacts, dtype=torch.long)
+    free = GraspEnergy(obj, cfg)
+    x = free.norm.normalize(g)
+    far_below = GraspEnergy(obj, cfg, table_z_M=-10.0)  # a table 10 m down: nothing changes
+    assert torch.allclose(far_below(x, c)["pen"], free(x, c)["pen"])
+    above = GraspEnergy(obj, cfg, table_z_M=10.0)  # every hand point 10 m "below the table"
+    extra = above(x, c)["pen"] - free(x, c)["pen"]
+    z = above._place_hand_points(g[:, 9:], above.kin.forward(g[:, 9:]), rot6d_to_matrix(g[:, 3:9]), g[:, :3])[..., 2]
+    assert torch.allclose(extra, (10.0 - z).sum(1), rtol=1e-4)

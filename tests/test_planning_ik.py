@@ -178,3 +178,18 @@ def test_first_feasible_counts_the_solves_of_every_grasp_tried(near):
     idx, result = near.first_feasible(np.stack([far, good]))
     assert idx == 1 and result.feasible
     assert result.attempts == unreachable.attempts + alone.attempts
+
+
+def test_joint_space_moves_are_checked_for_sweeping_through_the_table(near):
+    from dexgrasp_system.station.trial_motion import joint_path_clearance
+
+    home = np.array(near.q_home_panda)
+    down = np.array([0.0, 1.5, 0.0, -0.2, 0.0, 1.6, 0.785])  # stretched forward and down: the hand in the table
+    assert joint_path_clearance(near, home, home, open_q(near)) > 0  # standing still at home is clear
+    d = joint_path_clearance(near, home, down, open_q(near))
+    assert d < 0
+    # Its depth is what Drake's own query says at the worst sample (the end, deepest in the table).
+    set_robot(near, near.scene.pregrasp_context, down, open_q(near))
+    query = near.scene.scene_graph.get_query_output_port().Eval(
+        near.scene.scene_graph.GetMyContextFromRoot(near.scene.pregrasp_context))
+    assert d <= min(p.distance for p in query.ComputeSignedDistancePairwiseClosestPoints(0.05)) + 1e-9

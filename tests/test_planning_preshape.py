@@ -57,11 +57,13 @@ def test_a_cloud_in_the_fingertips_path_opens_the_hand_just_enough():
     assert miss[0] > 0 and miss[chosen] <= 0 and np.all(miss[:chosen] > 0)
 
 
-def test_a_cloud_everywhere_leaves_no_hand_to_come_in_with():
+def test_a_cloud_everywhere_falls_back_to_the_widest_hands():
     g = np.linspace(-0.3, 0.3, 25)
     block = np.stack(np.meshgrid(g, g, g), axis=-1).reshape(-1, 3) + [0.5, 0.0, 0.3]
     shape = _preshape(block)
-    assert shape(X_WH, Q_GRASP) == [] and shape.last_opening_rad is None
+    hands = shape(X_WH, Q_GRASP)
+    assert np.array_equal(hands[0], np.asarray(IK.pregrasp_q_allegro)) and shape.last_opening_rad is None
+    assert len(hands) == 5 and np.array_equal(hands[-1], STRICT.closing_targets(Q_GRASP)[0])  # most open first
 
 
 def test_hands_that_would_cut_the_table_on_the_way_in_are_left_out():

@@ -4,7 +4,8 @@ The dataset's grasps come from a hand-only trial with no table, so many of the h
 object come from below, where a station can never go (every held grasp of ``metal_mug`` and
 ``toy_plane`` cuts the table). For the execution ceiling (station/oracle.py) this synthesises more
 grasps of an object standing on its base: palms start on the top and the sides only (surface normals
-with z >= ``MIN_NORMAL_Z`` in M), the energy filters of synthesis.yaml apply, grasps whose hand cuts
+with z >= ``MIN_NORMAL_Z`` in M), the synthesis energy counts the hand's depth below the table plane
+as penetration, the energy filters of synthesis.yaml apply, grasps whose hand cuts
 the table plane at the object's base (planning/grasp_filter.py, in M) are dropped, and the rest are
 simulated under ``strict``; the held ones are written to ``data/grasps/oracle/<object>.npz``
 (grasps_M, energy_total, pen_m), which the oracle reads after the object's shard. Committed, small.
@@ -26,6 +27,7 @@ from dexgrasp_system.atomic import atomic_write_bytes
 from dexgrasp_system.data.manifest import default_root
 
 MIN_NORMAL_Z = -0.2  # palms start where the outward normal points at most this far down: top and sides
+TABLE_MARGIN_M = 0.005  # synthesis keeps the hand this far above the table plane (an energy term)
 PROTOCOL = "strict"
 
 
@@ -43,9 +45,9 @@ def table_ready_grasps(obj, num: int, seed: int) -> dict[str, np.ndarray]:
     from dexgrasp_system.sim.trial import GraspTrialSimulator
 
     protocol = load_protocol(PROTOCOL)
-    res = synthesize(obj, num, seed, min_normal_z=MIN_NORMAL_Z)
-    g = res.grasps_M[res.passed]
     z_base = float(obj.mesh.bounds[0][2])  # the object stands on its base: the table is z = z_base in M
+    res = synthesize(obj, num, seed, min_normal_z=MIN_NORMAL_Z, table_z_M=z_base + TABLE_MARGIN_M)
+    g = res.grasps_M[res.passed]
     table = TableFilter((0.0, 0.0, 1.0, -z_base), 0.08, protocol.closing_targets).check(g) if len(g) else None
     g_table = g[table.keep] if table is not None else g
     held = np.zeros(0, bool)

@@ -103,8 +103,12 @@ def _skew(v: torch.Tensor) -> torch.Tensor:
 class GraspEnergy:
     """E(x, contacts) for normalised grasps x (B, 25) and contact indices (B, n) into the candidates."""
 
-    def __init__(self, obj: ObjectModel, cfg: SynthesisConfig, seed: int = 0, culled_penetration: bool = True):
+    def __init__(self, obj: ObjectModel, cfg: SynthesisConfig, seed: int = 0, culled_penetration: bool = True,
+                 table_z_M: float | None = None):
+        """``table_z_M``: a table plane z = table_z_M in M that the hand must stay above (its depth below the
+        plane, summed over hand-surface points, joins E_pen); None: no table (the dataset's setting)."""
         self.cfg = cfg
+        self.table_z_M = None if table_z_M is None else float(table_z_M)
         self.culled_penetration = culled_penetration  # False: the dense reference (every point, every primitive)
         self.kin = allegro_kinematics()
         self.hand_sdf = HandSdf(self.kin)
@@ -154,6 +158,9 @@ class GraspEnergy:
         else:
             p_MP = self._place_hand_points(q, X_HL, R, t)
             e_pen = torch.relu(-self.hand_sdf(q, p_HQ)).sum(1) + torch.relu(-self.obj_sdf(p_MP)).sum(1)
+        if self.table_z_M is not None:  # the table as one more thing the hand may not enter
+            z = self._place_hand_points(q, X_HL, R, t)[..., 2]
+            e_pen = e_pen + torch.relu(self.table_z_M - z).sum(1)
         # Self-penetration between fingers.
         p_HK = self.kin.transform_points(q, self.key_idx, self.key_p, X_HL)
         dk = torch.cdist(p_HK, p_HK)
@@ -211,15 +218,17 @@ def initial_grasps(obj: ObjectModel, num: int, cfg: SynthesisConfig, rng: np.ran
 
 
 def synthesize(obj: ObjectModel, num_grasps: int, seed: int, config: SynthesisConfig | None = None,
-               progress: bool = False, min_normal_z: float | None = None) -> SynthesisResult:
+               progress: bool = False, min_normal_z: float | None = None,
+               table_z_M: float | None = None) -> SynthesisResult:
     """Optimises ``num_grasps`` grasps (in batches) and returns them with their final energies.
-    ``min_normal_z``: where the palms start (see ``initial_grasps``); None: anywhere on the surface."""
+    ``min_normal_z``: where the palms start (see ``initial_grasps``); None: anywhere on the surface.
+    ``table_z_M``: keep the hand above this plane (see ``GraspEnergy``); None: no table."""
     cfg = config or load_synthesis_config()
     if num_grasps < 1:
         raise ValueError(f"{num_grasps=} must be >= 1")
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(seed)
-    energy = GraspEnergy(obj, cfg, seed=seed)
+    energy = GraspEnergy(obj, cfg, seed=seed, table_z_M=table_z_M)
     parts, energies = [], {k: [] for k in ENERGY_NAMES}
     for start in range(0, num_grasps, cfg.batch_size):
         B = min(cfg.batch_size, num_grasps - start)

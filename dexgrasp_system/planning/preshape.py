@@ -12,7 +12,9 @@ filter's clearance above the table along the whole line. It only knows the obser
 camera's view) and the plane, never the object's mesh.
 
 Used as ``GraspFeasibility(pregrasp_hands=...)``: ``(X_WH, q_grasp) -> [hands that pass]``, most
-closed first (an empty list: no hand can come in, the grasp is "pregrasp_infeasible").
+closed first. When no hand clears the cloud (a grasp that starts inside what the camera sees, as a
+sloppy sampler's do), the hands that at least clear the table, most open first; an empty list only
+when every hand would cut the table on the way in (the grasp is then "pregrasp_infeasible").
 """
 
 from __future__ import annotations
@@ -90,7 +92,10 @@ class ClearingPreshape:
     def __call__(self, X_WH: RigidTransform, q_grasp) -> list[np.ndarray]:
         cands = self.candidates(q_grasp)
         hands = np.stack([q for _, q in cands])
-        ok = (self.depths(X_WH, hands) <= 0) & (self.table_miss(X_WH, hands) <= 0)
-        passing = [(extra, q) for (extra, q), good in zip(cands, ok, strict=True) if good]
+        clear = self.depths(X_WH, hands) <= 0
+        above = self.table_miss(X_WH, hands) <= 0
+        passing = [(extra, q) for (extra, q), c, a in zip(cands, clear, above, strict=True) if c and a]
+        if not passing:  # nothing clears the cloud (the grasp starts inside it): the widest hands above the table
+            passing = [(extra, q) for (extra, q), a in zip(cands[::-1], above[::-1], strict=True) if a]
         self.last_opening_rad = passing[0][0] if passing else None
         return [q for _, q in passing]

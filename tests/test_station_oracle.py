@@ -1,0 +1,72 @@
+"""The execution ceiling: the oracle replays a shard's strict-held grasps through the true object pose."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dexgrasp_system.data.manifest import default_root
+from dexgrasp_system.data.oracle_grasps import read_oracle_grasps, write_oracle_grasps
+from dexgrasp_system.data.shards import find_shards, read_shard
+from dexgrasp_system.grasp.frames import grasp_poses
+from dexgrasp_system.station.oracle import OracleError, held_grasps_M, oracle_plan_factory
+from dexgrasp_system.station.scenario import load_scenario
+from dexgrasp_system.station.sim_station import make_sim_station
+
+
+def _shard(name):
+    return read_shard([p for _, p in find_shards(default_root()) if p.stem == name][0])
+
+
+def test_held_grasps_are_the_shards_strict_positives_best_energy_first(tmp_path):
+    shard = _shard("cracker_box")
+    root = tmp_path / "grasps"  # the committed shard, without any oracle supplement
+    (root / "shards" / "ycb_like").mkdir(parents=True)
+    for suffix in ("", ".sha256"):
+        src = default_root() / "shards" / "ycb_like" / f"cracker_box.npz{suffix}"
+        (root / "shards" / "ycb_like" / src.name).write_bytes(src.read_bytes())
+    g = held_grasps_M("cracker_box", root)
+    held = shard.grasps_M[shard.labels["strict"]]
+    assert len(g) == len(held) > 0
+    match = np.abs(g[:, None, :] - held[None, :, :].astype(np.float64)).max(axis=2) < 1e-6  # (N, N)
+    assert match.any(axis=1).all() and match.any(axis=0).all()  # the same grasps, reordered
+    # The lowest-energy synthesised held grasp comes first.
+    synth = shard.labels["strict"] & (shard.source == 0)
+    best = shard.grasps_M[synth][np.argmin(shard.energies["total"][synth])]
+    assert np.allclose(g[0], best, atol=1e-6)
+    # A supplement joins them, ordered by its energies among the synthesised ones.
+    extra = {"grasps_M": held[:1] + 0.001, "energy_total": np.array([-1e9], np.float32),
+             "pen_m": np.zeros(1, np.float32), "counts": np.array([1, 1, 1, 1], np.int32)}
+    write_oracle_grasps("cracker_box", extra, root)
+    assert read_oracle_grasps("cracker_box", root)["grasps_M"].shape == (1, 25)
+    g2 = held_grasps_M("cracker_box", root)
+    assert len(g2) == len(held) + 1 and np.allclose(g2[0], held[0] + 0.001, atol=1e-6)
+
+
+def test_the_oracle_names_what_it_cannot_do(tmp_path):
+    with pytest.raises(OracleError, match="'nonexistent' has no dataset shard"):
+        held_grasps_M("nonexistent")
+
+    class _Hardware:  # a station without simulation ground truth
+        class diagram:  # noqa: N801
+            @staticmethod
+            def HasOutputPort(name):
+                return False
+
+    with pytest.raises(OracleError, match="simulation only"):
+        oracle_plan_factory(_Hardware(), load_scenario())
+
+
+def test_oracle_grasps_reach_o_through_the_true_object_pose():
+    sc = load_scenario()
+    sc.object.library = sc.object.name = "cracker_box"
+    sc.object.yaw_deg = 72.0
+    station = make_sim_station(sc)
+    X_WO = np.eye(4)
+    X_WO[:3, 3] = [0.5, 0.05, 0.1]  # any observation frame
+    g_O, _ = oracle_plan_factory(station, sc)(X_WO)(np.zeros((10, 3)))
+    body = station.plant.GetBodyByName("cracker_box", station.object_instance)
+    X_WM = station.plant.GetDefaultFloatingBaseBodyPose(body).GetAsMatrix4()
+    g_M = held_grasps_M("cracker_box")
+    assert np.allclose(X_WO @ grasp_poses(g_O), X_WM @ grasp_poses(g_M), atol=1e-9)
+    assert np.array_equal(g_O[:, 9:], g_M[:, 9:])
