@@ -258,7 +258,7 @@ def make_planner(method: str, X_WO, seed: int, weights: str | None = None, info:
     (CliError saying to run `make train` when they are missing). ``info``, if given, receives the
     planner's scores and per-stage milliseconds of the last call.
     """
-    from dexgrasp_system.station.pick_and_rotate import cloud_heuristic_planner
+    from dexgrasp_system.planning.heuristic import cloud_heuristic_planner
 
     if method == "heuristic":
         return cloud_heuristic_planner(X_WO, seed=seed)

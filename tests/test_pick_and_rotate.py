@@ -76,6 +76,15 @@ def test_trial_reports_a_planner_error_as_an_outcome():
     assert out["outcome"] == "planner error" and "no checkpoint" in out["failure_reason"]
 
 
+def test_the_configs_joint7_limit_is_the_urdfs(robot_plant):
+    from dexgrasp_system.station.trial_motion import PANDA_JOINT7_LIMIT
+
+    _, plant, _, _ = robot_plant
+    j7 = plant.GetJointByName("panda_joint7")
+    assert j7.position_upper_limits()[0] == pytest.approx(PANDA_JOINT7_LIMIT)
+    assert j7.position_lower_limits()[0] == pytest.approx(-PANDA_JOINT7_LIMIT)
+
+
 def test_trial_config_validates(tmp_path):
     cfg = load_trial_config()
     assert cfg.rotate_rad == pytest.approx(np.pi / 2, abs=1e-4) and cfg.lift_height_m > 0

@@ -11,6 +11,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from dexgrasp_system.grasp.frames import rigid_transform_to_grasp
 from dexgrasp_system.objects import ObjectSpec, build_object
 from dexgrasp_system.planning import GraspFeasibility, IkConfig, load_ik_config
+from dexgrasp_system.station.scenario import load_scenario
 
 SLACK = 1e-9  # round-off only: the solver works inside the tolerances (solver_margin_fraction)
 BOX = ObjectSpec(name="ik_test_box", family="box", params={"size": [0.06, 0.06, 0.12]})
@@ -22,6 +23,9 @@ R_WH_TOP = RotationMatrix(np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0
 R_WH_SIDE = RotationMatrix(np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]))
 
 
+Q_HOME = load_scenario().q_home_panda  # the station's home pose: the IK's second seed
+
+
 @pytest.fixture(scope="module")
 def box():
     return build_object(BOX)
@@ -29,7 +33,7 @@ def box():
 
 @pytest.fixture(scope="module")
 def near(box):
-    return GraspFeasibility(X_WM_NEAR, box)
+    return GraspFeasibility(X_WM_NEAR, box, q_home_panda=Q_HOME)
 
 
 def grasp_M(X_WM: RigidTransform, R_WH: RotationMatrix, p_WH, q) -> np.ndarray:
@@ -116,7 +120,7 @@ def test_hand_touching_the_object_is_allowed_at_the_grasp_but_not_at_the_pregras
 
 
 def test_object_beyond_reach_is_unreachable(box):
-    far = GraspFeasibility(X_WM_FAR, box)
+    far = GraspFeasibility(X_WM_FAR, box, q_home_panda=Q_HOME)
     result = far.check(grasp_M(X_WM_FAR, R_WH_TOP, [1.42, 0.0, 0.17], open_q(far)))
     assert not result.feasible and result.reason == "unreachable"
     assert result.q_panda_grasp is None and result.q_panda_pregrasp is None
@@ -181,7 +185,7 @@ def test_first_feasible_counts_the_solves_of_every_grasp_tried(near):
 
 
 def test_joint_space_moves_are_checked_for_sweeping_through_the_table(near):
-    from dexgrasp_system.station.trial_motion import joint_path_clearance
+    from dexgrasp_system.planning.motion import joint_path_clearance
 
     home = np.array(near.q_home_panda)
     down = np.array([0.0, 1.5, 0.0, -0.2, 0.0, 1.6, 0.785])  # stretched forward and down: the hand in the table

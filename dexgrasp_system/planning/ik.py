@@ -56,7 +56,7 @@ class FeasibilityResult:
 class GraspFeasibility:
     """Arm IK for grasps on one object welded at a known pose X_WM. Build once, check many grasps.
 
-    ``q_home_panda`` (7, rad) is a seed; by default the station scenario's home pose. ``rng`` draws the
+    ``q_home_panda`` (7, rad, required: the caller's scenario's home pose) is a seed. ``rng`` draws the
     random restarts; by default ``np.random.default_rng(config.random_seed)`` (so the restarts of a check
     depend on the checks made before it). ``arm_indices`` / ``hand_indices`` index the plant's q by joint
     name (panda_joint1..7, joint_0..15); ``frame_H`` is the hand_root frame.
@@ -65,8 +65,8 @@ class GraspFeasibility:
     config's open hand alone).
     """
 
-    def __init__(self, X_WM: RigidTransform, obj: ObjectModel, config: IkConfig | None = None,
-                 q_home_panda=None, rng: np.random.Generator | None = None, pregrasp_hands=None):
+    def __init__(self, X_WM: RigidTransform, obj: ObjectModel, config: IkConfig | None = None, *,
+                 q_home_panda, rng: np.random.Generator | None = None, pregrasp_hands=None):
         self.config = config if config is not None else load_ik_config()
         self.X_WM = RigidTransform(X_WM)
         self.scene: IkScene = build_ik_scene(self.X_WM, obj)
@@ -74,10 +74,6 @@ class GraspFeasibility:
         self.arm_indices = robot_models.position_indices(plant, robot_models.PANDA_JOINT_NAMES)
         self.hand_indices = robot_models.position_indices(plant, ALLEGRO_JOINT_NAMES)
         self._lower, self._upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
-        if q_home_panda is None:
-            from dexgrasp_system.station.scenario import Scenario
-
-            q_home_panda = Scenario().q_home_panda
         self.q_home_panda = self._check_arm(q_home_panda, "q_home_panda")
         q_open = np.asarray(self.config.pregrasp_q_allegro)
         lo, hi = self._lower[self.hand_indices], self._upper[self.hand_indices]
@@ -130,6 +126,16 @@ class GraspFeasibility:
             if result.feasible:
                 return i, result
         return None, result
+
+    def solve_pose(self, X_WH: RigidTransform, q_hand, q_seed) -> np.ndarray | None:
+        """Arm pose (7,) putting H at X_WH with the hand fixed at q_hand, nearest to q_seed (the pre-grasp
+        stage's joint cost), no collision constraint; None when SNOPT fails. The motion's waypoints use
+        this, so every waypoint has the grasp IK's tolerances, solver and options."""
+        hand = self.hand_indices
+        q_hand = np.clip(np.asarray(q_hand, dtype=float), self._lower[hand], self._upper[hand])
+        q_seed = self._check_arm(q_seed, "q_seed")
+        q, _ = self._solve(self.scene.pregrasp_context, X_WH, q_hand, None, [q_seed], q_near=q_seed)
+        return q
 
     # ---- stages ---------------------------------------------------------------------------------
 

@@ -32,41 +32,19 @@ import dataclasses as dc
 import time
 from collections.abc import Callable
 
-import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from dexgrasp_system.grasp.frames import grasp_poses
+from dexgrasp_system.planning.heuristic import cloud_heuristic_planner, cloud_object
 from dexgrasp_system.station.judges import GroundTruthJudge, VisionJudge
 from dexgrasp_system.station.planner_system import GraspPlannerSystem
 from dexgrasp_system.station.supervisor import TrialSupervisor, new_report
-from dexgrasp_system.station.trial_motion import TRIAL_CONFIG, TrialConfig, cloud_object, load_trial_config
+from dexgrasp_system.station.trial_motion import TRIAL_CONFIG, TrialConfig, load_trial_config
 
 __all__ = ["TRIAL_CONFIG", "TrialConfig", "TrialDiagram", "build_trial_diagram", "cloud_heuristic_planner",
            "cloud_object", "load_trial_config", "run_trial", "run_trial_with_emulator"]
 MAX_EXTRA_SIM_S = 30.0  # beyond the motion: observation, planning waits; a guard against a stuck trial
 POST_ABORT_S = 0.1  # after a failure on hardware: keep running so the held commands go out
-
-
-def cloud_heuristic_planner(X_WO: np.ndarray, num_grasps: int = 8, seed: int = 0) -> Callable:
-    """A learning-free stand-in planner: enclosing grasps on the cloud's hull, from above and the sides.
-
-    Grasps whose palm would face upwards (approach from below the table) are dropped; the rest are
-    ordered by how much the approach points down, then by height of the hand.
-    """
-    from dexgrasp_system.sim.sanity import heuristic_grasps
-
-    def plan(p_OP):
-        t0 = time.perf_counter()
-        obj = cloud_object(p_OP, X_WO)
-        g_O = heuristic_grasps(obj, num_grasps, np.random.default_rng(seed))
-        X_WH = X_WO[None] @ grasp_poses(g_O)
-        down = -X_WH[:, 2, 0]  # approach (+x of H) . (-z of W)
-        keep = (down > -0.2) & (X_WH[:, 2, 3] > 0.03)
-        order = np.argsort(-down[keep])
-        return g_O[keep][order], 1000 * (time.perf_counter() - t0)
-
-    return plan
 
 
 @dc.dataclass

@@ -6,7 +6,7 @@ Stages (a periodic unrestricted update every ``tick_s`` advances them):
                cloud is waited for up to ``observe_timeout_s``
   plan         raise the ``plan_trigger`` output and wait for the GraspPlannerSystem's answer
   feasibility  (within the tick that receives the grasps) the first grasp, best first, that
-               GraspFeasibility accepts and whose waypoints (trial_motion.plan_motion) solve
+               GraspFeasibility accepts and whose waypoints (planning.motion.plan_motion) solve
   motion       follow the trial's trajectories (phases in trial_motion); the judge checks after the
                lift, at the carry pose and after the rotation (the verdict)
   done         the report is final; the commands hold (frozen where a failure happened)
@@ -42,8 +42,10 @@ from pydrake.perception import PointCloud
 from pydrake.systems.framework import LeafSystem
 
 from dexgrasp_system.perception.segmentation import SegmentationError, load_segmentation_config, segment_object
+from dexgrasp_system.planning.heuristic import cloud_object
+from dexgrasp_system.planning.motion import TrialMotion, plan_motion
 from dexgrasp_system.station.planner_system import ObservedCloud, PlannedGrasps
-from dexgrasp_system.station.trial_motion import TrialConfig, TrialMotion, cloud_object, plan_motion
+from dexgrasp_system.station.trial_motion import TrialConfig
 from dexgrasp_system.station.watchdog import StatusReport
 
 CHECKS = {"lift": ("lift", "dropped during lift"), "carry": ("carry", "dropped during lift"),
