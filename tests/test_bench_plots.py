@@ -26,8 +26,8 @@ def _bars(png, rgb):
 def test_station_figure_draws_each_methods_success_per_object(tmp_path):
     trials = [{"method": m, "object": o, "yaw_deg": y, "success": ok}
               for m, ok in (("ffhnet", False), ("dexs-bps", True)) for o in ("box", "mug") for y in (0.0, 72.0)]
-    png = plots.plot_report(_report(tmp_path, "station_trials", trials))
-    assert png == tmp_path / "station_trials.png"
+    png = plots.plot_report(_report(tmp_path, "station", trials))
+    assert png == tmp_path / "station.png"
     assert _bars(png, (31, 119, 180)) < 400  # ffhnet (first colour) never succeeded: its legend swatch only
     assert _bars(png, (255, 127, 14)) > 2000  # dexs-bps succeeded everywhere: full-height bars
 

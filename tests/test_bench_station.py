@@ -37,3 +37,14 @@ def test_one_station_trial_row_has_the_reported_columns():
     assert row["object"] == "sugar_box" and isinstance(row["success"], bool)
     if not row["failure_reason"].startswith("error"):
         assert row["planner_ms"] > 0 and row["trial_wall_s"] > 0 and row["num_candidates"] == 200
+        assert row["table_rejected"] >= 0 and {"moved_close_cm", "max_rise_cm"} <= set(row)
+    assert all(not isinstance(v, dict | list) for v in row.values())  # flat, as DESIGN's rows are
+
+
+def test_probe_columns_read_the_probe_keys():
+    s = {"object_moved_cm": {"grasp": 0.5, "close": 1.2}, "contacts_after_close": {"link_3_tip": 1, "palm_link": 2},
+         "object_rise_cm": [[6.0, 0.1], [7.0, 12.5], [8.0, 3.0]]}
+    assert bench_station.probe_columns(s) == {"moved_approach_cm": 0.5, "moved_close_cm": 1.2,
+                                              "hand_bodies_touching": 2, "max_rise_cm": 12.5}
+    assert bench_station.probe_columns({}) == {"moved_approach_cm": None, "moved_close_cm": None,
+                                               "hand_bodies_touching": None, "max_rise_cm": None}

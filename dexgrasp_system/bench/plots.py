@@ -2,7 +2,7 @@
 method (``grasps``). The suites draw them next to their JSON; this module also redraws them from
 reports already written:
 
-    python -m dexgrasp_system.bench.plots bench_results/station_trials.json bench_results/grasps.json
+    python -m dexgrasp_system.bench.plots bench_results/station.json bench_results/grasps.json
 
 A figure goes next to its report, with the same name and ``.png``.
 """
@@ -38,7 +38,7 @@ def _grouped_bars(ax, groups: list[str], series: dict[str, list[float]], ylabel:
 
 
 def plot_station(trials: list[dict], path: str | Path) -> Path:
-    """Success (%) per object and method over a ``station_trials`` report's rows, plus the average."""
+    """Success (%) per object and method over a ``station`` report's rows (one per trial), plus the average."""
     plt = _pyplot()
     methods = list(dict.fromkeys(t["method"] for t in trials))
     objects = list(dict.fromkeys(t["object"] for t in trials))
@@ -84,7 +84,7 @@ def _save(fig, plt, path) -> Path:
     return path
 
 
-PLOTTERS = {"station_trials": plot_station, "grasps": plot_grasps}
+PLOTTERS = {"station": plot_station, "grasps": plot_grasps}
 
 
 def plot_report(json_path: str | Path) -> Path:
@@ -101,7 +101,7 @@ def plot_report(json_path: str | Path) -> Path:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m dexgrasp_system.bench.plots", description=__doc__.split("\n\n")[0])
-    ap.add_argument("reports", nargs="+", help="bench report JSON files (station_trials, grasps)")
+    ap.add_argument("reports", nargs="+", help="bench report JSON files (station, grasps)")
     args = ap.parse_args(argv)
     for r in args.reports:
         try:

@@ -5,10 +5,11 @@ pick-and-rotate trial (``run_station``'s trial: Kinect cloud -> segmentation -> 
 grasps) -> collision-aware IK (first feasible) -> approach, close, lift, rotate panda_joint7 +-90 deg
 -> judged by ground truth). Trials run as Ray tasks on ``--workers`` local CPUs (default all).
 
-Reports: ``station.json/.md`` with one row per method (per-object success counts out of the yaws, the
-average, median planner ms, IK ms and attempts, trial wall time, sim real-time factor and failure
-reasons), ``station_trials.json/.md`` with every trial, and ``station_trials.png`` (success per object
-and method, bench/plots.py). ``--quick``: 2 objects x 1 yaw.
+Reports (DESIGN's row format): ``station.json/.md`` with one row per trial, ``station_summary.json/.md``
+with one row per method (per-object success counts out of the yaws, the average, median planner ms,
+IK ms and attempts, trial wall time, sim real-time factor and failure reasons), and ``station.png``
+(success per object and method, bench/plots.py). ``oracle`` (station/oracle.py, the dataset's own
+held grasps) is the execution ceiling, first in every table. ``--quick``: 2 objects x 1 yaw.
 """
 
 from __future__ import annotations
@@ -28,7 +29,21 @@ YAWS = (0.0, 72.0, 144.0, 216.0, 288.0)
 METHODS = ("oracle", "ffhnet", "ffhnet-esr2", "dexs-bps", "dexs-bps-esr2", "dexs-bps-egd", "dexs-bps-egd-esr2")
 # oracle: the execution ceiling (station/oracle.py), first in every table.
 TRIAL_KEYS = ("method", "object", "yaw_deg", "success", "failure_reason", "planner_ms", "ik_ms", "ik_attempts",
-              "num_candidates", "chosen_index", "chosen_score", "trial_wall_s", "sim_time_s")
+              "num_candidates", "chosen_index", "chosen_score", "trial_wall_s", "sim_time_s", "table_rejected",
+              "grasps_tried", "search_budget_exhausted", "contact_normal_force_N")
+
+
+def probe_columns(s: dict) -> dict:
+    """Flat columns from a trial's probe keys (station/probe.py), so a failure can be read off its row:
+    how far the object moved while the hand approached (``moved_approach_cm``, at the end of the grasp
+    phase) and closed (``moved_close_cm``), how many hand bodies touched it after closing, and its
+    highest rise (cm) after closing. None where the trial did not get there."""
+    moved = s.get("object_moved_cm") or {}
+    contacts = s.get("contacts_after_close")
+    rise = [z for _, z in s.get("object_rise_cm") or []]
+    return {"moved_approach_cm": moved.get("grasp"), "moved_close_cm": moved.get("close"),
+            "hand_bodies_touching": None if contacts is None else len(contacts),
+            "max_rise_cm": max(rise) if rise else None}
 
 
 def one_trial(method: str, obj: str, yaw: float, weights: str | None, seed: int = 0) -> dict:
@@ -45,7 +60,7 @@ def one_trial(method: str, obj: str, yaw: float, weights: str | None, seed: int 
     except (CliError, ValueError, RuntimeError) as e:
         return {"method": method, "object": obj, "yaw_deg": yaw, "success": False,
                 "failure_reason": f"error: {e}"}
-    row = {k: s.get(k) for k in TRIAL_KEYS}
+    row = {k: s.get(k) for k in TRIAL_KEYS} | probe_columns(s)
     if s.get("sim_time_s") and s.get("trial_wall_s"):
         row["real_time_factor"] = s["sim_time_s"] / s["trial_wall_s"]
     return row
@@ -108,12 +123,14 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
     trials.sort(key=lambda t: (methods.index(t["method"]), objects.index(t["object"]), t["yaw_deg"]))
     rows = summarize(trials, methods, objects, yaws)
     jp = Path(json_path) if json_path else RESULTS_DIR / "station.json"
-    trials_json = jp.with_name(jp.stem + "_trials.json")
-    write_report("station_trials", trials, trials_json, "Every trial of `bench station`.")
-    plot_station(trials, trials_json.with_suffix(".png"))
+    report = write_report("station", trials, jp, "Every trial of `bench station` (per-method summary: "
+                          f"`{jp.stem}_summary.md`).")
+    plot_station(trials, jp.with_suffix(".png"))
     notes = (f"Columns per object: successes out of {len(yaws)} yaw(s) ({', '.join(f'{y:.0f}' for y in yaws)} deg); "
              "avg_% over all trials. planner_ms: GraspPlanner.plan for 200 grasps, all stages; ik_ms / ik_attempts: "
              "collision-aware IK until the first feasible grasp; medians over trials. real_time_factor: simulated "
              "seconds per wall second of the whole trial. Failures are counted by class. Paper (real robot): "
-             "FFHNet 42.22%, DexS-BPS 62.22%, DexS-BPS-ESR-2 68.89%, DexS-BPS-EGD-ESR-2 64.44%.")
-    return write_report("station", rows, json_path, notes)
+             "FFHNet 42.22%, DexS-BPS 62.22%, DexS-BPS-ESR-2 68.89%, DexS-BPS-EGD-ESR-2 64.44%. oracle: the "
+             "dataset's own strict-held grasps (the execution ceiling).")
+    write_report("station_summary", rows, jp.with_name(jp.stem + "_summary.json"), notes)
+    return report
