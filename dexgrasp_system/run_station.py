@@ -77,6 +77,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--out", default=None, metavar="DIR",
                     help="folder for result.json and replay.html (default runs/<UTC timestamp>/)")
     ap.add_argument("--record", default=None, metavar="FILE.html", help="write the HTML replay here instead")
+    ap.add_argument("--diagram", default=None, metavar="FILE.dot|.png",
+                    help="write the trial's Drake diagram (its systems and ports; .png needs Graphviz's dot) "
+                         "and exit without running")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the text summary")
     ap.add_argument("--traceback", action="store_true", help="on an error, show the full traceback")
     ap.add_argument("--threads", type=int, default=1,
@@ -105,6 +108,8 @@ def parse_args(argv=None) -> argparse.Namespace:
             ap.error(f"--object-mesh: {e}")
     if not args.duration > 0:
         ap.error(f"--duration must be > 0, got {args.duration}")
+    if args.diagram is not None and Path(args.diagram).suffix not in (".dot", ".png", ".svg"):
+        ap.error(f"--diagram takes a .dot, .png or .svg file name, got '{args.diagram}'")
     if args.record is not None and not args.record.endswith(".html"):
         ap.error(f"--record takes a .html file name, got '{args.record}'")
     if not Path(args.station).is_file():
@@ -416,7 +421,27 @@ def _to_json(v):
     return float(v)
 
 
+def write_trial_diagram(args: argparse.Namespace) -> str:
+    """--diagram: the simulated trial's diagram (station, supervisor, planner, probe, filmstrip), not run."""
+    from dexgrasp_system.station.pick_and_rotate import build_trial_diagram, write_diagram
+    from dexgrasp_system.station.scenario import load_scenario
+    from dexgrasp_system.station.sim_station import make_sim_station
+
+    scenario = load_scenario(args.station)
+    if scenario.hardware is not None:
+        raise CliError("--diagram draws the simulated trial; use a simulated station YAML (e.g. stations/sim.yaml)")
+    apply_object_args(scenario, args)
+    station = make_sim_station(scenario)
+    td = build_trial_diagram(station, scenario, plan=lambda p_OP: (np.zeros((0, 25)), 0.0), filmstrip=True)
+    try:
+        return write_diagram(td, args.diagram)
+    except RuntimeError as e:
+        raise CliError(str(e)) from e
+
+
 def _main(args: argparse.Namespace) -> dict:
+    if args.diagram:
+        return {"diagram_path": write_trial_diagram(args)}
     out = Path(args.out) if args.out else default_out_dir()
     if args.record is None:
         args.record = str(out / "replay.html")
@@ -447,6 +472,8 @@ def main(argv=None) -> int:
         return 1
     if args.json:
         print(json.dumps(summary, default=_to_json))
+    elif "diagram_path" in summary:
+        print(f"diagram: {summary['diagram_path']}")
     else:
         print(format_trial(summary) if not args.hold else format_summary(summary))
     return 0

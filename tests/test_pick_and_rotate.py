@@ -109,3 +109,14 @@ def test_whole_pick_and_rotate_trial_succeeds_on_the_default_box(tmp_path, capsy
         assert key in out
     assert out["success"] is True, out["failure_reason"]
     assert out["ik_attempts"] >= 3 and (tmp_path / "trial.html").stat().st_size > 100_000
+
+
+def test_the_trial_diagram_is_written_without_running(tmp_path, capsys):
+    dot = tmp_path / "trial.dot"
+    assert run_station.main(["--object", "box", "--diagram", str(dot)]) == 0
+    text = dot.read_text()
+    for system in ("station", "supervisor", "planner", "probe", "filmstrip"):
+        assert f"name={system}" in text
+    assert "diagram:" in capsys.readouterr().out and not (tmp_path / "result.json").exists()
+    with pytest.raises(SystemExit):
+        run_station.main(["--diagram", str(tmp_path / "trial.txt")])

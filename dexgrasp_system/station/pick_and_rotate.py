@@ -138,6 +138,25 @@ def build_trial_diagram(station, scenario, plan: Callable | None = None, config:
     return TrialDiagram(diagram, sup, planner, station, recorder, probe)
 
 
+def write_diagram(td: TrialDiagram, path) -> str:
+    """The trial diagram's Graphviz picture, one level deep (the systems and their ports), to ``path``:
+    ``.dot`` text, or ``.png`` rendered by Graphviz's ``dot`` (RuntimeError when it is not installed)."""
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    path = Path(path)
+    text = td.diagram.GetGraphvizString(max_depth=1)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix == ".dot":
+        path.write_text(text)
+        return str(path)
+    if shutil.which("dot") is None:
+        raise RuntimeError("rendering the diagram needs Graphviz's `dot` (apt-get install graphviz); or write .dot")
+    subprocess.run(["dot", f"-T{path.suffix.lstrip('.')}", "-o", str(path)], input=text, text=True, check=True)
+    return str(path)
+
+
 def write_filmstrip(td: TrialDiagram, context, scenario, report: dict, path) -> list[str]:
     """Composes the recorder's frames into a PNG at ``path``; returns the frames' labels ([] and no file
     when the trial recorded none)."""
