@@ -120,3 +120,23 @@ def test_the_trial_diagram_is_written_without_running(tmp_path, capsys):
     assert "diagram:" in capsys.readouterr().out and not (tmp_path / "result.json").exists()
     with pytest.raises(SystemExit):
         run_station.main(["--diagram", str(tmp_path / "trial.txt")])
+
+
+def test_the_supervisors_hand_height_is_forward_kinematics_of_the_robot(robot_plant):
+    from dexgrasp_system import robot_models
+    from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
+    from dexgrasp_system.station.supervisor import _RobotFk
+
+    _, plant, _, instances = robot_plant
+    sc = load_scenario()
+    q_arm, q_hand = np.array(sc.q_home_panda), np.array(sc.q_home_allegro)
+    ctx = plant.CreateDefaultContext()
+    q = plant.GetPositions(ctx)
+    q[robot_models.position_indices(plant, robot_models.PANDA_JOINT_NAMES)] = q_arm
+    q[robot_models.position_indices(plant, ALLEGRO_JOINT_NAMES)] = q_hand
+    plant.SetPositions(ctx, q)
+    expected = min(plant.EvalBodyPoseInWorld(ctx, plant.get_body(b)).translation()[2]
+                   for b in plant.GetBodyIndices(instances.allegro))
+    fk = _RobotFk()
+    assert fk.lowest_hand_z(q_arm, q_hand) == pytest.approx(expected, abs=1e-12)
+    assert fk.lowest_hand_z(q_arm, q_hand) == fk.lowest_hand_z(q_arm, q_hand)  # no state between calls

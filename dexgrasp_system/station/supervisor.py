@@ -100,7 +100,7 @@ class TrialSupervisor(LeafSystem):
         self._X_WC = RigidTransform(X_WC)
         self._q_home = np.array(scenario.q_home_panda, float)
         self._seg = segmentation_config or load_segmentation_config()
-        self._feas = None
+        self._fk = _RobotFk()  # a constant kinematic model (no trial state): the hand's height for the table check
         self._panda = self.DeclareVectorInputPort("panda.state", 14)
         self._hand = self.DeclareVectorInputPort("allegro.state", 32)
         self._cloud = self.DeclareAbstractInputPort("point_cloud", AbstractValue.Make(PointCloud()))
@@ -267,7 +267,7 @@ class TrialSupervisor(LeafSystem):
         p_WP = obs.p_OP @ obs.X_WO[:3, :3].T + obs.X_WO[:3, 3]
         preshape = ClearingPreshape(p_WP, protocol, ik.pregrasp_retreat_m, ik.pregrasp_q_allegro,
                                     clearance_m=ik.pregrasp_min_distance_m, table=table_filter)
-        feas = self._feas = GraspFeasibility(RigidTransform(obs.X_WO), cloud_object(obs.p_OP, obs.X_WO), ik,
+        feas = GraspFeasibility(RigidTransform(obs.X_WO), cloud_object(obs.p_OP, obs.X_WO), ik,
                                              q_home_panda=self._q_home, pregrasp_hands=preshape)
         attempts, tried, last, motion, idx, exhausted = 0, 0, "n/a", None, None, False
         for i in order:
@@ -345,12 +345,29 @@ class TrialSupervisor(LeafSystem):
         return changed
 
     def _lowest_hand_z(self, q_arm, q_hand) -> float:
-        """Lowest origin of an Allegro body (forward kinematics on the IK plant), m above the table."""
-        feas = self._feas
-        plant = feas.plant
-        ctx = feas.scene.plant_context(feas.scene.pregrasp_context)
-        q = plant.GetPositions(ctx)
-        q[feas.arm_indices], q[feas.hand_indices] = q_arm, q_hand
-        plant.SetPositions(ctx, q)
-        return min(plant.EvalBodyPoseInWorld(ctx, plant.get_body(b)).translation()[2]
-                   for b in plant.GetBodyIndices(feas.scene.instances.allegro))
+        """Lowest origin of an Allegro body (forward kinematics of the robot model), m above the table."""
+        return self._fk.lowest_hand_z(q_arm, q_hand)
+
+
+class _RobotFk:
+    """Forward kinematics of the robot model alone (Panda + mount + Allegro + table), built once."""
+
+    def __init__(self):
+        from pydrake.multibody.plant import MultibodyPlant
+
+        from dexgrasp_system import robot_models
+        from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
+
+        self.plant = MultibodyPlant(0.0)
+        self.instances = robot_models.add_robot(self.plant)
+        self.plant.Finalize()
+        self.arm = robot_models.position_indices(self.plant, robot_models.PANDA_JOINT_NAMES)
+        self.hand = robot_models.position_indices(self.plant, ALLEGRO_JOINT_NAMES)
+        self.bodies = [self.plant.get_body(b) for b in self.plant.GetBodyIndices(self.instances.allegro)]
+
+    def lowest_hand_z(self, q_arm, q_hand) -> float:
+        ctx = self.plant.CreateDefaultContext()  # per call: the model keeps no state between calls
+        q = self.plant.GetPositions(ctx)
+        q[self.arm], q[self.hand] = q_arm, q_hand
+        self.plant.SetPositions(ctx, q)
+        return min(self.plant.EvalBodyPoseInWorld(ctx, b).translation()[2] for b in self.bodies)
