@@ -66,6 +66,11 @@ def one_trial(method: str, obj: str, yaw: float, weights: str | None, seed: int 
     return row
 
 
+def trial_batch(method: str, obj: str, yaws, weights: str | None) -> list[dict]:
+    """``one_trial`` for each yaw, in one process."""
+    return [one_trial(method, obj, y, weights) for y in yaws]
+
+
 def reason_class(reason: str) -> str:
     """A failure reason's class: the text before the first ':' ('' for a success)."""
     return reason.split(":", 1)[0].strip() if reason else ""
@@ -105,20 +110,30 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
     jobs = [(m, o, y) for o in objects for y in yaws for m in methods]
     trials: list[dict] = []
     bar = tqdm(total=len(jobs), desc="bench station", unit="trial")
+    # One fresh process per (method, object), its yaws in turn (max_calls=1 / max_tasks_per_child=1): one
+    # process running trial after trial grew by about 100 MB per trial and swapped the 24 GB machine
+    # after ~120 trials; batching the yaws keeps the start-up cost (imports, weights) to one per batch.
+    batches = [(m, o, yaws) for o in objects for m in methods]
     if workers == 1:
-        for m, o, y in jobs:
-            trials.append(one_trial(m, o, y, weights))
-            bar.update()
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"), max_tasks_per_child=1) as pool:
+            for m, o, ys in batches:
+                rows = pool.submit(trial_batch, m, o, ys, weights).result()
+                trials += rows
+                bar.update(len(rows))
     else:
         from dexgrasp_system.sim.parallel import ensure_ray
 
         ray = ensure_ray(workers)
-        task = ray.remote(num_cpus=1)(one_trial)
-        pending = [task.remote(m, o, y, weights) for m, o, y in jobs]
+        task = ray.remote(num_cpus=1, max_calls=1)(trial_batch)
+        pending = [task.remote(m, o, ys, weights) for m, o, ys in batches]
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
-            trials.append(ray.get(ready[0]))
-            bar.update()
+            rows = ray.get(ready[0])
+            trials += rows
+            bar.update(len(rows))
     bar.close()
     trials.sort(key=lambda t: (methods.index(t["method"]), objects.index(t["object"]), t["yaw_deg"]))
     rows = summarize(trials, methods, objects, yaws)
