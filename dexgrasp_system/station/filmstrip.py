@@ -27,7 +27,7 @@ from dexgrasp_system.station.supervisor import TrialProgress
 # (supervisor phase, label): the frame is taken when the phase has finished.
 FILMSTRIP_PHASES = (
     ("feasibility", "observed cloud + chosen grasp"),
-    ("grasp", "grasp (fingers open)"),
+    ("grasp", "grasp (approach hand)"),
     ("close", "closed"),
     ("lift", "lifted"),
     ("rotate_up", "rotated +90 deg"),
