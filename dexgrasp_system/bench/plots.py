@@ -16,14 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from dexgrasp_system.figures import pyplot, save_figure
 
 
 def _grouped_bars(ax, groups: list[str], series: dict[str, list[float]], ylabel: str) -> None:
@@ -39,7 +32,7 @@ def _grouped_bars(ax, groups: list[str], series: dict[str, list[float]], ylabel:
 
 def plot_station(trials: list[dict], path: str | Path) -> Path:
     """Success (%) per object and method over a ``station`` report's rows (one per trial), plus the average."""
-    plt = _pyplot()
+    plt = pyplot()
     methods = list(dict.fromkeys(t["method"] for t in trials))
     objects = list(dict.fromkeys(t["object"] for t in trials))
     series = {}
@@ -53,12 +46,12 @@ def plot_station(trials: list[dict], path: str | Path) -> Path:
     _grouped_bars(ax, [*objects, "average"], series, "pick-and-rotate success (%)")
     ax.set_title(f"bench station: {len(objects)} objects x {len(yaws)} yaw(s), one trial each")
     ax.legend(fontsize=8, ncol=min(3, len(series)), loc="upper left")
-    return _save(fig, plt, path)
+    return save_figure(fig, path)
 
 
 def plot_grasps(rows: list[dict], path: str | Path) -> Path:
     """Success (%) per set and protocol (one panel each protocol) for every method of a ``grasps`` report."""
-    plt = _pyplot()
+    plt = pyplot()
     rows = [r for r in rows if "error" not in r]
     cells = list(dict.fromkeys(k for r in rows for k in r if "/" in k))
     protocols = list(dict.fromkeys(c.split("/")[1] for c in cells))
@@ -72,16 +65,7 @@ def plot_grasps(rows: list[dict], path: str | Path) -> Path:
         ax.set_title(f"protocol {p}")
     axes[0, -1].legend(title="set", fontsize=8, bbox_to_anchor=(1.01, 1.0), loc="upper left")
     fig.suptitle("bench grasps: simulated grasp success per method, set and protocol")
-    return _save(fig, plt, path)
-
-
-def _save(fig, plt, path) -> Path:
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 PLOTTERS = {"station": plot_station, "grasps": plot_grasps}

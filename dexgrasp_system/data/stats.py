@@ -126,10 +126,9 @@ def to_markdown(stats: dict) -> str:
 
 def plot_families(stats: dict, path: Path) -> Path:
     """Bar charts per object family: synthesised grasps kept per object, and their success rates."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from dexgrasp_system.figures import pyplot, save_figure
 
+    plt = pyplot()
     fams = stats["families"]
     names = list(fams)
     y = np.arange(len(names))
@@ -146,12 +145,7 @@ def plot_families(stats: dict, path: Path) -> Path:
     a1.set_xlabel("sim success of synthesised grasps")
     a1.legend(loc="upper center", bbox_to_anchor=(0.5, -0.08 - 2.0 / (len(names) + 4)), ncol=2)
     fig.suptitle(f"{stats['total']['objects']} objects, {stats['total']['grasps']} grasps")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:
