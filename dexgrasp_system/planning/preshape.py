@@ -25,6 +25,7 @@ from pydrake.math import RigidTransform
 
 from dexgrasp_system.hand.kinematics import allegro_kinematics
 from dexgrasp_system.hand.sdf import HandSdf
+from dexgrasp_system.planning.grasp_filter import retreated
 
 
 class ClearingPreshape:
@@ -48,8 +49,7 @@ class ClearingPreshape:
     def candidates(self, q_grasp) -> list[tuple[float | None, np.ndarray]]:
         """(extra opening, hand) in the order tried: the preshape, then more open, then the open hand."""
         q_start, _ = self._protocol.closing_targets(q_grasp)
-        mask = np.zeros(16)
-        mask[list(self._protocol.squeeze_joints)] = 1.0
+        mask = self._protocol.squeeze_mask
         lo, hi = (t.numpy() for t in allegro_kinematics().limits(dtype=torch.float64))
         out = [(0.0, q_start)] + [(e, np.clip(q_start - e * mask, lo, hi)) for e in self._extra]
         return out + [(None, self._q_open)]
@@ -65,7 +65,7 @@ class ClearingPreshape:
         if not len(self._p_WP):
             return np.zeros(K) - 1.0
         for f in fractions:
-            p_WH = X[:3, 3] - f * self._retreat * X[:3, 0]  # back along -x of H
+            p_WH = retreated(X, f * self._retreat)[:3, 3]  # back along -x of H
             p_HP = (self._p_WP - p_WH) @ X[:3, :3]
             near = np.linalg.norm(p_HP - [0.0, 0.0, 0.1], axis=1) < 0.25  # the hand fits in this ball about the palm
             if not near.any():
@@ -81,8 +81,6 @@ class ClearingPreshape:
         """How far each hand (K, 16) comes below the table filter's clearance along the approach, m (K,)."""
         if self._table is None:
             return np.full(len(hands), -1.0)
-        from dexgrasp_system.planning.grasp_filter import retreated
-
         X = X_WH.GetAsMatrix4()
         fractions = np.arange(1, self._samples + 1) / self._samples
         lows = [self._table.lowest(np.broadcast_to(retreated(X, f * self._retreat), (len(hands), 4, 4)), hands)

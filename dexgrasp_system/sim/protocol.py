@@ -67,6 +67,13 @@ class Protocol:
     def direction_vectors(self):
         return [_AXES[d] for d in self.directions]
 
+    @property
+    def squeeze_mask(self) -> np.ndarray:
+        """(16,) 1.0 on the ``squeeze_joints``, 0.0 elsewhere (joint_0..joint_15)."""
+        mask = np.zeros(16)
+        mask[list(self.squeeze_joints)] = 1.0
+        return mask
+
     def closing_targets(self, q) -> tuple[np.ndarray, np.ndarray]:
         """How a hand closes on grasp joints q (16,) or (B, 16), rad: (q_start, q_goal), both clipped to the
         Allegro's URDF limits. q_start is the preshape, ``preshape_open_rad`` more open than q on the
@@ -75,8 +82,7 @@ class Protocol:
         from dexgrasp_system.hand.kinematics import allegro_kinematics
 
         q = np.asarray(q, dtype=np.float64)
-        mask = np.zeros(16)
-        mask[list(self.squeeze_joints)] = 1.0
+        mask = self.squeeze_mask
         lo, hi = (t.numpy() for t in allegro_kinematics().limits(dtype=torch.float64))
         return (np.clip(q - self.preshape_open_rad * mask, lo, hi), np.clip(q + self.squeeze_rad * mask, lo, hi))
 

@@ -101,7 +101,7 @@ class FilmstripRecorder(LeafSystem):
         if key == "feasibility":
             obs = progress.observed
             if len(obs.p_OP):
-                cloud = obs.p_OP @ obs.X_WO[:3, :3].T + obs.X_WO[:3, 3]
+                cloud = obs.p_WP
             if progress.chosen_grasp_W is not None:
                 hand = hand_surface_W(progress.chosen_grasp_W)
             else:

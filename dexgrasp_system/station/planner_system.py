@@ -37,6 +37,11 @@ class ObservedCloud:
     num_points: int = 0
     plane_W: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 0.0)
 
+    @property
+    def p_WP(self) -> np.ndarray:
+        """The cloud in W (N, 3): p_WP = X_WO p_OP."""
+        return self.p_OP @ self.X_WO[:3, :3].T + self.X_WO[:3, 3]
+
 
 @dc.dataclass(frozen=True)
 class PlannedGrasps:

@@ -264,11 +264,10 @@ class TrialSupervisor(LeafSystem):
         table = table_filter.check(g.grasps_W)
         order = [int(i) for i in rank_for_ik(g.grasps_W, g.scores) if table.keep[i]]
         filter_ms = 1000 * (time.perf_counter() - t0)
-        p_WP = obs.p_OP @ obs.X_WO[:3, :3].T + obs.X_WO[:3, 3]
-        preshape = ClearingPreshape(p_WP, protocol, ik.pregrasp_retreat_m, ik.pregrasp_q_allegro,
+        preshape = ClearingPreshape(obs.p_WP, protocol, ik.pregrasp_retreat_m, ik.pregrasp_q_allegro,
                                     clearance_m=ik.pregrasp_min_distance_m, table=table_filter)
         feas = GraspFeasibility(RigidTransform(obs.X_WO), cloud_object(obs.p_OP, obs.X_WO), ik,
-                                             q_home_panda=self._q_home, pregrasp_hands=preshape)
+                                q_home_panda=self._q_home, pregrasp_hands=preshape)
         attempts, tried, last, motion, idx, exhausted = 0, 0, "n/a", None, None, False
         for i in order:
             if attempts >= ik.search_budget_solves or time.perf_counter() - t0 >= ik.search_budget_s:
