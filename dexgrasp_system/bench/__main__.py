@@ -14,6 +14,7 @@ SUITES = {
     "planner": "dexgrasp_system.bench.planner",
     "grasps": "dexgrasp_system.bench.grasps",
     "evaluator": "dexgrasp_system.bench.evaluator",
+    "fidelity": "dexgrasp_system.bench.fidelity",
 }
 PLANNED = ()
 

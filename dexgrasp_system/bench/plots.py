@@ -1,6 +1,6 @@
-"""Figures of the bench reports: success per object and method (``station``), and per set, protocol and
-method (``grasps``). The suites draw them next to their JSON; this module also redraws them from
-reports already written:
+"""Figures of the bench reports: success per object and method (``station``); per set, protocol and
+method (``grasps``); samples against their training positives (``fidelity``). The suites draw them next
+to their JSON; this module also redraws them from reports already written:
 
     python -m dexgrasp_system.bench.plots bench_results/station.json bench_results/grasps.json
 
@@ -68,7 +68,36 @@ def plot_grasps(rows: list[dict], path: str | Path) -> Path:
     return save_figure(fig, path)
 
 
-PLOTTERS = {"station": plot_station, "grasps": plot_grasps}
+def plot_fidelity(rows: list[dict], path: str | Path) -> Path:
+    """Per training object: the samples' strict success beside the positives' own (%), and how far both sit
+    from the nearest positive (cm), for every method of a ``fidelity`` report."""
+    plt = pyplot()
+    per = [r for r in rows if r.get("object") != "all"]
+    objects = list(dict.fromkeys(r["object"] for r in per))
+    methods = list(dict.fromkeys(r["method"] for r in per))
+    first = {r["object"]: r for r in per}
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(max(10, 1.6 * len(objects)), 4.6))
+    series = {"positives (re-simulated)": [100 * first[o]["positives_strict_success_rate"] for o in objects]}
+    series |= {m: [100 * next(r["strict_success_rate"] for r in per if r["method"] == m and r["object"] == o)
+                   for o in objects] for m in methods}
+    _grouped_bars(ax1, objects, series, "strict success (%)")
+    ax1.set_title("samples against their own training positives")
+    ax1.legend(fontsize=8)
+    x = np.arange(len(objects))
+    ax2.plot(x, [first[o]["positives_nn_cm"] for o in objects], "k--o", label="distinct positives, leave-one-out")
+    for m in methods:
+        ax2.plot(x, [next(r["nearest_positive_cm"] for r in per if r["method"] == m and r["object"] == o)
+                     for o in objects], "-o", label=f"{m} samples")
+    ax2.set_xticks(x, objects, rotation=30, ha="right")
+    ax2.set_ylabel("median distance to nearest positive (cm)")
+    ax2.grid(alpha=0.3)
+    ax2.legend(fontsize=8)
+    ax2.set_title("how far from the data (and how sparse the data is)")
+    fig.suptitle("bench fidelity: does the generator reproduce its training data?")
+    return save_figure(fig, path)
+
+
+PLOTTERS = {"station": plot_station, "grasps": plot_grasps, "fidelity": plot_fidelity}
 
 
 def plot_report(json_path: str | Path) -> Path:

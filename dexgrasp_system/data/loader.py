@@ -23,7 +23,15 @@ import numpy as np
 from torch.utils.data import Dataset
 
 from dexgrasp_system.data.manifest import default_root
-from dexgrasp_system.data.shards import LABEL_PROTOCOLS, SOURCE_NAMES, Shard, ShardError, find_shards, read_shard
+from dexgrasp_system.data.shards import (
+    LABEL_PROTOCOLS,
+    SOURCE_NAMES,
+    Shard,
+    ShardError,
+    expected_sha256,
+    find_shards,
+    read_shard,
+)
 from dexgrasp_system.grasp.frames import transform_grasps
 from dexgrasp_system.objects.build import build_object
 from dexgrasp_system.objects.model import ObjectSpec
@@ -33,6 +41,9 @@ from dexgrasp_system.perception.views import render_view
 
 log = logging.getLogger(__name__)
 
+DENSE_SOURCE = "held_jitter"  # data.densify's strict-held small jitters
+DENSE_CODE = len(SOURCE_NAMES)  # its source code, after the shards' own
+LOADER_SOURCES: tuple[str, ...] = (*SOURCE_NAMES, DENSE_SOURCE)
 CLOUD_CACHE_VERSION = 1  # bump when rendering changes in a way the key below does not capture
 
 
@@ -151,7 +162,7 @@ class ObjectGrasps:
     X_MC: np.ndarray  # (V, 4, 4) float64 camera poses in M
     grasps_M: np.ndarray  # (N, 25) float32
     labels: np.ndarray  # (N,) bool under the dataset's protocol
-    source: np.ndarray  # (N,) uint8, codes of SOURCE_NAMES
+    source: np.ndarray  # (N,) uint8, codes of SOURCE_NAMES, or DENSE_CODE for held_jitter
     parent: np.ndarray  # (N,) int32, -1 unless jittered
     shard: Shard  # everything the shard holds (both protocols' outcomes, energies, meta)
 
@@ -161,7 +172,9 @@ class GraspDataset(Dataset):
 
     Index order: objects in (set, name) order, then views, then grasps. Shards that fail verification
     are skipped with a CorruptShardWarning naming them (also listed in ``skipped``); the rest load.
-    ``sources`` selects grasp sources by name (SOURCE_NAMES), all by default.
+    ``sources`` selects grasp sources by name (LOADER_SOURCES), the shards' own by default. The source
+    ``held_jitter`` adds the object's dense file (data.densify: strict-held small jitters, labelled
+    positive), protocol `strict` only; their ``parent`` is the shard row they were jittered from.
     """
 
     def __init__(self, root: str | Path | None = None, sets=("train",), protocol: str = "dexdiffuser",
@@ -170,15 +183,20 @@ class GraspDataset(Dataset):
         if protocol not in LABEL_PROTOCOLS:
             raise ValueError(f"unknown protocol '{protocol}'; the shards hold labels for {list(LABEL_PROTOCOLS)}")
         sets = (sets,) if isinstance(sets, str) else tuple(sets)
-        unknown = [s for s in (sources or ()) if s not in SOURCE_NAMES]
+        unknown = [s for s in (sources or ()) if s not in LOADER_SOURCES]
         if unknown:
-            raise ValueError(f"unknown grasp sources {unknown}; known: {list(SOURCE_NAMES)}")
+            raise ValueError(f"unknown grasp sources {unknown}; known: {list(LOADER_SOURCES)}")
         self.root = Path(root if root is not None else default_root())
         self.sets, self.protocol = sets, protocol
         self.render, self.use_cache = render or RenderSettings(), use_cache
         self.skipped: list[tuple[Path, str]] = []
         self._objects: list[ObjectGrasps] = []
-        keep_codes = [SOURCE_NAMES.index(s) for s in (sources or SOURCE_NAMES)]
+        wanted = tuple(sources or SOURCE_NAMES)
+        dense = DENSE_SOURCE in wanted
+        if dense and protocol != "strict":
+            raise ValueError(f"the grasp source '{DENSE_SOURCE}' holds strict-held grasps only; "
+                             f"it cannot be labelled under protocol '{protocol}'")
+        keep_codes = [SOURCE_NAMES.index(s) for s in wanted if s != DENSE_SOURCE]
         for set_name, path in find_shards(self.root, sets):
             try:
                 shard = read_shard(path)
@@ -187,9 +205,22 @@ class GraspDataset(Dataset):
                 self.skipped.append((path, str(e)))
                 continue
             keep = np.isin(shard.source, keep_codes)
+            g, y, src, par = shard.grasps_M[keep], shard.labels[protocol][keep], shard.source[keep], shard.parent[keep]
+            if dense:
+                from dexgrasp_system.data.densify import dense_path, read_dense  # lazy: `-m data.densify` runs clean
+
+                d = read_dense(dense_path(self.root, set_name, path.stem))
+                if d is not None and d["meta"].get("shard_sha256") != expected_sha256(path):
+                    warnings.warn(f"ignoring stale dense file for '{path.stem}' (made from another shard); "
+                                  "rerun python -m dexgrasp_system.data.densify", CorruptShardWarning, stacklevel=2)
+                    d = None
+                if d is not None and len(d["grasps_M"]):
+                    n = len(d["grasps_M"])
+                    g, y = np.concatenate([g, d["grasps_M"]]), np.concatenate([y, np.ones(n, bool)])
+                    src = np.concatenate([src, np.full(n, DENSE_CODE, np.uint8)])
+                    par = np.concatenate([par, d["parent"]])
             self._objects.append(ObjectGrasps(path.stem, set_name, shard.spec, np.stack([rigid(X) for X in shard.X_MC]),
-                                              shard.grasps_M[keep], shard.labels[protocol][keep], shard.source[keep],
-                                              shard.parent[keep], shard))
+                                              g, y, src, par, shard))
         if not self._objects:
             raise ValueError(f"no valid shards for sets {list(sets)} under '{self.root / 'shards'}'"
                              f"{f' ({len(self.skipped)} skipped as corrupt)' if self.skipped else ''}; "

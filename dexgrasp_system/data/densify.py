@@ -1,0 +1,233 @@
+"""Dense clean positives: small jitters of each object's strict-held grasps that hold under `strict` too.
+
+    python -m dexgrasp_system.data.densify [--sets train] [--num-workers N] [--max-objects N]
+
+The shards hold 5-13 distinct strict-held grasps per object, 4-12 cm and 30-110 degrees apart
+(``bench fidelity``'s positives_nn_*). A generator trained on such isolated points spreads its mass
+between them, where grasps fail. This job adds, next to every shard, ``dense/<set>/<object>.npz``:
+``grasps_M`` (D, 25) float32 jitters (``densify.yaml``) that held in the `strict` trial, ``parent``
+(D,) int32 (the shard row each came from), ``pen_m`` (D,) float32 initial penetration, and
+``meta_json`` (the config, the job version, the SHA-256 of the shard it was made from, the counts).
+The loader offers them as the grasp source ``held_jitter`` (protocol `strict` only).
+
+The job resumes: a dense file whose shard checksum and config match is kept, any other is redone.
+Files are written atomically. Objects run as Ray tasks, one per object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import logging
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from dexgrasp_system.atomic import atomic_write_bytes
+from dexgrasp_system.data.manifest import default_root
+from dexgrasp_system.data.negatives import jitter_grasps
+from dexgrasp_system.data.shards import SOURCE_SYNTHESISED, expected_sha256, find_shards, read_shard
+
+log = logging.getLogger(__name__)
+CONFIG_PATH = Path(__file__).resolve().parent / "densify.yaml"
+DENSIFY_VERSION = 1  # bump when what a dense file means changes
+
+
+@dataclass(frozen=True)
+class DensifyConfig:
+    version: int
+    num_per_grasp: int
+    sigma_p_m: float
+    sigma_r_rad: float
+    sigma_q_rad: float
+    parents: str  # "synthesised" or "all"
+
+    def __post_init__(self):
+        if not (isinstance(self.num_per_grasp, int) and self.num_per_grasp >= 1):
+            raise ValueError(f"densify num_per_grasp={self.num_per_grasp!r} must be an integer >= 1")
+        for name in ("sigma_p_m", "sigma_r_rad", "sigma_q_rad"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and np.isfinite(v) and v > 0):
+                raise ValueError(f"densify {name}={v!r} must be a finite number > 0")
+        if self.parents not in ("synthesised", "all"):
+            raise ValueError(f"densify parents={self.parents!r} must be 'synthesised' or 'all'")
+
+
+def load_config(path: str | Path = CONFIG_PATH, **overrides) -> DensifyConfig:
+    raw = yaml.safe_load(Path(path).read_text())
+    if not isinstance(raw, dict):
+        raise ValueError(f"'{path}' must hold a mapping")
+    unknown = sorted(set(raw) - set(DensifyConfig.__dataclass_fields__))
+    if unknown:
+        raise ValueError(f"'{path}': unknown keys {unknown}")
+    return DensifyConfig(**{**raw, **overrides})
+
+
+def dense_path(root: str | Path, set_name: str, object_name: str) -> Path:
+    return Path(root) / "dense" / set_name / f"{object_name}.npz"
+
+
+def read_dense(path: str | Path) -> dict | None:
+    """{grasps_M, parent, pen_m, meta} of a dense file, or None if absent; ValueError naming it if corrupt."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            out = {k: z[k] for k in ("grasps_M", "parent", "pen_m")}
+            out["meta"] = json.loads(str(z["meta_json"]))
+    except (OSError, KeyError, ValueError) as e:
+        raise ValueError(f"dense file '{path}' is unreadable ({e}); delete it and rerun "
+                         "python -m dexgrasp_system.data.densify") from e
+    n = len(out["grasps_M"])
+    if out["grasps_M"].shape != (n, 25) or out["parent"].shape != (n,) or out["pen_m"].shape != (n,):
+        raise ValueError(f"dense file '{path}' has inconsistent shapes")
+    return out
+
+
+def densify_object(shard_path: str, config: DensifyConfig, seed: int = 0) -> tuple[dict, dict]:
+    """(arrays for the dense file, stats) for one shard: jitter its strict-held grasps, keep what holds."""
+    from dexgrasp_system.objects import build_object
+    from dexgrasp_system.sim.trial import GraspTrialSimulator
+
+    t0 = time.perf_counter()
+    shard = read_shard(shard_path)
+    held = shard.labels["strict"].copy()
+    if config.parents == "synthesised":
+        held &= shard.source == SOURCE_SYNTHESISED
+    rows = np.flatnonzero(held)
+    rng = np.random.default_rng([seed, DENSIFY_VERSION, *Path(shard_path).stem.encode()])
+    g = jitter_grasps(shard.grasps_M[rows].astype(np.float64), rng, config.num_per_grasp, config.sigma_p_m,
+                      config.sigma_r_rad, config.sigma_q_rad)
+    parent = np.repeat(rows, config.num_per_grasp).astype(np.int32)
+    if len(g):
+        res = GraspTrialSimulator(build_object(shard.spec), "strict").run(g)
+        ok, pen = res.success, res.initial_penetration_m
+    else:
+        ok, pen = np.zeros(0, bool), np.zeros(0)
+    stats = {"parents": int(len(rows)), "tried": int(len(g)), "held": int(ok.sum()),
+             "wall_s": round(time.perf_counter() - t0, 2)}
+    meta = {"version": DENSIFY_VERSION, "config": asdict(config), "seed": seed,
+            "shard_sha256": expected_sha256(shard_path), **stats}
+    arrays = {"grasps_M": g[ok].astype(np.float32), "parent": parent[ok], "pen_m": pen[ok].astype(np.float32),
+              "meta_json": np.array(json.dumps(meta, sort_keys=True))}
+    return arrays, stats
+
+
+def write_dense(path: Path, arrays: dict) -> None:
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def up_to_date(path: Path, shard_path: Path, config: DensifyConfig) -> bool:
+    try:
+        d = read_dense(path)
+    except ValueError as e:
+        log.warning("%s; redoing it", e)
+        return False
+    return (d is not None and d["meta"].get("version") == DENSIFY_VERSION and d["meta"].get("config") == asdict(config)
+            and d["meta"].get("shard_sha256") == expected_sha256(shard_path))
+
+
+def interleave_by_family(shards: list[tuple[str, Path]]) -> list[tuple[str, Path]]:
+    """Round-robin over families (<set>_<family>_<index> file names), so a partial run covers each family."""
+    groups: dict[str, list] = {}
+    for s, p in sorted(shards, key=lambda sp: sp[1].stem):
+        groups.setdefault(p.stem.removeprefix(f"{s}_").rsplit("_", 1)[0], []).append((s, p))
+    out, lists = [], list(groups.values())
+    for i in range(max(map(len, lists), default=0)):
+        out += [g[i] for g in lists if i < len(g)]
+    return out
+
+
+def run_densify(root: str | Path | None = None, sets=("train",), config: DensifyConfig | None = None,
+                num_workers: int = 1, max_objects: int | None = None, progress: bool = True) -> dict:
+    """Makes every missing or stale dense file of the sets' shards; returns a summary."""
+    from tqdm import tqdm
+
+    root = Path(root) if root is not None else default_root()
+    config = config or load_config()
+    shards = find_shards(root, tuple(sets))
+    if not shards:
+        raise ValueError(f"no shards for sets {list(sets)} under '{root / 'shards'}'; make them with `make data`")
+    order = interleave_by_family(shards)[:max_objects]
+    todo = [(s, p) for s, p in order if not up_to_date(dense_path(root, s, p.stem), p, config)]
+    summary = {"objects": len(order), "skipped": len(order) - len(todo), "done": 0, "tried": 0, "held": 0,
+               "failed": {}}
+    bar = tqdm(total=len(todo), desc=f"densify ({summary['skipped']} up to date)", unit="obj", disable=not progress)
+    t0 = time.perf_counter()
+
+    def finish(s, p, arrays, stats):
+        write_dense(dense_path(root, s, p.stem), arrays)
+        summary["done"] += 1
+        summary["tried"] += stats["tried"]
+        summary["held"] += stats["held"]
+        bar.update()
+        rate = 60 * summary["tried"] / (time.perf_counter() - t0)
+        bar.set_postfix(held=summary["held"], trials_per_min=f"{rate:.0f}")
+
+    try:
+        if num_workers == 1:
+            for s, p in todo:
+                try:
+                    finish(s, p, *densify_object(str(p), config))
+                except Exception as e:  # one bad object must not stop the others
+                    log.error("densify %s failed: %s", p, e)
+                    summary["failed"][p.stem] = f"{type(e).__name__}: {e}"
+                    bar.update()
+        elif todo:
+            import ray
+
+            from dexgrasp_system.sim.parallel import ensure_ray
+
+            ensure_ray(num_workers)
+            remote = ray.remote(num_cpus=1)(densify_object)
+            pending = {remote.remote(str(p), config): (s, p) for s, p in todo}
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1)
+                s, p = pending.pop(done[0])
+                try:
+                    finish(s, p, *ray.get(done[0]))
+                except Exception as e:
+                    log.error("densify %s failed: %s", p, e)
+                    summary["failed"][p.stem] = f"{type(e).__name__}: {e}"
+                    bar.update()
+    finally:
+        bar.close()
+    summary["wall_s"] = round(time.perf_counter() - t0, 1)
+    summary["trials_per_core_min"] = round(60 * summary["tried"] / max(summary["wall_s"] * num_workers, 1e-9), 1)
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m dexgrasp_system.data.densify", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", type=Path, default=None, help="dataset root (default: the committed data/grasps)")
+    p.add_argument("--sets", default="train", help="comma-separated object sets (default: train)")
+    p.add_argument("--num-workers", type=int, default=1, help="Ray workers, one object each (default: 1)")
+    p.add_argument("--max-objects", type=int, default=None, help="only the first N objects (families interleaved)")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    if args.num_workers < 1:
+        p.error(f"--num-workers {args.num_workers} must be >= 1")
+    if args.max_objects is not None and args.max_objects < 1:
+        p.error(f"--max-objects {args.max_objects} must be >= 1")
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        summary = run_densify(args.data, tuple(args.sets.split(",")), num_workers=args.num_workers,
+                              max_objects=args.max_objects, progress=not args.no_progress)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"densify: error: {e}", file=sys.stderr)
+        return 1
+    print(json.dumps(summary, indent=1))
+    return 1 if summary["failed"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
