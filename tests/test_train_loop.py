@@ -120,7 +120,7 @@ def test_split_is_by_object_and_seeded(tmp_path, source):
 
 def test_no_positives_is_a_clear_error(tmp_path, normalizer):
     neg = SyntheticViews(normalizer, num_objects=2, positive_rate=0.0)
-    with pytest.raises(ValueError, match="no positive grasps under protocol 'dexdiffuser'"):
+    with pytest.raises(ValueError, match="no positive grasps under protocol 'strict'"):
         train(cfg(tmp_path, "sampler"), source=neg, model_config=TINY["sampler"])
     with pytest.warns(UserWarning, match="one class only"):  # evaluators may, with a warning
         train(cfg(tmp_path, "evaluator", steps=1), source=neg, model_config=TINY["evaluator"])

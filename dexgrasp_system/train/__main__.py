@@ -17,7 +17,14 @@ from pathlib import Path
 import torch
 
 from dexgrasp_system.data.shards import LABEL_PROTOCOLS
-from dexgrasp_system.train.config import CLASSIFIER_KINDS, DEFAULT_OUT, DEFAULT_RUNS, MODEL_KINDS, TrainConfig
+from dexgrasp_system.train.config import (
+    CLASSIFIER_KINDS,
+    DEFAULT_OUT,
+    DEFAULT_RUNS,
+    LR_SCHEDULES,
+    MODEL_KINDS,
+    TrainConfig,
+)
 
 # `all`: every kind the planner's methods need, generators first.
 ALL_KINDS = ("sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator")
@@ -40,8 +47,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--val-fraction", type=float, default=TrainConfig.val_fraction, help="fraction of objects held out")
     p.add_argument("--val-every", type=int, default=TrainConfig.val_every)
     p.add_argument("--save-every", type=int, default=TrainConfig.save_every)
-    p.add_argument("--protocol", default="dexdiffuser", choices=list(LABEL_PROTOCOLS),
-                   help="label protocol whose positives the generators learn (default: %(default)s)")
+    p.add_argument("--protocol", default="strict", choices=list(LABEL_PROTOCOLS),
+                   help="label protocol whose positives the generators learn (default: %(default)s; "
+                        "dexdiffuser for the paper's lenient positives)")
+    p.add_argument("--lr-schedule", default=None, choices=list(LR_SCHEDULES),
+                   help="default: per model, recipe.yaml (plateau for the evaluators and FFHNet)")
+    p.add_argument("--dropout", type=float, default=None, help="model dropout (default: per model, recipe.yaml)")
     p.add_argument("--evaluator-protocol", default="strict", choices=list(LABEL_PROTOCOLS),
                    help="label protocol the evaluators learn to predict (default: %(default)s; under the "
                         "lenient dexdiffuser protocol ~94%% of the committed grasps are positive)")
@@ -56,6 +67,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 RECIPE = Path(__file__).with_name("recipe.yaml")
+_RECIPE_KEYS = ("steps", "lr", "lr_schedule", "dropout")
 
 
 def recipe(kind: str) -> dict:
@@ -63,9 +75,14 @@ def recipe(kind: str) -> dict:
     import yaml
 
     table = yaml.safe_load(RECIPE.read_text())
-    if kind not in table or set(table[kind]) != {"steps", "lr"}:
-        raise ValueError(f"{RECIPE} must give steps and lr for '{kind}', got {table.get(kind)}")
-    return {"steps": int(table[kind]["steps"]), "lr": float(table[kind]["lr"])}
+    entry = table.get(kind) if isinstance(table, dict) else None
+    if not isinstance(entry, dict) or not {"steps", "lr"} <= set(entry) or set(entry) - set(_RECIPE_KEYS):
+        raise ValueError(f"{RECIPE} must give steps and lr (and optionally lr_schedule, dropout) for '{kind}', "
+                         f"got {entry}")
+    out = {"steps": int(entry["steps"]), "lr": float(entry["lr"])}
+    out["lr_schedule"] = entry.get("lr_schedule")
+    out["dropout"] = None if entry.get("dropout") is None else float(entry["dropout"])
+    return out
 
 
 def configs(args: argparse.Namespace) -> list[TrainConfig]:
@@ -74,6 +91,8 @@ def configs(args: argparse.Namespace) -> list[TrainConfig]:
                         protocol=args.evaluator_protocol if k in CLASSIFIER_KINDS else args.protocol,
                         out=args.out, runs=args.runs, steps=args.steps or recipe(k)["steps"],
                         batch_size=args.batch_size, lr=args.lr or recipe(k)["lr"], weight_decay=args.weight_decay,
+                        lr_schedule=args.lr_schedule or recipe(k)["lr_schedule"],
+                        dropout=args.dropout if args.dropout is not None else recipe(k)["dropout"],
                         seed=args.seed,
                         val_fraction=args.val_fraction, val_every=args.val_every, save_every=args.save_every,
                         resume=args.resume, device=args.device, paper_size=args.paper_size,

@@ -8,6 +8,7 @@ on all grasps with BCE. Hyperparameters follow FACTS sections 4-5.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
@@ -19,6 +20,7 @@ from dexgrasp_system.models.dexevaluator import DexEvaluatorConfig
 from dexgrasp_system.models.dexsampler import DexSamplerConfig
 from dexgrasp_system.models.ffhnet import FFHNetConfig, FFHNetEvaluatorConfig
 
+LR_SCHEDULES = ("constant", "cosine", "plateau")
 ModelKind = Literal["sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator"]
 MODEL_KINDS: tuple[str, ...] = ("sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator")
 # Kinds whose model is a success classifier (trained on all grasps with BCE).
@@ -32,13 +34,17 @@ class TrainConfig:
     model: ModelKind = "sampler"
     data: Path | None = None  # dataset root; None: the committed data/grasps
     sets: tuple[str, ...] = ("train",)  # object sets to train on
-    protocol: str = "dexdiffuser"  # which label protocol defines a positive grasp
+    protocol: str = "strict"  # which label protocol defines a positive grasp (the generators learn clean ones)
     generator_sources: tuple[str, ...] = ("synthesised", "jittered")  # grasp sources generators learn from
     out: Path = DEFAULT_OUT  # checkpoints (safetensors + JSON) go here
     runs: Path = DEFAULT_RUNS  # TensorBoard logs and resume state (torch.save) go under runs/<name>/
     steps: int = 10000  # total optimiser steps (a resumed run continues up to this count)
     batch_size: int = 256  # grasps per step per process
     lr: float = 1e-4  # Adam learning rate (FACTS 4-5)
+    # "constant", "cosine" (decay to 0 at `steps`, a function of the step, so resumes are exact) or
+    # "plateau" (halve on a validation plateau); None: plateau for the evaluators and FFHNet, else constant
+    lr_schedule: str | None = None
+    dropout: float | None = None  # overrides the model config's dropout (None: the family's default)
     weight_decay: float | None = None  # None: 5e-4 for FFHNet kinds (FACTS 5), 0 otherwise
     seed: int = 0  # model init, object split, batch order, diffusion noise
     val_fraction: float = 0.1  # fraction of OBJECTS held out for validation
@@ -75,6 +81,10 @@ class TrainConfig:
                 raise ValueError(f"{self.batch_size=} must be >= 2: {self.model} uses BatchNorm")
         if not self.lr > 0:
             raise ValueError(f"{self.lr=} must be > 0")
+        if self.lr_schedule not in (None, *LR_SCHEDULES):
+            raise ValueError(f"{self.lr_schedule=} must be one of {LR_SCHEDULES} or None")
+        if self.dropout is not None and not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"{self.dropout=} must be in [0, 1)")
         if self.weight_decay is not None and self.weight_decay < 0:
             raise ValueError(f"{self.weight_decay=} must be >= 0")
         if not 0.0 <= self.val_fraction < 1.0:
@@ -99,13 +109,35 @@ class TrainConfig:
         return 5e-4 if self.model.startswith("ffhnet") else 0.0
 
     @property
+    def effective_lr_schedule(self) -> str:
+        """FACTS 4-5: the evaluators and FFHNet use a plateau scheduler; the sampler a constant LR by default."""
+        if self.lr_schedule is not None:
+            return self.lr_schedule
+        return "plateau" if self.model in ("evaluator", "ffhnet", "ffhnet-evaluator") else "constant"
+
+    @property
     def uses_plateau(self) -> bool:
-        """FACTS 4-5: the evaluators and FFHNet use a plateau scheduler; the sampler a constant LR."""
-        return self.model in ("evaluator", "ffhnet", "ffhnet-evaluator")
+        return self.effective_lr_schedule == "plateau"
+
+    def lr_at(self, step: int) -> float:
+        """The learning rate for optimiser step `step` (0-based) under a step-function schedule."""
+        if self.effective_lr_schedule == "cosine":
+            return self.lr * 0.5 * (1.0 + math.cos(math.pi * min(step, self.steps) / self.steps))
+        return self.lr
 
 
 def default_model_config(config: TrainConfig):
-    """The model config for a run: the families' defaults, sized to the run's BPS basis."""
+    """The model config for a run: the families' defaults, sized to the run's BPS basis, with the run's
+    dropout if it gives one."""
+    mc = _family_config(config)
+    if config.dropout is not None:
+        if not hasattr(mc, "dropout"):
+            raise ValueError(f"--dropout: {type(mc).__name__} has no dropout")
+        mc = replace(mc, dropout=config.dropout)
+    return mc
+
+
+def _family_config(config: TrainConfig):
     K = config.bps_points
     if config.model in ("sampler", "sampler-pn2"):
         base = DexSamplerConfig.paper() if config.paper_size else DexSamplerConfig()

@@ -15,6 +15,7 @@ an uninterrupted run.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import subprocess
@@ -382,15 +383,22 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
         prov = {"command": command if command is not None else " ".join(sys.argv), "git_commit": git_commit(),
                 "dataset_hash": hash_, "dataset": dataset,
                 "model_kind": config.model, "steps": step, "seed": config.seed, "batch_size": config.batch_size,
-                "world_size": info.world_size, "lr": config.lr, "weight_decay": config.effective_weight_decay,
+                "world_size": info.world_size, "lr": config.lr, "lr_schedule": config.effective_lr_schedule,
+                "weight_decay": config.effective_weight_decay,
                 "wall_s": round(time.time() - started, 1), "metrics": dict(metrics)}
+        if config.model in ("sampler", "sampler-pn2"):  # the noise schedule it was trained under
+            prov["diffusion"] = dataclasses.asdict(DiffusionConfig())
         save_checkpoint(ckpt_path, model, normalizer, bps, prov, weights_dtype=config.save_dtype)
         save_state(state_path, {"step": step, "optimizer": opt.state_dict(), "epoch": stream.epoch,
                                 "scheduler": sched.state_dict() if sched is not None else None})
 
     bar = tqdm(total=config.steps, initial=min(start_step, config.steps), desc=config.name, disable=not progress)
     step = start_step
+    stepwise_lr = config.effective_lr_schedule == "cosine"
     while step < config.steps:
+        if stepwise_lr:
+            for group in opt.param_groups:
+                group["lr"] = config.lr_at(step)
         idx = stream.take(config.batch_size).to(dev)
         loss, terms = runner(train_t.x[idx], train_t.view_row[idx], train_t.label[idx])
         opt.zero_grad(set_to_none=True)

@@ -6,7 +6,10 @@
 # - sampler-pn2: ~0.3 s per step (4 clouds per batch through PointNet++, ~0.5 s beside other jobs), so fewer steps.
 # - evaluators overfit the small dataset (val loss rising after ~1000 steps at lr 1e-4).
 # - sampler at lr 1e-3 overfits too: val eps-loss 0.529 at 1500 steps, 0.543 at 2000, 0.587 at 8000.
-sampler: {steps: 2000, lr: 1.0e-3}
+# - sampler fit (bench fidelity, tools/fidelity_probes): dropout 0 and a cosine-decayed lr fit the training
+#   objects far better than dropout 0.1 at a constant lr (4 objects, 3000 steps: strict 41 % vs 28 % of
+#   the samples); 30000 steps on the whole train set is ~40 min on one core.
+sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0}
 sampler-pn2: {steps: 2000, lr: 1.0e-3}
 evaluator: {steps: 3000, lr: 1.0e-4}
 ffhnet: {steps: 6000, lr: 1.0e-4}

@@ -1,6 +1,16 @@
-"""Scratch causal test: does densifying clean positives (strict-held small jitters) make the sampler's
-samples hold? 4 objects, same training, strict sim of samples."""
+"""Train a throw-away DexSampler on a few training objects' dataset views, then simulate its samples
+under `strict` on the true mesh: how well does it fit its own data?
 
+    python tools/fidelity_probes/fit_probe.py --objects train_box_0001 --views 0-9 --steps 3000
+    python tools/fidelity_probes/fit_probe.py --jitters 40 --balanced --width 512 --blocks 4 --dropout 0
+
+Options change one thing at a time: the data (--jitters: strict-held small jitters per positive),
+batches (--balanced: objects equally often), the condition (--bps z: z-scored), the model (--width,
+--blocks, --dropout), the target (--pred eps | x0 | v) and the learning rate schedule (--lr-decay).
+Prints strict success and median initial penetration (cm) per object, and one JSON line.
+"""
+
+import argparse
 import json
 import sys
 import time
@@ -21,91 +31,124 @@ from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig
 from dexgrasp_system.objects import build_object
 from dexgrasp_system.sim.trial import GraspTrialSimulator
 
-OBJS = sys.argv[3].split(",")
-VIEWS = [int(v) for v in sys.argv[4].split(",")]
-STEPS = int(sys.argv[1])
-J = int(sys.argv[2])
+FOUR = "train_box_0001,train_bottle_0001,train_sphere_0001,train_mug_0002"
+
+
+def views(text: str) -> list[int]:
+    if "-" in text:
+        a, b = text.split("-")
+        return list(range(int(a), int(b) + 1))
+    return [int(v) for v in text.split(",")]
+
+
+ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+ap.add_argument("--objects", default=FOUR)
+ap.add_argument("--views", type=views, default=views("0-9"))
+ap.add_argument("--eval-views", type=views, default=None, help="default: --views")
+ap.add_argument("--steps", type=int, default=3000)
+ap.add_argument("--jitters", type=int, default=0)
+ap.add_argument("--balanced", action="store_true")
+ap.add_argument("--bps", choices=["raw", "z"], default="raw")
+ap.add_argument("--width", type=int, default=256)
+ap.add_argument("--blocks", type=int, default=2)
+ap.add_argument("--dropout", type=float, default=0.1)
+ap.add_argument("--pred", choices=["eps", "x0", "v"], default="eps")
+ap.add_argument("--lr", type=float, default=1e-3)
+ap.add_argument("--lr-decay", choices=["none", "cosine"], default="none")
+ap.add_argument("--batch", type=int, default=256)
+args = ap.parse_args()
+OBJS, VIEWS = args.objects.split(","), args.views
+EVAL = args.eval_views or VIEWS
+
 ds = GraspDataset(sets=("train",), protocol="strict", sources=("synthesised", "jittered"))
 bps = BpsBasis.make()
 norm = GraspNormalizer.from_kinematics(allegro_kinematics())
-sims = {}
-posM = {}
+sims, posM = {}, {}
 for n in OBJS:
     o = ds.object_grasps(n)
     sims[n] = GraspTrialSimulator(build_object(o.spec), "strict")
     P = o.grasps_M[o.labels].astype(np.float64)
-    if J:
-        t0 = time.time()
-        jit = jitter_grasps(P, np.random.default_rng(1), J, 0.004, 0.04, 0.04)
+    if args.jitters:
+        jit = jitter_grasps(P, np.random.default_rng(1), args.jitters, 0.004, 0.04, 0.04)
         r = sims[n].run(jit)
-        print(n, "dense jitters", len(jit), "held", int(r.success.sum()), f"{time.time() - t0:.0f}s", flush=True)
+        print(n, "held jitters", int(r.success.sum()), "of", len(jit), flush=True)
         P = np.concatenate([P, jit[r.success]])
     posM[n] = P
-# table
-B_rows, X, VR = [], [], []
-for n in OBJS:
-    for v in VIEWS:
+rows_bps, X, VR, OBJ = [], [], [], []
+row_of = {}
+for i, n in enumerate(OBJS):
+    for v in sorted(set(VIEWS) | set(EVAL)):
         p_OP, X_MO = ds.cloud(n, v)
-        B_rows.append(bps.encode(np.asarray(p_OP, np.float32))[0])
-        g = transform_grasps(rigid_inverse(X_MO), posM[n])
-        X.append(norm.normalize(torch.from_numpy(g)).float())
-        VR.append(torch.full((len(g),), len(B_rows) - 1))
-bpsT = torch.stack(B_rows)
-X = torch.cat(X)
-VR = torch.cat(VR)
-if len(sys.argv) > 5 and sys.argv[5] == "zbps":
-    mu, sd = bpsT.mean(0), bpsT.std(0).clamp_min(1e-3)
-    bpsT = (bpsT - mu) / sd
-    print("z-scored BPS", flush=True)
-print("items", len(X), flush=True)
-s = DDPMScheduler(100, 1e-4, 1e-2, "linear", variance_type="fixed_small", clip_sample=False)
-abar = s.alphas_cumprod
+        row_of[(n, v)] = len(rows_bps)
+        rows_bps.append(bps.encode(np.asarray(p_OP, np.float32))[0])
+        if v in VIEWS:
+            g = transform_grasps(rigid_inverse(X_MO), posM[n])
+            X.append(norm.normalize(torch.from_numpy(g)).float())
+            VR.append(torch.full((len(g),), len(rows_bps) - 1))
+            OBJ.append(torch.full((len(g),), i))
+bpsT, X, VR, OBJ = torch.stack(rows_bps), torch.cat(X), torch.cat(VR), torch.cat(OBJ)
+if args.bps == "z":
+    bpsT = (bpsT - bpsT.mean(0)) / bpsT.std(0).clamp_min(1e-3)
+print("items", len(X), "args", vars(args), flush=True)
+
+sched = DDPMScheduler(100, 1e-4, 1e-2, "linear", variance_type="fixed_small", clip_sample=False)
+abar = sched.alphas_cumprod
 torch.manual_seed(0)
-m = DexSampler(DexSamplerConfig())
-opt = torch.optim.Adam(m.parameters(), 1e-3)
-g = torch.Generator().manual_seed(0)
+model = DexSampler(DexSamplerConfig(width=args.width, num_blocks=args.blocks, dropout=args.dropout))
+opt = torch.optim.Adam(model.parameters(), args.lr)
+lr_sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, args.steps) if args.lr_decay == "cosine" else None
+gen = torch.Generator().manual_seed(0)
+groups = [torch.nonzero(OBJ == i).flatten() for i in range(len(OBJS))]
 t0 = time.time()
-OBJ_OF = torch.div(VR, len(VIEWS), rounding_mode="floor")
-groups = [torch.nonzero(OBJ_OF == i).flatten() for i in range(len(OBJS))]
-BAL = "balanced" in sys.argv
-for step in range(STEPS):
-    if BAL:
-        oi = torch.randint(0, len(OBJS), (256,), generator=g)
-        idx = torch.stack([groups[o][torch.randint(0, len(groups[o]), (1,), generator=g)][0] for o in oi.tolist()])
+for step in range(args.steps):
+    if args.balanced:
+        oi = torch.randint(0, len(OBJS), (args.batch,), generator=gen)
+        pick = torch.rand(args.batch, generator=gen)
+        idx = torch.stack([groups[o][int(p * len(groups[o]))] for o, p in zip(oi.tolist(), pick.tolist(), strict=True)])
     else:
-        idx = torch.randint(0, len(X), (256,), generator=g)
-    x0 = X[idx]
-    vr = VR[idx]
-    t = torch.randint(0, 100, (256,), generator=g)
-    nz = torch.randn(x0.shape, generator=g)
+        idx = torch.randint(0, len(X), (args.batch,), generator=gen)
+    x0, vr = X[idx], VR[idx]
+    t = torch.randint(0, 100, (args.batch,), generator=gen)
+    eps = torch.randn(x0.shape, generator=gen)
     a = abar[t][:, None]
-    loss = (m(a.sqrt() * x0 + (1 - a).sqrt() * nz, t, bpsT, vr) - nz).abs().mean()
+    out = model(a.sqrt() * x0 + (1 - a).sqrt() * eps, t, bpsT, vr)
+    target = {"eps": eps, "x0": x0, "v": a.sqrt() * eps - (1 - a).sqrt() * x0}[args.pred]
+    loss = (out - target).abs().mean()
     opt.zero_grad()
     loss.backward()
     opt.step()
+    if lr_sched is not None:
+        lr_sched.step()
     if step % 1000 == 0:
-        print(step, float(loss), f"{time.time() - t0:.0f}s", flush=True)
-m.eval()
-out = {}
-for i, n in enumerate(OBJS):
+        print(step, f"{float(loss):.3f}", f"{time.time() - t0:.0f}s", flush=True)
+model.eval()
+
+
+def eps_of(out, x, t):
+    """The model's output at x_t -> its eps estimate (what the DDPM step takes)."""
+    a = abar[t]
+    if args.pred == "eps":
+        return out
+    if args.pred == "x0":
+        return (x - a.sqrt() * out) / (1 - a).sqrt()
+    return a.sqrt() * out + (1 - a).sqrt() * x  # v: eps = sqrt(abar) v + sqrt(1 - abar) x_t
+
+
+result = {}
+for n in OBJS:
     gs = []
-    for k, v in enumerate(VIEWS):
-        r = i * len(VIEWS) + k
-        cache = m.encode_condition(bpsT[r : r + 1])
-        s.set_timesteps(100)
-        gen = torch.Generator().manual_seed(v)
-        x = torch.randn(20, 25, generator=gen)
+    for v in EVAL:
+        cache = model.encode_condition(bpsT[row_of[(n, v)]:row_of[(n, v)] + 1])
+        sched.set_timesteps(100)
+        g = torch.Generator().manual_seed(v)
+        x = torch.randn(20, 25, generator=g)
         with torch.no_grad():
-            for t in s.timesteps:
-                x = s.step(
-                    m.denoise(x, torch.full((20,), int(t)), cache, torch.zeros(20, dtype=torch.long)),
-                    t,
-                    x,
-                    generator=gen,
-                ).prev_sample
+            for t in sched.timesteps:
+                out = model.denoise(x, torch.full((20,), int(t)), cache, torch.zeros(20, dtype=torch.long))
+                x = sched.step(eps_of(out, x, int(t)), t, x, generator=g).prev_sample
         _, X_MO = ds.cloud(n, v)
         gs.append(transform_grasps(X_MO, norm.denormalize(x.double()).numpy()))
     res = sims[n].run(np.concatenate(gs))
-    out[n] = [float(res.success.mean()), float(np.median(res.initial_penetration_m) * 100)]
-    print(n, "strict {:.3f}  median pen {:.2f} cm".format(*tuple(out[n])), flush=True)
-print(json.dumps(out))
+    result[n] = [round(float(res.success.mean()), 3), round(float(np.median(res.initial_penetration_m) * 100), 2)]
+    print(n, "strict %.3f  median pen %.2f cm" % tuple(result[n]), flush=True)
+print(json.dumps({"args": " ".join(sys.argv[1:]), "result": result, "train_s": round(time.time() - t0)}))
