@@ -188,3 +188,48 @@ def test_generators_never_learn_the_random_baseline_grasps_but_evaluators_see_th
     ev = load_source(TrainConfig(model="evaluator", data=tmp_path)).object_grasps(0)
     assert (ev.source == random_code).sum() == 4
     assert not (gen.source == random_code).any() and len(gen.source) == len(ev.source) - 4
+
+
+def test_cosine_lr_is_a_function_of_the_step():
+    c = TrainConfig(model="sampler", steps=100, lr=1e-3, lr_schedule="cosine")
+    assert c.lr_at(0) == pytest.approx(1e-3) and c.lr_at(50) == pytest.approx(5e-4)
+    assert c.lr_at(100) == pytest.approx(0.0, abs=1e-12) and c.lr_at(250) == pytest.approx(0.0, abs=1e-12)
+    assert c.lr_at(25) == pytest.approx(1e-3 * 0.5 * (1 + np.cos(np.pi / 4)))
+    assert TrainConfig(model="sampler", lr=2e-3).lr_at(77) == 2e-3  # constant by default
+    assert TrainConfig(model="evaluator").uses_plateau and not TrainConfig(model="sampler").uses_plateau
+    for bad in (dict(lr_schedule="linear"), dict(dropout=1.0), dict(dropout=-0.1)):
+        with pytest.raises(ValueError):
+            TrainConfig(model="sampler", **bad)
+
+
+def test_cosine_run_records_its_schedules_and_resumes_on_the_same_curve(tmp_path, source):
+    r1 = train(cfg(tmp_path, steps=4, lr_schedule="cosine"), source=source, model_config=TINY["sampler"])
+    prov = load_checkpoint(r1.checkpoint).provenance
+    assert prov["lr_schedule"] == "cosine" and prov["diffusion"]["beta_end"] == pytest.approx(1e-2)
+    assert prov["diffusion"]["num_train_timesteps"] == 100
+    c8 = cfg(tmp_path, steps=8, lr_schedule="cosine", resume=True)
+    r2 = train(c8, source=source)
+    # the last step ran at the lr of step 7 of an 8-step cosine, exactly as an uninterrupted run would
+    assert r2.metrics["lr"] == pytest.approx(c8.lr_at(7))
+
+
+def test_dropout_override_reaches_the_model_config():
+    from dexgrasp_system.train.config import default_model_config
+
+    assert default_model_config(TrainConfig(model="sampler")).dropout == DexSamplerConfig().dropout
+    assert default_model_config(TrainConfig(model="sampler", dropout=0.0)).dropout == 0.0
+    assert default_model_config(TrainConfig(model="evaluator", dropout=0.3)).dropout == 0.3
+    assert default_model_config(TrainConfig(model="ffhnet", dropout=0.2)).dropout == 0.2
+
+
+def test_recipe_gives_the_sampler_its_schedule_and_rejects_unknown_keys(tmp_path, monkeypatch):
+    import dexgrasp_system.train.__main__ as cli
+
+    r = cli.recipe("sampler")
+    assert r["lr_schedule"] == "cosine" and r["dropout"] == 0.0 and r["steps"] > 0
+    assert cli.recipe("evaluator")["lr_schedule"] is None
+    bad = tmp_path / "recipe.yaml"
+    bad.write_text("sampler: {steps: 10, lr: 1.0e-3, warmup: 5}\n")
+    monkeypatch.setattr(cli, "RECIPE", bad)
+    with pytest.raises(ValueError, match="sampler"):
+        cli.recipe("sampler")
