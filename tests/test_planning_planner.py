@@ -144,3 +144,23 @@ def test_from_pretrained_round_trip(planner, cloud, tmp_path):
     assert loaded.available_methods() == tuple(m for m in METHODS if m.startswith("dexs-bps"))
     a, b = loaded.plan(cloud, 3, "dexs-bps-esr1", 5), planner.plan(cloud, 3, "dexs-bps-esr1", 5)
     assert np.allclose(a.grasps_O, b.grasps_O, atol=1e-6)
+
+
+def test_the_planner_samples_under_the_schedule_its_sampler_was_trained_with(tmp_path):
+    import dataclasses
+
+    from dexgrasp_system.models.diffusion import DiffusionConfig
+    from dexgrasp_system.planning.planner import PlannerConfig, _with_trained_schedule
+
+    trained = dataclasses.asdict(DiffusionConfig(beta_end=0.02))
+    got = _with_trained_schedule(None, trained, tmp_path / "dexs_bps")
+    assert got.diffusion.beta_end == 0.02 and got.diffusion.ddim_steps == DiffusionConfig().ddim_steps
+    # other settings of the caller's diffusion config (the DDIM step count) are kept
+    kept = _with_trained_schedule(PlannerConfig(diffusion=DiffusionConfig(ddim_steps=5)), trained, tmp_path)
+    assert kept.diffusion.ddim_steps == 5 and kept.diffusion.beta_end == 0.02
+    # a checkpoint without the record (older weights) keeps the default
+    assert _with_trained_schedule(None, None, tmp_path).diffusion == DiffusionConfig()
+    with pytest.raises(ValueError, match="noise schedule"):
+        _with_trained_schedule(PlannerConfig(diffusion=DiffusionConfig(beta_end=0.03)), trained, tmp_path)
+    with pytest.raises(ValueError, match="unreadable noise schedule"):
+        _with_trained_schedule(None, {"beta_end": 0.02, "warp": 1}, tmp_path)

@@ -14,6 +14,7 @@ Shapes: N cloud points, B grasps, G = 25, K BPS points.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -29,6 +30,7 @@ from dexgrasp_system.models.bps import BpsBasis
 from dexgrasp_system.models.checkpoint import CHECKPOINT_NAMES
 from dexgrasp_system.models.dexevaluator import DexEvaluator
 from dexgrasp_system.models.diffusion import DiffusionConfig, make_scheduler, sample
+from dexgrasp_system.models.layers import config_from_dict
 from dexgrasp_system.paths import PACKAGE_DIR
 from dexgrasp_system.planning.refine import esr1, esr2, make_egd_guidance
 
@@ -101,6 +103,27 @@ class PlanResult:
     timings_ms: dict[str, float]  # encode, sample, refine, evaluate, total (milliseconds)
 
 
+def _with_trained_schedule(config: PlannerConfig | None, trained: dict | None, where: Path) -> PlannerConfig:
+    """The planner config with the noise schedule the sampler was trained under (its provenance's
+    "diffusion"; older checkpoints lack it and keep the default). A config that asks for another
+    schedule is an error: sampling under a schedule the model never saw gives wrong grasps."""
+    config = config or PlannerConfig()
+    if trained is None:
+        return config
+    try:
+        schedule = config_from_dict(DiffusionConfig, trained)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"checkpoint {where}: unreadable noise schedule in its provenance: {e}") from e
+    keys = ("num_train_timesteps", "beta_start", "beta_end")
+    asked, default = ({k: getattr(c, k) for k in keys} for c in (config.diffusion, DiffusionConfig()))
+    if asked != default and asked != {k: getattr(schedule, k) for k in keys}:
+        raise ValueError(f"checkpoint {where} was trained with the noise schedule "
+                         f"{ {k: getattr(schedule, k) for k in keys} }, the planner config asks for "
+                         f"{asked}")
+    return dataclasses.replace(config, diffusion=dataclasses.replace(
+        config.diffusion, **{k: getattr(schedule, k) for k in keys}))
+
+
 class GraspPlanner:
     """Plans grasps with collaborators passed in: any model may be None if no method needs it.
 
@@ -153,6 +176,7 @@ class GraspPlanner:
             if ck.bps is not None and not torch.equal(ck.bps.b_OB, main.bps.b_OB):
                 raise ValueError(f"checkpoint {CHECKPOINTS[k]} was trained on another BPS basis than "
                                  f"{CHECKPOINTS['sampler']}: retrain with one basis")
+        config = _with_trained_schedule(config, main.provenance.get("diffusion"), d / CHECKPOINTS["sampler"])
         return cls(**{k: ck.model for k, ck in loaded.items()}, bps=main.bps, normalizer=main.normalizer,
                    config=config)
 
