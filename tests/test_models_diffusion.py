@@ -106,3 +106,47 @@ def test_constant_guidance_shifts_the_result(model_and_bps, scheduler):
     assert not torch.allclose(many, sample(m, bps, 2, scheduler=scheduler, num_inference_steps=4, generator=gen(3)))
     with pytest.raises(ValueError, match="guidance_fn returned shape"):
         sample(m, bps, 2, scheduler=scheduler, num_inference_steps=1, guidance_fn=lambda x, t: x[:1])
+
+
+class _ConstantDenoiser(torch.nn.Module):
+    """Always outputs `value` (B, G): a stand-in whose loss and samples are known in closed form."""
+
+    def __init__(self, value: torch.Tensor):
+        super().__init__()
+        self.value = value
+        self.config = type("C", (), {"grasp_dim": value.shape[-1]})()
+
+    def forward(self, x_t, t, condition, cloud_index=None):
+        return self.value.expand(x_t.shape[0], -1)
+
+    def encode_condition(self, condition):
+        from dexgrasp_system.models.dexsampler import ConditionCache
+
+        return ConditionCache(torch.zeros(condition.shape[0], 1, 1), (), ())
+
+    def denoise(self, x_t, t, cache, cloud_index):
+        return self.value.expand(x_t.shape[0], -1)
+
+
+def test_x0_prediction_targets_the_clean_grasp_and_samples_land_on_it():
+    x_star = torch.linspace(-0.5, 0.5, 25)[None]
+    cond = torch.zeros(2, K)
+    x0 = x_star.expand(6, -1).clone()
+    exact = _ConstantDenoiser(x_star)
+    # predicting the clean grasp exactly costs nothing under "sample", and |x0 - noise| under "epsilon"
+    assert float(training_loss(exact, x0, cond[:1].expand(6, -1), torch.Generator().manual_seed(0),
+                               config=DiffusionConfig(prediction="sample"))) == pytest.approx(0.0, abs=1e-7)
+    zero = _ConstantDenoiser(torch.zeros(1, 25))
+    g = torch.Generator().manual_seed(1)
+    eps_loss = training_loss(zero, x0, cond[:1].expand(6, -1), g, config=DiffusionConfig(prediction="epsilon"))
+    g2 = torch.Generator().manual_seed(1)  # the loss draws t first, then the noise, from one generator
+    torch.randint(0, 100, (6,), generator=g2)
+    noise = torch.randn((6, 25), generator=g2)
+    assert float(eps_loss) == pytest.approx(float(noise.abs().mean()), rel=1e-6)
+    # DDPM and DDIM with an x0-predicting model that always says x_star end exactly there
+    for kind in ("ddpm", "ddim"):
+        out = sample(exact, cond, 3, kind, generator=torch.Generator().manual_seed(2),
+                     config=DiffusionConfig(prediction="sample"))
+        torch.testing.assert_close(out, x_star.expand(6, -1), atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="prediction"):
+        DiffusionConfig(prediction="v")

@@ -18,6 +18,10 @@ from dexgrasp_system.models.layers import check_positive
 
 SchedulerKind = Literal["ddpm", "ddim"]
 LossKind = Literal["l1", "l2"]
+# What the network predicts: the noise eps (published) or the clean grasp x0 ("sample"). x0 fits the
+# training objects far better here (tools/fidelity_probes: strict 25-57 % vs 12-39 % per object): at low
+# noise an eps target asks the network to amplify millimetre offsets by 1/sigma_t.
+PredictionKind = Literal["epsilon", "sample"]
 # guidance_fn(x_t (B, G), t (int timestep)) -> delta (B, G), added after each step (see `sample`).
 GuidanceFn = Callable[[torch.Tensor, int], torch.Tensor]
 
@@ -28,6 +32,7 @@ class DiffusionConfig:
     beta_start: float = 1e-4
     beta_end: float = 1e-2
     loss: LossKind = "l1"  # the public scripts train with L1; the paper writes L2
+    prediction: PredictionKind = "epsilon"
     ddim_steps: int = 20  # default num_inference_steps for scheduler="ddim"
     # Normalised grasps lie roughly in [-1, 1] but translations may exceed it: no clipping by default.
     clip_sample: bool = False
@@ -39,6 +44,8 @@ class DiffusionConfig:
             raise ValueError(f"{self.beta_end=} must exceed {self.beta_start=}")
         if self.loss not in ("l1", "l2"):
             raise ValueError(f"{self.loss=} must be 'l1' or 'l2'")
+        if self.prediction not in ("epsilon", "sample"):
+            raise ValueError(f"{self.prediction=} must be 'epsilon' or 'sample'")
         if self.ddim_steps > self.num_train_timesteps:
             raise ValueError(f"{self.ddim_steps=} must be <= {self.num_train_timesteps=}")
 
@@ -56,7 +63,7 @@ def make_scheduler(kind: SchedulerKind = "ddpm", config: DiffusionConfig | None 
     config = config or DiffusionConfig()
     d = _diffusers()
     common = dict(num_train_timesteps=config.num_train_timesteps, beta_start=config.beta_start,
-                  beta_end=config.beta_end, beta_schedule="linear", prediction_type="epsilon",
+                  beta_end=config.beta_end, beta_schedule="linear", prediction_type=config.prediction,
                   clip_sample=config.clip_sample)
     if kind == "ddpm":
         return d.DDPMScheduler(variance_type="fixed_small", **common)
@@ -67,7 +74,8 @@ def make_scheduler(kind: SchedulerKind = "ddpm", config: DiffusionConfig | None 
 
 def training_loss(model, x0: torch.Tensor, condition: torch.Tensor, generator: torch.Generator | None = None,
                   cloud_index: torch.Tensor | None = None, config: DiffusionConfig | None = None) -> torch.Tensor:
-    """Mean L1 (or L2) between true and predicted eps at uniformly drawn timesteps.
+    """Mean L1 (or L2) between the true and predicted eps (or x0, for prediction="sample") at uniformly
+    drawn timesteps.
 
     x0 (B, G) normalised grasps; condition: BPS (B_c, K) or clouds (B_c, N, 3); cloud_index (B,)
     long maps each grasp to its condition row (default: one row per grasp).
@@ -78,8 +86,8 @@ def training_loss(model, x0: torch.Tensor, condition: torch.Tensor, generator: t
     t = torch.randint(0, config.num_train_timesteps, (B,), generator=generator, device=x0.device)
     noise = torch.randn(x0.shape, generator=generator, dtype=x0.dtype, device=x0.device)
     x_t = sched.add_noise(x0, noise, t)
-    eps = model(x_t, t, condition, cloud_index)
-    err = eps - noise
+    out = model(x_t, t, condition, cloud_index)
+    err = out - (noise if config.prediction == "epsilon" else x0)
     return err.abs().mean() if config.loss == "l1" else (err**2).mean()
 
 
@@ -89,8 +97,9 @@ def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: Scheduler
            guidance_fn: GuidanceFn | None = None, config: DiffusionConfig | None = None) -> torch.Tensor:
     """num_grasps normalised grasps per condition row -> x0 (B_c * num_grasps, G), cloud-major order.
 
-    Each step, with x_t the current sample and eps = model.denoise(x_t, t, cache, cloud_index):
-        x_{t-1} = scheduler.step(eps, t, x_t, generator=generator).prev_sample + guidance_fn(x_t, t)
+    Each step, with x_t the current sample and out = model.denoise(x_t, t, cache, cloud_index) (eps, or
+    x0 for prediction="sample": the scheduler knows which):
+        x_{t-1} = scheduler.step(out, t, x_t, generator=generator).prev_sample + guidance_fn(x_t, t)
     For DDPM prev_sample = mu_theta(x_t, t) + sigma_t z, so the delta shifts the posterior mean
     (EGD's lambda * g_guide; a guidance_fn that wants the public code's variance factor multiplies
     by `posterior_variance(scheduler, t)` itself). For DDIM (eta = 0) it shifts the deterministic

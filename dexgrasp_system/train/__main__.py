@@ -53,6 +53,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--lr-schedule", default=None, choices=list(LR_SCHEDULES),
                    help="default: per model, recipe.yaml (plateau for the evaluators and FFHNet)")
     p.add_argument("--dropout", type=float, default=None, help="model dropout (default: per model, recipe.yaml)")
+    p.add_argument("--prediction", default=None, choices=["epsilon", "sample"],
+                   help="samplers: predict the noise or the clean grasp x0 (default: recipe.yaml)")
     p.add_argument("--evaluator-protocol", default="strict", choices=list(LABEL_PROTOCOLS),
                    help="label protocol the evaluators learn to predict (default: %(default)s; under the "
                         "lenient dexdiffuser protocol ~94%% of the committed grasps are positive)")
@@ -67,7 +69,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 RECIPE = Path(__file__).with_name("recipe.yaml")
-_RECIPE_KEYS = ("steps", "lr", "lr_schedule", "dropout")
+_RECIPE_KEYS = ("steps", "lr", "lr_schedule", "dropout", "prediction")
 
 
 def recipe(kind: str) -> dict:
@@ -82,6 +84,7 @@ def recipe(kind: str) -> dict:
     out = {"steps": int(entry["steps"]), "lr": float(entry["lr"])}
     out["lr_schedule"] = entry.get("lr_schedule")
     out["dropout"] = None if entry.get("dropout") is None else float(entry["dropout"])
+    out["prediction"] = entry.get("prediction", "epsilon")
     return out
 
 
@@ -93,6 +96,7 @@ def configs(args: argparse.Namespace) -> list[TrainConfig]:
                         batch_size=args.batch_size, lr=args.lr or recipe(k)["lr"], weight_decay=args.weight_decay,
                         lr_schedule=args.lr_schedule or recipe(k)["lr_schedule"],
                         dropout=args.dropout if args.dropout is not None else recipe(k)["dropout"],
+                        prediction=args.prediction or recipe(k)["prediction"],
                         seed=args.seed,
                         val_fraction=args.val_fraction, val_every=args.val_every, save_every=args.save_every,
                         resume=args.resume, device=args.device, paper_size=args.paper_size,

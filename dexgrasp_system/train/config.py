@@ -18,6 +18,7 @@ from dexgrasp_system.data.shards import LABEL_PROTOCOLS
 from dexgrasp_system.models.checkpoint import CHECKPOINT_NAMES  # noqa: F401 (kind -> file stem)
 from dexgrasp_system.models.dexevaluator import DexEvaluatorConfig
 from dexgrasp_system.models.dexsampler import DexSamplerConfig
+from dexgrasp_system.models.diffusion import DiffusionConfig
 from dexgrasp_system.models.ffhnet import FFHNetConfig, FFHNetEvaluatorConfig
 
 LR_SCHEDULES = ("constant", "cosine", "plateau")
@@ -45,6 +46,7 @@ class TrainConfig:
     # "plateau" (halve on a validation plateau); None: plateau for the evaluators and FFHNet, else constant
     lr_schedule: str | None = None
     dropout: float | None = None  # overrides the model config's dropout (None: the family's default)
+    prediction: str = "epsilon"  # samplers: what the denoiser predicts, "epsilon" (published) or "sample" (x0)
     weight_decay: float | None = None  # None: 5e-4 for FFHNet kinds (FACTS 5), 0 otherwise
     seed: int = 0  # model init, object split, batch order, diffusion noise
     val_fraction: float = 0.1  # fraction of OBJECTS held out for validation
@@ -83,6 +85,8 @@ class TrainConfig:
             raise ValueError(f"{self.lr=} must be > 0")
         if self.lr_schedule not in (None, *LR_SCHEDULES):
             raise ValueError(f"{self.lr_schedule=} must be one of {LR_SCHEDULES} or None")
+        if self.prediction not in ("epsilon", "sample"):
+            raise ValueError(f"{self.prediction=} must be 'epsilon' or 'sample'")
         if self.dropout is not None and not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"{self.dropout=} must be in [0, 1)")
         if self.weight_decay is not None and self.weight_decay < 0:
@@ -107,6 +111,11 @@ class TrainConfig:
         if self.weight_decay is not None:
             return self.weight_decay
         return 5e-4 if self.model.startswith("ffhnet") else 0.0
+
+    @property
+    def diffusion(self) -> DiffusionConfig:
+        """The samplers' noise schedule and target (recorded in the checkpoint's provenance)."""
+        return DiffusionConfig(prediction=self.prediction)
 
     @property
     def effective_lr_schedule(self) -> str:

@@ -193,16 +193,17 @@ class LossModule(nn.Module):
     """
 
     def __init__(self, kind: str, model: nn.Module, bps: torch.Tensor, clouds: torch.Tensor | None,
-                 generator: torch.Generator | None = None):
+                 generator: torch.Generator | None = None, diffusion: DiffusionConfig | None = None):
         super().__init__()
         self.kind, self.model, self.generator = kind, model, generator
+        self.diffusion = diffusion or DiffusionConfig()
         self.bps, self.clouds = bps, clouds  # plain attributes: not parameters, not buffers
 
     def forward(self, x, view_row, label):
         if self.kind in ("sampler", "sampler-pn2"):
             rows, cloud_index = torch.unique(view_row, return_inverse=True)
             cond = self.bps[rows] if self.kind == "sampler" else self.clouds[rows]
-            loss = training_loss(self.model, x, cond, self.generator, cloud_index, DiffusionConfig())
+            loss = training_loss(self.model, x, cond, self.generator, cloud_index, self.diffusion)
             return loss, {}
         bps = self.bps[view_row]
         if self.kind == "ffhnet":
@@ -212,7 +213,8 @@ class LossModule(nn.Module):
 
 
 @torch.no_grad()
-def evaluate(kind: str, model: nn.Module, table: FeatureTable, seed: int) -> dict:
+def evaluate(kind: str, model: nn.Module, table: FeatureTable, seed: int,
+             diffusion: DiffusionConfig | None = None) -> dict:
     """Mean loss over a table (eval mode, fixed noise); classifiers add accuracy and per-class recall."""
     if len(table) == 0:
         return {}
@@ -220,7 +222,7 @@ def evaluate(kind: str, model: nn.Module, table: FeatureTable, seed: int) -> dic
     model.eval()
     dev = table.x.device
     gen = torch.Generator(device=dev).manual_seed(seed)
-    lm = LossModule(kind, model, table.bps, table.clouds, gen)
+    lm = LossModule(kind, model, table.bps, table.clouds, gen, diffusion)
     total, tp, tn, n_pos, n_neg = 0.0, 0, 0, 0, 0
     for i0 in range(0, len(table), _EVAL_CHUNK):
         sl = slice(i0, i0 + _EVAL_CHUNK)
@@ -350,7 +352,7 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
         if sched is not None and state.get("scheduler"):
             sched.load_state_dict(state["scheduler"])
         epoch = int(state.get("epoch", 0)) + 1
-    loss_module = LossModule(config.model, model, train_t.bps, train_t.clouds, gen)
+    loss_module = LossModule(config.model, model, train_t.bps, train_t.clouds, gen, config.diffusion)
     runner = loss_module
     if info.distributed:
         # static_graph: the sampler's single-token self-attention leaves q/k without gradients; a
@@ -387,7 +389,7 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
                 "weight_decay": config.effective_weight_decay,
                 "wall_s": round(time.time() - started, 1), "metrics": dict(metrics)}
         if config.model in ("sampler", "sampler-pn2"):  # the noise schedule it was trained under
-            prov["diffusion"] = dataclasses.asdict(DiffusionConfig())
+            prov["diffusion"] = dataclasses.asdict(config.diffusion)
         save_checkpoint(ckpt_path, model, normalizer, bps, prov, weights_dtype=config.save_dtype)
         save_state(state_path, {"step": step, "optimizer": opt.state_dict(), "epoch": stream.epoch,
                                 "scheduler": sched.state_dict() if sched is not None else None})
@@ -418,7 +420,7 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
                 if k != "logits":
                     writer.add_scalar(f"train/{k}", float(v.detach()), step)
         if step % config.val_every == 0 or step == config.steps:
-            metrics.update(evaluate(config.model, model, val_t, config.seed))
+            metrics.update(evaluate(config.model, model, val_t, config.seed, config.diffusion))
             if sched is not None:
                 sched.step(metrics.get("val_loss", sum(window) / len(window)))
             if writer is not None:

@@ -8,8 +8,9 @@
 # - sampler at lr 1e-3 overfits too: val eps-loss 0.529 at 1500 steps, 0.543 at 2000, 0.587 at 8000.
 # - sampler fit (bench fidelity, tools/fidelity_probes): dropout 0 and a cosine-decayed lr fit the training
 #   objects far better than dropout 0.1 at a constant lr (4 objects, 3000 steps: strict 41 % vs 28 % of
-#   the samples); 30000 steps on the whole train set is ~40 min on one core.
-sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0}
+#   the samples), and predicting x0 instead of eps fits better again (57 % vs 41 % on bottle and sphere);
+#   30000 steps on the whole train set is ~40 min on one core.
+sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample}
 sampler-pn2: {steps: 2000, lr: 1.0e-3}
 evaluator: {steps: 3000, lr: 1.0e-4}
 ffhnet: {steps: 6000, lr: 1.0e-4}
