@@ -150,5 +150,5 @@ for n in OBJS:
         gs.append(transform_grasps(X_MO, norm.denormalize(x.double()).numpy()))
     res = sims[n].run(np.concatenate(gs))
     result[n] = [round(float(res.success.mean()), 3), round(float(np.median(res.initial_penetration_m) * 100), 2)]
-    print(n, "strict %.3f  median pen %.2f cm" % tuple(result[n]), flush=True)
+    print(n, f"strict {result[n][0]:.3f}  median pen {result[n][1]:.2f} cm", flush=True)
 print(json.dumps({"args": " ".join(sys.argv[1:]), "result": result, "train_s": round(time.time() - t0)}))
