@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import sys
 import time
@@ -114,6 +115,23 @@ def parse_args(argv=None) -> argparse.Namespace:
         ap.error(f"--record takes a .html file name, got '{args.record}'")
     if not Path(args.station).is_file():
         ap.error(f"--station: no such scenario file '{args.station}'")
+    from dexgrasp_system.station.scenario import ScenarioError, load_scenario
+
+    try:
+        load_scenario(args.station)  # every value checked before any work
+    except ScenarioError as e:
+        ap.error(f"--station: {e}")
+    if args.yaw is not None and not np.isfinite(args.yaw):
+        ap.error(f"--yaw must be a finite angle in degrees, got {args.yaw}")
+    if args.seed is not None and not 0 <= args.seed < 2**32:
+        ap.error(f"--seed must be an integer in [0, 2**32), got {args.seed}")
+    if args.out is not None:
+        try:
+            Path(args.out).mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            ap.error(f"--out '{args.out}' is not a writable folder: {e.strerror or e}")
+        if not os.access(args.out, os.W_OK):
+            ap.error(f"--out '{args.out}' is not writable")
     if args.with_emulator and args.hold:
         ap.error("--with-emulator runs a trial; it does not combine with --hold")
     if args.method not in STATION_PLANNERS and not args.hold:
@@ -462,6 +480,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("run_station: interrupted", file=sys.stderr)
         return 130
+    except SystemExit as e:  # Drake's failed assertions surface as SystemExit with a message
+        if args.traceback or not isinstance(e.code, str):
+            raise
+        print(f"run_station: error: Drake stopped: {' '.join(e.code.split())} (check --station, --yaw and the "
+              "object; --traceback for details)", file=sys.stderr)
+        return 1
     except Exception as e:  # noqa: BLE001 - every failure to run becomes one line (or a traceback on request)
         if args.traceback:
             raise

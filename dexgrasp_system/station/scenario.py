@@ -1,15 +1,43 @@
-"""The typed schema of a station scenario YAML (loaded with Drake's ``yaml_load_typed``)."""
+"""The typed schema of a station scenario YAML (loaded with Drake's ``yaml_load_typed``).
+
+Every config class has ``validate(where)``, which raises ScenarioError naming the field path
+(``object.mass``) and the allowed range. It runs however a config is made: the constructor and
+``dataclasses.replace`` (through ``__post_init__``) and ``load_scenario``, which also checks every YAML
+value's type against the schema before Drake fills the dataclasses, and names the file.
+"""
 
 # No `from __future__ import annotations`: yaml_load_typed reads the field types at run time.
 
 
 import dataclasses as dc
+import math
+import types
+import typing
 from pathlib import Path
 
+import yaml
 from pydrake.common.schema import Transform
 from pydrake.common.yaml import yaml_load_typed
 
 from dexgrasp_system import paths
+
+
+class ScenarioError(ValueError):
+    """A scenario value outside its allowed range or of the wrong type; the message names the field."""
+
+
+def _finite(x) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _check(ok: bool, where: str, field: str, value, allowed: str) -> None:
+    if not ok:
+        raise ScenarioError(f"{where}{field}={value!r}: {allowed}")
+
+
+def _vector(where: str, field: str, value, n: int, what: str = "finite numbers") -> None:
+    _check(isinstance(value, list | tuple) and len(value) == n and all(_finite(v) for v in value), where, field,
+           value, f"must be {n} {what}")
 
 
 @dc.dataclass
@@ -17,6 +45,15 @@ class CameraConfig:
     name: str = "camera0"
     p_WC: list[float] = dc.field(default_factory=lambda: [1.25, -0.55, 0.75])  # camera position, m
     p_WT: list[float] = dc.field(default_factory=lambda: [0.55, 0.0, 0.05])  # point it looks at, m
+
+    def __post_init__(self):
+        self.validate()
+
+    def validate(self, where: str = "camera.") -> None:
+        _vector(where, "p_WC", self.p_WC, 3, "finite numbers (metres)")
+        _vector(where, "p_WT", self.p_WT, 3, "finite numbers (metres)")
+        _check(math.dist(self.p_WC, self.p_WT) > 0.05, where, "p_WT", self.p_WT,
+               "must be at least 0.05 m from p_WC (the camera looks at it)")
 
 
 @dc.dataclass
@@ -32,11 +69,18 @@ class ViewerConfig:
     fov_y_deg: float = 60.0  # filmstrip camera's vertical field of view, degrees
 
     def __post_init__(self):
-        if len(self.offset_m) != 3 or not sum(v * v for v in self.offset_m) > 0.01:
-            raise ValueError(f"viewer.offset_m={self.offset_m} must be 3 values, at least 0.1 m from the target")
-        if not (self.width > 0 and self.height > 0 and 0 < self.fov_y_deg < 180):
-            raise ValueError(f"viewer: need width, height > 0 and 0 < fov_y_deg < 180, got {self.width=}, "
-                             f"{self.height=}, {self.fov_y_deg=}")
+        self.validate()
+
+    def validate(self, where: str = "viewer.") -> None:
+        _vector(where, "offset_m", self.offset_m, 3)
+        _check(sum(v * v for v in self.offset_m) > 0.01, where, "offset_m", self.offset_m,
+               "must be at least 0.1 m from the target")
+        _check(_finite(self.target_height_m), where, "target_height_m", self.target_height_m, "must be finite (m)")
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            _check(isinstance(v, int) and 16 <= v <= 4096, where, name, v, "must be an integer in [16, 4096] pixels")
+        _check(_finite(self.fov_y_deg) and 0 < self.fov_y_deg < 180, where, "fov_y_deg", self.fov_y_deg,
+               "must be in (0, 180) degrees")
 
     def pose(self, p_WO_xy) -> tuple[list[float], list[float]]:
         """(p_WC, p_WT): the camera position and its target for an object at p_WO_xy (x, y) on the table."""
@@ -70,6 +114,12 @@ class CameraNoiseConfig:
     seed: int = 0
     calibration_error: Transform = dc.field(default_factory=Transform)  # X_CC'; identity: a perfect calibration
 
+    def validate(self, where: str = "camera_noise.") -> None:
+        try:
+            self.depth_noise_model()
+        except (TypeError, ValueError) as e:
+            raise ScenarioError(f"{where}: {e}") from e
+
     def depth_noise_model(self):
         """The perception.noise.DepthNoise of these fields (validates them), or None when depth_noise is off."""
         from dexgrasp_system.perception.noise import DepthNoise
@@ -97,6 +147,22 @@ class BoxObjectConfig:
     p_WO: list[float] = dc.field(default_factory=lambda: [0.55, 0.0])  # x, y on the table, m
     yaw_deg: float = 0.0  # rotation about W's z, degrees
     rgba: list[float] = dc.field(default_factory=lambda: [0.85, 0.55, 0.1, 1.0])
+
+    def __post_init__(self):
+        self.validate()
+
+    def validate(self, where: str = "object.") -> None:
+        _vector(where, "size", self.size, 3, "extents in metres")
+        _check(all(0.005 <= v <= 1.0 for v in self.size), where, "size", self.size,
+               "each extent must be in [0.005, 1.0] m")
+        _check(_finite(self.mass) and 0.001 <= self.mass <= 20.0, where, "mass", self.mass,
+               "must be in [0.001, 20] kg")
+        _vector(where, "p_WO", self.p_WO, 2, "finite numbers (x, y on the table, m)")
+        _check(_finite(self.yaw_deg), where, "yaw_deg", self.yaw_deg, "must be finite (degrees)")
+        _check(_finite(self.mesh_scale) and self.mesh_scale > 0, where, "mesh_scale", self.mesh_scale,
+               "must be a finite number > 0 (0.001 for millimetres)")
+        _vector(where, "rgba", self.rgba, 4)
+        _check(all(0 <= v <= 1 for v in self.rgba), where, "rgba", self.rgba, "each value must be in [0, 1]")
 
 
 CAMERA_SOURCES = ("point_cloud", "depth_image", "pyk4a")  # HardwareConfig.camera_source
@@ -153,17 +219,20 @@ class HardwareConfig:
     emulator_depth_image_zlib: bool = False
 
     def __post_init__(self):
-        if self.camera_source not in CAMERA_SOURCES:
-            raise ValueError(f"hardware.camera_source={self.camera_source!r} must be one of {CAMERA_SOURCES}")
-        if self.pyk4a_intrinsics not in PYK4A_INTRINSICS:
-            raise ValueError(f"hardware.pyk4a_intrinsics={self.pyk4a_intrinsics!r} must be one of {PYK4A_INTRINSICS}")
+        self.validate()
+
+    def validate(self, where: str = "hardware.") -> None:
+        _check(self.camera_source in CAMERA_SOURCES, where, "camera_source", self.camera_source,
+               f"must be one of {CAMERA_SOURCES}")
+        _check(self.pyk4a_intrinsics in PYK4A_INTRINSICS, where, "pyk4a_intrinsics", self.pyk4a_intrinsics,
+               f"must be one of {PYK4A_INTRINSICS}")
         for name in ("command_period", "emulator_status_period", "emulator_camera_period", "status_timeout_s",
                      "status_startup_timeout_s", "watchdog_period", "pyk4a_period", "pyk4a_timeout_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"hardware.{name}={getattr(self, name)} must be > 0 (seconds)")
+            v = getattr(self, name)
+            _check(_finite(v) and v > 0, where, name, v, "must be a finite number > 0 (seconds)")
         names = self.allegro_message_joint_names
-        if names and (len(names) != 16 or len(set(names)) != 16):
-            raise ValueError(f"hardware.allegro_message_joint_names must name 16 distinct joints, got {names}")
+        _check(not names or (len(names) == 16 and len(set(names)) == 16), where, "allegro_message_joint_names",
+               names, "must name 16 distinct joints (or be empty)")
 
     @property
     def camera_channel(self) -> str | None:
@@ -189,22 +258,87 @@ class Scenario:
     hardware: HardwareConfig | None = None  # None: the simulated station; else the real robot over LCM
 
     def __post_init__(self):
-        if not self.time_step > 0:
-            raise ValueError(f"{self.time_step=} must be > 0")
-        if len(self.q_home_panda) != 7 or len(self.q_home_allegro) != 16:
-            raise ValueError(f"home poses need 7 Panda and 16 Allegro angles, got "
-                             f"{len(self.q_home_panda)} and {len(self.q_home_allegro)}")
-        self.viewer.__post_init__()  # nested: yaml_load_typed fills its fields after constructing it
+        self.validate()
+
+    def validate(self) -> None:
+        """Every field, nested ones included (yaml_load_typed fills them after constructing them)."""
+        _check(_finite(self.time_step) and 0 < self.time_step <= 0.01, "", "time_step", self.time_step,
+               "must be in (0, 0.01] seconds")
+        _vector("", "q_home_panda", self.q_home_panda, 7, "finite joint angles (radians)")
+        _vector("", "q_home_allegro", self.q_home_allegro, 16, "finite joint angles (radians)")
+        _check(isinstance(self.random_seed, int) and 0 <= self.random_seed < 2**32, "", "random_seed",
+               self.random_seed, "must be an integer in [0, 2**32)")
+        self.camera.validate()
+        self.viewer.validate()
+        self.object.validate()
         if self.camera_noise is not None:
-            self.camera_noise.depth_noise_model()  # ValueError naming a bad noise parameter
+            self.camera_noise.validate()
+        if self.hardware is not None:
+            self.hardware.validate()
 
     def resolve(self, relative: str) -> Path:
         p = Path(relative)
         return p if p.is_absolute() else paths.REPO_DIR / p
 
 
+class _PlainLoader(yaml.SafeLoader):
+    """safe_load that reads Drake's tags (``!Rpy``, ``!UniformDiscrete``, ...) as the plain mapping,
+    list or scalar under them: only for the type check; Drake's own loader interprets them."""
+
+
+def _plain(loader, _suffix, node):
+    if isinstance(node, yaml.MappingNode):
+        return loader.construct_mapping(node, deep=True)
+    if isinstance(node, yaml.SequenceNode):
+        return loader.construct_sequence(node, deep=True)
+    return loader.construct_scalar(node)
+
+
+_PlainLoader.add_multi_constructor("!", _plain)
+
+
+def _check_types(raw, schema, where: str) -> None:
+    """Each YAML value against its field's type (numbers, strings, bools, lists of them, nested configs),
+    so a wrong type is named by its field path instead of by Drake's parser."""
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{where.rstrip('.') or 'the scenario'} must be a mapping, got {raw!r}")
+    hints = typing.get_type_hints(schema)
+    for key, value in raw.items():
+        if key not in hints:
+            continue  # Drake's loader names unknown keys
+        target = hints[key]
+        if typing.get_origin(target) in (typing.Union, types.UnionType):  # X | None
+            if value is None:
+                continue
+            (target,) = (a for a in typing.get_args(target) if a is not type(None))
+        if dc.is_dataclass(target):
+            _check_types(value, target, f"{where}{key}.")
+        elif target is float:
+            _check(isinstance(value, int | float) and not isinstance(value, bool), where, key, value,
+                   "must be a number")
+        elif target is int:
+            _check(isinstance(value, int) and not isinstance(value, bool), where, key, value, "must be an integer")
+        elif target is bool:
+            _check(isinstance(value, bool), where, key, value, "must be true or false")
+        elif target is str:
+            _check(isinstance(value, str), where, key, value, "must be a string")
+        elif typing.get_origin(target) is list:
+            (item,) = typing.get_args(target)
+            kinds = (int, float) if item is float else (item,)
+            ok = isinstance(value, list) and all(isinstance(v, kinds) and not isinstance(v, bool) for v in value)
+            _check(ok, where, key, value, f"must be a list of {'number' if item is float else item.__name__}s")
+
+
 def load_scenario(path: str | Path = paths.DEFAULT_STATION) -> Scenario:
+    """The scenario in a YAML file; ScenarioError naming the file and the field for any bad value."""
     path = paths.require_file(path, "station scenario")
-    scenario = yaml_load_typed(schema=Scenario, filename=str(path), defaults=Scenario())
-    scenario.__post_init__()  # yaml_load_typed sets the fields after construction, so check them now
+    try:
+        raw = yaml.load(Path(path).read_text(), Loader=_PlainLoader)  # noqa: S506 - a SafeLoader subclass
+        _check_types(raw if raw is not None else {}, Scenario, "")
+        scenario = yaml_load_typed(schema=Scenario, filename=str(path), defaults=Scenario())
+        scenario.validate()  # yaml_load_typed sets the fields after construction, so check them now
+    except ScenarioError as e:
+        raise ScenarioError(f"{path}: {e}") from None
+    except (RuntimeError, ValueError, TypeError, yaml.YAMLError) as e:
+        raise ScenarioError(f"{path}: {' '.join(str(e).split())}") from None
     return scenario
