@@ -113,6 +113,27 @@ def test_bad_clouds_raise(planner, cloud, bad, match):
         planner.plan(p, 4, "dexs-bps")
 
 
+@pytest.mark.parametrize("bad, match", [
+    ("one_point", "distinct points"), ("origin", "distinct points"), ("off_centre", "centroid is 0.300 m"),
+    ("line", "a point or a line")])
+def test_clouds_no_planner_can_understand_are_refused_before_scoring(planner, cloud, bad, match):
+    """The confidently-wrong cases of the robustness issue: 2048 copies of one point, every point at the
+    origin, a cloud 0.3 m off O's origin (inside the 0.4 m reach check), a line."""
+    t = np.linspace(-0.05, 0.05, 2048)
+    p = {"one_point": np.tile([[0.01, -0.02, 0.005]], (2048, 1)), "origin": np.zeros((2048, 3)),
+         "off_centre": cloud - cloud.mean(axis=0) + [0.3, 0.0, 0.0],
+         "line": np.stack([t, 0.001 * t, np.zeros_like(t)], axis=1)}[bad]
+    for method in ("dexs-bps", "ffhnet"):
+        with pytest.raises(ValueError, match=match):
+            planner.plan(p, 4, method)
+
+
+@pytest.mark.parametrize("seed", [-1, 2**70, 1.5, True])
+def test_bad_seeds_are_named(planner, cloud, seed):
+    with pytest.raises(ValueError, match="seed"):
+        planner.plan(cloud, 4, "dexs-bps", seed=seed)
+
+
 def test_bad_method_and_missing_models(planner, cloud):
     with pytest.raises(ValueError, match="unknown method 'ffhnet-ddim'.*dexs-bps-egd-esr2"):
         planner.plan(cloud, 4, "ffhnet-ddim")

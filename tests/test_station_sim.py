@@ -112,7 +112,7 @@ def test_camera_model_intrinsics_and_back_projection():
 def test_scenario_validates_itself(tmp_path):
     with pytest.raises(ValueError, match="time_step"):
         Scenario(time_step=0.0)
-    with pytest.raises(ValueError, match="home poses"):
+    with pytest.raises(ValueError, match="q_home_panda"):
         Scenario(q_home_panda=[0.0] * 6)
     with pytest.raises(FileNotFoundError, match="station scenario"):
         load_scenario(tmp_path / "nope.yaml")

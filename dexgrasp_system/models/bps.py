@@ -31,6 +31,34 @@ def sample_ball(num_points: int, radius: float, seed: int) -> np.ndarray:
     return d * s[:, None]
 
 
+# The O-frame contract (DESIGN: O's origin is the centroid of the segmented cloud). The 2048 points
+# resampled from it have their own mean up to 2.4 cm away (bench grasps' views of test, egad_like and
+# ycb_like objects); a cloud that is off by more than twice that was not expressed in O.
+MAX_CENTROID_OFFSET_M = 0.05
+MIN_DISTINCT_POINTS = 16  # fewer distinct points than this is no object
+MIN_AXIS_EXTENT_M = 0.01  # a cloud thinner than this along two axes is a point or a line, not an object
+
+
+def check_observation_frame(p_OP: torch.Tensor, what: str = "cloud") -> None:
+    """ValueError unless p_OP (N, 3) is centred at O's origin and spans a real object: the clouds a
+    grasp planner cannot understand (all one point, a line, a cloud 0.3 m off O) are refused before
+    anyone scores grasps on them."""
+    c = p_OP.double().mean(dim=0)
+    if float(c.norm()) > MAX_CENTROID_OFFSET_M:
+        raise ValueError(f"{what}: its centroid is {float(c.norm()):.3f} m from the origin of O (allowed "
+                         f"{MAX_CENTROID_OFFSET_M} m); O is centred at the segmented cloud's centroid: pass "
+                         "p_OP - p_OP.mean(axis=0) and shift the grasps back by the same offset")
+    distinct = int(torch.unique(p_OP, dim=0).shape[0])
+    if distinct < MIN_DISTINCT_POINTS:
+        raise ValueError(f"{what}: only {distinct} distinct points (need {MIN_DISTINCT_POINTS}): a degenerate "
+                         "cloud, not an object")
+    span = (p_OP.max(dim=0).values - p_OP.min(dim=0).values).double()
+    thin = int((span < MIN_AXIS_EXTENT_M).sum())
+    if thin >= 2:
+        raise ValueError(f"{what}: spans {[round(float(v), 4) for v in span]} m, under {MIN_AXIS_EXTENT_M} m along "
+                         f"{thin} axes: a degenerate cloud (a point or a line), not an object")
+
+
 @dataclass(frozen=True)
 class BpsBasis:
     """A fixed basis b_OB (K, 3), metres in O, and the encoder of clouds against it."""
@@ -81,6 +109,8 @@ class BpsBasis:
         if extent > MAX_EXTENT_IN_RADII * self.radius:
             raise ValueError(f"cloud reaches {extent:.3f} m from the origin of O, more than {MAX_EXTENT_IN_RADII} x "
                              f"the BPS radius {self.radius} m: segment the object and centre it at its centroid (O)")
+        for b in range(p_OP.shape[0]):
+            check_observation_frame(p_OP[b], f"cloud {b}" if p_OP.shape[0] > 1 else "cloud")
         return p_OP.to(torch.float32)
 
     def encode(self, p_OP) -> torch.Tensor:

@@ -207,6 +207,8 @@ class GraspPlanner:
         self._check_models(spec)
         if isinstance(num_grasps, bool) or not isinstance(num_grasps, int | np.integer) or num_grasps < 1:
             raise ValueError(f"{num_grasps=} must be a positive integer")
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= int(seed) < 2**63:
+            raise ValueError(f"seed={seed!r} must be an integer in [0, 2**63)")
         if isinstance(p_OP, np.ndarray | torch.Tensor) and p_OP.ndim != 2:
             raise ValueError(f"cloud p_OP must have shape (N, 3) (one object), got {tuple(p_OP.shape)}")
         c = self.config
