@@ -125,13 +125,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         ap.error(f"--yaw must be a finite angle in degrees, got {args.yaw}")
     if args.seed is not None and not 0 <= args.seed < 2**32:
         ap.error(f"--seed must be an integer in [0, 2**32), got {args.seed}")
-    if args.out is not None:
-        try:
-            Path(args.out).mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            ap.error(f"--out '{args.out}' is not a writable folder: {e.strerror or e}")
-        if not os.access(args.out, os.W_OK):
-            ap.error(f"--out '{args.out}' is not writable")
+    if args.out is not None and (problem := _unwritable_folder(Path(args.out))):
+        ap.error(f"--out '{args.out}' is not a writable folder: {problem}")
     if args.with_emulator and args.hold:
         ap.error("--with-emulator runs a trial; it does not combine with --hold")
     if args.method not in STATION_PLANNERS and not args.hold:
@@ -141,6 +136,20 @@ def parse_args(argv=None) -> argparse.Namespace:
             ap.error(f"unknown --method '{args.method}'; choose {', '.join(STATION_PLANNERS)} or one of "
                      f"{', '.join(METHODS)}")
     return args
+
+
+def _unwritable_folder(path: Path) -> str | None:
+    """Why a run folder could not be made at path (checked without making it), or None."""
+    probe = path
+    while not probe.exists():
+        if probe.parent == probe:
+            return "no existing parent folder"
+        probe = probe.parent
+    if not probe.is_dir():
+        return f"'{probe}' is not a folder"
+    if not os.access(probe, os.W_OK | os.X_OK):
+        return f"'{probe}' is not writable"
+    return None
 
 
 def _mesh_object_name(path: str) -> str:

@@ -27,6 +27,17 @@ def parse_args(argv=None):
     args = ap.parse_args(argv)
     if args.record is not None and not args.record.endswith(".html"):
         ap.error(f"--record takes a .html file name, got '{args.record}'")
+    from dexgrasp_system.objects import find_object
+
+    try:
+        find_object(args.object)
+    except ValueError as e:
+        ap.error(f"--object: {e}")
+    for name in ("num_grasps", "views"):
+        if getattr(args, name) < 0:
+            ap.error(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
+    if not 0 <= args.seed < 2**32:
+        ap.error(f"--seed must be an integer in [0, 2**32), got {args.seed}")
     return args
 
 

@@ -12,6 +12,7 @@ import trimesh
 
 from dexgrasp_system.objects import SET_NAMES, ObjectSpec, build_object, import_mesh, object_set
 from dexgrasp_system.objects.__main__ import main
+from dexgrasp_system.objects.mesh_import import load_mesh_file
 
 
 @pytest.fixture(autouse=True)
@@ -133,3 +134,25 @@ def test_cli_show_and_unknown_name(capsys):
     assert "did you mean metal_mug" in capsys.readouterr().err
     assert main(["list"]) == 0
     assert "egad_like" in capsys.readouterr().out
+
+
+def test_nan_vertices_are_reported_as_such_not_as_a_broken_surface(tmp_path):
+    f = tmp_path / "nan.obj"
+    f.write_text("v 0 0 0\nv 0.05 0 0\nv 0 0.05 0\nv nan 0 0.05\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
+    with pytest.raises(ValueError, match="1 vertices with NaN.*vertex 4"):
+        load_mesh_file(f)
+
+
+def test_the_millimetre_hint_names_the_command_line_flag(tmp_path):
+    f = tmp_path / "mm.obj"
+    f.write_text("v 0 0 0\nv 50 0 0\nv 0 50 0\nv 0 0 50\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
+    with pytest.raises(ValueError, match="--mesh-scale 0.001"):
+        load_mesh_file(f)
+
+
+def test_view_refuses_an_unknown_object_with_exit_2(capsys):
+    from dexgrasp_system.view import parse_args
+
+    with pytest.raises(SystemExit) as e:
+        parse_args(["--object", "nonexistent"])
+    assert e.value.code == 2 and "no object named 'nonexistent'" in capsys.readouterr().err

@@ -24,21 +24,45 @@ MILLIMETRE_EXTENT_M = 2.0  # larger than this is almost surely a file in millime
 MIN_VOLUME_M3 = 1e-9  # 1 mm^3
 
 
+def _nonfinite_vertices_in_obj(path: Path) -> list[int]:
+    """1-based indices of OBJ vertices whose coordinates are NaN or infinite (trimesh drops them silently)."""
+    bad, k = [], 0
+    with open(path, errors="replace") as f:
+        for line in f:
+            if line.startswith("v "):
+                k += 1
+                try:
+                    if not all(np.isfinite(float(v)) for v in line.split()[1:4]):
+                        bad.append(k)
+                except ValueError:
+                    bad.append(k)
+    return bad
+
+
 def _read(path: Path) -> trimesh.Trimesh:
+    if path.suffix.lower() == ".obj" and (bad := _nonfinite_vertices_in_obj(path)):
+        raise ValueError(f"'{path}' has {len(bad)} vertices with NaN, infinite or unreadable coordinates (first: "
+                         f"vertex {bad[0]}). Repair or re-export the mesh.")
     try:
-        loaded = trimesh.load(path, force="mesh", process=True)
+        # unprocessed first: processing drops NaN vertices, which must be reported as such
+        loaded = trimesh.load(path, force="mesh", process=False)
     except Exception as e:  # trimesh raises many kinds on bad input; all mean "unreadable"
         raise ValueError(f"could not read '{path}' as a {path.suffix[1:].upper()} mesh ({type(e).__name__}: {e}). "
                          "Is the file complete? Re-export it from your CAD or mesh tool.") from e
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise ValueError(f"'{path}' contains no triangles. Is the file complete? Re-export it as a triangle mesh.")
-    return loaded
+    bad = ~np.isfinite(np.asarray(loaded.vertices)).all(axis=1)
+    if bad.any():
+        raise ValueError(f"'{path}' has {int(bad.sum())} vertices with NaN or infinite coordinates (first: vertex "
+                         f"{int(np.flatnonzero(bad)[0]) + 1}). Repair or re-export the mesh.")
+    return trimesh.Trimesh(vertices=loaded.vertices, faces=loaded.faces, process=True)
 
 
 def _check_size(path: Path, extent: float, scale: float) -> None:
     if extent > MILLIMETRE_EXTENT_M:
         raise ValueError(f"'{path}' is {extent:.3g} m across at scale={scale}: it is probably in millimetres. "
-                         f"Pass scale={0.001 * scale:g} (scale=0.001 for a file in mm).")
+                         f"Pass scale={0.001 * scale:g} (scale=0.001 for a file in mm; on the command line "
+                         f"--mesh-scale {0.001 * scale:g}).")
     if extent > MAX_EXTENT_M:
         raise ValueError(f"'{path}' is {extent:.3g} m across at scale={scale}: too large for an Allegro hand "
                          f"(at most {MAX_EXTENT_M} m). Check the units, or pass a smaller scale.")
