@@ -185,3 +185,23 @@ def test_the_planner_samples_under_the_schedule_its_sampler_was_trained_with(tmp
         _with_trained_schedule(PlannerConfig(diffusion=DiffusionConfig(beta_end=0.03)), trained, tmp_path)
     with pytest.raises(ValueError, match="unreadable noise schedule"):
         _with_trained_schedule(None, {"beta_end": 0.02, "warp": 1}, tmp_path)
+
+
+def test_a_broken_optional_checkpoint_disables_only_its_methods(tmp_path, cloud):
+    import shutil
+
+    from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR, BrokenCheckpointWarning
+
+    for f in DEFAULT_WEIGHTS_DIR.iterdir():
+        if f.suffix in (".json", ".safetensors"):
+            shutil.copy(f, tmp_path / f.name)
+    (tmp_path / "ffhnet.json").unlink()  # the user's accident from the robustness issue
+    with pytest.warns(BrokenCheckpointWarning, match="ffhnet"):
+        p = GraspPlanner.from_pretrained(tmp_path)
+    assert "dexs-bps" in p.available_methods() and "ffhnet" not in p.available_methods()
+    assert p.plan(cloud, 2, "dexs-bps").grasps_O.shape == (2, 25)
+    with pytest.raises(ValueError, match="ffhnet"):
+        p.plan(cloud, 2, "ffhnet")
+    (tmp_path / "dexevaluator.json").unlink()  # a required one still stops the load, naming the file
+    with pytest.raises(FileNotFoundError, match="dexevaluator.json"):
+        GraspPlanner.from_pretrained(tmp_path)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -103,6 +104,10 @@ class PlanResult:
     timings_ms: dict[str, float]  # encode, sample, refine, evaluate, total (milliseconds)
 
 
+class BrokenCheckpointWarning(UserWarning):
+    """An optional checkpoint could not be loaded; only the methods that need it are unavailable."""
+
+
 def _with_trained_schedule(config: PlannerConfig | None, trained: dict | None, where: Path) -> PlannerConfig:
     """The planner config with the noise schedule the sampler was trained under (its provenance's
     "diffusion"; older checkpoints lack it and keep the default). A config that asks for another
@@ -167,8 +172,16 @@ class GraspPlanner:
             optional = ", ".join(v for k, v in CHECKPOINTS.items() if k not in REQUIRED_CHECKPOINTS)
             raise FileNotFoundError(f"pretrained weights missing: {', '.join(missing)}. Run `make train` to "
                                     f"produce them (also loaded when present: {optional})")
-        loaded = {k: load_checkpoint(d / name, map_location=map_location) for k, name in CHECKPOINTS.items()
-                  if (d / f"{name}.safetensors").is_file() or k in REQUIRED_CHECKPOINTS}
+        loaded = {}
+        for k, name in CHECKPOINTS.items():
+            if k in REQUIRED_CHECKPOINTS:
+                loaded[k] = load_checkpoint(d / name, map_location=map_location)
+            elif (d / f"{name}.safetensors").is_file() or (d / f"{name}.json").is_file():
+                try:  # a broken optional checkpoint disables only the methods that need it
+                    loaded[k] = load_checkpoint(d / name, map_location=map_location)
+                except (FileNotFoundError, ValueError) as e:
+                    warnings.warn(f"skipping the optional checkpoint {d / name}: {e}; the methods that need it "
+                                  "are unavailable", BrokenCheckpointWarning, stacklevel=2)
         main = loaded["sampler"]
         if main.bps is None or main.normalizer is None:
             raise ValueError(f"checkpoint {d / CHECKPOINTS['sampler']} lacks its BPS basis or normaliser")
