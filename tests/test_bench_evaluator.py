@@ -25,12 +25,14 @@ def test_every_table_i_encoding_is_trained_and_scored_on_the_test_split(tiny_dat
     out = tmp_path / "evaluator.json"
     report = bench_evaluator.run(json_path=out, steps=2, data=tiny_dataset)
     rows = report["rows"]
-    assert [r["encoding"] for r in rows] == ["none"] + [str(e) for e in bench_evaluator.ENCODINGS[1:]]
-    for r in rows:
-        assert 0.0 <= r["accuracy"] <= 100.0 and r["steps"] == 2
-        for k in ("recall_pos", "recall_neg"):
-            assert r[k] is None or 0.0 <= r[k] <= 100.0
+    assert [r["encoding"] for r in rows] == ["none"] + [",".join(map(str, e)) for e in bench_evaluator.ENCODINGS[1:]]
+    for r in rows:  # DESIGN's row keys, rates as fractions
+        assert 0.0 <= r["accuracy"] <= 1.0 and r["steps"] == 2 and 0.5 <= r["majority_rate"] <= 1.0
+        for k in ("recall_pos", "recall_neg", "balanced_accuracy", "auroc"):
+            assert r[k] is None or 0.0 <= r[k] <= 1.0
+        assert 0.0 <= r["ece"] <= 1.0
     assert json.loads(out.read_text())["suite"] == "evaluator"
+    assert (tmp_path / "evaluator_reliability.png").stat().st_size > 0
     assert "test` objects" in out.with_suffix(".md").read_text()
 
 

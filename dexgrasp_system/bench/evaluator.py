@@ -3,9 +3,11 @@
 For every encoding (F_p, F_r, F_q) of Table I (plus "none": the raw grasp only) a DexEvaluator is
 trained from the same seed on the committed dataset's `train` objects (train/loops.train, the
 labels of --evaluator protocol, default `strict`), then scored on every grasp of the `test` objects:
-recall on positives (true-positive rate at D > 0.5), recall on negatives (true-negative rate) and
-accuracy. All encodings are trained and scored in one run, side by side. ``--quick`` trains each
-for 300 steps instead of the default 3000 (``--steps N`` overrides both).
+recall on positives (true-positive rate at D > 0.5), recall on negatives (true-negative rate),
+accuracy, balanced accuracy, AUROC, the expected calibration error (ECE) and the majority-class
+rate the accuracy must beat (bench/calibration.py), plus a reliability diagram of every encoding.
+All encodings are trained and scored in one run, side by side. ``--quick`` trains each for 300
+steps instead of the default 3000 (``--steps N`` overrides both).
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from dexgrasp_system.bench.common import write_report
+from dexgrasp_system.bench.calibration import classifier_metrics, plot_reliability
+from dexgrasp_system.bench.common import RESULTS_DIR, write_report
 from dexgrasp_system.models.dexevaluator import DexEvaluatorConfig
 from dexgrasp_system.train.config import TrainConfig
 
@@ -42,7 +45,7 @@ def score_table(protocol: str, bps, normalizer, data=None):
 
 def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = None, protocol: str = "strict",
         data=None) -> dict:
-    from dexgrasp_system.train.loops import evaluate, train
+    from dexgrasp_system.train.loops import train
 
     torch.set_num_threads(1)
     if mesh_dir is not None:
@@ -52,7 +55,7 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = 
     from dexgrasp_system.hand import allegro_kinematics
     from dexgrasp_system.models.bps import BpsBasis
 
-    rows = []
+    rows, curves = [], {}
     with tempfile.TemporaryDirectory(prefix="bench_evaluator_") as tmp:
         base = TrainConfig(model="evaluator", data=data, protocol=protocol, out=Path(tmp), runs=Path(tmp),
                            steps=n_steps, val_every=max(n_steps // 5, 1), save_every=n_steps, progress=False,
@@ -64,16 +67,28 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = 
         for enc in tqdm(ENCODINGS, desc="bench evaluator", unit="encoding"):
             cfg = replace(base, out=Path(tmp) / "x".join(map(str, enc)))
             result = train(cfg, model_config=DexEvaluatorConfig(frequencies=enc), command="bench evaluator")
-            m = evaluate("evaluator", result.model, table, seed=0)
-            rows.append({"encoding": "none" if enc == (0, 0, 0) else str(enc),
-                         "recall_pos": 100 * m["val_recall_pos"] if m["val_recall_pos"] is not None else None,
-                         "recall_neg": 100 * m["val_recall_neg"] if m["val_recall_neg"] is not None else None,
-                         "accuracy": 100 * m["val_accuracy"], "val_accuracy": 100 * result.metrics["val_accuracy"],
-                         "steps": result.steps})
+            prob = predict(result.model, table)
+            name = "none" if enc == (0, 0, 0) else ",".join(map(str, enc))
+            curves[name] = (prob, table.label.numpy())
+            rows.append({"encoding": name, **classifier_metrics(prob, table.label.numpy()),
+                         "val_accuracy": result.metrics["val_accuracy"], "steps": result.steps})
     n_pos = int(table.label.sum())
     notes = (f"Labels: `{protocol}` protocol. Trained {n_steps} steps each (batch {base.batch_size}, seed "
              f"{base.seed}) on the `train` objects; scored on {len(table)} (view, grasp) pairs ({n_pos} positive, "
              f"{len(table) - n_pos} negative) of {len(names)} `test` objects at D > 0.5 (each grasp seen from "
              "every view of its object); val_accuracy is on "
-             "the held-out 10% of `train` objects. Percent. The paper's (10, 4, 0) accuracy is 80.91%.")
-    return write_report("evaluator", rows, json_path, notes)
+             "the held-out 10% of `train` objects. Rates are fractions; majority_rate is what always answering "
+             "the larger class scores; ece the expected calibration error over 10 equal-width bins (the "
+             "reliability diagram is next to this file). The paper's (10, 4, 0) accuracy is 80.91%.")
+    report = write_report("evaluator", rows, json_path, notes)
+    out = Path(json_path) if json_path else RESULTS_DIR / "evaluator.json"
+    plot_reliability(curves, out.with_name(out.stem + "_reliability.png"))
+    return report
+
+
+def predict(model, table, chunk: int = 4096):
+    """Success probabilities (N,) of a DexEvaluator on every (view, grasp) item of a table."""
+    model.eval()
+    out = [model.predict_proba(table.x[i:i + chunk], table.bps[table.view_row[i:i + chunk]])
+           for i in range(0, len(table), chunk)]
+    return torch.cat(out).numpy() if out else torch.zeros(0).numpy()
