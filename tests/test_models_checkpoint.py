@@ -184,3 +184,29 @@ def test_float16_storage_halves_the_file_and_loads_back_within_half_precision(tm
             assert torch.equal(a, b)
     with pytest.raises(ValueError, match="weights_dtype"):
         save_checkpoint(tmp_path / "bad", m, weights_dtype="int8")
+
+
+def test_a_save_killed_between_its_two_renames_still_loads_the_older_pair(tmp_path, monkeypatch):
+    import os
+
+    path = save_checkpoint(tmp_path / "ck", _make("dexevaluator", seed=0))
+    real = os.replace
+    calls = []
+
+    def killed_after_the_weights(src, dst):
+        calls.append(dst)
+        real(src, dst)
+        if str(dst).endswith(".safetensors"):
+            raise KeyboardInterrupt  # stands in for SIGKILL between the weights and the sidecar
+
+    monkeypatch.setattr(os, "replace", killed_after_the_weights)
+    with pytest.raises(KeyboardInterrupt):
+        save_checkpoint(path, _make("dexevaluator", seed=1))
+    monkeypatch.setattr(os, "replace", real)
+    with pytest.warns(UserWarning, match="interrupted"):
+        ck = load_checkpoint(path)  # new weights, old sidecar: the previous pair is used
+    assert torch.equal(_run(ck.model), _run(_make("dexevaluator", seed=0)))
+    # the next complete save makes the pair consistent again and leaves no backup behind
+    save_checkpoint(path, _make("dexevaluator", seed=2))
+    assert torch.equal(_run(load_checkpoint(path).model), _run(_make("dexevaluator", seed=2)))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ck.json", "ck.safetensors"]

@@ -78,3 +78,41 @@ def test_trained_checkpoints_load_into_the_planner(root):
     cloud = np.random.default_rng(1).normal(scale=0.03, size=(512, 3)).astype(np.float32)
     result = planner.plan(cloud, num_grasps=4, method="dexs-bps-ddim", seed=0)
     assert result.grasps_O.shape == (4, 25) and np.isfinite(result.grasps_O).all()
+
+
+def test_sigkill_at_a_random_moment_then_resume_loses_at_most_save_every_steps(root):
+    """The robustness issue's kill test: SIGKILL a real training process at a random moment after its
+    first checkpoint; the checkpoint on disk always loads, and --resume carries on from its step."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from dexgrasp_system.models.checkpoint import load_checkpoint
+
+    save_every, steps = 5, 100000
+    argv = [sys.executable, "-m", "dexgrasp_system.train", "--model", "evaluator", "--data", str(root / "data"),
+            "--out", str(root / "w"), "--runs", str(root / "r"), "--batch-size", "4", "--val-fraction", "0.5",
+            "--save-every", str(save_every), "--val-every", "1000", "--no-progress", "--no-tensorboard"]
+    ck = root / "w" / "dexevaluator.json"
+    proc = subprocess.Popen([*argv, "--steps", str(steps)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "DEXGRASP_CACHE": str(root / "cache")})
+    try:
+        deadline = time.monotonic() + 120
+        while not ck.exists() and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        assert ck.exists(), "no checkpoint within 120 s"
+        time.sleep(float(np.random.default_rng().uniform(0.0, 1.5)))  # a random moment, saves in flight
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    killed_at = load_checkpoint(root / "w" / "dexevaluator").provenance["steps"]  # loads: never torn
+    assert killed_at >= save_every and killed_at % save_every == 0
+    target = killed_at + 3
+    done = subprocess.run([*argv, "--steps", str(target), "--resume"], capture_output=True, text=True,
+                          env={**os.environ, "DEXGRASP_CACHE": str(root / "cache")}, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert load_checkpoint(root / "w" / "dexevaluator").provenance["steps"] == target

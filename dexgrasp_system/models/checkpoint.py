@@ -13,6 +13,7 @@ import hashlib
 import json
 import os
 import tempfile
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -107,13 +108,29 @@ def save_checkpoint(path, model: torch.nn.Module, normalizer: GraspNormalizer | 
             os.fsync(f.fileno())
         for t in (tmp_w, tmp_j):
             os.chmod(t, 0o644)  # mkstemp makes 0600 files; shipped weights must be readable by all
+        # The pair is replaced in two renames. A kill between them would leave new weights beside the
+        # old sidecar, so the old weights stay as PATH.safetensors.prev until the new sidecar is in place;
+        # load_checkpoint falls back to them if the pair does not match (a consistent, older checkpoint).
+        prev = _prev_path(weights_path)
+        if weights_path.exists() and json_path.exists():
+            tmp_prev = prev.with_name(prev.name + ".tmp")
+            if tmp_prev.exists():
+                tmp_prev.unlink()
+            os.link(weights_path, tmp_prev)
+            os.replace(tmp_prev, prev)
         os.replace(tmp_w, weights_path)
         os.replace(tmp_j, json_path)
+        if prev.exists():
+            prev.unlink()
     finally:
         for t in tmps:
             if os.path.exists(t):
                 os.remove(t)
     return weights_path
+
+
+def _prev_path(weights_path: Path) -> Path:
+    return weights_path.with_name(weights_path.name + ".prev")
 
 
 def load_checkpoint(path, family: str | None = None, map_location: str = "cpu") -> Checkpoint:
@@ -141,8 +158,13 @@ def load_checkpoint(path, family: str | None = None, map_location: str = "cpu") 
     if family is not None and got != family:
         raise ValueError(f"checkpoint {json_path} holds a {got!r} model, expected {family!r}")
     if sidecar.get("weights_sha256") != _sha256(weights_path):
-        raise ValueError(f"weights {weights_path} do not match the hash in {json_path}: corrupt, truncated, "
-                         "or from another save")
+        prev = _prev_path(weights_path)
+        if not (prev.is_file() and sidecar.get("weights_sha256") == _sha256(prev)):
+            raise ValueError(f"weights {weights_path} do not match the hash in {json_path}: corrupt, truncated, "
+                             "or from another save")
+        warnings.warn(f"{weights_path} is newer than {json_path} (a save was interrupted between its two "
+                      f"files): loading the previous, consistent checkpoint from {prev}", stacklevel=2)
+        weights_path = prev
     try:
         tensors = load_file(str(weights_path), device=map_location)
     except (SafetensorError, OSError, ValueError) as e:
