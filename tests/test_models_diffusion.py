@@ -143,10 +143,33 @@ def test_x0_prediction_targets_the_clean_grasp_and_samples_land_on_it():
     torch.randint(0, 100, (6,), generator=g2)
     noise = torch.randn((6, 25), generator=g2)
     assert float(eps_loss) == pytest.approx(float(noise.abs().mean()), rel=1e-6)
-    # DDPM and DDIM with an x0-predicting model that always says x_star end exactly there
-    for kind in ("ddpm", "ddim"):
+    # every sampler, with an x0-predicting model that always says x_star, ends exactly there
+    for kind in ("ddpm", "ddim", "dpm", "unipc"):
         out = sample(exact, cond, 3, kind, generator=torch.Generator().manual_seed(2),
                      config=DiffusionConfig(prediction="sample"))
         torch.testing.assert_close(out, x_star.expand(6, -1), atol=1e-5, rtol=0)
     with pytest.raises(ValueError, match="prediction"):
         DiffusionConfig(prediction="v")
+
+
+@pytest.mark.parametrize("scheduler", ["dpm", "unipc"])
+def test_multistep_solvers_are_deterministic_and_take_their_step_count(model_and_bps, scheduler):
+    model, bps = model_and_bps
+    calls = []
+
+    class Counting(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.inner, self.config = model, model.config
+
+        def encode_condition(self, c):
+            return self.inner.encode_condition(c)
+
+        def denoise(self, *a):
+            calls.append(1)
+            return self.inner.denoise(*a)
+
+    a = sample(Counting(), bps[:1], 3, scheduler, 5, gen(3))
+    assert len(calls) == 5 and a.shape == (3, 25) and torch.isfinite(a).all()
+    b = sample(model, bps[:1], 3, scheduler, 5, gen(3))
+    torch.testing.assert_close(a, b, atol=0, rtol=0)

@@ -55,7 +55,9 @@ def cloud() -> np.ndarray:
 
 def test_method_names_parse():
     assert set(DESIGN_METHODS) <= set(METHODS)
-    assert {m for m in METHODS if m.endswith("-ddim")} == {f"{m}-ddim" for m in DESIGN_METHODS if m.startswith("dexs")}
+    for sfx in ("-ddim", "-dpm", "-unipc"):
+        assert {m for m in METHODS if m.endswith(sfx)} == {f"{m}{sfx}" for m in DESIGN_METHODS if m.startswith("dexs")}
+    assert parse_method("dexs-bps-esr2-unipc").scheduler == "unipc" and parse_method("dexs-bps").scheduler == "ddpm"
     s = parse_method("dexs-bps-egd-esr2-ddim")
     assert (s.family, s.egd, s.refinement, s.scheduler) == ("dexs-bps", True, "esr2", "ddim")
     s = parse_method("ffhnet-esr2")

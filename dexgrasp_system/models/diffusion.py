@@ -8,6 +8,7 @@ Shapes: B grasps (= B_c clouds x grasps per cloud), G = 25 normalised grasp dim.
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
@@ -16,7 +17,10 @@ import torch
 
 from dexgrasp_system.models.layers import check_positive
 
-SchedulerKind = Literal["ddpm", "ddim"]
+# ddpm: the published ancestral sampler (T steps); ddim: DDIM, eta 0; dpm: DPM-Solver++ (2M, multistep);
+# unipc: UniPC (multistep predictor-corrector). The last three take few steps (config.ddim_steps).
+SchedulerKind = Literal["ddpm", "ddim", "dpm", "unipc"]
+FEW_STEP_SCHEDULERS = ("ddim", "dpm", "unipc")
 LossKind = Literal["l1", "l2"]
 # What the network predicts: the noise eps (published) or the clean grasp x0 ("sample"). x0 fits the
 # training objects far better here (tools/fidelity_probes: strict 25-57 % vs 12-39 % per object): at low
@@ -69,7 +73,12 @@ def make_scheduler(kind: SchedulerKind = "ddpm", config: DiffusionConfig | None 
         return d.DDPMScheduler(variance_type="fixed_small", **common)
     if kind == "ddim":
         return d.DDIMScheduler(**common)
-    raise ValueError(f"scheduler {kind=} must be 'ddpm' or 'ddim'")
+    common.pop("clip_sample")  # the multistep solvers have no clipping option (thresholding is off)
+    if kind == "dpm":
+        return d.DPMSolverMultistepScheduler(algorithm_type="dpmsolver++", solver_order=2, **common)
+    if kind == "unipc":
+        return d.UniPCMultistepScheduler(solver_order=2, **common)
+    raise ValueError(f"scheduler {kind=} must be one of 'ddpm', 'ddim', 'dpm', 'unipc'")
 
 
 def training_loss(model, x0: torch.Tensor, condition: torch.Tensor, generator: torch.Generator | None = None,
@@ -112,6 +121,7 @@ def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: Scheduler
     sched = make_scheduler(scheduler, config)
     if num_inference_steps is None:
         num_inference_steps = config.num_train_timesteps if scheduler == "ddpm" else config.ddim_steps
+    takes_generator = "generator" in inspect.signature(sched.step).parameters  # UniPC is deterministic
     if not 1 <= num_inference_steps <= config.num_train_timesteps:
         raise ValueError(f"{num_inference_steps=} must be in [1, {config.num_train_timesteps}]")
     cache = model.encode_condition(condition)
@@ -123,7 +133,7 @@ def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: Scheduler
     for t in sched.timesteps:
         t_int = int(t)
         eps = model.denoise(x, torch.full((B,), t_int, dtype=torch.long, device=device), cache, cloud_index)
-        x_prev = sched.step(eps, t, x, generator=generator).prev_sample
+        x_prev = (sched.step(eps, t, x, generator=generator) if takes_generator else sched.step(eps, t, x)).prev_sample
         if guidance_fn is not None:
             with torch.enable_grad():
                 delta = guidance_fn(x, t_int)

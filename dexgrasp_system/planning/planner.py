@@ -1,9 +1,10 @@
 """GraspPlanner: object cloud in O -> ranked Allegro grasps in O, by one of the DESIGN method names.
 
-A method name is [family][-egd][-esr1 | -esr2][-ddim]:
+A method name is [family][-egd][-esr1 | -esr2][-ddim | -dpm | -unipc]:
 - family: `ffhnet` (CVAE baseline), `dexs-bps` (DexSampler on BPS), `dexs-pn2` (DexSampler on PointNet++);
 - `-egd`: evaluator-guided diffusion (dexs-* only); `-esr1` / `-esr2`: evaluator-sampling refinement;
-- `-ddim`: DDIM with `PlannerConfig.ddim_steps` (default 20) steps instead of the T DDPM steps (dexs-* only).
+- `-ddim`, `-dpm` (DPM-Solver++ 2M), `-unipc` (UniPC): a few-step solver with `PlannerConfig.ddim_steps`
+  (default 20) steps instead of the T DDPM steps (dexs-* only).
 Only the combinations in METHODS exist (DESIGN "Interfaces").
 Every method refines (ESR) and ranks with the DexEvaluator. FFHNet methods use the DexEvaluator too
 when it is loaded, so their scores are comparable with DexS ones, and fall back to the FFHNet
@@ -30,7 +31,7 @@ from dexgrasp_system.grasp.rotations import rot6d_to_matrix
 from dexgrasp_system.models.bps import BpsBasis
 from dexgrasp_system.models.checkpoint import CHECKPOINT_NAMES
 from dexgrasp_system.models.dexevaluator import DexEvaluator
-from dexgrasp_system.models.diffusion import DiffusionConfig, make_scheduler, sample
+from dexgrasp_system.models.diffusion import FEW_STEP_SCHEDULERS, DiffusionConfig, make_scheduler, sample
 from dexgrasp_system.models.layers import config_from_dict
 from dexgrasp_system.paths import PACKAGE_DIR
 from dexgrasp_system.planning.refine import esr1, esr2, make_egd_guidance
@@ -40,7 +41,9 @@ Refinement = Literal["none", "esr1", "esr2"]
 
 _BASE_METHODS = ("ffhnet", "ffhnet-esr1", "ffhnet-esr2", "dexs-pn2", "dexs-bps", "dexs-bps-esr1", "dexs-bps-esr2",
                  "dexs-bps-egd", "dexs-bps-egd-esr1", "dexs-bps-egd-esr2")
-METHODS = _BASE_METHODS + tuple(f"{m}-ddim" for m in _BASE_METHODS if m.startswith("dexs-"))
+_SOLVER_SUFFIXES = tuple(f"-{k}" for k in FEW_STEP_SCHEDULERS)
+METHODS = _BASE_METHODS + tuple(f"{m}{sfx}" for sfx in _SOLVER_SUFFIXES for m in _BASE_METHODS
+                                if m.startswith("dexs-"))
 DEFAULT_WEIGHTS_DIR = PACKAGE_DIR / "weights"
 # Checkpoint names (NAME.safetensors + NAME.json) in a weights dir, written by `make train`.
 CHECKPOINTS = {key: CHECKPOINT_NAMES[kind] for key, kind in (
@@ -56,24 +59,25 @@ class MethodSpec:
     family: Family
     egd: bool
     refinement: Refinement
-    scheduler: Literal["ddpm", "ddim"]
+    scheduler: Literal["ddpm", "ddim", "dpm", "unipc"]
 
 
 def parse_method(name: str) -> MethodSpec:
     """A DESIGN method name -> its parts; ValueError listing the known names otherwise."""
     if name not in METHODS:
         raise ValueError(f"unknown method {name!r}; known methods: {', '.join(METHODS)}")
-    base = name.removesuffix("-ddim")
+    scheduler = next((sfx[1:] for sfx in _SOLVER_SUFFIXES if name.endswith(sfx)), "ddpm")
+    base = name.removesuffix(f"-{scheduler}")
     family: Family = "ffhnet" if base.startswith("ffhnet") else ("dexs-pn2" if base.startswith("dexs-pn2")
                                                                   else "dexs-bps")
     refinement: Refinement = "esr2" if base.endswith("-esr2") else ("esr1" if base.endswith("-esr1") else "none")
-    return MethodSpec(name, family, "-egd" in base, refinement, "ddim" if name.endswith("-ddim") else "ddpm")
+    return MethodSpec(name, family, "-egd" in base, refinement, scheduler)
 
 
 @dataclass(frozen=True)
 class PlannerConfig:
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)  # must match the sampler's training
-    ddim_steps: int | None = None  # denoising steps of the -ddim methods; None: diffusion.ddim_steps (20)
+    ddim_steps: int | None = None  # steps of the -ddim/-dpm/-unipc methods; None: diffusion.ddim_steps (20)
     # EGD's lambda (dimensionless; FACTS 4 leaves it to tuning). Measured (bench grasps, 6 objects x 40 grasps):
     # 0.001 and 0.01 match unguided sampling; 0.1 drops dexdiffuser success to 10-19 %; >= 1 pushes every
     # grasp off the object (0 %). The (10, 4, 0) encoding's 2^9 frequencies make the gradient large.
@@ -246,7 +250,7 @@ class GraspPlanner:
                                              c.diffusion.num_train_timesteps, c.egd_scale_by_variance,
                                              make_scheduler("ddpm", c.diffusion))
             cond = bps if spec.family == "dexs-bps" else cloud.to(device)
-            steps = ((c.ddim_steps or c.diffusion.ddim_steps) if spec.scheduler == "ddim"
+            steps = ((c.ddim_steps or c.diffusion.ddim_steps) if spec.scheduler in FEW_STEP_SCHEDULERS
                      else c.diffusion.num_train_timesteps)
             x = sample(gen_model, cond, int(num_grasps), spec.scheduler, steps, generator, guidance, c.diffusion)
         t2 = _now(device)
