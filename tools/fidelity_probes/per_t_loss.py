@@ -1,68 +1,51 @@
-"""Learned vs ideal eps-loss per timestep bucket, for a model trained in-process (4 objects)."""
+"""eps L1 loss per timestep bucket on the four objects' training items: the exact (memorising)
+denoiser's (`--ideal`, the floor), or a model trained here for STEPS steps.
 
-import sys
+    python tools/fidelity_probes/per_t_loss.py --ideal
+    python tools/fidelity_probes/per_t_loss.py --steps 3000 --width 256 --dropout 0.1 --blocks 2
+"""
+
+import argparse
 import time
 
 import torch
+from common import by_bucket, noisy_draw, published_abar, table
 
-torch.set_num_threads(1)
-from diffusers import DDPMScheduler
-
-from dexgrasp_system.data.loader import GraspDataset
-from dexgrasp_system.grasp.representation import GraspNormalizer
-from dexgrasp_system.hand import allegro_kinematics
-from dexgrasp_system.models.bps import BpsBasis
 from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig
-from dexgrasp_system.train.data import build_table
 
-ds = GraspDataset(sets=("train",), protocol="strict", sources=("synthesised", "jittered"))
-tab = build_table(
-    ds,
-    ["train_box_0001", "train_bottle_0001", "train_sphere_0001", "train_mug_0002"],
-    BpsBasis.make(),
-    GraspNormalizer.from_kinematics(allegro_kinematics()),
-    positives_only=True,
-)
-abar = DDPMScheduler(100, 1e-4, 1e-2, "linear").alphas_cumprod
-STEPS = int(sys.argv[1])
-width = int(sys.argv[2])
-drop = float(sys.argv[3])
-blocks = int(sys.argv[4])
-torch.manual_seed(0)
-m = DexSampler(DexSamplerConfig(width=width, dropout=drop, num_blocks=blocks))
-opt = torch.optim.Adam(m.parameters(), 1e-3)
-sch = torch.optim.lr_scheduler.CosineAnnealingLR(opt, STEPS)
-g = torch.Generator().manual_seed(0)
+ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+ap.add_argument("--ideal", action="store_true")
+ap.add_argument("--steps", type=int, default=3000)
+ap.add_argument("--width", type=int, default=256)
+ap.add_argument("--dropout", type=float, default=0.1)
+ap.add_argument("--blocks", type=int, default=2)
+args = ap.parse_args()
+_, tab, _ = table()
+abar = published_abar()
+x0, vr, t, eps, xt, a = noisy_draw(tab, abar)
 t0 = time.time()
-for _ in range(STEPS):
-    idx = torch.randint(0, len(tab), (256,), generator=g)
-    x0 = tab.x[idx]
-    vr = tab.view_row[idx]
-    t = torch.randint(0, 100, (256,), generator=g)
-    n = torch.randn(x0.shape, generator=g)
-    a = abar[t][:, None]
-    loss = (m(a.sqrt() * x0 + (1 - a).sqrt() * n, t, tab.bps, vr) - n).abs().mean()
-    opt.zero_grad()
-    loss.backward()
-    opt.step()
-    sch.step()
-m.eval()
-g = torch.Generator().manual_seed(0)
-idx = torch.randint(0, len(tab), (4096,), generator=g)
-x0 = tab.x[idx]
-vr = tab.view_row[idx]
-t = torch.randint(0, 100, (4096,), generator=g)
-n = torch.randn(x0.shape, generator=g)
-a = abar[t][:, None]
-with torch.no_grad():
-    err = (m(a.sqrt() * x0 + (1 - a).sqrt() * n, t, tab.bps, vr) - n).abs().mean(1)
-out = [f"{float(err[(t >= lo) & (t < hi)].mean()):.3f}" for lo, hi in ((0, 10), (10, 30), (30, 60), (60, 100))]
-print(
-    sys.argv[1:],
-    "learned L1 by t-bucket [0,10) [10,30) [30,60) [60,100):",
-    out,
-    f"mean {float(err.mean()):.3f}",
-    f"{time.time() - t0:.0f}s",
-    flush=True,
-)
-torch.save(m.state_dict(), f"/tmp/m_{'_'.join(sys.argv[1:])}.pt")
+if args.ideal:
+    err = torch.zeros(len(t))
+    for i in range(len(t)):  # the posterior mean over the view's positives, in closed form
+        pos = tab.x[tab.view_row == vr[i]]
+        w = torch.softmax(-((xt[i] - a[i].sqrt() * pos) ** 2).sum(-1) / (2 * (1 - a[i])), 0)
+        e = (xt[i] - a[i].sqrt() * (w @ pos)) / (1 - a[i]).sqrt()
+        err[i] = (e - eps[i]).abs().mean()
+else:
+    torch.manual_seed(0)
+    m = DexSampler(DexSamplerConfig(width=args.width, dropout=args.dropout, num_blocks=args.blocks))
+    opt = torch.optim.Adam(m.parameters(), 1e-3)
+    sch = torch.optim.lr_scheduler.CosineAnnealingLR(opt, args.steps)
+    g = torch.Generator().manual_seed(0)
+    for _ in range(args.steps):
+        _, b_vr, b_t, b_eps, b_xt, _ = noisy_draw(tab, abar, 256, g)
+        loss = (m(b_xt, b_t, tab.bps, b_vr) - b_eps).abs().mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sch.step()
+    m.eval()
+    with torch.no_grad():
+        err = (m(xt, t, tab.bps, vr) - eps).abs().mean(1)
+print("ideal" if args.ideal else vars(args), "eps L1 by t-bucket [0,10) [10,30) [30,60) [60,100):",
+      by_bucket(err, t), f"mean {float(err.mean()):.3f}", f"{time.time() - t0:.0f}s", flush=True)

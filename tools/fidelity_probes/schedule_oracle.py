@@ -1,4 +1,9 @@
-"""Scratch: does the noise schedule or the learning blur the sampler? (oracle denoiser vs learned)."""
+"""Does the noise schedule blur the sampler? DDPM-100 samples from N(0, I) for the exact (memorising)
+denoiser (`oracle`) or a model trained here (`learn`), under several schedules; prints the median
+distance of the samples to the nearest positive (cm, deg, joints rad).
+
+    python tools/fidelity_probes/schedule_oracle.py OBJECTS STEPS oracle|learn lin01,lin05,lin20,cos
+"""
 
 import json
 import sys
@@ -8,24 +13,17 @@ import numpy as np
 import torch
 
 torch.set_num_threads(1)
+from common import table
 from diffusers import DDPMScheduler
 
-from dexgrasp_system.data.loader import GraspDataset
-from dexgrasp_system.grasp.representation import GraspNormalizer
 from dexgrasp_system.grasp.rotations import rot6d_to_matrix
-from dexgrasp_system.hand import allegro_kinematics
-from dexgrasp_system.models.bps import BpsBasis
 from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig
-from dexgrasp_system.train.data import build_table
 
 OBJS = sys.argv[1].split(",")
 STEPS = int(sys.argv[2])
 MODE = sys.argv[3]  # oracle | learn
 SCHEDS = sys.argv[4].split(",")
-ds = GraspDataset(sets=("train",), protocol="strict", sources=("synthesised", "jittered"))
-bps = BpsBasis.make()
-norm = GraspNormalizer.from_kinematics(allegro_kinematics())
-tab = build_table(ds, OBJS, bps, norm, positives_only=True)
+_, tab, norm = table(OBJS)
 print("items", len(tab), "views", tab.bps.shape[0], flush=True)
 
 
