@@ -135,7 +135,7 @@ def test_camera_source_defaults_to_point_cloud_and_is_validated(hw_scenario):
     assert HardwareConfig().camera_source == "point_cloud"
     hw = hw_scenario.hardware
     assert hw.camera_source == "point_cloud" and hw.depth_image_channel == "DRAKE_RGBD_CAMERA_IMAGES_camera0"
-    with pytest.raises(ValueError, match="camera_source='kinect' must be one of"):
+    with pytest.raises(ValueError, match="hardware.camera_source='kinect': must be one of"):
         HardwareConfig(camera_source="kinect")
     with pytest.raises(ValueError, match="pyk4a_intrinsics"):
         HardwareConfig(pyk4a_intrinsics="mine")

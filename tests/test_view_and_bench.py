@@ -33,8 +33,9 @@ def test_view_loads_grasp_files_and_rejects_wrong_frames(tmp_path):
     with pytest.raises(SystemExit, match="frame M"):
         view.main(["--object", "sugar_box", "--grasps", str(tmp_path / "g_O.npz"), "--views", "0",
                    "--record", str(tmp_path / "v.html")])
-    with pytest.raises(ValueError, match="no object named"):
+    with pytest.raises(SystemExit) as e:  # a bad argument: exit 2 with one line, not a traceback
         view.main(["--object", "no_such_thing", "--record", str(tmp_path / "v.html")])
+    assert e.value.code == 2
 
 
 def test_bench_report_has_the_design_form(tmp_path):
