@@ -136,17 +136,19 @@ def test_cli_show_and_unknown_name(capsys):
     assert "egad_like" in capsys.readouterr().out
 
 
-def test_nan_vertices_are_reported_as_such_not_as_a_broken_surface(tmp_path):
-    f = tmp_path / "nan.obj"
-    f.write_text("v 0 0 0\nv 0.05 0 0\nv 0 0.05 0\nv nan 0 0.05\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
-    with pytest.raises(ValueError, match="1 vertices with NaN.*vertex 4"):
-        load_mesh_file(f)
+_TETRA_FACES = "f 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"
 
 
-def test_the_millimetre_hint_names_the_command_line_flag(tmp_path):
-    f = tmp_path / "mm.obj"
-    f.write_text("v 0 0 0\nv 50 0 0\nv 0 50 0\nv 0 0 50\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
-    with pytest.raises(ValueError, match="--mesh-scale 0.001"):
+@pytest.mark.parametrize("vertices, match", [
+    # a NaN vertex is reported as such, not as the broken surface trimesh leaves after dropping it
+    ("v 0 0 0\nv 0.05 0 0\nv 0 0.05 0\nv nan 0 0.05\n", "1 vertices with NaN.*vertex 4"),
+    # a file in millimetres: the hint names the command-line flag too
+    ("v 0 0 0\nv 50 0 0\nv 0 50 0\nv 0 0 50\n", "--mesh-scale 0.001"),
+])
+def test_bad_vertices_are_named_with_their_fix(tmp_path, vertices, match):
+    f = tmp_path / "tetra.obj"
+    f.write_text(vertices + _TETRA_FACES)
+    with pytest.raises(ValueError, match=match):
         load_mesh_file(f)
 
 
