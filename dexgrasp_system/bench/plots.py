@@ -19,11 +19,13 @@ import numpy as np
 from dexgrasp_system.figures import pyplot, save_figure
 
 
-def _grouped_bars(ax, groups: list[str], series: dict[str, list[float]], ylabel: str) -> None:
+def _grouped_bars(ax, groups: list[str], series: dict[str, list[float]], ylabel: str,
+                  colors: dict[str, str] | None = None) -> None:
     x = np.arange(len(groups))
     width = 0.8 / max(1, len(series))
     for k, (name, values) in enumerate(series.items()):
-        ax.bar(x + (k - (len(series) - 1) / 2) * width, values, width, label=name)
+        ax.bar(x + (k - (len(series) - 1) / 2) * width, values, width, label=name,
+               color=(colors or {}).get(name))
     ax.set_xticks(x, groups, rotation=30, ha="right")
     ax.set_ylabel(ylabel)
     ax.set_ylim(0, 100)
@@ -76,22 +78,25 @@ def plot_fidelity(rows: list[dict], path: str | Path) -> Path:
     objects = list(dict.fromkeys(r["object"] for r in per))
     methods = list(dict.fromkeys(r["method"] for r in per))
     first = {r["object"]: r for r in per}
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(max(10, 1.6 * len(objects)), 4.6))
-    series = {"positives (re-simulated)": [100 * first[o]["positives_strict_success_rate"] for o in objects]}
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(max(10, 1.6 * len(objects)), 5.8))
+    positives = "positives (re-simulated)"
+    colors = {positives: "0.6"} | {m: f"C{k}" for k, m in enumerate(methods)}  # one colour per method, both panels
+    series = {positives: [100 * first[o]["positives_strict_success_rate"] for o in objects]}
     series |= {m: [100 * next(r["strict_success_rate"] for r in per if r["method"] == m and r["object"] == o)
                    for o in objects] for m in methods}
-    _grouped_bars(ax1, objects, series, "strict success (%)")
+    _grouped_bars(ax1, objects, series, "strict success (%)", colors)
+    ax1.set_ylim(0, 105)
     ax1.set_title("samples against their own training positives")
-    ax1.legend(fontsize=8)
+    ax1.legend(fontsize=8, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.48))
     x = np.arange(len(objects))
     ax2.plot(x, [first[o]["positives_nn_cm"] for o in objects], "k--o", label="distinct positives, leave-one-out")
     for m in methods:
         ax2.plot(x, [next(r["nearest_positive_cm"] for r in per if r["method"] == m and r["object"] == o)
-                     for o in objects], "-o", label=f"{m} samples")
+                     for o in objects], "-o", color=colors[m], label=f"{m} samples")
     ax2.set_xticks(x, objects, rotation=30, ha="right")
     ax2.set_ylabel("median distance to nearest positive (cm)")
     ax2.grid(alpha=0.3)
-    ax2.legend(fontsize=8)
+    ax2.legend(fontsize=8, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.48))
     ax2.set_title("how far from the data (and how sparse the data is)")
     fig.suptitle("bench fidelity: does the generator reproduce its training data?")
     return save_figure(fig, path)
