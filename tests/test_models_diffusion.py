@@ -173,3 +173,15 @@ def test_multistep_solvers_are_deterministic_and_take_their_step_count(model_and
     assert len(calls) == 5 and a.shape == (3, 25) and torch.isfinite(a).all()
     b = sample(model, bps[:1], 3, scheduler, 5, gen(3))
     torch.testing.assert_close(a, b, atol=0, rtol=0)
+
+
+@pytest.mark.parametrize("scheduler", ["ddpm", "ddim", "dpm", "unipc"])
+def test_egd_at_lambda_zero_is_bit_identical_to_unguided_for_every_solver(model_and_bps, scheduler):
+    from dexgrasp_system.planning.refine import make_egd_guidance
+
+    m, bps = model_and_bps
+    never = type("NoEvaluator", (), {"log_prob_success_grad": lambda *a: pytest.fail("evaluated at lambda 0")})()
+    guidance = make_egd_guidance(never, bps[:1], 0.0)
+    plain = sample(m, bps[:1], 4, scheduler, 6, gen(5))
+    guided = sample(m, bps[:1], 4, scheduler, 6, gen(5), guidance_fn=guidance)
+    assert torch.equal(plain, guided)
