@@ -46,6 +46,7 @@ bench: $(STAMP)
 	$(PY) -m dexgrasp_system.bench trials $(ARGS)
 	$(PY) -m dexgrasp_system.bench datagen $(ARGS)
 	$(PY) -m dexgrasp_system.bench station $(ARGS)
+	$(PY) -m dexgrasp_system.bench fidelity $(ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
