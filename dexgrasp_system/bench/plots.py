@@ -78,12 +78,12 @@ def plot_fidelity(rows: list[dict], path: str | Path) -> Path:
     objects = list(dict.fromkeys(r["object"] for r in per))
     methods = list(dict.fromkeys(r["method"] for r in per))
     first = {r["object"]: r for r in per}
+    by = {(r["method"], r["object"]): r for r in per}
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(max(10, 1.6 * len(objects)), 5.8))
     positives = "positives (re-simulated)"
     colors = {positives: "0.6"} | {m: f"C{k}" for k, m in enumerate(methods)}  # one colour per method, both panels
     series = {positives: [100 * first[o]["positives_strict_success_rate"] for o in objects]}
-    series |= {m: [100 * next(r["strict_success_rate"] for r in per if r["method"] == m and r["object"] == o)
-                   for o in objects] for m in methods}
+    series |= {m: [100 * by[m, o]["strict_success_rate"] for o in objects] for m in methods}
     _grouped_bars(ax1, objects, series, "strict success (%)", colors)
     ax1.set_ylim(0, 105)
     ax1.set_title("samples against their own training positives")
@@ -91,8 +91,7 @@ def plot_fidelity(rows: list[dict], path: str | Path) -> Path:
     x = np.arange(len(objects))
     ax2.plot(x, [first[o]["positives_nn_cm"] for o in objects], "k--o", label="distinct positives, leave-one-out")
     for m in methods:
-        ax2.plot(x, [next(r["nearest_positive_cm"] for r in per if r["method"] == m and r["object"] == o)
-                     for o in objects], "-o", color=colors[m], label=f"{m} samples")
+        ax2.plot(x, [by[m, o]["nearest_positive_cm"] for o in objects], "-o", color=colors[m], label=f"{m} samples")
     ax2.set_xticks(x, objects, rotation=30, ha="right")
     ax2.set_ylabel("median distance to nearest positive (cm)")
     ax2.grid(alpha=0.3)

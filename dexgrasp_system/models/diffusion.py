@@ -26,6 +26,7 @@ LossKind = Literal["l1", "l2"]
 # training objects far better here (tools/fidelity_probes: strict 25-57 % vs 12-39 % per object): at low
 # noise an eps target asks the network to amplify millimetre offsets by 1/sigma_t.
 PredictionKind = Literal["epsilon", "sample"]
+PREDICTION_KINDS: tuple[str, ...] = ("epsilon", "sample")
 # guidance_fn(x_t (B, G), t (int timestep)) -> delta (B, G), added after each step (see `sample`).
 GuidanceFn = Callable[[torch.Tensor, int], torch.Tensor]
 
@@ -48,8 +49,8 @@ class DiffusionConfig:
             raise ValueError(f"{self.beta_end=} must exceed {self.beta_start=}")
         if self.loss not in ("l1", "l2"):
             raise ValueError(f"{self.loss=} must be 'l1' or 'l2'")
-        if self.prediction not in ("epsilon", "sample"):
-            raise ValueError(f"{self.prediction=} must be 'epsilon' or 'sample'")
+        if self.prediction not in PREDICTION_KINDS:
+            raise ValueError(f"{self.prediction=} must be one of {PREDICTION_KINDS}")
         if self.ddim_steps > self.num_train_timesteps:
             raise ValueError(f"{self.ddim_steps=} must be <= {self.num_train_timesteps=}")
 

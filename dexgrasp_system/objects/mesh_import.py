@@ -84,9 +84,7 @@ def load_mesh_file(path: str | Path, scale: float = 1.0) -> trimesh.Trimesh:
         raise ValueError(f"'{path}': unsupported mesh format '{path.suffix}'; use one of {SUPPORTED_SUFFIXES}")
     if not (np.isfinite(scale) and scale > 0):
         raise ValueError(f"{scale=} must be a finite number > 0 (the factor that converts the file's units to metres)")
-    mesh = _read(path)
-    if not np.all(np.isfinite(mesh.vertices)):
-        raise ValueError(f"'{path}' has NaN or infinite vertex coordinates. Repair or re-export the mesh.")
+    mesh = _read(path)  # its vertices are finite: _read names the ones that are not
     mesh.apply_scale(scale)
     _check_size(path, float(np.max(mesh.extents)), scale)
     if (bodies := mesh.body_count) > 1:

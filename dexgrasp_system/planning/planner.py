@@ -31,7 +31,13 @@ from dexgrasp_system.grasp.rotations import rot6d_to_matrix
 from dexgrasp_system.models.bps import BpsBasis
 from dexgrasp_system.models.checkpoint import CHECKPOINT_NAMES
 from dexgrasp_system.models.dexevaluator import DexEvaluator
-from dexgrasp_system.models.diffusion import FEW_STEP_SCHEDULERS, DiffusionConfig, make_scheduler, sample
+from dexgrasp_system.models.diffusion import (
+    FEW_STEP_SCHEDULERS,
+    DiffusionConfig,
+    SchedulerKind,
+    make_scheduler,
+    sample,
+)
 from dexgrasp_system.models.layers import config_from_dict
 from dexgrasp_system.paths import PACKAGE_DIR
 from dexgrasp_system.planning.refine import esr1, esr2, make_egd_guidance
@@ -59,7 +65,7 @@ class MethodSpec:
     family: Family
     egd: bool
     refinement: Refinement
-    scheduler: Literal["ddpm", "ddim", "dpm", "unipc"]
+    scheduler: SchedulerKind
 
 
 def parse_method(name: str) -> MethodSpec:
@@ -124,13 +130,11 @@ def _with_trained_schedule(config: PlannerConfig | None, trained: dict | None, w
     except (TypeError, ValueError) as e:
         raise ValueError(f"checkpoint {where}: unreadable noise schedule in its provenance: {e}") from e
     keys = ("num_train_timesteps", "beta_start", "beta_end", "prediction")
-    asked, default = ({k: getattr(c, k) for k in keys} for c in (config.diffusion, DiffusionConfig()))
-    if asked != default and asked != {k: getattr(schedule, k) for k in keys}:
-        raise ValueError(f"checkpoint {where} was trained with the noise schedule "
-                         f"{ {k: getattr(schedule, k) for k in keys} }, the planner config asks for "
-                         f"{asked}")
-    return dataclasses.replace(config, diffusion=dataclasses.replace(
-        config.diffusion, **{k: getattr(schedule, k) for k in keys}))
+    asked, default, used = ({k: getattr(c, k) for k in keys} for c in (config.diffusion, DiffusionConfig(), schedule))
+    if asked != default and asked != used:
+        raise ValueError(f"checkpoint {where} was trained with the noise schedule {used}, the planner config "
+                         f"asks for {asked}")
+    return dataclasses.replace(config, diffusion=dataclasses.replace(config.diffusion, **used))
 
 
 class GraspPlanner:

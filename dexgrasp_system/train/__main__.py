@@ -17,6 +17,7 @@ from pathlib import Path
 import torch
 
 from dexgrasp_system.data.shards import LABEL_PROTOCOLS
+from dexgrasp_system.models.diffusion import PREDICTION_KINDS
 from dexgrasp_system.train.config import (
     CLASSIFIER_KINDS,
     DEFAULT_OUT,
@@ -53,7 +54,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--lr-schedule", default=None, choices=list(LR_SCHEDULES),
                    help="default: per model, recipe.yaml (plateau for the evaluators and FFHNet)")
     p.add_argument("--dropout", type=float, default=None, help="model dropout (default: per model, recipe.yaml)")
-    p.add_argument("--prediction", default=None, choices=["epsilon", "sample"],
+    p.add_argument("--prediction", default=None, choices=list(PREDICTION_KINDS),
                    help="samplers: predict the noise or the clean grasp x0 (default: recipe.yaml)")
     p.add_argument("--evaluator-protocol", default="strict", choices=list(LABEL_PROTOCOLS),
                    help="label protocol the evaluators learn to predict (default: %(default)s; under the "
@@ -79,8 +80,8 @@ def recipe(kind: str) -> dict:
     table = yaml.safe_load(RECIPE.read_text())
     entry = table.get(kind) if isinstance(table, dict) else None
     if not isinstance(entry, dict) or not {"steps", "lr"} <= set(entry) or set(entry) - set(_RECIPE_KEYS):
-        raise ValueError(f"{RECIPE} must give steps and lr (and optionally lr_schedule, dropout) for '{kind}', "
-                         f"got {entry}")
+        raise ValueError(f"{RECIPE} must give steps and lr (and optionally {', '.join(_RECIPE_KEYS[2:])}) for "
+                         f"'{kind}', got {entry}")
     out = {"steps": int(entry["steps"]), "lr": float(entry["lr"])}
     out["lr_schedule"] = entry.get("lr_schedule")
     out["dropout"] = None if entry.get("dropout") is None else float(entry["dropout"])
@@ -90,17 +91,22 @@ def recipe(kind: str) -> dict:
 
 def configs(args: argparse.Namespace) -> list[TrainConfig]:
     kinds = ALL_KINDS if args.model == "all" else (args.model,)
-    return [TrainConfig(model=k, data=args.data, sets=tuple(s for s in args.sets.split(",") if s),
-                        protocol=args.evaluator_protocol if k in CLASSIFIER_KINDS else args.protocol,
-                        out=args.out, runs=args.runs, steps=args.steps or recipe(k)["steps"],
-                        batch_size=args.batch_size, lr=args.lr or recipe(k)["lr"], weight_decay=args.weight_decay,
-                        lr_schedule=args.lr_schedule or recipe(k)["lr_schedule"],
-                        dropout=args.dropout if args.dropout is not None else recipe(k)["dropout"],
-                        prediction=args.prediction or recipe(k)["prediction"],
-                        seed=args.seed,
-                        val_fraction=args.val_fraction, val_every=args.val_every, save_every=args.save_every,
-                        resume=args.resume, device=args.device, paper_size=args.paper_size,
-                        progress=not args.no_progress, tensorboard=not args.no_tensorboard) for k in kinds]
+    return [_config(args, k, recipe(k)) for k in kinds]
+
+
+def _config(args: argparse.Namespace, k: str, r: dict) -> TrainConfig:
+    """One kind's run: the command line where it gives a value, else the kind's recipe."""
+    return TrainConfig(model=k, data=args.data, sets=tuple(s for s in args.sets.split(",") if s),
+                       protocol=args.evaluator_protocol if k in CLASSIFIER_KINDS else args.protocol,
+                       out=args.out, runs=args.runs, steps=args.steps or r["steps"],
+                       batch_size=args.batch_size, lr=args.lr or r["lr"], weight_decay=args.weight_decay,
+                       lr_schedule=args.lr_schedule or r["lr_schedule"],
+                       dropout=args.dropout if args.dropout is not None else r["dropout"],
+                       prediction=args.prediction or r["prediction"],
+                       seed=args.seed,
+                       val_fraction=args.val_fraction, val_every=args.val_every, save_every=args.save_every,
+                       resume=args.resume, device=args.device, paper_size=args.paper_size,
+                       progress=not args.no_progress, tensorboard=not args.no_tensorboard)
 
 
 def main(argv: list[str] | None = None, source=None) -> int:

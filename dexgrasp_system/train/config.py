@@ -85,8 +85,7 @@ class TrainConfig:
             raise ValueError(f"{self.lr=} must be > 0")
         if self.lr_schedule not in (None, *LR_SCHEDULES):
             raise ValueError(f"{self.lr_schedule=} must be one of {LR_SCHEDULES} or None")
-        if self.prediction not in ("epsilon", "sample"):
-            raise ValueError(f"{self.prediction=} must be 'epsilon' or 'sample'")
+        _ = self.diffusion  # DiffusionConfig checks the prediction target
         if self.dropout is not None and not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"{self.dropout=} must be in [0, 1)")
         if self.weight_decay is not None and self.weight_decay < 0:

@@ -9,7 +9,7 @@
 # - sampler fit (bench fidelity, tools/fidelity_probes): dropout 0 and a cosine-decayed lr fit the training
 #   objects far better than dropout 0.1 at a constant lr (4 objects, 3000 steps: strict 41 % vs 28 % of
 #   the samples), and predicting x0 instead of eps fits better again (57 % vs 41 % on bottle and sphere);
-#   30000 steps on the whole train set is ~40 min on one core.
+#   30000 steps on the whole train set took 53 min on one core (beside other jobs).
 sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample}
 sampler-pn2: {steps: 2000, lr: 1.0e-3}
 evaluator: {steps: 3000, lr: 1.0e-4}
