@@ -59,6 +59,14 @@ def add_hand(plant: MultibodyPlant, X_WH: RigidTransform | None = None, name: st
     return instance
 
 
+def joint_velocity_limits(names, directives: str | Path = paths.ROBOT_DIRECTIVES) -> np.ndarray:
+    """The named joints' velocity limits (rad/s), as the robot's URDFs give them, read from the plant."""
+    plant = MultibodyPlant(0.0)
+    add_robot(plant, directives)
+    plant.Finalize()
+    return np.array([plant.GetJointByName(n).velocity_upper_limits()[0] for n in names])
+
+
 def load_gains(path: str | Path = paths.DEFAULT_GAINS) -> dict[str, dict[str, tuple[float, float]]]:
     """Reads a controllers/*.yaml file: {model: {joint name: (kp, kd)}}."""
     path = paths.require_file(path, "controller gains file")

@@ -172,8 +172,10 @@ def test_commands_move_the_emulated_robot_and_status_reports_it_back(loop):
     sc, q_panda, q_hand, read, emulator, station = loop
     x_hand, x_hand_sim = read(station, "allegro.state_estimated"), read(emulator, "sim_only.allegro.state_estimated")
     x_panda, x_panda_sim = read(station, "panda.state_estimated"), read(emulator, "sim_only.panda.state_estimated")
-    # The report is the simulated state, at most one status period old.
-    assert np.abs(x_hand[:16] - x_hand_sim[:16]).max() < 5e-3
+    # The report is the simulated state, at most one status period old: within what each joint moves in a
+    # period at its current speed (the rate-limited hand command is still being tracked here).
+    lag = sc.hardware.emulator_status_period * np.abs(x_hand_sim[16:])
+    assert (np.abs(x_hand[:16] - x_hand_sim[:16]) < 1.2 * lag + 1e-3).all()
     assert np.abs(x_panda[:7] - x_panda_sim[:7]).max() < 1e-3
     # Each hand joint moved most of the way to its own (distinct) command: the names map through.
     moved = (x_hand[:16] - sc.q_home_allegro) / (q_hand - sc.q_home_allegro)

@@ -13,6 +13,7 @@ from drake import lcmt_panda_command, lcmt_panda_status
 from pydrake.lcm import DrakeLcm
 
 from dexgrasp_system import paths
+from dexgrasp_system.robot_models import PANDA_JOINT_NAMES, joint_velocity_limits
 from dexgrasp_system.station.pick_and_rotate import run_trial, run_trial_with_emulator
 from dexgrasp_system.station.planner_system import GraspPlannerSystem, ObservedCloud
 from dexgrasp_system.station.scenario import load_scenario
@@ -122,15 +123,18 @@ def test_stale_status_aborts_the_trial_and_the_arm_holds_its_last_measured_posit
     tripped = out["hardware_status"]["tripped_at_s"]
     assert tripped is not None and STALL_AT_S < tripped < STALL_AT_S + 2 * hw.status_timeout_s
     assert out["sim_time_s"] >= tripped
-    # Commands published after the trip: all equal to the last measured position, exactly.
+    # After the trip the commands go to the last measured position, at most one period's velocity limit
+    # per step (CommandRateLimiter), and end there exactly: the arm holds where it was last seen.
     last_measured = np.array(statuses[-1].joint_position)
-    after = [np.array(c.joint_position) for c in commands if c.utime > round(tripped * 1e6)]
-    before = [np.array(c.joint_position) for c in commands if c.utime <= round(tripped * 1e6)]
-    assert len(after) >= 5 and len(before) > 100
-    for q in after:
-        np.testing.assert_array_equal(q, last_measured)
-    # No jump: the hold is near the last command before it (the arm lags its command a little).
-    assert np.abs(before[-1] - last_measured).max() < 0.3
+    q = np.array([c.joint_position for c in commands])
+    utime = np.array([c.utime for c in commands])
+    after = q[utime > round(tripped * 1e6)]
+    assert len(after) >= 5 and (utime <= round(tripped * 1e6)).sum() > 100
+    np.testing.assert_array_equal(after[-1], last_measured)
+    dist = np.abs(after - last_measured).max(axis=1)
+    assert (np.diff(dist) <= 1e-12).all()  # never away from the hold
+    v_max = joint_velocity_limits(PANDA_JOINT_NAMES)
+    assert (np.abs(np.diff(q, axis=0)) <= v_max * hw.command_period + 1e-9).all()  # the whole stream: no jump
 
 
 @pytest.mark.slow

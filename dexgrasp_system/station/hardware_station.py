@@ -40,6 +40,7 @@ diagram), this diagram uses it as is; otherwise an ``LcmInterfaceSystem`` is add
 
 from __future__ import annotations
 
+import dataclasses as dc
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,20 +55,35 @@ from drake import (
     lcmt_point_cloud_field,
 )
 from pydrake.common.value import AbstractValue
-from pydrake.manipulation import PandaCommandSender, PandaControlMode, PandaStatusReceiver
+from pydrake.manipulation import PandaCommandSender, PandaControlMode
 from pydrake.math import RigidTransform
 from pydrake.perception import BaseField, Fields, PointCloud
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
-from pydrake.systems.primitives import Multiplexer
 
 from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV, CameraModel
-from dexgrasp_system.station.lcm_allegro import AllegroCommandSender, AllegroStatusReceiver
+from dexgrasp_system.robot_models import PANDA_JOINT_NAMES, joint_velocity_limits
+from dexgrasp_system.station.lcm_allegro import (
+    NUM_ALLEGRO_JOINTS,
+    PORT_JOINT_NAMES,
+    AllegroCommandSender,
+    AllegroStatusReceiver,
+)
+from dexgrasp_system.station.link_guard import (
+    ALLEGRO_ARRAYS,
+    PANDA_ARRAYS,
+    CommandRateLimiter,
+    PandaStateFromStatus,
+    StatusGuard,
+    status_problem,
+)
 from dexgrasp_system.station.scenario import HardwareConfig, Scenario
 from dexgrasp_system.station.watchdog import StatusWatchdog
 
 NUM_PANDA_JOINTS = 7
 WORLD_FRAME_NAME = "world"
+_STATUS_CHECKS = {lcmt_panda_status: lambda m: status_problem(m, NUM_PANDA_JOINTS, PANDA_ARRAYS),
+                  lcmt_allegro_status: lambda m: status_problem(m, NUM_ALLEGRO_JOINTS, ALLEGRO_ARRAYS)}
 
 
 @dataclass
@@ -77,27 +93,50 @@ class HardwareStation:
     watchdog: StatusWatchdog | None = None
     status_subscribers: tuple = ()  # the Panda and Allegro status LcmSubscriberSystems (see wait_for_status)
     lcm: object = None  # the LCM it was built on (a DrakeLcmInterface or an LcmInterfaceSystem)
+    guards: dict = dc.field(default_factory=dict)  # {status channel: its StatusGuard} (link_report)
 
 
 def wait_for_status(station: HardwareStation, timeout_s: float, pump=None) -> None:
-    """Blocks until every status subscriber of ``station`` has received a message (or raises).
-
-    ``pump()`` (optional) is called between waits, e.g. to advance an in-process emulator; without it,
-    the LCM is handled here (``HandleSubscriptions``) as a robot's drivers publish on their own.
+    """Blocks until every status subscriber of ``station`` holds a message its StatusGuard would accept
+    (or raises). ``pump()`` (optional) is called between waits, e.g. to advance an in-process emulator;
+    without it, the LCM is handled here (``HandleSubscriptions``) as a robot's drivers publish on their own.
     """
     import time
 
     t0 = time.monotonic()
+    checks = {s.get_name(): (s, _STATUS_CHECKS[type(s.get_output_port().Allocate().get_value())])
+              for s in station.status_subscribers}
     while True:
-        waiting = [s.get_name() for s in station.status_subscribers if s.WaitForMessage(0, timeout=1e-6) < 1]
+        waiting = {}
+        for name, (sub, check) in checks.items():
+            if sub.WaitForMessage(0, timeout=1e-6) < 1:
+                waiting[name] = "no message"
+                continue
+            ctx = sub.CreateDefaultContext()
+            sub.ExecuteInitializationEvents(ctx)  # copies the latest message into ctx
+            why = check(sub.get_output_port().Eval(ctx))
+            if why:
+                waiting[name] = f"latest message rejected: {why}"
         if not waiting:
             return
         if time.monotonic() - t0 > timeout_s:
-            raise RuntimeError(f"no robot status within {timeout_s:.1f} s on {waiting}: are the Panda and Allegro "
+            raise RuntimeError(f"no robot status within {timeout_s:.1f} s ({waiting}): are the Panda and Allegro "
                                "drivers running on this LCM bus (hardware.lcm_url)?")
         if pump is not None:
             pump()
         station.lcm.HandleSubscriptions(10)  # a DrakeLcm or an LcmInterfaceSystem: both have it
+
+
+def link_report(station: HardwareStation, context) -> dict:
+    """{status channel: {"rejected": messages its guard refused, "last_reason": why}} plus
+    ``limited_steps`` ({"panda", "allegro"}: command periods the rate limiters clamped), from the trial
+    Context ``context`` of the diagram that holds ``station.diagram``."""
+    out = {ch: g.report(g.GetMyContextFromRoot(context)) for ch, g in station.guards.items()}
+    out["limited_steps"] = {}
+    for name in ("panda", "allegro"):
+        limiter = station.diagram.GetSubsystemByName(f"{name}.rate_limiter")
+        out["limited_steps"][name] = limiter.limited_steps(limiter.GetMyContextFromRoot(context))
+    return out
 
 
 def decode_point_cloud(msg, X_WC: RigidTransform) -> np.ndarray:
@@ -272,47 +311,63 @@ def make_hardware_station(scenario: Scenario, lcm) -> HardwareStation:
     builder = DiagramBuilder()
     bus = pumped_lcm(builder, lcm)
 
+    # Status: each subscriber's message passes a StatusGuard (station/link_guard.py) before anything reads
+    # it; commands pass the watchdog, then a CommandRateLimiter, then the sender.
+    v_panda, v_hand = joint_velocity_limits(PANDA_JOINT_NAMES), joint_velocity_limits(PORT_JOINT_NAMES)
+    guards = {}
+
+    def guarded(channel, lcm_type, n, arrays, name):
+        sub = builder.AddNamedSystem(f"{name}.status_subscriber", LcmSubscriberSystem.Make(channel, lcm_type, bus))
+        guard = guards[channel] = builder.AddNamedSystem(f"{name}.status_guard", StatusGuard(
+            lcm_type, n, arrays, hw.watchdog_period))
+        builder.Connect(sub.get_output_port(), guard.GetInputPort("raw"))
+        return sub, guard
+
+    def limited(name, v_max, command_input, state_output, guard):
+        limiter = builder.AddNamedSystem(f"{name}.rate_limiter", CommandRateLimiter(v_max, hw.command_period))
+        builder.Connect(command_input, limiter.GetInputPort("command"))
+        builder.Connect(state_output, limiter.GetInputPort("state"))
+        builder.Connect(guard.GetOutputPort("accepted"), limiter.GetInputPort("valid"))
+        return limiter.GetOutputPort("command")
+
+    watchdog = builder.AddNamedSystem("watchdog", StatusWatchdog(
+        hw.status_timeout_s, hw.status_startup_timeout_s, hw.watchdog_period,
+        hw.panda_status_channel, hw.allegro_status_channel))
+
     # Panda.
+    panda_sub, panda_guard = guarded(hw.panda_status_channel, lcmt_panda_status, NUM_PANDA_JOINTS, PANDA_ARRAYS,
+                                     "panda")
+    panda_state = builder.AddNamedSystem("panda.status_receiver", PandaStateFromStatus(NUM_PANDA_JOINTS))
+    builder.Connect(panda_guard.GetOutputPort("message"), panda_state.get_input_port())
+    builder.Connect(panda_guard.GetOutputPort("message"), watchdog.GetInputPort("panda_status"))
+    builder.ExportOutput(panda_state.get_output_port(), "panda.state_estimated")
     panda_cmd = builder.AddNamedSystem("panda.command_sender",
                                        PandaCommandSender(NUM_PANDA_JOINTS, PandaControlMode.kPosition))
     panda_pub = builder.AddNamedSystem("panda.command_publisher", LcmPublisherSystem.Make(
         hw.panda_command_channel, lcmt_panda_command, bus, publish_period=hw.command_period,
         use_cpp_serializer=True))
     builder.Connect(panda_cmd.get_output_port(), panda_pub.get_input_port())
-    watchdog = builder.AddNamedSystem("watchdog", StatusWatchdog(
-        hw.status_timeout_s, hw.status_startup_timeout_s, hw.watchdog_period,
-        hw.panda_status_channel, hw.allegro_status_channel))
     builder.ExportInput(watchdog.GetInputPort("panda.position_commanded"), "panda.position_commanded")
-    builder.Connect(watchdog.GetOutputPort("panda.position"), panda_cmd.get_input_port())
-    panda_sub = builder.AddNamedSystem("panda.status_subscriber", LcmSubscriberSystem.Make(
-        hw.panda_status_channel, lcmt_panda_status, bus, use_cpp_serializer=True))
-    panda_status = builder.AddNamedSystem("panda.status_receiver", PandaStatusReceiver(NUM_PANDA_JOINTS))
-    builder.Connect(panda_sub.get_output_port(), panda_status.get_input_port())
-    panda_x = builder.AddNamedSystem("panda.state_mux", Multiplexer([NUM_PANDA_JOINTS, NUM_PANDA_JOINTS]))
-    builder.Connect(panda_status.GetOutputPort("position_measured"), panda_x.get_input_port(0))
-    builder.Connect(panda_status.GetOutputPort("velocity_measured"), panda_x.get_input_port(1))
-    builder.ExportOutput(panda_x.get_output_port(), "panda.state_estimated")
-    # The watchdog reads utime and the measured position from the Python message (a second subscriber).
-    panda_sub_py = builder.AddNamedSystem("panda.status_subscriber_py", LcmSubscriberSystem.Make(
-        hw.panda_status_channel, lcmt_panda_status, bus))
-    builder.Connect(panda_sub_py.get_output_port(), watchdog.GetInputPort("panda_status"))
+    builder.Connect(limited("panda", v_panda, watchdog.GetOutputPort("panda.position"),
+                            panda_state.get_output_port(), panda_guard), panda_cmd.get_input_port())
 
     # Allegro (Python lcmtypes: our systems are Python).
+    hand_sub, hand_guard = guarded(hw.allegro_status_channel, lcmt_allegro_status, NUM_ALLEGRO_JOINTS,
+                                   ALLEGRO_ARRAYS, "allegro")
+    hand_status = builder.AddNamedSystem("allegro.status_receiver",
+                                         AllegroStatusReceiver(hw.allegro_message_joint_names))
+    builder.Connect(hand_guard.GetOutputPort("message"), hand_status.get_input_port())
+    builder.Connect(hand_guard.GetOutputPort("message"), watchdog.GetInputPort("allegro_status"))
+    builder.ExportOutput(hand_status.get_output_port(), "allegro.state_estimated")
     hand_cmd = builder.AddNamedSystem("allegro.command_sender",
                                       AllegroCommandSender(hw.allegro_message_joint_names))
     hand_pub = builder.AddNamedSystem("allegro.command_publisher", LcmPublisherSystem.Make(
         hw.allegro_command_channel, lcmt_allegro_command, bus, publish_period=hw.command_period))
     builder.Connect(hand_cmd.get_output_port(), hand_pub.get_input_port())
     builder.ExportInput(watchdog.GetInputPort("allegro.position_commanded"), "allegro.position_commanded")
-    builder.Connect(watchdog.GetOutputPort("allegro.position"), hand_cmd.get_input_port())
-    hand_sub = builder.AddNamedSystem("allegro.status_subscriber", LcmSubscriberSystem.Make(
-        hw.allegro_status_channel, lcmt_allegro_status, bus))
-    hand_status = builder.AddNamedSystem("allegro.status_receiver",
-                                         AllegroStatusReceiver(hw.allegro_message_joint_names))
-    builder.Connect(hand_sub.get_output_port(), hand_status.get_input_port())
-    builder.Connect(hand_sub.get_output_port(), watchdog.GetInputPort("allegro_status"))
+    builder.Connect(limited("allegro", v_hand, watchdog.GetOutputPort("allegro.position"),
+                            hand_status.get_output_port(), hand_guard), hand_cmd.get_input_port())
     builder.ExportOutput(watchdog.GetOutputPort("status"), "hardware.status")
-    builder.ExportOutput(hand_status.get_output_port(), "allegro.state_estimated")
 
     # Camera.
     X_WC = hw.X_WC.GetDeterministicValue()
@@ -339,4 +394,4 @@ def make_hardware_station(scenario: Scenario, lcm) -> HardwareStation:
 
     diagram = builder.Build()
     diagram.set_name("hardware_station")
-    return HardwareStation(diagram, X_WC, watchdog, (panda_sub, hand_sub), bus)
+    return HardwareStation(diagram, X_WC, watchdog, (panda_sub, hand_sub), bus, guards)

@@ -44,7 +44,7 @@ from dexgrasp_system.station.trial_motion import TRIAL_CONFIG, TrialConfig, load
 __all__ = ["TRIAL_CONFIG", "TrialConfig", "TrialDiagram", "build_trial_diagram", "cloud_heuristic_planner",
            "cloud_object", "load_trial_config", "run_trial", "run_trial_with_emulator"]
 MAX_EXTRA_SIM_S = 30.0  # beyond the motion: observation, planning waits; a guard against a stuck trial
-POST_ABORT_S = 0.1  # after a failure on hardware: keep running so the held commands go out
+POST_ABORT_S = 0.5  # after a failure on hardware: keep running while the rate-limited hold commands go out
 
 
 @dc.dataclass
