@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses as dc
 import io
+import re
 import sys
 import types
 import zlib
@@ -28,12 +29,14 @@ from pydrake.systems.sensors import ImageDepth32F, ImageToLcmImageArrayT, PixelT
 from dexgrasp_system import paths
 from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV
 from dexgrasp_system.station import azure_kinect
-from dexgrasp_system.station.emulator import make_station_emulator
-from dexgrasp_system.station.hardware_station import (
+from dexgrasp_system.station.camera_lcm import (
     DepthImageReceiver,
     PointCloudReceiver,
     back_project_depth,
     decode_depth_image,
+)
+from dexgrasp_system.station.emulator import make_station_emulator
+from dexgrasp_system.station.hardware_station import (
     make_hardware_station,
 )
 from dexgrasp_system.station.scenario import HardwareConfig, load_scenario
@@ -126,7 +129,8 @@ def _drake_point_cloud_message(depth: np.ndarray) -> lcmt_point_cloud:
 def _receive(system, msg):
     ctx = system.CreateDefaultContext()
     system.get_input_port(0).FixValue(ctx, msg)
-    return system.get_output_port(0).Eval(ctx).xyzs()
+    system.ExecuteInitializationEvents(ctx)  # the receiver looks at its input
+    return system.GetOutputPort("point_cloud").Eval(ctx).xyzs()
 
 
 # --- Configuration -------------------------------------------------------------------------------
@@ -222,7 +226,7 @@ def test_malformed_depth_images_raise_an_error_naming_the_problem(image, match):
         decode_depth_image(_array(image))
 
 
-def test_malformed_depth_image_over_memq_raises_from_the_station_port(hw_scenario):
+def test_malformed_depth_image_over_memq_is_rejected_and_reported_not_raised(hw_scenario):
     lcm = DrakeLcm("memq://")
     builder = DiagramBuilder()
     bus = builder.AddSystem(LcmInterfaceSystem(lcm))
@@ -238,9 +242,12 @@ def test_malformed_depth_image_over_memq_raises_from_the_station_port(hw_scenari
     assert station.GetOutputPort("camera0.point_cloud").Eval(ctx).size() == 0  # nothing received yet
     bad = _array(_lcm_image(bytes(2 * 320 * 288), lcmt_image.CHANNEL_TYPE_UINT16, width=320, height=288))
     lcm.Publish(hw_scenario.hardware.depth_image_channel, bad.encode())
-    simulator.AdvanceTo(0.02)
-    with pytest.raises(ValueError, match="320 x 288 .* NFOV unbinned"):
-        station.GetOutputPort("camera0.point_cloud").Eval(station.GetMyContextFromRoot(simulator.get_context()))
+    simulator.AdvanceTo(0.02)  # one corrupt message must not stop the trial: kept out, counted, explained
+    ctx = station.GetMyContextFromRoot(simulator.get_context())
+    assert station.GetOutputPort("camera0.point_cloud").Eval(ctx).size() == 0
+    status = station.GetOutputPort("hardware.status").Eval(ctx)
+    assert (status.camera_accepted, status.camera_rejected) == (0, 1)
+    assert re.search("320 x 288 .* NFOV unbinned", status.camera_reason), status.camera_reason
 
 
 def test_emulated_depth_images_over_memq_match_the_point_cloud_path(hw_scenario):
@@ -270,7 +277,7 @@ def test_emulated_depth_images_over_memq_match_the_point_cloud_path(hw_scenario)
     simulator.AdvanceTo(0.05)
     ctx = simulator.get_context()
     p_depth = station.GetOutputPort("camera0.point_cloud").Eval(station.GetMyContextFromRoot(ctx)).xyzs()
-    p_cloud = receiver.get_output_port().Eval(receiver.GetMyContextFromRoot(ctx)).xyzs()
+    p_cloud = receiver.GetOutputPort("point_cloud").Eval(receiver.GetMyContextFromRoot(ctx)).xyzs()
     assert p_depth.shape[1] > 10000
     assert p_depth.shape == p_cloud.shape
     np.testing.assert_allclose(p_depth, p_cloud, atol=1e-5)

@@ -22,8 +22,9 @@ from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
 from dexgrasp_system.perception.camera import look_at
 from dexgrasp_system.station import lcm_allegro
 from dexgrasp_system.station.builder import make_station
+from dexgrasp_system.station.camera_lcm import decode_point_cloud
 from dexgrasp_system.station.emulator import make_station_emulator
-from dexgrasp_system.station.hardware_station import HardwareStation, decode_point_cloud, make_hardware_station
+from dexgrasp_system.station.hardware_station import HardwareStation, make_hardware_station
 from dexgrasp_system.station.scenario import HardwareConfig, load_scenario
 from dexgrasp_system.station.sim_station import SimStation
 

@@ -15,6 +15,7 @@ SUITES = {
     "grasps": "dexgrasp_system.bench.grasps",
     "evaluator": "dexgrasp_system.bench.evaluator",
     "fidelity": "dexgrasp_system.bench.fidelity",
+    "faults": "dexgrasp_system.bench.faults",
 }
 PLANNED = ()
 

@@ -101,7 +101,31 @@ def plot_fidelity(rows: list[dict], path: str | Path) -> Path:
     return save_figure(fig, path)
 
 
-PLOTTERS = {"station": plot_station, "grasps": plot_grasps, "fidelity": plot_fidelity}
+def plot_faults(rows: list[dict], path: str | Path) -> Path:
+    """Per fault: the largest command step (fraction of the velocity limit per period, Panda and Allegro),
+    the bar's colour the outcome, with the velocity limit drawn at 1."""
+    plt = pyplot()
+    names = [r["fault"] for r in rows]
+    outcome_color = {"success": "tab:green", "controller error": "tab:orange"}
+    y = np.arange(len(rows))
+    fig, ax = plt.subplots(figsize=(9, 0.42 * len(rows) + 1.6))
+    for arm, dy, hatch in (("panda", -0.2, ""), ("allegro", 0.2, "//")):
+        ax.barh(y + dy, [r.get(f"max_step_ratio_{arm}") or 0.0 for r in rows], height=0.38, hatch=hatch,
+                color=[outcome_color.get(r["outcome"], "tab:red") for r in rows], edgecolor="k", linewidth=0.4,
+                label=f"{arm} (hatched)" if hatch else arm)
+    ax.axvline(1.0, color="k", ls="--", lw=1)
+    ax.set_yticks(y, names, fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlim(0, 1.15)
+    ax.set_xlabel("largest command step / (velocity limit x command period)")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in (*outcome_color.values(), "tab:red")]
+    ax.legend(handles, [*outcome_color, "other outcome"], fontsize=8, loc="lower right")
+    ax.set_title("bench faults: outcome and command smoothness per fault on the robot link\n"
+                 "(upper bar Panda, lower hatched bar Allegro)", fontsize=10)
+    return save_figure(fig, path)
+
+
+PLOTTERS = {"station": plot_station, "grasps": plot_grasps, "fidelity": plot_fidelity, "faults": plot_faults}
 
 
 def plot_report(json_path: str | Path) -> Path:

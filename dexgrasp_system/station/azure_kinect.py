@@ -26,7 +26,7 @@ from pydrake.perception import PointCloud
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV, CameraModel
-from dexgrasp_system.station.hardware_station import back_project_depth, points_cloud
+from dexgrasp_system.station.camera_lcm import back_project_depth, points_cloud
 
 INTRINSICS = ("camera_model", "factory")
 PYK4A_MISSING = ("camera_source 'pyk4a' needs the pyk4a package: pip install pyk4a (it also needs the Azure "

@@ -56,6 +56,7 @@ class StationEmulator:
     diagram: object
     sim: SimStation  # the simulated station inside (its plant, X_WC, ...)
     simulator: object = None  # the Simulator advancing it, once a trial has made one (pick_and_rotate.run_trial)
+    link: object = None  # a link_faults.FaultyLink between it and the hardware station, when faults are injected
 
 
 def make_station_emulator(scenario: Scenario, lcm, meshcat=None) -> StationEmulator:

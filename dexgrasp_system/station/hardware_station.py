@@ -43,26 +43,21 @@ from __future__ import annotations
 import dataclasses as dc
 from dataclasses import dataclass
 
-import numpy as np
 from drake import (
     lcmt_allegro_command,
     lcmt_allegro_status,
-    lcmt_image,
     lcmt_image_array,
     lcmt_panda_command,
     lcmt_panda_status,
     lcmt_point_cloud,
-    lcmt_point_cloud_field,
 )
-from pydrake.common.value import AbstractValue
 from pydrake.manipulation import PandaCommandSender, PandaControlMode
 from pydrake.math import RigidTransform
-from pydrake.perception import BaseField, Fields, PointCloud
-from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
 
-from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV, CameraModel
 from dexgrasp_system.robot_models import PANDA_JOINT_NAMES, joint_velocity_limits
+from dexgrasp_system.station.camera_lcm import DepthImageReceiver, PointCloudReceiver
 from dexgrasp_system.station.lcm_allegro import (
     NUM_ALLEGRO_JOINTS,
     PORT_JOINT_NAMES,
@@ -81,7 +76,6 @@ from dexgrasp_system.station.scenario import HardwareConfig, Scenario
 from dexgrasp_system.station.watchdog import StatusWatchdog
 
 NUM_PANDA_JOINTS = 7
-WORLD_FRAME_NAME = "world"
 _STATUS_CHECKS = {lcmt_panda_status: lambda m: status_problem(m, NUM_PANDA_JOINTS, PANDA_ARRAYS),
                   lcmt_allegro_status: lambda m: status_problem(m, NUM_ALLEGRO_JOINTS, ALLEGRO_ARRAYS)}
 
@@ -137,162 +131,6 @@ def link_report(station: HardwareStation, context) -> dict:
         limiter = station.diagram.GetSubsystemByName(f"{name}.rate_limiter")
         out["limited_steps"][name] = limiter.limited_steps(limiter.GetMyContextFromRoot(context))
     return out
-
-
-def decode_point_cloud(msg, X_WC: RigidTransform) -> np.ndarray:
-    """p_WP (3, N) float64 of an lcmt_point_cloud's finite points; see the module docstring for frames."""
-    n = msg.width * msg.height
-    if n == 0:
-        return np.zeros((3, 0))
-    fields = {f.name: f for f in msg.fields}
-    missing = [a for a in "xyz" if a not in fields or fields[a].datatype != lcmt_point_cloud_field.FLOAT32]
-    if missing:
-        raise ValueError(f"lcmt_point_cloud needs float32 fields x, y, z; missing or not float32: {missing} "
-                         f"(fields: {[(f.name, f.datatype) for f in msg.fields]})")
-    raw = np.frombuffer(bytes(msg.data[:msg.data_size]), np.uint8)
-    if raw.size < n * msg.point_step:
-        raise ValueError(f"lcmt_point_cloud has {raw.size} bytes for {n} points of {msg.point_step} bytes")
-    rows = raw[:n * msg.point_step].reshape(n, msg.point_step)
-    p = np.stack([rows[:, fields[a].byte_offset:fields[a].byte_offset + 4].copy().view(np.float32)[:, 0]
-                  for a in "xyz"]).astype(float)
-    p = p[:, np.isfinite(p).all(axis=0)]
-    if msg.frame_name != WORLD_FRAME_NAME:
-        p = X_WC.multiply(p)  # p_WP = X_WC p_CP
-    return p
-
-
-class PointCloudReceiver(LeafSystem):
-    """Input ``lcmt_point_cloud`` (Python lcmtype) -> output ``point_cloud`` (Drake PointCloud in W, xyz)."""
-
-    def __init__(self, X_WC: RigidTransform):
-        super().__init__()
-        self._X_WC = X_WC
-        self.DeclareAbstractInputPort("lcmt_point_cloud", AbstractValue.Make(lcmt_point_cloud()))
-        self.DeclareAbstractOutputPort("point_cloud", lambda: AbstractValue.Make(PointCloud()), self._calc)
-
-    def _calc(self, context, output):
-        output.set_value(points_cloud(decode_point_cloud(self.get_input_port(0).Eval(context), self._X_WC)))
-
-
-def points_cloud(p_WP: np.ndarray) -> PointCloud:
-    """A Drake PointCloud (xyz) of p_WP (3, N)."""
-    cloud = PointCloud(p_WP.shape[1], Fields(BaseField.kXYZs))
-    cloud.mutable_xyzs()[:] = p_WP
-    return cloud
-
-
-def back_project_depth(depth_m: np.ndarray, X_WC: RigidTransform, model: CameraModel = AZURE_KINECT_NFOV) -> np.ndarray:
-    """Depth image (H, W) in metres -> p_WP (3, N) of its valid pixels (finite and > 0), row by row.
-
-    The pinhole of ``model`` (pixel centres at integer (u, v), as ``CameraModel.depth_to_points_C`` and
-    Drake's DepthImageToPointCloud with ``model.drake_camera_info()``), then p_WP = X_WC p_CP. Unlike
-    ``depth_to_points_C`` it does not clip to the model's nominal range: a driver's own "no depth" is
-    0 (16U) or non-finite (32F), and those are what it drops.
-    """
-    depth = np.asarray(depth_m, dtype=np.float64)
-    if depth.shape != (model.height, model.width):
-        raise ValueError(f"depth image is {depth.shape[1]} x {depth.shape[0]} (W x H) but the camera model is "
-                         f"{model.width} x {model.height}: run the camera in NFOV unbinned mode")
-    with np.errstate(invalid="ignore"):
-        v, u = np.nonzero(np.isfinite(depth) & (depth > 0))
-    z = depth[v, u]
-    p_CP = np.stack([(u - model.cx) * z / model.fx, (v - model.cy) * z / model.fy, z])
-    return X_WC.multiply(p_CP) if p_CP.shape[1] else np.zeros((3, 0))
-
-
-_DEPTH_CHANNEL_TYPES = {lcmt_image.CHANNEL_TYPE_UINT16: ("u2", 1e-3, "16U millimetres"),
-                        lcmt_image.CHANNEL_TYPE_FLOAT32: ("f4", 1.0, "32F metres")}
-
-
-def _constant_names(prefix: str) -> dict:
-    return {getattr(lcmt_image, n): n[len(prefix):] for n in dir(lcmt_image) if n.startswith(prefix)}
-
-
-def decode_depth_image(msg, model: CameraModel = AZURE_KINECT_NFOV) -> np.ndarray | None:
-    """The depth image (H, W) float64 in metres of an lcmt_image_array (see the module docstring).
-
-    None for an empty array (what a subscriber holds before its first message); a ValueError naming
-    the problem for an array without a depth image or with one this cannot read.
-    """
-    if msg.num_images == 0:
-        return None
-    formats, channels, methods = (_constant_names(p) for p in ("PIXEL_FORMAT_", "CHANNEL_TYPE_",
-                                                                "COMPRESSION_METHOD_"))
-    depth = [im for im in msg.images[:msg.num_images] if im.pixel_format == lcmt_image.PIXEL_FORMAT_DEPTH]
-    if not depth:
-        raise ValueError(f"lcmt_image_array has no depth image (PIXEL_FORMAT_DEPTH); its pixel formats are "
-                         f"{[formats.get(im.pixel_format, im.pixel_format) for im in msg.images[:msg.num_images]]}")
-    im = depth[0]
-    what = f"lcmt_image depth image '{im.header.frame_name}'"
-    if im.channel_type not in _DEPTH_CHANNEL_TYPES:
-        raise ValueError(f"{what} has channel type {channels.get(im.channel_type, im.channel_type)}; a depth image "
-                         "must be UINT16 (millimetres) or FLOAT32 (metres)")
-    code, scale, kind = _DEPTH_CHANNEL_TYPES[im.channel_type]
-    if (im.width, im.height) != (model.width, model.height):
-        raise ValueError(f"{what} is {im.width} x {im.height} (W x H) but the camera model (Azure Kinect NFOV "
-                         f"unbinned) is {model.width} x {model.height}: set the camera driver to NFOV unbinned")
-    dtype = np.dtype(code).newbyteorder(">" if im.bigendian else "<")
-    data = bytes(im.data[:im.size])
-    method = im.compression_method
-    if method == lcmt_image.COMPRESSION_METHOD_ZLIB:
-        import zlib
-
-        try:
-            data = zlib.decompress(data)
-        except zlib.error as e:
-            raise ValueError(f"{what}: zlib decompression failed ({e})") from e
-    elif method == lcmt_image.COMPRESSION_METHOD_PNG:
-        return _decode_png_depth(data, im, what, scale)
-    elif method != lcmt_image.COMPRESSION_METHOD_NOT_COMPRESSED:
-        raise ValueError(f"{what} has compression method {methods.get(method, method)}; supported are "
-                         "NOT_COMPRESSED, ZLIB and PNG (JPEG is lossy: no good for depth)")
-    row_bytes = im.width * dtype.itemsize
-    stride = im.row_stride if im.row_stride > 0 else row_bytes
-    if stride < row_bytes:
-        raise ValueError(f"{what} has row_stride {im.row_stride} < {row_bytes} bytes per row of {im.width} {kind}")
-    needed = stride * (im.height - 1) + row_bytes
-    if len(data) < needed:
-        raise ValueError(f"{what} has {len(data)} bytes of pixel data (after decompression) but {im.width} x "
-                         f"{im.height} {kind} with row_stride {stride} needs {needed}")
-    rows = np.frombuffer(data[:needed] + bytes(stride - row_bytes), np.uint8).reshape(im.height, stride)
-    return rows[:, :row_bytes].copy().view(dtype).astype(np.float64) * scale
-
-
-def _decode_png_depth(data: bytes, im, what: str, scale: float) -> np.ndarray:
-    if im.channel_type != lcmt_image.CHANNEL_TYPE_UINT16:
-        raise ValueError(f"{what}: PNG depth must be UINT16 (millimetres), not FLOAT32")
-    try:
-        import io
-
-        from PIL import Image
-    except ImportError as e:
-        raise ImportError(f"{what} is PNG-compressed; decoding it needs Pillow (pip install pillow)") from e
-    try:
-        png = np.asarray(Image.open(io.BytesIO(data)))
-    except Exception as e:  # Pillow raises several kinds for a corrupt stream
-        raise ValueError(f"{what}: PNG decoding failed ({e})") from e
-    if png.shape != (im.height, im.width):
-        raise ValueError(f"{what}: the PNG is {png.shape} (rows, cols[, channels]); the header says "
-                         f"{im.height} x {im.width} single-channel")
-    return png.astype(np.float64) * scale
-
-
-class DepthImageReceiver(LeafSystem):
-    """Input ``lcmt_image_array`` (Python lcmtype) -> output ``point_cloud`` (Drake PointCloud in W).
-
-    Empty until the first message; see ``decode_depth_image`` and ``back_project_depth``.
-    """
-
-    def __init__(self, X_WC: RigidTransform, model: CameraModel = AZURE_KINECT_NFOV):
-        super().__init__()
-        self._X_WC, self._model = X_WC, model
-        self.DeclareAbstractInputPort("lcmt_image_array", AbstractValue.Make(lcmt_image_array()))
-        self.DeclareAbstractOutputPort("point_cloud", lambda: AbstractValue.Make(PointCloud()), self._calc)
-
-    def _calc(self, context, output):
-        depth = decode_depth_image(self.get_input_port(0).Eval(context), self._model)
-        output.set_value(points_cloud(np.zeros((3, 0)) if depth is None else
-                                      back_project_depth(depth, self._X_WC, self._model)))
 
 
 def pumped_lcm(builder: DiagramBuilder, lcm):
@@ -381,16 +219,17 @@ def make_hardware_station(scenario: Scenario, lcm) -> HardwareStation:
     else:
         if hw.camera_source == "depth_image":
             sub = LcmSubscriberSystem.Make(hw.depth_image_channel, lcmt_image_array, bus)
-            receiver = DepthImageReceiver(X_WC)
+            receiver = DepthImageReceiver(X_WC, period=hw.watchdog_period)
             names = (f"{cam}.depth_image_subscriber", f"{cam}.depth_image_receiver")
         else:
             sub = LcmSubscriberSystem.Make(hw.point_cloud_channel, lcmt_point_cloud, bus)
-            receiver = PointCloudReceiver(X_WC)
+            receiver = PointCloudReceiver(X_WC, period=hw.watchdog_period)
             names = (f"{cam}.point_cloud_subscriber", f"{cam}.point_cloud_receiver")
         cloud_sub = builder.AddNamedSystem(names[0], sub)
         cloud = builder.AddNamedSystem(names[1], receiver)
         builder.Connect(cloud_sub.get_output_port(), cloud.get_input_port())
-    builder.ExportOutput(cloud.get_output_port(), f"{cam}.point_cloud")
+        builder.Connect(cloud.GetOutputPort("report"), watchdog.GetInputPort("camera"))
+    builder.ExportOutput(cloud.GetOutputPort("point_cloud"), f"{cam}.point_cloud")
 
     diagram = builder.Build()
     diagram.set_name("hardware_station")

@@ -223,10 +223,15 @@ def run_trial(station, scenario, plan: Callable | None = None, config: TrialConf
         from dexgrasp_system.station.hardware_station import wait_for_status
 
         dt = scenario.hardware.command_period
+        link = emulator.link if emulator is not None else None
         if emulator is not None:
             emu_sim = emulator.simulator = Simulator(emulator.diagram)
             emu_sim.Initialize()
-            pump = lambda: emu_sim.AdvanceTo(emu_sim.get_context().get_time() + dt)  # noqa: E731
+
+            def pump():
+                emu_sim.AdvanceTo(emu_sim.get_context().get_time() + dt)
+                if link is not None:
+                    link.deliver()
         else:
             pump = None
         try:
@@ -239,7 +244,7 @@ def run_trial(station, scenario, plan: Callable | None = None, config: TrialConf
         if emu_sim is not None:
             emu_offset = emu_sim.get_context().get_time()
     else:
-        dt = 0.1
+        dt, link = 0.1, None
     viewer = station.visualizer if not hardware else (emulator.sim.visualizer if emulator is not None else None)
     if meshcat is not None and viewer is not None:
         viewer.StartRecording()
@@ -260,9 +265,15 @@ def run_trial(station, scenario, plan: Callable | None = None, config: TrialConf
         if t >= t_max:
             break
         t_next = t + dt
+        if link is not None:
+            link.now = t_next
         if emu_sim is not None and (stall_emulator_at is None or t_next <= stall_emulator_at):
             emu_sim.AdvanceTo(t_next + emu_offset)
+        if link is not None:
+            link.deliver()
         sim.AdvanceTo(t_next)
+        if link is not None:
+            link.forward_commands()
     wall_loop = time.perf_counter() - t_loop
     out = td.supervisor.report(ctx)
     if t_done is None:
@@ -280,9 +291,14 @@ def run_trial(station, scenario, plan: Callable | None = None, config: TrialConf
         out["filmstrip_frames"] = write_filmstrip(td, ctx, scenario, out, filmstrip_path)
         out["filmstrip_path"] = str(filmstrip_path) if out["filmstrip_frames"] else None
     if hardware:
+        from dexgrasp_system.station.hardware_station import link_report
+
         status = td.diagram.GetSubsystemByName("station").GetOutputPort("hardware.status").Eval(
             td.diagram.GetSubsystemByName("station").GetMyContextFromRoot(ctx))
         out["hardware_status"] = dc.asdict(status)
+        out["link_guards"] = link_report(station, ctx)
+        if link is not None:
+            out["link_faults"] = link.report()
     motion = [v for k, v in out["phases_s"].items() if k not in ("observe", "plan", "feasibility")]
     sim_s, wall_s = (sum(v["sim_s"] for v in motion), sum(v["wall_s"] for v in motion)) if motion \
         else (ctx.get_time(), wall_loop)
@@ -293,16 +309,20 @@ def run_trial(station, scenario, plan: Callable | None = None, config: TrialConf
 
 def run_trial_with_emulator(scenario, plan: Callable | None = None, config: TrialConfig | None = None,
                             meshcat=None, seed: int = 0, judge=None, lcm=None,
-                            stall_emulator_at: float | None = None) -> dict:
+                            stall_emulator_at: float | None = None, faults=None) -> dict:
     """A trial through the hardware interface of ``scenario`` (it needs a ``hardware:`` section) against an
     in-process emulator of the robot, both on one ``memq://`` LCM (``lcm``, a DrakeLcm("memq://") by
     default; never multicast). The judge defaults to the emulator's ground truth, so the outcome is
-    comparable with a direct simulated trial. Adds ``lcm_messages`` ({channel: messages seen}) to the result.
+    comparable with a direct simulated trial. Adds ``lcm_messages`` ({channel: messages seen}) and
+    ``command_steps`` (station/link_faults.CommandStepMeter: the largest step of each command stream) to the
+    result. ``faults`` (a link_faults.FaultSpec or its text) puts a FaultyLink between the two: the
+    emulator gets a bus of its own, and the counts are what the station sees.
     """
     from pydrake.lcm import DrakeLcm
 
     from dexgrasp_system.station.emulator import make_station_emulator
     from dexgrasp_system.station.hardware_station import make_hardware_station
+    from dexgrasp_system.station.link_faults import CommandStepMeter, FaultSpec, FaultyLink
 
     if scenario.hardware is None:
         raise ValueError("run_trial_with_emulator needs a scenario with a `hardware:` section "
@@ -320,11 +340,20 @@ def run_trial_with_emulator(scenario, plan: Callable | None = None, config: Tria
             continue
         counts[channel] = 0
         lcm.Subscribe(channel, lambda data, c=channel: counts.__setitem__(c, counts[c] + 1))
-    emulator = make_station_emulator(scenario, lcm, meshcat)
+    meter = CommandStepMeter(lcm, hw)
+    if faults is not None:
+        spec = faults if isinstance(faults, FaultSpec) else FaultSpec.parse(str(faults))
+        robot_lcm = DrakeLcm("memq://")
+        emulator = make_station_emulator(scenario, robot_lcm, meshcat)
+        emulator.link = FaultyLink(robot_lcm, lcm, hw, spec, seed)
+    else:
+        emulator = make_station_emulator(scenario, lcm, meshcat)
     station = make_hardware_station(scenario, lcm)
     if judge is None:  # the emulator's ground truth, read from its Simulator (made by run_trial)
         judge = GroundTruthJudge.for_station(emulator.sim, scenario.object.name, cfg, read_poses=lambda: (
             emulator.diagram.GetOutputPort("sim_only.body_poses").Eval(emulator.simulator.get_context())))
     out = run_trial(station, scenario, plan, cfg, meshcat, seed, judge, emulator, stall_emulator_at)
+    lcm.HandleSubscriptions(0)
     out["lcm_messages"] = dict(counts)
+    out["command_steps"] = meter.report()
     return out

@@ -218,6 +218,11 @@ class TrialSupervisor(LeafSystem):
         if not len(p_WP):
             if t - s.t_stage < self._cfg.observe_timeout_s:
                 return False  # the camera driver has not sent a cloud yet
+            if self._status.HasValue(context) and not self._status.Eval(context).camera_accepted:
+                status = self._status.Eval(context)  # on the hardware: the camera link, not the scene
+                why = f" ({status.camera_rejected} rejected: {status.camera_reason})" if status.camera_rejected else ""
+                return self._fail(s, t, "controller error", f"controller error: camera: no point cloud accepted "
+                                  f"within {self._cfg.observe_timeout_s} s{why}")
             return self._fail(s, t, "no object", f"perception: no camera points within "
                               f"{self._cfg.observe_timeout_s} s")
         try:

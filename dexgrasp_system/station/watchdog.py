@@ -45,11 +45,18 @@ class StatusReport:
     panda_age_s: float = 0.0
     allegro_age_s: float = 0.0
     tripped_at_s: float | None = None  # this diagram's time when it tripped
+    # The camera (camera_lcm.CameraReport, passed on; a stale camera does not trip the watchdog, as the
+    # arm can hold without it: the supervisor names it where a cloud is needed).
+    camera_accepted: int = 0
+    camera_rejected: int = 0
+    camera_reason: str = ""  # why its last rejected message was rejected
+    camera_age_s: float | None = None  # since its last accepted message; None before the first
 
 
 class StatusWatchdog(LeafSystem):
     """Inputs ``panda.position_commanded`` (7), ``allegro.position_commanded`` (16), ``panda_status``
-    (Python ``lcmt_panda_status``), ``allegro_status`` (Python ``lcmt_allegro_status``);
+    (Python ``lcmt_panda_status``), ``allegro_status`` (Python ``lcmt_allegro_status``), ``camera``
+    (optional: the camera receiver's CameraReport, passed on in ``status``);
     outputs ``panda.position`` (7), ``allegro.position`` (16), ``status`` (StatusReport). See the module docstring.
     """
 
@@ -68,6 +75,9 @@ class StatusWatchdog(LeafSystem):
         self._panda_status = self.DeclareAbstractInputPort("panda_status", AbstractValue.Make(lcmt_panda_status()))
         self._hand_status = self.DeclareAbstractInputPort("allegro_status",
                                                           AbstractValue.Make(lcmt_allegro_status()))
+        from dexgrasp_system.station.camera_lcm import CameraReport
+
+        self._camera = self.DeclareAbstractInputPort("camera", AbstractValue.Make(CameraReport()))  # optional
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
         self.DeclareVectorOutputPort("panda.position", NUM_PANDA, self._calc_panda)
         self.DeclareVectorOutputPort("allegro.position", NUM_ALLEGRO, self._calc_hand)
@@ -122,8 +132,15 @@ class StatusWatchdog(LeafSystem):
         x = context.get_discrete_state(self._state).get_value()
         t_trip = float(x[_TRIP_T])
         p_age, a_age = self._ages(x, t_trip if x[_TRIPPED] else context.get_time())
+        camera = {}
+        if self._camera.HasValue(context):
+            c = self._camera.Eval(context)
+            age = None if c.last_accepted_s is None else context.get_time() - c.last_accepted_s
+            camera = dict(camera_accepted=c.accepted, camera_rejected=c.rejected, camera_reason=c.last_reason,
+                          camera_age_s=age)
         if x[_TRIPPED]:
             why = self._stale(x, t_trip)
-            output.set_value(StatusReport(False, f"status stale ({why})", float(p_age), float(a_age), t_trip))
+            output.set_value(StatusReport(False, f"status stale ({why})", float(p_age), float(a_age), t_trip,
+                                          **camera))
         else:
-            output.set_value(StatusReport(True, "", float(p_age), float(a_age), None))
+            output.set_value(StatusReport(True, "", float(p_age), float(a_age), None, **camera))
