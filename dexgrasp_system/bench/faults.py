@@ -4,7 +4,9 @@ Each row is one whole trial through the hardware station against the in-process 
 with one fault spec of station/link_faults.py between them: statuses dropped, delayed, jittered,
 duplicated, reordered or corrupted (NaN positions, a wrong joint count, a wrong utime), the camera's
 messages dropped, corrupted or stopped, a driver that stops. The planner is the cloud heuristic (no
-weights: the link is what is measured), on the hardware scenario's default object.
+weights: the link is what is measured), on the hardware scenario's default object; it plans once, on
+the first cloud the suite sees, and that plan is replayed in every later trial (the heuristic takes
+about 45 s here, and the clouds are the same scene).
 
 What each row says (required: the outcome is ``success`` or a named ``controller error``, never a crash
 or a hang; the command stream never jumps):
@@ -50,7 +52,25 @@ FAULTS = (
 QUICK = ("none", "status: 10 % NaN joint positions", "camera stops at 0 s")
 
 
-def fault_row(name: str, spec: str, seed: int = 0) -> dict:
+class ReplayedPlanner:
+    """A plan factory: ``cloud_heuristic_planner`` on the first call's cloud, its answer replayed after."""
+
+    def __init__(self, seed: int = 0):
+        self._seed, self._answer = seed, None
+
+    def __call__(self, X_WO):
+        from dexgrasp_system.planning.heuristic import cloud_heuristic_planner
+
+        inner = cloud_heuristic_planner(X_WO, seed=self._seed)
+
+        def plan(p_OP):
+            if self._answer is None:
+                self._answer = inner(p_OP)
+            return self._answer[0].copy(), self._answer[1]
+        return plan
+
+
+def fault_row(name: str, spec: str, seed: int = 0, planner: ReplayedPlanner | None = None) -> dict:
     """One trial under ``spec``; an exception becomes outcome 'crash' (which the suite must never show)."""
     from pydrake.lcm import DrakeLcm
 
@@ -61,7 +81,8 @@ def fault_row(name: str, spec: str, seed: int = 0) -> dict:
     scenario = load_scenario(paths.STATIONS_DIR / "hardware.yaml")
     t0 = time.perf_counter()
     try:
-        out = run_trial_with_emulator(scenario, lcm=DrakeLcm("memq://"), seed=seed, faults=spec or None)
+        out = run_trial_with_emulator(scenario, lcm=DrakeLcm("memq://"), seed=seed, faults=spec or None,
+                                      plan_factory=planner or ReplayedPlanner(seed))
     except Exception as e:  # noqa: BLE001  (the row records it: the suite's point is that none happens)
         return {"fault": name, "spec": spec, "outcome": "crash", "success": False,
                 "failure_reason": f"{type(e).__name__}: {e}", "trial_wall_s": time.perf_counter() - t0}
@@ -84,7 +105,8 @@ def run(quick: bool = False, json_path=None, mesh_dir=None) -> dict:
     if mesh_dir:
         raise ValueError("bench faults runs the hardware scenario's own object; it takes no --mesh-dir")
     faults = [f for f in FAULTS if not quick or f[0] in QUICK]
-    rows = [fault_row(name, spec) for name, spec in tqdm(faults, desc="bench faults", unit="trial")]
+    planner = ReplayedPlanner()
+    rows = [fault_row(name, spec, planner=planner) for name, spec in tqdm(faults, desc="bench faults", unit="trial")]
     jp = json_path or RESULTS_DIR / "faults.json"
     notes = ("One trial per fault on stations/hardware.yaml against the emulator (memq://), heuristic planner. "
              "max_step_ratio <= 1: no command step exceeded one command period at the joint's velocity limit.")

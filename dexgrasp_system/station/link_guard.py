@@ -151,10 +151,19 @@ class CommandRateLimiter(LeafSystem):
         self._measured = self.DeclareVectorInputPort("state", 2 * n)
         self._valid = self.DeclareVectorInputPort("valid", 1)
         self._x = self.DeclareDiscreteState(n + 2)  # [command sent; periods clamped; started]
-        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._start)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self.DeclareVectorOutputPort("command", BasicVector(n), self._calc,
                                      prerequisites_of_calc={self.xd_ticket()})
+
+    def _start(self, context, discrete_state):
+        x = np.zeros(self._n + 2)
+        u = self._cmd.Eval(context)
+        if self._valid.Eval(context)[0]:
+            x[:self._n], x[-1] = self._measured.Eval(context)[:self._n], 1.0
+        elif np.isfinite(u).all():
+            x[:self._n] = u
+        discrete_state.get_mutable_vector(self._x).SetFromVector(x)
 
     def _update(self, context, discrete_state):
         x = context.get_discrete_state(self._x).get_value().copy()
@@ -177,4 +186,4 @@ class CommandRateLimiter(LeafSystem):
         output.SetFromVector(context.get_discrete_state(self._x).get_value()[:self._n])
 
     def limited_steps(self, context) -> int:
-        return int(context.get_discrete_state(self._x).get_value()[-1])
+        return int(context.get_discrete_state(self._x).get_value()[self._n])

@@ -309,7 +309,8 @@ def run_trial(station, scenario, plan: Callable | None = None, config: TrialConf
 
 def run_trial_with_emulator(scenario, plan: Callable | None = None, config: TrialConfig | None = None,
                             meshcat=None, seed: int = 0, judge=None, lcm=None,
-                            stall_emulator_at: float | None = None, faults=None) -> dict:
+                            stall_emulator_at: float | None = None, faults=None,
+                            plan_factory: Callable | None = None) -> dict:
     """A trial through the hardware interface of ``scenario`` (it needs a ``hardware:`` section) against an
     in-process emulator of the robot, both on one ``memq://`` LCM (``lcm``, a DrakeLcm("memq://") by
     default; never multicast). The judge defaults to the emulator's ground truth, so the outcome is
@@ -352,7 +353,8 @@ def run_trial_with_emulator(scenario, plan: Callable | None = None, config: Tria
     if judge is None:  # the emulator's ground truth, read from its Simulator (made by run_trial)
         judge = GroundTruthJudge.for_station(emulator.sim, scenario.object.name, cfg, read_poses=lambda: (
             emulator.diagram.GetOutputPort("sim_only.body_poses").Eval(emulator.simulator.get_context())))
-    out = run_trial(station, scenario, plan, cfg, meshcat, seed, judge, emulator, stall_emulator_at)
+    out = run_trial(station, scenario, plan, cfg, meshcat, seed, judge, emulator, stall_emulator_at,
+                    plan_factory=plan_factory)
     lcm.HandleSubscriptions(0)
     out["lcm_messages"] = dict(counts)
     out["command_steps"] = meter.report()
