@@ -74,6 +74,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--with-emulator", action="store_true",
                     help="with a hardware station YAML: run the hardware path against an in-process "
                          "simulated robot over memq:// LCM")
+    ap.add_argument("--faults", default=None, metavar="SPEC",
+                    help="with --with-emulator: faults on the robot link, e.g. status.drop=0.2,camera.stop=3 "
+                         "(station/link_faults.py lists the kinds)")
     ap.add_argument("--meshcat", action="store_true", help="serve the scene live on localhost")
     ap.add_argument("--out", default=None, metavar="DIR",
                     help="folder for result.json and replay.html (default runs/<UTC timestamp>/)")
@@ -129,6 +132,15 @@ def parse_args(argv=None) -> argparse.Namespace:
         ap.error(f"--out '{args.out}' is not a writable folder: {problem}")
     if args.with_emulator and args.hold:
         ap.error("--with-emulator runs a trial; it does not combine with --hold")
+    if args.faults is not None:
+        from dexgrasp_system.station.link_faults import FaultSpec, FaultSpecError
+
+        if not args.with_emulator:
+            ap.error("--faults acts on the link to the emulator: add --with-emulator (and a hardware station YAML)")
+        try:
+            args.faults = FaultSpec.parse(args.faults)
+        except FaultSpecError as e:
+            ap.error(f"--faults: {e}")
     if args.method not in STATION_PLANNERS and not args.hold:
         from dexgrasp_system.planning import METHODS
 
@@ -317,22 +329,6 @@ def make_planner(method: str, X_WO, seed: int, weights: str | None = None, info:
     return plan
 
 
-def _emulator_trial_function():
-    """The hardware-path trial against an in-process emulator, from station/ (None when not built yet)."""
-    import importlib
-
-    for module in ("dexgrasp_system.station.pick_and_rotate", "dexgrasp_system.station.emulator",
-                   "dexgrasp_system.station.hardware_station", "dexgrasp_system.station.supervisor"):
-        try:
-            mod = importlib.import_module(module)
-        except ImportError:
-            continue
-        fn = getattr(mod, "run_trial_with_emulator", None)
-        if fn is not None:
-            return fn
-    return None
-
-
 def run_trial_cli(args: argparse.Namespace) -> dict:
     """One trial from parsed arguments (also used by ``bench station``); returns the summary dict."""
     from dexgrasp_system.station.pick_and_rotate import run_trial
@@ -342,18 +338,12 @@ def run_trial_cli(args: argparse.Namespace) -> dict:
     apply_object_args(scenario, args)
     seed = scenario.random_seed if args.seed is None else int(args.seed)
     hardware, with_emulator = scenario.hardware is not None, getattr(args, "with_emulator", False)
-    run_emulated = None
     if hardware and not with_emulator:
         raise CliError(f"{args.station} describes the real robot (a `hardware:` section); this command runs "
                        "trials on it only against the emulator: add --with-emulator (or use stations/sim.yaml)")
     if with_emulator and not hardware:
         raise CliError(f"--with-emulator needs a hardware station YAML (e.g. stations/hardware.yaml); "
                        f"{args.station} has no `hardware:` section")
-    if hardware:
-        run_emulated = _emulator_trial_function()
-        if run_emulated is None:
-            raise CliError("--with-emulator: the hardware-path trial (station run_trial_with_emulator) is not "
-                           "built yet; run the simulated station instead (stations/sim.yaml)")
     # Load the planner before building anything, so that missing weights fail fast.
     info: dict = {}
     if args.method == "oracle" and hardware:
@@ -363,7 +353,10 @@ def run_trial_cli(args: argparse.Namespace) -> dict:
                                                                      getattr(args, "weights", None), info)
     meshcat = _meshcat(args, scenario)
     if hardware:
-        summary = run_emulated(scenario, plan=plan, meshcat=meshcat, seed=seed)
+        from dexgrasp_system.station.pick_and_rotate import run_trial_with_emulator
+
+        summary = run_trial_with_emulator(scenario, plan=plan, meshcat=meshcat, seed=seed,
+                                          faults=getattr(args, "faults", None))
     else:
         from dexgrasp_system.station.sim_station import make_sim_station
 
@@ -383,6 +376,8 @@ def run_trial_cli(args: argparse.Namespace) -> dict:
     summary.update({"method": args.method, "object": scenario.object.name, "yaw_deg": scenario.object.yaw_deg,
                     "seed": seed, "replay_path": replay, "station": str(args.station),
                     "hardware_path": hardware})
+    if hardware:
+        summary["faults"] = str(args.faults) if getattr(args, "faults", None) else None
     if "scores" in info:
         chosen = summary.get("chosen_index")
         summary["planner_timings_ms"] = info["timings_ms"]

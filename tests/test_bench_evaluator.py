@@ -24,10 +24,14 @@ def test_every_table_i_encoding_is_trained_and_scored_on_the_test_split(tiny_dat
     monkeypatch.setenv("DEXGRASP_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "evaluator.json"
     report = bench_evaluator.run(json_path=out, steps=2, data=tiny_dataset)
-    rows = report["rows"]
+    rows, shipped = report["rows"][:-1], report["rows"][-1]
     assert [r["encoding"] for r in rows] == ["none"] + [",".join(map(str, e)) for e in bench_evaluator.ENCODINGS[1:]]
-    for r in rows:  # DESIGN's row keys, rates as fractions
-        assert 0.0 <= r["accuracy"] <= 1.0 and r["steps"] == 2 and 0.5 <= r["majority_rate"] <= 1.0
+    assert all(r["steps"] == 2 for r in rows)
+    # Beside them, the shipped evaluator on the same pairs (its own training length).
+    assert shipped["encoding"] == "shipped (10,4,0)" and shipped["steps"] > 2
+    assert shipped["majority_rate"] == rows[0]["majority_rate"]  # the same test pairs
+    for r in rows + [shipped]:  # DESIGN's row keys, rates as fractions
+        assert 0.0 <= r["accuracy"] <= 1.0 and 0.5 <= r["majority_rate"] <= 1.0
         for k in ("recall_pos", "recall_neg", "balanced_accuracy", "auroc"):
             assert r[k] is None or 0.0 <= r[k] <= 1.0
         assert 0.0 <= r["ece"] <= 1.0

@@ -204,6 +204,9 @@ def test_sim_station_places_a_mesh_object_on_the_table(tmp_path):
     (["--method", "dexs-nope"], "unknown --method"),
     (["--station", "nope.yaml"], "no such scenario file"),
     (["--with-emulator", "--hold"], "does not combine with --hold"),
+    (["--faults", "status.drop=0.2"], "--faults acts on the link to the emulator: add --with-emulator"),
+    (["--with-emulator", "--faults", "status.drop=2"], "--faults: fault 'status.drop=2': drop is a fraction"),
+    (["--with-emulator", "--faults", "arm.drop=0.1"], "unknown target 'arm'"),
 ])
 def test_run_station_rejects_bad_arguments(argv, message, capsys):
     with pytest.raises(SystemExit) as e:

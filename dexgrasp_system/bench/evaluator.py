@@ -6,8 +6,9 @@ labels of --evaluator protocol, default `strict`), then scored on every grasp of
 recall on positives (true-positive rate at D > 0.5), recall on negatives (true-negative rate),
 accuracy, balanced accuracy, AUROC, the expected calibration error (ECE) and the majority-class
 rate the accuracy must beat (bench/calibration.py), plus a reliability diagram of every encoding.
-All encodings are trained and scored in one run, side by side. ``--quick`` trains each for 300
-steps instead of the default 3000 (``--steps N`` overrides both).
+All encodings are trained and scored in one run, side by side, and beside them the shipped evaluator
+(the row ``shipped (F_p,F_r,F_q)``: the score the planner reads as a probability). ``--quick`` trains
+each for 300 steps instead of the default 3000 (``--steps N`` overrides both).
 """
 
 from __future__ import annotations
@@ -72,6 +73,10 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = 
             curves[name] = (prob, table.label.numpy())
             rows.append({"encoding": name, **classifier_metrics(prob, table.label.numpy()),
                          "val_accuracy": result.metrics["val_accuracy"], "steps": result.steps})
+        shipped = shipped_row(protocol, table, bps, data)
+        if shipped is not None:
+            rows.append(shipped[0])
+            curves[shipped[0]["encoding"]] = shipped[1]
     n_pos = int(table.label.sum())
     notes = (f"Labels: `{protocol}` protocol. Trained {n_steps} steps each (batch {base.batch_size}, seed "
              f"{base.seed}) on the `train` objects; scored on {len(table)} (view, grasp) pairs ({n_pos} positive, "
@@ -84,6 +89,26 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = 
     out = Path(json_path) if json_path else RESULTS_DIR / "evaluator.json"
     plot_reliability(curves, out.with_name(out.stem + "_reliability.png"))
     return report
+
+
+def shipped_row(protocol: str, table, bps, data=None, weights=None):
+    """(row, (probabilities, labels)) of the shipped DexEvaluator on the same `test` pairs (re-encoded with
+    its own BPS basis if that differs), or None when no evaluator ships. This is the score the planner
+    reads as a probability, so its calibration is the one that matters."""
+    from dexgrasp_system.models.checkpoint import load_checkpoint
+    from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR
+
+    path = Path(weights or DEFAULT_WEIGHTS_DIR) / "dexevaluator.safetensors"
+    if not path.is_file():
+        return None
+    ckpt = load_checkpoint(path, family="dexevaluator")
+    same_basis = ckpt.bps is not None and torch.equal(ckpt.bps.b_OB, bps.b_OB)
+    own = table if same_basis else score_table(protocol, ckpt.bps, ckpt.normalizer, data)[0]
+    prob, label = predict(ckpt.model, own), own.label.numpy()
+    enc = ",".join(map(str, ckpt.model.config.frequencies))
+    return ({"encoding": f"shipped ({enc})", **classifier_metrics(prob, label),
+             "val_accuracy": ckpt.provenance.get("metrics", {}).get("val_accuracy"),
+             "steps": ckpt.provenance.get("steps")}, (prob, label))
 
 
 def predict(model, table, chunk: int = 4096):
