@@ -329,8 +329,10 @@ def make_planner(method: str, X_WO, seed: int, weights: str | None = None, info:
     return plan
 
 
-def run_trial_cli(args: argparse.Namespace) -> dict:
-    """One trial from parsed arguments (also used by ``bench station``); returns the summary dict."""
+def run_trial_cli(args: argparse.Namespace, meshcat=None) -> dict:
+    """One trial from parsed arguments (also used by ``bench station`` and ``bench soak``); returns the
+    summary dict. ``meshcat``: a Meshcat to draw in (``bench soak`` keeps one for many trials); by default
+    one is made when the arguments ask for it."""
     from dexgrasp_system.station.pick_and_rotate import run_trial
     from dexgrasp_system.station.scenario import load_scenario
 
@@ -351,7 +353,7 @@ def run_trial_cli(args: argparse.Namespace) -> dict:
                        "true object pose); use a learned method or heuristic on the hardware path")
     plan = None if args.method in STATION_PLANNERS else make_planner(args.method, None, seed,
                                                                      getattr(args, "weights", None), info)
-    meshcat = _meshcat(args, scenario)
+    meshcat = meshcat if meshcat is not None else _meshcat(args, scenario)
     if hardware:
         from dexgrasp_system.station.pick_and_rotate import run_trial_with_emulator
 

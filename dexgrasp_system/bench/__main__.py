@@ -16,6 +16,7 @@ SUITES = {
     "evaluator": "dexgrasp_system.bench.evaluator",
     "fidelity": "dexgrasp_system.bench.fidelity",
     "faults": "dexgrasp_system.bench.faults",
+    "soak": "dexgrasp_system.bench.soak",
 }
 PLANNED = ()
 
@@ -33,13 +34,14 @@ def main(argv=None) -> int:
     ap.add_argument("--weights", default=None, help="checkpoint folder (default: the shipped weights)")
     ap.add_argument("--workers", type=int, default=None, help="local Ray CPUs (default: all)")
     ap.add_argument("--steps", type=int, default=None, help="training steps per model (evaluator)")
+    ap.add_argument("--trials", type=int, default=None, help="consecutive trials in one process (soak)")
     args = ap.parse_args(argv)
     if args.suite not in SUITES:
         ap.error(f"suite '{args.suite}' is not built yet; available: {', '.join(sorted(SUITES))}")
     module = importlib.import_module(SUITES[args.suite])
     extra = {"methods": tuple(args.methods.split(",")) if args.methods else None, "objects_per_set": args.objects,
              "views": args.views, "yaws": args.yaws, "weights": args.weights, "workers": args.workers,
-             "steps": args.steps}
+             "steps": args.steps, "trials": args.trials}
     accepted = inspect.signature(module.run).parameters
     given = {k: v for k, v in extra.items() if v is not None}
     unsupported = sorted(k for k in given if k not in accepted)

@@ -86,17 +86,18 @@ def fault_row(name: str, spec: str, seed: int = 0, planner: ReplayedPlanner | No
     except Exception as e:  # noqa: BLE001  (the row records it: the suite's point is that none happens)
         return {"fault": name, "spec": spec, "outcome": "crash", "success": False,
                 "failure_reason": f"{type(e).__name__}: {e}", "trial_wall_s": time.perf_counter() - t0}
-    status, guards, steps = out["hardware_status"], out["link_guards"], out["command_steps"]
+    # (a trial that never got a valid status ends before its Simulator starts: no status, no guards)
+    status, guards, steps = out["hardware_status"] or {}, out["link_guards"] or {}, out["command_steps"]
     hw = scenario.hardware
     return {"fault": name, "spec": spec, "outcome": out["outcome"], "success": out["success"],
             "failure_reason": out["failure_reason"],
             "max_step_ratio_panda": steps["panda"]["max_step_ratio"],
             "max_step_ratio_allegro": steps["allegro"]["max_step_ratio"],
             "non_finite_commands": steps["panda"]["non_finite"] + steps["allegro"]["non_finite"],
-            "watchdog_tripped": not status["ok"], "tripped_at_s": status["tripped_at_s"],
-            "rejected_panda": guards[hw.panda_status_channel]["rejected"],
-            "rejected_allegro": guards[hw.allegro_status_channel]["rejected"],
-            "camera_rejected": status["camera_rejected"],
+            "watchdog_tripped": not status.get("ok", True), "tripped_at_s": status.get("tripped_at_s"),
+            "rejected_panda": guards.get(hw.panda_status_channel, {}).get("rejected"),
+            "rejected_allegro": guards.get(hw.allegro_status_channel, {}).get("rejected"),
+            "camera_rejected": status.get("camera_rejected"),
             "faults_applied": (out.get("link_faults") or {}).get("counts", {}),
             "sim_time_s": out["sim_time_s"], "trial_wall_s": out["trial_wall_s"]}
 

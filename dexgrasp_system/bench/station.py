@@ -46,8 +46,9 @@ def probe_columns(s: dict) -> dict:
             "max_rise_cm": max(rise) if rise else None}
 
 
-def one_trial(method: str, obj: str, yaw: float, weights: str | None, seed: int = 0) -> dict:
-    """One trial through run_station's code path; errors become a row with failure_reason 'error: ...'."""
+def one_trial(method: str, obj: str, yaw: float, weights: str | None, seed: int = 0, meshcat=None) -> dict:
+    """One trial through run_station's code path; errors become a row with failure_reason 'error: ...'.
+    ``meshcat``: draw in this Meshcat (bench soak), else none."""
     import torch
 
     from dexgrasp_system.run_station import CliError, parse_args, run_trial_cli
@@ -56,7 +57,7 @@ def one_trial(method: str, obj: str, yaw: float, weights: str | None, seed: int 
     args = parse_args(["--object", obj, "--yaw", str(yaw), "--method", method, "--seed", str(seed)]
                       + (["--weights", str(weights)] if weights else []))
     try:
-        s = run_trial_cli(args)
+        s = run_trial_cli(args, meshcat=meshcat)
     except (CliError, ValueError, RuntimeError) as e:
         return {"method": method, "object": obj, "yaw_deg": yaw, "success": False,
                 "failure_reason": f"error: {e}"}

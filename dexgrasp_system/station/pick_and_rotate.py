@@ -239,7 +239,9 @@ def run_trial(station, scenario, plan: Callable | None = None, config: TrialConf
         except RuntimeError as e:  # no robot: an outcome, not a crash
             out = new_report()
             out.update(outcome="controller error", failure_reason=f"controller error: {e}",
-                       trial_wall_s=time.perf_counter() - t_start)
+                       trial_wall_s=time.perf_counter() - t_start, hardware_status=None, link_guards=None)
+            if link is not None:
+                out["link_faults"] = link.report()
             return out
         if emu_sim is not None:
             emu_offset = emu_sim.get_context().get_time()
