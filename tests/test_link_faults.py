@@ -136,6 +136,7 @@ def test_fault_spec_round_trips():
 def _link(hw, spec, seed=0):
     robot, station = DrakeLcm("memq://"), DrakeLcm("memq://")
     link = FaultyLink(robot, station, hw, FaultSpec.parse(spec), seed)
+    link.trial_offset = 0.0
     got = []
     station.Subscribe(hw.panda_status_channel, lambda data: got.append(lcmt_panda_status.decode(data)))
     station.Subscribe(hw.allegro_status_channel, lambda data: got.append(lcmt_allegro_status.decode(data)))
@@ -168,7 +169,7 @@ def test_link_without_faults_passes_everything_in_order(hw):
     ("status.drop=1", []),
     ("panda_status.duplicate=1", [1000, 1000, 2000, 2000, 3000, 3000, 4000, 4000]),
     ("status.reorder=1", [2000, 1000, 4000, 3000]),
-    ("all.stop=0.0025", [1000, 2000]),
+    ("all.stop=0.0025", [1000, 2000]),  # (trial_offset 0 below: trial time = the emulator's)
     ("allegro_status.drop=1", [1000, 2000, 3000, 4000]),  # another channel's fault
     ("camera.drop=1", [1000, 2000, 3000, 4000]),
 ])

@@ -4,9 +4,11 @@
 (``station_lcm``), both ``memq://``. Commands (Panda, Allegro) cross from the station to the robot
 unchanged; the robot's status and camera messages cross the other way through the faults of a
 ``FaultSpec``. The trial loop (pick_and_rotate.run_trial) drives it in lockstep with the two Simulators:
-``now`` is set to the trial time before the emulator steps, ``deliver()`` after it publishes what is due
-to the station, and ``forward_commands()`` after the station's step passes its commands on, so with no
-faults every message takes the same one step as on a shared bus.
+``now`` (the emulator's time) is set before the emulator steps, ``deliver()`` after it publishes what is
+due to the station, and ``forward_commands()`` after the station's step passes its commands on, so with
+no faults every message takes the same one step as on a shared bus. ``trial_offset`` is the emulator's
+time when the trial starts (after the first status); ``stop=T`` counts T from then, and acts from the
+very start when T is 0.
 
 A spec is a comma-separated list of ``TARGET.KIND=VALUE`` (``run_station --with-emulator --faults``):
   TARGET  panda_status, allegro_status, status (both), camera, all
@@ -92,7 +94,8 @@ class FaultyLink:
                 raise ValueError(f"FaultyLink joins in-process buses only (memq://), got {lcm.get_lcm_url()}")
         self._robot, self._station, self._spec = robot_lcm, station_lcm, spec
         self._rng = np.random.default_rng(seed)
-        self.now = 0.0  # trial time, set by the trial loop
+        self.now = 0.0  # the emulator's time, set by the trial loop
+        self.trial_offset: float | None = None  # the emulator's time at the trial's t = 0 (None before)
         self._queue: list = []  # (release time, sequence, channel, bytes)
         self._seq = 0
         self._held: dict[str, bytes] = {}  # reorder: the message waiting for the next one
@@ -123,7 +126,7 @@ class FaultyLink:
         faults = self._faults(channel)
         delay = 0.0
         for f in faults:
-            if f.kind == "stop" and self.now >= f.value:
+            if f.kind == "stop" and self.trial_time() >= f.value:
                 self.counts["stop"] += 1
                 return
             if f.kind == "drop" and self._hit("drop", f.value):
@@ -183,6 +186,10 @@ class FaultyLink:
     def _wrong_utime(self, utime: int = 0) -> int:
         self._utime_flip = not self._utime_flip
         return 0 if self._utime_flip else utime + _FUTURE_US
+
+    def trial_time(self) -> float:
+        """Seconds since the trial started; 0 while it waits for the first status."""
+        return 0.0 if self.trial_offset is None else self.now - self.trial_offset
 
     def deliver(self) -> None:
         """Publishes onto the station's bus every queued message that is due at ``now``."""

@@ -230,7 +230,8 @@ def run_trial(station, scenario, plan: Callable | None = None, config: TrialConf
 
             def pump():
                 emu_sim.AdvanceTo(emu_sim.get_context().get_time() + dt)
-                if link is not None:
+                if link is not None:  # its clock is the emulator's
+                    link.now = emu_sim.get_context().get_time()
                     link.deliver()
         else:
             pump = None
@@ -245,6 +246,8 @@ def run_trial(station, scenario, plan: Callable | None = None, config: TrialConf
             return out
         if emu_sim is not None:
             emu_offset = emu_sim.get_context().get_time()
+            if link is not None:
+                link.trial_offset = emu_offset
     else:
         dt, link = 0.1, None
     viewer = station.visualizer if not hardware else (emulator.sim.visualizer if emulator is not None else None)
@@ -268,7 +271,7 @@ def run_trial(station, scenario, plan: Callable | None = None, config: TrialConf
             break
         t_next = t + dt
         if link is not None:
-            link.now = t_next
+            link.now = t_next + emu_offset
         if emu_sim is not None and (stall_emulator_at is None or t_next <= stall_emulator_at):
             emu_sim.AdvanceTo(t_next + emu_offset)
         if link is not None:
