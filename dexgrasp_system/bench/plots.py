@@ -113,6 +113,9 @@ def plot_faults(rows: list[dict], path: str | Path) -> Path:
         ax.barh(y + dy, [r.get(f"max_step_ratio_{arm}") or 0.0 for r in rows], height=0.38, hatch=hatch,
                 color=[outcome_color.get(r["outcome"], "tab:red") for r in rows], edgecolor="k", linewidth=0.4,
                 label=f"{arm} (hatched)" if hatch else arm)
+    for k, r in enumerate(rows):
+        if not (r.get("max_step_ratio_panda") or r.get("max_step_ratio_allegro")):
+            ax.text(0.01, k, f"no motion: {r['outcome']} before the arm moved", va="center", fontsize=7)
     ax.axvline(1.0, color="k", ls="--", lw=1)
     ax.set_yticks(y, names, fontsize=8)
     ax.invert_yaxis()
