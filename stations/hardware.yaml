@@ -51,6 +51,7 @@ hardware:
     rotation: !Rpy { deg: [-128.17861936214598, 0.0, 51.84277341263094] }
   # Watchdog: no new Panda/Allegro status for this long -> hold the arm, abort the trial (s).
   status_timeout_s: 0.1
+  camera_timeout_s: 0.5  # a cloud older than this is not judged from
   status_startup_timeout_s: 2.0
   watchdog_period: 0.005
   # Emulator only (simulation): status and camera periods (s). It publishes what camera_source

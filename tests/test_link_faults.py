@@ -263,3 +263,27 @@ def test_every_fault_of_the_bench_table_ends_in_success_or_a_controller_error():
         assert row["outcome"] in ("success", "controller error"), row
         assert row["max_step_ratio_panda"] <= 1.0 + 1e-9 and row["max_step_ratio_allegro"] <= 1.0 + 1e-9, row
         assert row["non_finite_commands"] == 0, row
+
+
+@pytest.mark.parametrize("spec", ["", "camera.stop=3"])
+def test_the_camera_judge_never_judges_from_a_stale_cloud(hw_scenario, spec):
+    """The robot's own judge (VisionJudge, the camera cloud): with the camera stopped after the observation,
+    the first check is a named controller error instead of a verdict from an old cloud."""
+    import sys
+    from pathlib import Path
+
+    from dexgrasp_system.station.judges import VisionJudge
+    from dexgrasp_system.station.pick_and_rotate import run_trial_with_emulator
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_hardware_trial import fixed_plan
+
+    judge = VisionJudge(hw_scenario.hardware.X_WC.GetDeterministicValue())
+    out = run_trial_with_emulator(hw_scenario, plan=fixed_plan, lcm=DrakeLcm("memq://"), judge=judge,
+                                  faults=spec or None)
+    if spec:
+        assert out["outcome"] == "controller error", out["failure_reason"]
+        assert out["failure_reason"].startswith("controller error: camera: the last cloud is ")
+        assert out["failure_reason"].endswith("s old at the lift check")
+    else:  # a live camera is judged from: the verdict is the judge's, whatever it is
+        assert "camera" not in out["failure_reason"] and out["outcome"] != "controller error", out["failure_reason"]

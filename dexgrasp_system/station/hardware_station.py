@@ -170,7 +170,7 @@ def make_hardware_station(scenario: Scenario, lcm) -> HardwareStation:
 
     watchdog = builder.AddNamedSystem("watchdog", StatusWatchdog(
         hw.status_timeout_s, hw.status_startup_timeout_s, hw.watchdog_period,
-        hw.panda_status_channel, hw.allegro_status_channel))
+        hw.panda_status_channel, hw.allegro_status_channel, hw.camera_timeout_s))
 
     # Panda.
     panda_sub, panda_guard = guarded(hw.panda_status_channel, lcmt_panda_status, NUM_PANDA_JOINTS, PANDA_ARRAYS,

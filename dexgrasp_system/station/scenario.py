@@ -211,6 +211,9 @@ class HardwareConfig:
     status_timeout_s: float = 0.1
     status_startup_timeout_s: float = 2.0
     watchdog_period: float = 0.005
+    # A camera cloud older than this (no new accepted message) is stale: the trial supervisor does not
+    # judge from it (the camera judge's verdict becomes "controller error: camera: ..."). Seconds.
+    camera_timeout_s: float = 0.5
     # Emulator only (simulation): how often it publishes robot status and camera messages, s. The
     # emulator publishes depth images (lcmt_image_array, 32F metres; zlib-compressed if
     # emulator_depth_image_zlib) when camera_source is "depth_image", else point clouds.
@@ -227,7 +230,8 @@ class HardwareConfig:
         _check(self.pyk4a_intrinsics in PYK4A_INTRINSICS, where, "pyk4a_intrinsics", self.pyk4a_intrinsics,
                f"must be one of {PYK4A_INTRINSICS}")
         for name in ("command_period", "emulator_status_period", "emulator_camera_period", "status_timeout_s",
-                     "status_startup_timeout_s", "watchdog_period", "pyk4a_period", "pyk4a_timeout_s"):
+                     "status_startup_timeout_s", "watchdog_period", "camera_timeout_s", "pyk4a_period",
+                     "pyk4a_timeout_s"):
             v = getattr(self, name)
             _check(_finite(v) and v > 0, where, name, v, "must be a finite number > 0 (seconds)")
         names = self.allegro_message_joint_names

@@ -200,6 +200,12 @@ class TrialSupervisor(LeafSystem):
                 return self._fail(s, t, "controller error", f"controller error: {status.reason}")
         return False
 
+    def _judge_reads_a_stale_camera(self, context) -> bool:
+        """The judge decides from the camera cloud and the hardware says that cloud is stale."""
+        port = getattr(self._judge, "input_port", None) or ""
+        return port.endswith(".point_cloud") and self._status.HasValue(context) and \
+            self._status.Eval(context).camera_stale
+
     def _judge_value(self, context):
         return self._judge_in.Eval(context) if self._judge_in is not None else None
 
@@ -339,6 +345,10 @@ class TrialSupervisor(LeafSystem):
                 self._judge.grasped(s.observed.X_WO[:3, 3], q_meas)
             if name in CHECKS and self._judge is not None:
                 phase, outcome = CHECKS[name]
+                if self._judge_reads_a_stale_camera(context):
+                    age = self._status.Eval(context).camera_age_s
+                    return self._fail(s, t, "controller error", f"controller error: camera: the last cloud is "
+                                      f"{'missing' if age is None else f'{age:.2f} s old'} at the {phase} check")
                 why = self._judge.check(phase, self._judge_value(context), q_meas)
                 if why:
                     where = " (at the carry pose)" if name == "carry" else ""

@@ -51,6 +51,7 @@ class StatusReport:
     camera_rejected: int = 0
     camera_reason: str = ""  # why its last rejected message was rejected
     camera_age_s: float | None = None  # since its last accepted message; None before the first
+    camera_stale: bool = False  # camera connected and no accepted message within camera_timeout_s
 
 
 class StatusWatchdog(LeafSystem):
@@ -61,12 +62,14 @@ class StatusWatchdog(LeafSystem):
     """
 
     def __init__(self, timeout_s: float, startup_timeout_s: float, period: float,
-                 panda_channel: str = "PANDA_STATUS", allegro_channel: str = "ALLEGRO_STATUS"):
+                 panda_channel: str = "PANDA_STATUS", allegro_channel: str = "ALLEGRO_STATUS",
+                 camera_timeout_s: float = 0.5):
         super().__init__()
         if not (timeout_s > 0 and startup_timeout_s > 0 and period > 0):
             raise ValueError(f"watchdog needs positive times, got {timeout_s=}, {startup_timeout_s=}, {period=}")
         self._timeout, self._startup, self._period = float(timeout_s), float(startup_timeout_s), float(period)
         self._names = (panda_channel, allegro_channel)
+        self._camera_timeout = float(camera_timeout_s)
         x0 = np.zeros(_SIZE)
         x0[[_P_UTIME, _A_UTIME]] = _NEVER
         self._state = self.DeclareDiscreteState(BasicVector(x0))
@@ -137,7 +140,7 @@ class StatusWatchdog(LeafSystem):
             c = self._camera.Eval(context)
             age = None if c.last_accepted_s is None else context.get_time() - c.last_accepted_s
             camera = dict(camera_accepted=c.accepted, camera_rejected=c.rejected, camera_reason=c.last_reason,
-                          camera_age_s=age)
+                          camera_age_s=age, camera_stale=age is None or age > self._camera_timeout)
         if x[_TRIPPED]:
             why = self._stale(x, t_trip)
             output.set_value(StatusReport(False, f"status stale ({why})", float(p_age), float(a_age), t_trip,
