@@ -116,7 +116,8 @@ def test_bad_clouds_raise(planner, cloud, bad, match):
 
 
 @pytest.mark.parametrize("bad, match", [
-    ("one_point", "distinct points"), ("origin", "distinct points"), ("off_centre", "centroid is 0.300 m"),
+    ("one_point", "distinct points"), ("origin", "distinct points"),
+    ("off_centre", r"lies 0\.2\d\d m outside the cloud's bounding box \(its centroid is 0\.300 m"),
     ("line", "a point or a line")])
 def test_clouds_no_planner_can_understand_are_refused_before_scoring(planner, cloud, bad, match):
     """The confidently-wrong cases of the robustness issue: 2048 copies of one point, every point at the

@@ -32,9 +32,11 @@ def sample_ball(num_points: int, radius: float, seed: int) -> np.ndarray:
 
 
 # The O-frame contract (DESIGN: O's origin is the centroid of the segmented cloud). The 2048 points
-# resampled from it have their own mean up to 2.4 cm away (bench grasps' views of test, egad_like and
-# ycb_like objects); a cloud that is off by more than twice that was not expressed in O.
-MAX_CENTROID_OFFSET_M = 0.05
+# resampled from it (farthest-point sampling spreads them evenly, so their own mean can sit 5 cm or more
+# from the pixel centroid on a large object seen at a slant) still surround it: the centroid of a cloud
+# lies inside the cloud's bounding box, and FPS keeps the extreme points. A cloud whose box misses O's
+# origin by more than this margin was not expressed in O.
+ORIGIN_OUTSIDE_BOX_M = 0.01
 MIN_DISTINCT_POINTS = 16  # fewer distinct points than this is no object
 MIN_AXIS_EXTENT_M = 0.01  # a cloud thinner than this along two axes is a point or a line, not an object
 
@@ -43,11 +45,6 @@ def check_observation_frame(p_OP: torch.Tensor, what: str = "cloud") -> None:
     """ValueError unless p_OP (N, 3) is centred at O's origin and spans a real object: the clouds a
     grasp planner cannot understand (all one point, a line, a cloud 0.3 m off O) are refused before
     anyone scores grasps on them."""
-    c = p_OP.double().mean(dim=0)
-    if float(c.norm()) > MAX_CENTROID_OFFSET_M:
-        raise ValueError(f"{what}: its centroid is {float(c.norm()):.3f} m from the origin of O (allowed "
-                         f"{MAX_CENTROID_OFFSET_M} m); O is centred at the segmented cloud's centroid: pass "
-                         "p_OP - p_OP.mean(axis=0) and shift the grasps back by the same offset")
     distinct = int(torch.unique(p_OP, dim=0).shape[0])
     if distinct < MIN_DISTINCT_POINTS:
         raise ValueError(f"{what}: only {distinct} distinct points (need {MIN_DISTINCT_POINTS}): a degenerate "
@@ -57,6 +54,13 @@ def check_observation_frame(p_OP: torch.Tensor, what: str = "cloud") -> None:
     if thin >= 2:
         raise ValueError(f"{what}: spans {[round(float(v), 4) for v in span]} m, under {MIN_AXIS_EXTENT_M} m along "
                          f"{thin} axes: a degenerate cloud (a point or a line), not an object")
+    lo, hi = p_OP.double().min(dim=0).values, p_OP.double().max(dim=0).values
+    outside = float(torch.linalg.norm(torch.clamp(lo, min=0.0) + torch.clamp(-hi, min=0.0)))
+    if outside > ORIGIN_OUTSIDE_BOX_M:
+        c = p_OP.double().mean(dim=0)
+        raise ValueError(f"{what}: the origin of O lies {outside:.3f} m outside the cloud's bounding box (its "
+                         f"centroid is {float(c.norm()):.3f} m away); O is centred at the segmented cloud's "
+                         "centroid: pass p_OP - p_OP.mean(axis=0) and shift the grasps back by the same offset")
 
 
 @dataclass(frozen=True)

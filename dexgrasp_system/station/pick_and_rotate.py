@@ -35,6 +35,7 @@ from collections.abc import Callable
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from dexgrasp_system.drake_release import release_python_systems
 from dexgrasp_system.planning.heuristic import cloud_heuristic_planner, cloud_object
 from dexgrasp_system.station.judges import GroundTruthJudge, VisionJudge
 from dexgrasp_system.station.planner_system import GraspPlannerSystem
@@ -199,7 +200,8 @@ def run_trial(station, scenario, plan: Callable | None = None, config: TrialConf
               filmstrip_path=None, plan_factory: Callable | None = None) -> dict:
     """Runs one trial on a built SimStation or HardwareStation; returns the DESIGN summary dict (plus extra keys).
 
-    A station serves one trial: its diagram becomes part of the trial's Diagram.
+    A station serves one trial: its diagram becomes part of the trial's Diagram, which is released when
+    the trial ends (drake_release.py): the station and the trial's systems are unusable afterwards.
 
     ``judge``: see station/judges.py (default: ``default_judge``). ``emulator``: a StationEmulator on the
     hardware station's LCM, advanced in lockstep (see the module docstring; run_trial_with_emulator
@@ -212,10 +214,18 @@ def run_trial(station, scenario, plan: Callable | None = None, config: TrialConf
     approaching and closing, the hand-object contacts after closing, its height through the lift).
     """
     cfg = config or load_trial_config()
-    t_start = time.perf_counter()
-    hardware = _is_hardware(station)
     td = build_trial_diagram(station, scenario, plan, cfg, judge, seed, filmstrip=filmstrip_path is not None,
                              plan_factory=plan_factory)
+    try:
+        return _run(td, station, scenario, cfg, meshcat, emulator, stall_emulator_at, filmstrip_path)
+    finally:  # the finished trial's diagram would otherwise stay alive (drake_release.py)
+        release_python_systems(td.diagram)
+
+
+def _run(td: TrialDiagram, station, scenario, cfg: TrialConfig, meshcat, emulator, stall_emulator_at,
+         filmstrip_path) -> dict:
+    t_start = time.perf_counter()
+    hardware = _is_hardware(station)
     sim = Simulator(td.diagram)
     ctx = sim.get_mutable_context()
     emu_sim = emu_offset = None
@@ -358,8 +368,11 @@ def run_trial_with_emulator(scenario, plan: Callable | None = None, config: Tria
     if judge is None:  # the emulator's ground truth, read from its Simulator (made by run_trial)
         judge = GroundTruthJudge.for_station(emulator.sim, scenario.object.name, cfg, read_poses=lambda: (
             emulator.diagram.GetOutputPort("sim_only.body_poses").Eval(emulator.simulator.get_context())))
-    out = run_trial(station, scenario, plan, cfg, meshcat, seed, judge, emulator, stall_emulator_at,
-                    plan_factory=plan_factory)
+    try:
+        out = run_trial(station, scenario, plan, cfg, meshcat, seed, judge, emulator, stall_emulator_at,
+                        plan_factory=plan_factory)
+    finally:
+        release_python_systems(emulator.diagram)
     lcm.HandleSubscriptions(0)
     out["lcm_messages"] = dict(counts)
     out["command_steps"] = meter.report()
