@@ -295,25 +295,6 @@ def run_hold(args: argparse.Namespace) -> dict:
     return summary
 
 
-_WARM_PLANNERS: dict = {}  # {(weights folder, its checkpoint files' (name, size, mtime)): GraspPlanner}
-
-
-def warm_planner(weights: str | None = None):
-    """The GraspPlanner of ``weights`` (default: the shipped folder), loaded once per process and kept
-    warm for later trials (bench soak, bench station batches); reloaded when a checkpoint file changes."""
-    from dexgrasp_system.planning import GraspPlanner
-    from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR
-
-    folder = Path(weights or DEFAULT_WEIGHTS_DIR).resolve()
-    files = tuple((f.name, f.stat().st_size, f.stat().st_mtime_ns) for f in sorted(folder.glob("*"))
-                  if f.suffix in (".json", ".safetensors")) if folder.is_dir() else ()
-    key = (str(folder), files)
-    if key not in _WARM_PLANNERS:
-        _WARM_PLANNERS.clear()
-        _WARM_PLANNERS[key] = GraspPlanner.from_pretrained(folder)
-    return _WARM_PLANNERS[key]
-
-
 def make_planner(method: str, X_WO, seed: int, weights: str | None = None, info: dict | None = None):
     """The planner callable for run_trial: (p_OP) -> (grasps_O best first, planner_ms).
 
@@ -325,12 +306,13 @@ def make_planner(method: str, X_WO, seed: int, weights: str | None = None, info:
 
     if method == "heuristic":
         return cloud_heuristic_planner(X_WO, seed=seed)
-    from dexgrasp_system.planning import METHODS
+    from dexgrasp_system.planning import METHODS, GraspPlanner
+    from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR
 
     if method not in METHODS:
         raise CliError(f"unknown --method '{method}'; choose heuristic or one of {', '.join(METHODS)}")
     try:
-        planner = warm_planner(weights)
+        planner = GraspPlanner.shared(weights or DEFAULT_WEIGHTS_DIR)  # loaded once per process, kept warm
     except FileNotFoundError as e:
         raise CliError(f"{e}. Or run with --method heuristic, which needs no weights.") from e
     if method not in planner.available_methods():

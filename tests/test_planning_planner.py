@@ -208,3 +208,21 @@ def test_a_broken_optional_checkpoint_disables_only_its_methods(tmp_path, cloud)
     (tmp_path / "dexevaluator.json").unlink()  # a required one still stops the load, naming the file
     with pytest.raises(FileNotFoundError, match="dexevaluator.json"):
         GraspPlanner.from_pretrained(tmp_path)
+
+
+def test_the_shared_planner_loads_once_and_again_when_a_checkpoint_changes(tmp_path):
+    import os
+    import shutil
+
+    from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR
+
+    for f in DEFAULT_WEIGHTS_DIR.glob("dexs_bps.*"):
+        shutil.copy(f, tmp_path / f.name)
+    for f in DEFAULT_WEIGHTS_DIR.glob("dexevaluator.*"):
+        shutil.copy(f, tmp_path / f.name)
+    first = GraspPlanner.shared(tmp_path)
+    assert GraspPlanner.shared(tmp_path) is first  # warm: not loaded again
+    evaluator = tmp_path / "dexevaluator.json"
+    os.utime(evaluator, ns=(evaluator.stat().st_atime_ns, evaluator.stat().st_mtime_ns + 10**9))
+    again = GraspPlanner.shared(tmp_path)
+    assert again is not first and GraspPlanner.shared(tmp_path) is again

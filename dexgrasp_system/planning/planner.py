@@ -166,6 +166,22 @@ class GraspPlanner:
         self.bps, self.normalizer = bps, normalizer
         self.config = config or PlannerConfig()
 
+    _shared: dict = {}  # shared(): {(folder, its checkpoint files' (name, size, mtime)): GraspPlanner}
+
+    @classmethod
+    def shared(cls, weights_dir=DEFAULT_WEIGHTS_DIR) -> GraspPlanner:
+        """``from_pretrained(weights_dir)``, loaded once per process and kept warm for later trials (run_station,
+        bench station batches, bench soak); loaded again when a checkpoint file in the folder changes.
+        Callers share it: do not change its config."""
+        folder = Path(weights_dir).resolve()
+        files = tuple((f.name, f.stat().st_size, f.stat().st_mtime_ns) for f in sorted(folder.glob("*"))
+                      if f.suffix in (".json", ".safetensors")) if folder.is_dir() else ()
+        key = (str(folder), files)
+        if key not in cls._shared:
+            cls._shared.clear()  # one warm planner at a time
+            cls._shared[key] = cls.from_pretrained(folder)
+        return cls._shared[key]
+
     @classmethod
     def from_pretrained(cls, weights_dir=DEFAULT_WEIGHTS_DIR, config: PlannerConfig | None = None,
                         map_location: str = "cpu") -> GraspPlanner:
