@@ -51,20 +51,30 @@ def test_tiny_bench_grasps_plans_simulates_and_reports_every_set(tiny_weights, t
     methods = ("dexs-bps", "dexs-bps-esr2@esr_steps=2", "ffhnet")
     report = bench_grasps.run(json_path=out, methods=methods, objects_per_set=1, views=1, grasps_per_view=2,
                               weights=tiny_weights, workers=1)
-    rows = {r["method"]: r for r in report["rows"]}
-    assert set(rows) == set(methods)
-    for m in methods[:2]:
-        r = rows[m]
-        assert r["grasps"] == 3 * 1 * 2  # 3 sets x 1 object x 1 view x 2 grasps
-        for s in bench_grasps.SETS:
-            for p in bench_grasps.PROTOCOLS:
-                assert 0.0 <= r[f"{s}/{p}"] <= 100.0
-        assert r["pen_cm"] >= 0 and np.isfinite(r["H_mean"]) and r["plan_ms"] > 0
-    assert "ffhnet" in rows["ffhnet"]["error"]  # no FFHNet weights in the folder: named, not a crash
+    rows = report["rows"]
+    keys = {"protocol", "set", "method", "num_grasps", "success_rate", "max_penetration_cm", "diversity_H_mean",
+            "diversity_H_std"}  # DESIGN's row format
+    assert {(r["protocol"], r["set"], r["method"]) for r in rows} == {
+        (p, s, m) for p in bench_grasps.PROTOCOLS for s in bench_grasps.SETS for m in methods}
+    for r in rows:
+        if r["method"] == "ffhnet":  # no FFHNet weights in the folder: named, not a crash
+            assert "ffhnet" in r["error"] and r["success_rate"] is None and r["num_grasps"] == 0
+            continue
+        assert keys <= set(r) and r["num_grasps"] == 1 * 1 * 2  # 1 object x 1 view x 2 grasps per set
+        assert 0.0 <= r["success_rate"] <= 1.0 and r["max_penetration_cm"] >= 0 and r["plan_ms"] > 0
+        assert np.isfinite(r["diversity_H_mean"]) and r["diversity_H_std"] >= 0
     saved = json.loads(out.read_text())
-    assert saved["suite"] == "grasps" and len(saved["rows"]) == 3
-    assert "goal" in out.with_suffix(".md").read_text().lower()
+    assert saved["suite"] == "grasps" and len(saved["rows"]) == len(rows) == 2 * 3 * 3
+    md = out.with_suffix(".md").read_text()
+    assert "goal" in md.lower() and "| dexs-bps |" in md  # the pivoted table in the notes
     assert out.with_suffix(".png").stat().st_size > 10_000  # the figure, next to the report
+
+
+def test_unseen_rate_averages_the_unseen_sets_only():
+    rows = [{"protocol": "strict", "set": s, "method": "m", "success_rate": v, "num_grasps": 10}
+            for s, v in (("test", 0.2), ("egad_like", 0.4), ("ycb_like", 1.0))]
+    assert bench_grasps.unseen_rate(rows, "m", "strict") == pytest.approx(30.0)
+    assert np.isnan(bench_grasps.unseen_rate(rows, "m", "dexdiffuser"))
 
 
 def test_bench_cli_rejects_options_a_suite_does_not_take_and_missing_weights(tmp_path, capsys):

@@ -33,8 +33,10 @@ def test_station_figure_draws_each_methods_success_per_object(tmp_path):
 
 
 def test_grasps_figure_has_a_panel_per_protocol(tmp_path):
-    rows = [{"method": "a", "test/strict": 10.0, "test/dexdiffuser": 80.0, "ycb_like/strict": 0.0,
-             "ycb_like/dexdiffuser": 50.0}, {"method": "b", "error": "no weights"}]
+    rows = [{"protocol": p, "set": s, "method": "a", "success_rate": v, "num_grasps": 20}
+            for (s, p), v in ((("test", "strict"), 0.1), (("test", "dexdiffuser"), 0.8), (("ycb_like", "strict"), 0.0),
+                              (("ycb_like", "dexdiffuser"), 0.5))]
+    rows.append({"protocol": "strict", "set": "test", "method": "b", "success_rate": None, "error": "no weights"})
     png = plots.plot_report(_report(tmp_path, "grasps", rows))
     w, h = Image.open(png).size
     assert w > 1.5 * h  # two panels side by side

@@ -111,52 +111,80 @@ def _objects(quick: bool, objects_per_set: int | None, mesh_dir) -> list[tuple[s
 
 
 def summarize(per_object: list[tuple[str, dict]], methods: tuple[str, ...]) -> list[dict]:
-    """Rows, one per method: success per set and protocol, diversity, penetration, plan ms."""
+    """DESIGN's rows: one per (protocol, set, method), with ``num_grasps``, ``success_rate`` (a fraction),
+    ``max_penetration_cm`` (the mean over grasps of the deepest hand point inside the object),
+    ``diversity_H_mean`` / ``diversity_H_std`` (joint-angle entropy, bits) and ``plan_ms`` (median per
+    view). A method that could not plan gets rows with ``error`` and ``success_rate`` None."""
     lo, hi = (v.numpy() for v in allegro_kinematics().limits(dtype=torch.float64))
     sets = list(dict.fromkeys(s for s, _ in per_object))
     rows = []
     for m in methods:
-        row = {"method": m}
         errors = [r[m]["error"] for _, r in per_object if "error" in r.get(m, {})]
-        done = [(s, r[m]) for s, r in per_object if m in r and "error" not in r[m]]
-        if not done:
-            row["error"] = errors[0] if errors else "not run"
-            rows.append(row)
-            continue
         for s in sets:
+            done = [r[m] for ss, r in per_object if ss == s and m in r and "error" not in r[m]]
             for p in PROTOCOLS:
-                parts = [d["success"][p] for ss, d in done if ss == s]
-                if parts:
-                    row[f"{s}/{p}"] = 100 * metrics.success_rate(np.concatenate(parts))
-        q = np.concatenate([d["q"] for _, d in done])
-        row["H_mean"], row["H_std"] = metrics.diversity(q, lo, hi)
-        row["pen_cm"] = metrics.mean_max_penetration_cm(np.concatenate([d["penetration_m"] for _, d in done]))
-        row["plan_ms"] = float(np.median(np.concatenate([d["plan_ms"] for _, d in done])))
-        row["grasps"] = int(len(q))
-        rows.append(row)
+                row = {"protocol": p, "set": s, "method": m}
+                if not done:
+                    rows.append(row | {"num_grasps": 0, "success_rate": None,
+                                       "error": errors[0] if errors else "not run"})
+                    continue
+                q = np.concatenate([d["q"] for d in done])
+                h_mean, h_std = metrics.diversity(q, lo, hi)
+                rows.append(row | {
+                    "num_grasps": int(len(q)),
+                    "success_rate": metrics.success_rate(np.concatenate([d["success"][p] for d in done])),
+                    "max_penetration_cm": metrics.mean_max_penetration_cm(
+                        np.concatenate([d["penetration_m"] for d in done])),
+                    "diversity_H_mean": h_mean, "diversity_H_std": h_std,
+                    "plan_ms": float(np.median(np.concatenate([d["plan_ms"] for d in done])))})
     return rows
+
+
+UNSEEN = ("test", "egad_like")
+
+
+def unseen_rate(rows: list[dict], method: str, protocol: str) -> float:
+    """The mean of a method's success rates (%) over the sets in UNSEEN that were run (NaN if none)."""
+    vals = [100 * r["success_rate"] for r in rows if r["method"] == method and r["protocol"] == protocol
+            and r["set"] in UNSEEN and r.get("success_rate") is not None]
+    return float(np.mean(vals)) if vals else float("nan")
+
+
+def wide_table(rows: list[dict]) -> str:
+    """The rows pivoted for reading: one line per method, success % per set and protocol, then the
+    method's penetration and diversity over every set."""
+    cells = list(dict.fromkeys((r["set"], r["protocol"]) for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    head = ["method"] + [f"{s}/{p} %" for s, p in cells] + ["pen cm", "H", "plan ms"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for m in methods:
+        mine = [r for r in rows if r["method"] == m]
+        by = {(r["set"], r["protocol"]): r for r in mine}
+        ok = [r for r in mine if r.get("success_rate") is not None]
+        n = sum(r["num_grasps"] for r in ok if r["protocol"] == PROTOCOLS[0]) or 1
+        pen = sum(r["max_penetration_cm"] * r["num_grasps"] for r in ok if r["protocol"] == PROTOCOLS[0]) / n
+        h = np.mean([r["diversity_H_mean"] for r in ok]) if ok else float("nan")
+        plan = np.median([r["plan_ms"] for r in ok]) if ok else float("nan")
+        vals = [f"{100 * by[c]['success_rate']:.1f}" if by.get(c, {}).get("success_rate") is not None else "–"
+                for c in cells]
+        lines.append("| " + " | ".join([m, *vals, f"{pen:.2f}", f"{h:.2f}", f"{plan:.0f}"]) + " |")
+    return "\n".join(lines)
 
 
 def goal_notes(rows: list[dict]) -> str:
     """The issue's quality goals, on test + egad_like under both protocols, from the rows."""
-    by = {r["method"]: r for r in rows if "error" not in r}
-
-    def mean_rate(m, protocol):
-        vals = [by[m][k] for k in by.get(m, {}) if k.endswith(f"/{protocol}") and k.split("/")[0] in
-                ("test", "egad_like")]
-        return float(np.mean(vals)) if vals else float("nan")
-
+    have = {r["method"] for r in rows if r.get("success_rate") is not None}
     lines = []
     for p in PROTOCOLS:
-        if "dexs-bps" in by and "ffhnet" in by:
-            d = mean_rate("dexs-bps", p) - mean_rate("ffhnet", p)
+        if {"dexs-bps", "ffhnet"} <= have:
+            d = unseen_rate(rows, "dexs-bps", p) - unseen_rate(rows, "ffhnet", p)
             lines.append(f"- {p}: dexs-bps - ffhnet = {d:+.1f} points (goal >= +9)")
-        if "dexs-bps-esr2" in by and "dexs-bps" in by:
-            d = mean_rate("dexs-bps-esr2", p) - mean_rate("dexs-bps", p)
-            lines.append(f"- {p}: dexs-bps-esr2 - dexs-bps = {d:+.1f} points (goal >= 0)")
-        if "dexs-bps-esr2" in by:
-            lines.append(f"- {p}: dexs-bps-esr2 = {mean_rate('dexs-bps-esr2', p):.1f}% on test + egad_like "
-                         "(goal >= 90% under dexdiffuser)")
+        if {"dexs-bps-esr2", "dexs-bps"} <= have:
+            d = unseen_rate(rows, "dexs-bps-esr2", p) - unseen_rate(rows, "dexs-bps", p)
+            lines.append(f"- {p}: dexs-bps-esr2 - dexs-bps = {d:+.1f} points (goal >= +5 under strict)")
+        if "dexs-bps" in have:
+            lines.append(f"- {p}: dexs-bps = {unseen_rate(rows, 'dexs-bps', p):.1f}% on test + egad_like "
+                         "(goals: >= 40% under strict, >= 95% under dexdiffuser)")
     return "\n".join(lines)
 
 
@@ -191,10 +219,11 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
     rows = summarize(per_object, methods)
     counts = {s: sum(1 for ss, _ in objs if ss == s) for s in dict.fromkeys(s for s, _ in objs)}
     notes = (f"Objects per set: {counts}; {num_views} views x {grasps_per_view} grasps per object and method; "
-             f"weights `{weights_dir}`. Columns SET/PROTOCOL are success rates in %; H_mean/H_std the joint-angle "
-             "entropy (bits, 100 bins) over all the method's grasps; pen_cm the mean over grasps of the deepest "
-             "hand point inside the object; plan_ms the median planning time per view (all stages, one thread, "
-             f"{grasps_per_view} grasps).\n\nGoals (test + egad_like):\n{goal_notes(rows)}")
+             f"weights `{weights_dir}`. One row per (protocol, set, method): success_rate a fraction; "
+             "diversity_H_mean/std the joint-angle entropy (bits, 100 bins) over the set's grasps; "
+             "max_penetration_cm the mean over grasps of the deepest hand point inside the object; plan_ms the "
+             f"median planning time per view (all stages, one thread, {grasps_per_view} grasps).\n\n"
+             f"Pivoted (success %):\n\n{wide_table(rows)}\n\nGoals (test + egad_like):\n{goal_notes(rows)}")
     report = write_report("grasps", rows, json_path, notes)
     plot_grasps(rows, (Path(json_path) if json_path else RESULTS_DIR / "grasps.json").with_suffix(".png"))
     return report

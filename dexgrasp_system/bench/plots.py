@@ -52,17 +52,18 @@ def plot_station(trials: list[dict], path: str | Path) -> Path:
 
 
 def plot_grasps(rows: list[dict], path: str | Path) -> Path:
-    """Success (%) per set and protocol (one panel each protocol) for every method of a ``grasps`` report."""
+    """Success (%) per set and protocol (one panel each protocol) for every method of a ``grasps`` report
+    (DESIGN's rows: one per protocol, set and method)."""
     plt = pyplot()
-    rows = [r for r in rows if "error" not in r]
-    cells = list(dict.fromkeys(k for r in rows for k in r if "/" in k))
-    protocols = list(dict.fromkeys(c.split("/")[1] for c in cells))
-    sets = list(dict.fromkeys(c.split("/")[0] for c in cells))
-    methods = [r["method"] for r in rows]
-    fig, axes = plt.subplots(1, len(protocols), figsize=(max(8, 0.7 * len(methods)) * len(protocols) / 1.4, 4.8),
-                             squeeze=False)
+    rows = [r for r in rows if r.get("success_rate") is not None]
+    protocols = list(dict.fromkeys(r["protocol"] for r in rows))
+    sets = list(dict.fromkeys(r["set"] for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    by = {(r["protocol"], r["set"], r["method"]): r["success_rate"] for r in rows}
+    fig, axes = plt.subplots(1, max(len(protocols), 1), figsize=(max(8, 0.7 * len(methods)) * len(protocols) / 1.4,
+                                                                  4.8), squeeze=False)
     for ax, p in zip(axes[0], protocols, strict=True):
-        series = {s: [r.get(f"{s}/{p}", np.nan) for r in rows] for s in sets}
+        series = {s: [100 * by.get((p, s, m), np.nan) for m in methods] for s in sets}
         _grouped_bars(ax, methods, series, f"grasp success under `{p}` (%)")
         ax.set_title(f"protocol {p}")
     axes[0, -1].legend(title="set", fontsize=8, bbox_to_anchor=(1.01, 1.0), loc="upper left")
