@@ -233,3 +233,28 @@ def test_recipe_gives_the_sampler_its_schedule_and_rejects_unknown_keys(tmp_path
     monkeypatch.setattr(cli, "RECIPE", bad)
     with pytest.raises(ValueError, match="sampler"):
         cli.recipe("sampler")
+
+
+def test_class_balance_weighs_positives_by_the_class_ratio(tmp_path, source):
+    from dexgrasp_system.train.loops import LossModule, class_weight
+
+    assert class_weight(torch.tensor([1.0, 0.0, 0.0, 0.0])) == pytest.approx(3.0)
+    with pytest.raises(ValueError, match="both classes"):
+        class_weight(torch.zeros(5))
+    # The weighted loss is the textbook one: -(w y log p + (1 - y) log(1 - p)), averaged.
+    model = TINY["evaluator"]
+    from dexgrasp_system.models.dexevaluator import DexEvaluator
+
+    torch.manual_seed(0)
+    net = DexEvaluator(model).eval()
+    x, bps = torch.randn(6, 25), torch.rand(2, K)
+    label = torch.tensor([1.0, 0.0, 0.0, 1.0, 0.0, 0.0])
+    view_row = torch.tensor([0, 1, 0, 1, 0, 1])
+    loss, _ = LossModule("evaluator", net, bps, None, pos_weight=2.0)(x, view_row, label)
+    p = torch.sigmoid(net(x, bps[view_row]))
+    manual = -(2.0 * label * torch.log(p) + (1 - label) * torch.log(1 - p)).mean()
+    assert float(loss) == pytest.approx(float(manual), rel=1e-5)
+    # Training with it records the weight it used in the provenance.
+    r = train(cfg(tmp_path, "evaluator", class_balance=True), source=source, model_config=TINY["evaluator"])
+    w = load_checkpoint(r.checkpoint).provenance["class_balance"]["pos_weight"]
+    assert w > 0 and np.isfinite(w)

@@ -59,6 +59,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--evaluator-protocol", default="strict", choices=list(LABEL_PROTOCOLS),
                    help="label protocol the evaluators learn to predict (default: %(default)s; under the "
                         "lenient dexdiffuser protocol ~94%% of the committed grasps are positive)")
+    p.add_argument("--class-balance", action=argparse.BooleanOptionalAction, default=None,
+                   help="classifiers: weigh positives by negatives/positives in the BCE (default: recipe.yaml)")
     p.add_argument("--threads", type=int, default=1,
                    help="torch CPU threads per process (default 1: intra-op threads that share a core with "
                         "another job run ~20x slower here; use torchrun --nproc_per_node N for N cores)")
@@ -70,7 +72,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 RECIPE = Path(__file__).with_name("recipe.yaml")
-_RECIPE_KEYS = ("steps", "lr", "lr_schedule", "dropout", "prediction")
+_RECIPE_KEYS = ("steps", "lr", "lr_schedule", "dropout", "prediction", "class_balance")
 
 
 def recipe(kind: str) -> dict:
@@ -86,6 +88,7 @@ def recipe(kind: str) -> dict:
     out["lr_schedule"] = entry.get("lr_schedule")
     out["dropout"] = None if entry.get("dropout") is None else float(entry["dropout"])
     out["prediction"] = entry.get("prediction", "epsilon")
+    out["class_balance"] = bool(entry.get("class_balance", False))
     return out
 
 
@@ -103,6 +106,7 @@ def _config(args: argparse.Namespace, k: str, r: dict) -> TrainConfig:
                        lr_schedule=args.lr_schedule or r["lr_schedule"],
                        dropout=args.dropout if args.dropout is not None else r["dropout"],
                        prediction=args.prediction or r["prediction"],
+                       class_balance=r["class_balance"] if args.class_balance is None else args.class_balance,
                        seed=args.seed,
                        val_fraction=args.val_fraction, val_every=args.val_every, save_every=args.save_every,
                        resume=args.resume, device=args.device, paper_size=args.paper_size,

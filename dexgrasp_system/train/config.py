@@ -48,6 +48,9 @@ class TrainConfig:
     dropout: float | None = None  # overrides the model config's dropout (None: the family's default)
     prediction: str = "epsilon"  # samplers: what the denoiser predicts, "epsilon" (published) or "sample" (x0)
     weight_decay: float | None = None  # None: 5e-4 for FFHNet kinds (FACTS 5), 0 otherwise
+    # Classifiers: weigh the positives' BCE by (negatives / positives) of the training table, so that a
+    # model that always says "fails" no longer scores well (the dataset is about 3 negatives to 1).
+    class_balance: bool = False
     seed: int = 0  # model init, object split, batch order, diffusion noise
     val_fraction: float = 0.1  # fraction of OBJECTS held out for validation
     val_every: int = 500  # steps between validations (plateau scheduler steps on val loss)

@@ -184,6 +184,15 @@ class ViewGroupedStream:
 # ---------------------------------------------------------------- losses
 
 
+def class_weight(label: torch.Tensor) -> float:
+    """negatives / positives of a 0/1 label vector: the positives' BCE weight that balances the classes."""
+    pos = float(label.sum())
+    if pos == 0 or pos == len(label):
+        raise ValueError(f"class balance needs both classes in the training table; it has {int(pos)} positives "
+                         f"of {len(label)}")
+    return (len(label) - pos) / pos
+
+
 class LossModule(nn.Module):
     """forward(x (B, G), view_row (B,), label (B,)) -> (loss, {term: value}) for one model kind.
 
@@ -193,9 +202,11 @@ class LossModule(nn.Module):
     """
 
     def __init__(self, kind: str, model: nn.Module, bps: torch.Tensor, clouds: torch.Tensor | None,
-                 generator: torch.Generator | None = None, diffusion: DiffusionConfig | None = None):
+                 generator: torch.Generator | None = None, diffusion: DiffusionConfig | None = None,
+                 pos_weight: float | None = None):
         super().__init__()
         self.kind, self.model, self.generator = kind, model, generator
+        self.pos_weight = None if pos_weight is None else torch.tensor(float(pos_weight))
         self.diffusion = diffusion or DiffusionConfig()
         self.bps, self.clouds = bps, clouds  # plain attributes: not parameters, not buffers
 
@@ -209,7 +220,8 @@ class LossModule(nn.Module):
         if self.kind == "ffhnet":
             return self.model.loss(x, bps, self.generator)
         logits = self.model(x, bps)
-        return nn.functional.binary_cross_entropy_with_logits(logits, label), {"logits": logits}
+        pw = None if self.pos_weight is None else self.pos_weight.to(logits.device)
+        return nn.functional.binary_cross_entropy_with_logits(logits, label, pos_weight=pw), {"logits": logits}
 
 
 @torch.no_grad()
@@ -352,7 +364,8 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
         if sched is not None and state.get("scheduler"):
             sched.load_state_dict(state["scheduler"])
         epoch = int(state.get("epoch", 0)) + 1
-    loss_module = LossModule(config.model, model, train_t.bps, train_t.clouds, gen, config.diffusion)
+    pos_weight = class_weight(train_t.label) if config.class_balance and config.is_classifier else None
+    loss_module = LossModule(config.model, model, train_t.bps, train_t.clouds, gen, config.diffusion, pos_weight)
     runner = loss_module
     if info.distributed:
         # static_graph: the sampler's single-token self-attention leaves q/k without gradients; a
@@ -388,6 +401,8 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
                 "world_size": info.world_size, "lr": config.lr, "lr_schedule": config.effective_lr_schedule,
                 "weight_decay": config.effective_weight_decay,
                 "wall_s": round(time.time() - started, 1), "metrics": dict(metrics)}
+        if pos_weight is not None:
+            prov["class_balance"] = {"pos_weight": pos_weight}
         if config.model in ("sampler", "sampler-pn2"):  # the noise schedule it was trained under
             prov["diffusion"] = dataclasses.asdict(config.diffusion)
         save_checkpoint(ckpt_path, model, normalizer, bps, prov, weights_dtype=config.save_dtype)
