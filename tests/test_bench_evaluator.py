@@ -47,3 +47,14 @@ def test_no_test_split_is_a_clear_error(tmp_path, monkeypatch):
     run_job(cfg, fake_synthesize, command="test", progress=False)
     with pytest.raises(ValueError, match=r"no valid shards for sets \[.test.\]"):
         bench_evaluator.run(json_path=tmp_path / "e.json", steps=1, data=tmp_path / "d")
+
+
+def test_scoring_only_a_weights_folder_trains_nothing(tiny_dataset, tmp_path, monkeypatch):
+    monkeypatch.setenv("DEXGRASP_CACHE", str(tmp_path / "cache"))
+    report = bench_evaluator.run(json_path=tmp_path / "e.json", data=tiny_dataset, methods=("shipped",))
+    assert [r["encoding"] for r in report["rows"]] == ["shipped (10,4,0)"]
+    with pytest.raises(ValueError, match="only 'shipped'"):
+        bench_evaluator.run(json_path=tmp_path / "e.json", data=tiny_dataset, methods=("10,4,0",))
+    with pytest.raises(FileNotFoundError, match="no dexevaluator"):
+        bench_evaluator.run(json_path=tmp_path / "e.json", data=tiny_dataset, methods=("shipped",),
+                            weights=tmp_path)

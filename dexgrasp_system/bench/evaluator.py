@@ -45,12 +45,18 @@ def score_table(protocol: str, bps, normalizer, data=None):
 
 
 def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = None, protocol: str = "strict",
-        data=None) -> dict:
+        data=None, weights=None, methods: tuple[str, ...] | None = None) -> dict:
+    """``weights``: the folder whose dexevaluator is the ``shipped`` row (default: the shipped weights);
+    ``methods=("shipped",)`` scores only that one and trains nothing."""
     from dexgrasp_system.train.loops import train
 
     torch.set_num_threads(1)
     if mesh_dir is not None:
         raise ValueError("bench evaluator scores on the dataset's test split; --mesh-dir does not apply")
+    if methods is not None and set(methods) - {"shipped"}:
+        raise ValueError(f"bench evaluator --methods takes only 'shipped' (score --weights without training), "
+                         f"got {','.join(methods)}")
+    encodings = () if methods else ENCODINGS
     n_steps = steps or (300 if quick else 3000)
     from dexgrasp_system.grasp.representation import GraspNormalizer
     from dexgrasp_system.hand import allegro_kinematics
@@ -65,7 +71,7 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = 
         # encoded once, up front, and a missing test split fails before any training.
         bps = BpsBasis.make(base.bps_points, base.bps_radius, base.bps_seed)
         table, names = score_table(protocol, bps, GraspNormalizer.from_kinematics(allegro_kinematics()), data)
-        for enc in tqdm(ENCODINGS, desc="bench evaluator", unit="encoding"):
+        for enc in tqdm(encodings, desc="bench evaluator", unit="encoding"):
             cfg = replace(base, out=Path(tmp) / "x".join(map(str, enc)))
             result = train(cfg, model_config=DexEvaluatorConfig(frequencies=enc), command="bench evaluator")
             prob = predict(result.model, table)
@@ -73,12 +79,15 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = 
             curves[name] = (prob, table.label.numpy())
             rows.append({"encoding": name, **classifier_metrics(prob, table.label.numpy()),
                          "val_accuracy": result.metrics["val_accuracy"], "steps": result.steps})
-        shipped = shipped_row(protocol, table, bps, data)
+        shipped = shipped_row(protocol, table, bps, data, weights)
+        if shipped is None and methods:
+            raise FileNotFoundError(f"no dexevaluator checkpoint in {weights or 'the shipped weights'}")
         if shipped is not None:
             rows.append(shipped[0])
             curves[shipped[0]["encoding"]] = shipped[1]
     n_pos = int(table.label.sum())
-    notes = (f"Labels: `{protocol}` protocol. Trained {n_steps} steps each (batch {base.batch_size}, seed "
+    notes = (f"Labels: `{protocol}` protocol. The shipped row: the dexevaluator of "
+             f"`{weights or 'dexgrasp_system/weights'}`. Trained {n_steps} steps each (batch {base.batch_size}, seed "
              f"{base.seed}) on the `train` objects; scored on {len(table)} (view, grasp) pairs ({n_pos} positive, "
              f"{len(table) - n_pos} negative) of {len(names)} `test` objects at D > 0.5 (each grasp seen from "
              "every view of its object); val_accuracy is on "
