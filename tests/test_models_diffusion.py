@@ -7,6 +7,7 @@ import torch
 from test_models_dexsampler import K, tiny_sampler
 
 from dexgrasp_system.models.diffusion import (
+    FEW_STEP_SCHEDULERS,
     DiffusionConfig,
     make_scheduler,
     posterior_variance,
@@ -144,15 +145,17 @@ def test_x0_prediction_targets_the_clean_grasp_and_samples_land_on_it():
     noise = torch.randn((6, 25), generator=g2)
     assert float(eps_loss) == pytest.approx(float(noise.abs().mean()), rel=1e-6)
     # every sampler, with an x0-predicting model that always says x_star, ends exactly there
-    for kind in ("ddpm", "ddim", "dpm", "unipc"):
+    for kind in ("ddpm", *FEW_STEP_SCHEDULERS):
         out = sample(exact, cond, 3, kind, generator=torch.Generator().manual_seed(2),
                      config=DiffusionConfig(prediction="sample"))
-        torch.testing.assert_close(out, x_star.expand(6, -1), atol=1e-5, rtol=0)
+        # DEIS stops at t = 0, not at sigma = 0: what is left is the t = 0 noise, sigma_0 = sqrt(beta_0) = 0.01
+        atol = 6 * DiffusionConfig().beta_start ** 0.5 if kind == "deis" else 1e-5
+        torch.testing.assert_close(out, x_star.expand(6, -1), atol=atol, rtol=0)
     with pytest.raises(ValueError, match="prediction"):
         DiffusionConfig(prediction="v")
 
 
-@pytest.mark.parametrize("scheduler", ["dpm", "unipc"])
+@pytest.mark.parametrize("scheduler", ["dpm", "dpmk", "unipc", "deis", "ddimt"])
 def test_multistep_solvers_are_deterministic_and_take_their_step_count(model_and_bps, scheduler):
     model, bps = model_and_bps
     calls = []
@@ -175,7 +178,7 @@ def test_multistep_solvers_are_deterministic_and_take_their_step_count(model_and
     torch.testing.assert_close(a, b, atol=0, rtol=0)
 
 
-@pytest.mark.parametrize("scheduler", ["ddpm", "ddim", "dpm", "unipc"])
+@pytest.mark.parametrize("scheduler", ["ddpm", *FEW_STEP_SCHEDULERS])
 def test_egd_at_lambda_zero_is_bit_identical_to_unguided_for_every_solver(model_and_bps, scheduler):
     from dexgrasp_system.planning.refine import make_egd_guidance
 

@@ -28,7 +28,7 @@ from dexgrasp_system.bench.common import RESULTS_DIR, write_report
 from dexgrasp_system.bench.plots import plot_fidelity
 from dexgrasp_system.grasp.frames import transform_grasps
 from dexgrasp_system.grasp.rotations import rot6d_to_matrix
-from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR, GraspPlanner, parse_method
+from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR, GraspPlanner
 
 DEFAULT_OBJECTS = ("train_box_0001", "train_bottle_0001", "train_sphere_0001", "train_mug_0002",
                    "train_capsule_0001", "train_frustum_0001", "train_superquadric_0001", "train_ellipsoid_0001")
@@ -88,7 +88,7 @@ def object_fidelity(dataset, name: str, planners: dict[str, GraspPlanner], metho
         g_M = []
         for v in range(num_views):
             p_OP, X_MO = dataset.cloud(name, v)
-            res = planners[m].plan(p_OP, grasps_per_view, m, seed=v)
+            res = planners[m].plan(p_OP, grasps_per_view, m.split("@")[0], seed=v)
             g_M.append(transform_grasps(X_MO, res.grasps_O))
         g = np.concatenate(g_M)
         out = sim.run(g)
@@ -124,21 +124,28 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
 
     if mesh_dir is not None:
         raise ValueError("bench fidelity measures training objects; --mesh-dir does not apply")
+    from dexgrasp_system.bench.grasps import parse_method_variant
+    from dexgrasp_system.planning.planner import PlannerConfig
+
     methods = tuple(methods or DEFAULT_METHODS)
-    for m in methods:
-        parse_method(m)
+    variants = {m: parse_method_variant(m) for m in methods}  # "method@key=value+...": planner overrides
     names = tuple(objects or DEFAULT_OBJECTS)[: (2 if quick else objects_per_set) or None]
     num_views = views or 2
     weights_dir = Path(weights) if weights else DEFAULT_WEIGHTS_DIR
     torch.set_num_threads(1)
-    planner = GraspPlanner.from_pretrained(weights_dir)
+    by_override: dict[tuple, GraspPlanner] = {}
+    for _, overrides in variants.values():
+        key = tuple(sorted(overrides.items()))
+        if key not in by_override:
+            by_override[key] = GraspPlanner.from_pretrained(weights_dir, PlannerConfig(**overrides))
+    planners = {m: by_override[tuple(sorted(ov.items()))] for m, (_, ov) in variants.items()}
     dataset = GraspDataset(data, ("train",), "strict", sources=SOURCES)
     missing = [n for n in names if n not in dataset.object_names]
     if missing:
         raise ValueError(f"objects {missing} are not in the training set")
     rows = []
     for name in tqdm(names, desc="bench fidelity", unit="object"):
-        rows += object_fidelity(dataset, name, {m: planner for m in methods}, methods, num_views, grasps_per_view)
+        rows += object_fidelity(dataset, name, planners, methods, num_views, grasps_per_view)
     rows = summary_rows(rows, methods) + rows
     notes = (f"{len(names)} train objects, the dataset's first {num_views} views x {grasps_per_view} grasps each, "
              f"weights `{weights_dir}`. Rates are fractions; success_ratio = the samples' strict success over the "

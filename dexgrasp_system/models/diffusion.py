@@ -17,10 +17,12 @@ import torch
 
 from dexgrasp_system.models.layers import check_positive
 
-# ddpm: the published ancestral sampler (T steps); ddim: DDIM, eta 0; dpm: DPM-Solver++ (2M, multistep);
-# unipc: UniPC (multistep predictor-corrector). The last three take few steps (config.ddim_steps).
-SchedulerKind = Literal["ddpm", "ddim", "dpm", "unipc"]
-FEW_STEP_SCHEDULERS = ("ddim", "dpm", "unipc")
+# ddpm: the published ancestral sampler (T steps); ddim: DDIM, eta 0; ddimt: the same with "trailing"
+# timestep spacing (the last step lands on t = T - 1, the pure-noise end); dpm: DPM-Solver++ (2M,
+# multistep); dpmk: the same on Karras sigmas; unipc: UniPC (multistep predictor-corrector); deis: DEIS
+# (2nd order, multistep). All but ddpm take few steps (config.ddim_steps).
+SchedulerKind = Literal["ddpm", "ddim", "ddimt", "dpm", "dpmk", "unipc", "deis"]
+FEW_STEP_SCHEDULERS = ("ddim", "ddimt", "dpm", "dpmk", "unipc", "deis")
 LossKind = Literal["l1", "l2"]
 # What the network predicts: the noise eps (published) or the clean grasp x0 ("sample"). x0 fits the
 # training objects far better here (tools/fidelity_probes: strict 25-57 % vs 12-39 % per object): at low
@@ -64,7 +66,7 @@ def _diffusers():
 
 
 def make_scheduler(kind: SchedulerKind = "ddpm", config: DiffusionConfig | None = None):
-    """A fresh diffusers DDPMScheduler or DDIMScheduler (they are stateful: one per sampling run)."""
+    """A fresh diffusers scheduler of ``kind`` (they are stateful: one per sampling run)."""
     config = config or DiffusionConfig()
     d = _diffusers()
     common = dict(num_train_timesteps=config.num_train_timesteps, beta_start=config.beta_start,
@@ -72,14 +74,17 @@ def make_scheduler(kind: SchedulerKind = "ddpm", config: DiffusionConfig | None 
                   clip_sample=config.clip_sample)
     if kind == "ddpm":
         return d.DDPMScheduler(variance_type="fixed_small", **common)
-    if kind == "ddim":
-        return d.DDIMScheduler(**common)
+    if kind in ("ddim", "ddimt"):
+        return d.DDIMScheduler(timestep_spacing="trailing" if kind == "ddimt" else "leading", **common)
     common.pop("clip_sample")  # the multistep solvers have no clipping option (thresholding is off)
-    if kind == "dpm":
-        return d.DPMSolverMultistepScheduler(algorithm_type="dpmsolver++", solver_order=2, **common)
+    if kind in ("dpm", "dpmk"):
+        return d.DPMSolverMultistepScheduler(algorithm_type="dpmsolver++", solver_order=2,
+                                             use_karras_sigmas=kind == "dpmk", **common)
     if kind == "unipc":
         return d.UniPCMultistepScheduler(solver_order=2, **common)
-    raise ValueError(f"scheduler {kind=} must be one of 'ddpm', 'ddim', 'dpm', 'unipc'")
+    if kind == "deis":
+        return d.DEISMultistepScheduler(solver_order=2, **common)
+    raise ValueError(f"scheduler {kind=} must be one of 'ddpm', {', '.join(map(repr, FEW_STEP_SCHEDULERS))}")
 
 
 def training_loss(model, x0: torch.Tensor, condition: torch.Tensor, generator: torch.Generator | None = None,

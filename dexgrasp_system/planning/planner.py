@@ -1,9 +1,10 @@
 """GraspPlanner: object cloud in O -> ranked Allegro grasps in O, by one of the DESIGN method names.
 
-A method name is [family][-egd][-esr1 | -esr2][-ddim | -dpm | -unipc]:
+A method name is [family][-egd][-esr1 | -esr2][-ddim | -ddimt | -dpm | -dpmk | -unipc | -deis]:
 - family: `ffhnet` (CVAE baseline), `dexs-bps` (DexSampler on BPS), `dexs-pn2` (DexSampler on PointNet++);
 - `-egd`: evaluator-guided diffusion (dexs-* only); `-esr1` / `-esr2`: evaluator-sampling refinement;
-- `-ddim`, `-dpm` (DPM-Solver++ 2M), `-unipc` (UniPC): a few-step solver with `PlannerConfig.ddim_steps`
+- `-ddim`, `-ddimt` (DDIM, trailing timesteps), `-dpm` (DPM-Solver++ 2M), `-dpmk` (the same on Karras
+  sigmas), `-unipc` (UniPC), `-deis` (DEIS 2nd order): a few-step solver with `PlannerConfig.ddim_steps`
   (default 20) steps instead of the T DDPM steps (dexs-* only).
 Only the combinations in METHODS exist (DESIGN "Interfaces").
 Every method refines (ESR) and ranks with the DexEvaluator. FFHNet methods use the DexEvaluator too
