@@ -151,7 +151,8 @@ def make_hardware_station(scenario: Scenario, lcm) -> HardwareStation:
 
     # Status: each subscriber's message passes a StatusGuard (station/link_guard.py) before anything reads
     # it; commands pass the watchdog, then a CommandRateLimiter, then the sender.
-    v_panda, v_hand = joint_velocity_limits(PANDA_JOINT_NAMES), joint_velocity_limits(PORT_JOINT_NAMES)
+    v = joint_velocity_limits(PANDA_JOINT_NAMES + PORT_JOINT_NAMES)  # one plant for both
+    v_panda, v_hand = v[:NUM_PANDA_JOINTS], v[NUM_PANDA_JOINTS:]
     guards = {}
 
     def guarded(channel, lcm_type, n, arrays, name):

@@ -218,8 +218,9 @@ class CommandStepMeter:
         from dexgrasp_system.station.lcm_allegro import PORT_JOINT_NAMES, message_order
 
         hand_names = [PORT_JOINT_NAMES[i] for i in message_order(hw.allegro_message_joint_names)]
-        self._limit = {"panda": joint_velocity_limits(PANDA_JOINT_NAMES) * hw.command_period,
-                       "allegro": joint_velocity_limits(hand_names) * hw.command_period}
+        v = joint_velocity_limits(tuple(PANDA_JOINT_NAMES) + tuple(hand_names)) * hw.command_period  # one plant
+        n = len(PANDA_JOINT_NAMES)
+        self._limit = {"panda": v[:n], "allegro": v[n:]}
         self._last: dict = {}
         self.max_rad = {"panda": 0.0, "allegro": 0.0}
         self.max_ratio = {"panda": 0.0, "allegro": 0.0}

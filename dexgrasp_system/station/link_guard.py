@@ -94,18 +94,19 @@ class StatusGuard(LeafSystem):
                        rejected=g.rejected + bool(why), last_reason=why or g.last_reason)
         state.get_mutable_abstract_state(self._state).set_value(g)
 
-    def _calc(self, context, output):
+    def _newest(self, context):
+        """The newest accepted message: the input itself when it is valid and newer than the stored one
+        (no period of lag), else the stored one (None before the first)."""
         g: GuardReport = context.get_abstract_state(self._state).get_value()
         raw = self._raw.Eval(context)
-        if raw.num_joints and not self._problem(raw, g):
-            output.set_value(raw)  # newer than the stored one and valid: no period of lag
-        else:
-            output.set_value(g.message if g.message is not None else self._type())
+        return raw if raw.num_joints and not self._problem(raw, g) else g.message
+
+    def _calc(self, context, output):
+        msg = self._newest(context)
+        output.set_value(msg if msg is not None else self._type())
 
     def _calc_accepted(self, context, output):
-        g: GuardReport = context.get_abstract_state(self._state).get_value()
-        raw = self._raw.Eval(context)
-        output.SetFromVector([float(g.message is not None or bool(raw.num_joints and not self._problem(raw, g)))])
+        output.SetFromVector([float(self._newest(context) is not None)])
 
     def report(self, context) -> dict:
         g: GuardReport = context.get_abstract_state(self._state).get_value()
