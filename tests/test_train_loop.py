@@ -222,6 +222,24 @@ def test_dropout_override_reaches_the_model_config():
     assert default_model_config(TrainConfig(model="ffhnet", dropout=0.2)).dropout == 0.2
 
 
+def test_width_and_blocks_size_the_sampler_only():
+    from dexgrasp_system.train.__main__ import configs, parse_args
+    from dexgrasp_system.train.config import default_model_config
+
+    mc = default_model_config(TrainConfig(model="sampler", width=512, num_blocks=4))
+    assert (mc.width, mc.num_blocks) == (512, 4)
+    assert mc.num_heads == DexSamplerConfig().num_heads  # the rest stays the compact default
+    paper = default_model_config(TrainConfig(model="sampler", paper_size=True, num_blocks=2))
+    assert (paper.width, paper.num_blocks) == (DexSamplerConfig.paper().width, 2)
+    with pytest.raises(ValueError, match="only the samplers"):
+        TrainConfig(model="evaluator", width=512)
+    with pytest.raises(ValueError, match="must be > 0"):
+        TrainConfig(model="sampler", num_blocks=0)
+    # `--model all --width 512` sizes the samplers and leaves the other models alone
+    by_kind = {c.model: c for c in configs(parse_args(["--model", "all", "--width", "384"]))}
+    assert by_kind["sampler"].width == 384 and by_kind["evaluator"].width is None
+
+
 def test_recipe_gives_the_sampler_its_schedule_and_rejects_unknown_keys(tmp_path, monkeypatch):
     import dexgrasp_system.train.__main__ as cli
 

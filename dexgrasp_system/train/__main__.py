@@ -66,6 +66,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         "another job run ~20x slower here; use torchrun --nproc_per_node N for N cores)")
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--paper-size", action="store_true", help="samplers: the published sizes (DexSamplerConfig.paper)")
+    p.add_argument("--width", type=int, default=None, help="samplers: denoiser width D (default: the size's own)")
+    p.add_argument("--blocks", type=int, default=None, help="samplers: denoiser blocks (default: the size's own)")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bars")
     p.add_argument("--no-tensorboard", action="store_true")
     return p.parse_args(argv)
@@ -110,6 +112,8 @@ def _config(args: argparse.Namespace, k: str, r: dict) -> TrainConfig:
                        seed=args.seed,
                        val_fraction=args.val_fraction, val_every=args.val_every, save_every=args.save_every,
                        resume=args.resume, device=args.device, paper_size=args.paper_size,
+                       width=args.width if k in ("sampler", "sampler-pn2") else None,
+                       num_blocks=args.blocks if k in ("sampler", "sampler-pn2") else None,
                        progress=not args.no_progress, tensorboard=not args.no_tensorboard)
 
 

@@ -62,6 +62,9 @@ class TrainConfig:
     bps_radius: float = 0.2  # metres
     bps_seed: int = 0
     paper_size: bool = False  # sampler kinds: DexSamplerConfig.paper() instead of the compact default
+    # Sampler kinds: the denoiser's width D and block count (None: the size's own, compact or paper).
+    width: int | None = None
+    num_blocks: int | None = None
     # Batches drawn from this many views (train/loops.ViewGroupedStream); None: grasps drawn uniformly.
     # "auto" picks 4 for the PN2 sampler (its encoder's cost grows with distinct clouds per batch).
     views_per_batch: int | None | Literal["auto"] = "auto"
@@ -81,6 +84,12 @@ class TrainConfig:
         for name in ("steps", "batch_size", "val_every", "save_every", "bps_points", "plateau_patience"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}={getattr(self, name)} must be > 0")
+        for name in ("width", "num_blocks"):
+            if getattr(self, name) is not None:
+                if self.model not in ("sampler", "sampler-pn2"):
+                    raise ValueError(f"{name}={getattr(self, name)}: only the samplers take a width or block count")
+                if not getattr(self, name) > 0:
+                    raise ValueError(f"{name}={getattr(self, name)} must be > 0")
         if self.model in CLASSIFIER_KINDS or self.model == "ffhnet":
             if self.batch_size < 2:
                 raise ValueError(f"{self.batch_size=} must be >= 2: {self.model} uses BatchNorm")
@@ -152,6 +161,8 @@ def _family_config(config: TrainConfig):
     K = config.bps_points
     if config.model in ("sampler", "sampler-pn2"):
         base = DexSamplerConfig.paper() if config.paper_size else DexSamplerConfig()
+        size = {k: v for k, v in (("width", config.width), ("num_blocks", config.num_blocks)) if v is not None}
+        base = replace(base, **size)
         if config.model == "sampler-pn2":
             return replace(base, encoder="pn2")
         return replace(base, num_bps=K)
