@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import sys
 import time
 from datetime import UTC, datetime
@@ -35,19 +34,22 @@ from pathlib import Path
 import numpy as np
 
 from dexgrasp_system import paths
+from dexgrasp_system.station.trial_runner import (  # the trial's library entry point
+    DEFAULT_METHOD,
+    DEFAULT_OBJECT,
+    SCENARIO_OBJECT,
+    STATION_PLANNERS,
+    TrialSpec,
+    apply_object,
+    make_meshcat,
+    write_replay,
+)
+from dexgrasp_system.station.trial_runner import TrialSetupError as CliError  # printed as one line, exit 1
+from dexgrasp_system.station.trial_runner import run_trial as run_trial_spec
 
-DEFAULT_OBJECT = "mustard_bottle"
-DEFAULT_METHOD = "dexs-bps-esr2"
-SCENARIO_OBJECT = "box"  # --object box: the object exactly as the station YAML describes it
+__all__ = ["DEFAULT_METHOD", "DEFAULT_OBJECT", "CliError", "main", "parse_args", "spec_from_args"]
 KNOWN_OBJECTS = (SCENARIO_OBJECT,)
-# Planners of the station itself, not of GraspPlanner: the learning-free stand-in, and the execution
-# ceiling (station/oracle.py: the dataset's own held grasps; simulation only).
-STATION_PLANNERS = ("heuristic", "oracle")
 RUNS_DIR = paths.REPO_DIR / "runs"
-
-
-class CliError(Exception):
-    """An error the user can act on: main() prints it as one line and exits 1."""
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -164,29 +166,19 @@ def _unwritable_folder(path: Path) -> str | None:
     return None
 
 
-def _mesh_object_name(path: str) -> str:
-    name = re.sub(r"[^A-Za-z0-9_]", "_", Path(path).stem) or "mesh"
-    return name if name[0].isalpha() else f"mesh_{name}"
+def spec_from_args(args: argparse.Namespace) -> TrialSpec:
+    """The TrialSpec of parsed (and checked) arguments."""
+    return TrialSpec(station=str(args.station), object=args.object, object_mesh=args.object_mesh,
+                     mesh_scale=float(args.mesh_scale), yaw_deg=args.yaw, method=args.method, seed=args.seed,
+                     weights=args.weights, with_emulator=bool(args.with_emulator), faults=args.faults,
+                     record=args.record, meshcat=bool(args.meshcat))
 
 
 def apply_object_args(scenario, args) -> None:
-    """--object / --object-mesh and --yaw onto the scenario's object.
-
-    No --object: the library's DEFAULT_OBJECT; --object box: the station YAML's object unchanged.
-    """
-    obj = scenario.object
-    mesh = getattr(args, "object_mesh", None)
-    if mesh is not None:
-        obj.mesh_file = str(Path(mesh).resolve())
-        obj.mesh_scale = float(getattr(args, "mesh_scale", 1.0))
-        obj.library = ""
-        obj.name = _mesh_object_name(mesh)
-    else:
-        name = args.object if args.object is not None else DEFAULT_OBJECT
-        if name != SCENARIO_OBJECT:
-            obj.library, obj.name, obj.mesh_file = name, name, ""
-    if args.yaw is not None:
-        obj.yaw_deg = float(args.yaw)
+    """--object / --object-mesh and --yaw onto the scenario's object (see trial_runner.apply_object)."""
+    apply_object(scenario, TrialSpec(object=getattr(args, "object", None),
+                                     object_mesh=getattr(args, "object_mesh", None),
+                                     mesh_scale=float(getattr(args, "mesh_scale", 1.0)), yaw_deg=args.yaw))
 
 
 def show_cloud(meshcat, path: str, cloud, max_points: int = 20000, seed: int = 0) -> None:
@@ -200,27 +192,6 @@ def show_cloud(meshcat, path: str, cloud, max_points: int = 20000, seed: int = 0
     viz.draw_cloud(meshcat, path, xyz.T, point_size=0.004)
 
 
-def _meshcat(args, scenario):
-    if not (args.meshcat or args.record):
-        return None
-    from dexgrasp_system import viz
-
-    meshcat = viz.local_meshcat()  # never bound beyond loopback
-    viz.aim_camera(meshcat, *scenario.viewer.pose(scenario.object.p_WO))  # on the object and the hand
-    if args.meshcat:
-        print(f"Meshcat: {meshcat.web_url()}", file=sys.stderr)
-    return meshcat
-
-
-def _write_replay(meshcat, path: str | None) -> str | None:
-    if meshcat is None or not path:
-        return None
-    replay = Path(path)
-    replay.parent.mkdir(parents=True, exist_ok=True)
-    replay.write_text(meshcat.StaticHtml())
-    return str(replay)
-
-
 def run_hold(args: argparse.Namespace) -> dict:
     from pydrake.systems.analysis import Simulator
 
@@ -232,7 +203,7 @@ def run_hold(args: argparse.Namespace) -> dict:
     apply_object_args(scenario, args)
     if args.seed is not None:
         scenario.random_seed = int(args.seed)
-    meshcat = _meshcat(args, scenario)
+    meshcat = make_meshcat(spec_from_args(args), scenario)
     t0 = time.perf_counter()
     station = make_sim_station(scenario, meshcat=meshcat)
     diagram, plant = station.diagram, station.plant
@@ -268,7 +239,7 @@ def run_hold(args: argparse.Namespace) -> dict:
         station.visualizer.StopRecording()
         station.visualizer.PublishRecording()
         show_cloud(meshcat, f"{scenario.camera.name}/point_cloud_W", cloud)
-    replay = _write_replay(meshcat, args.record)
+    replay = write_replay(meshcat, args.record)
     summary = {
         "success": None,
         "failure_reason": "--hold: the home pose was held, no trial was run",
@@ -295,98 +266,9 @@ def run_hold(args: argparse.Namespace) -> dict:
     return summary
 
 
-def make_planner(method: str, X_WO, seed: int, weights: str | None = None, info: dict | None = None):
-    """The planner callable for run_trial: (p_OP) -> (grasps_O best first, planner_ms).
-
-    ``heuristic`` needs X_WO (the observation frame); DexDiffuser methods load the shipped weights
-    (CliError saying to run `make train` when they are missing). ``info``, if given, receives the
-    planner's scores and per-stage milliseconds of the last call.
-    """
-    from dexgrasp_system.planning.heuristic import cloud_heuristic_planner
-
-    if method == "heuristic":
-        return cloud_heuristic_planner(X_WO, seed=seed)
-    from dexgrasp_system.planning import METHODS, GraspPlanner
-    from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR
-
-    if method not in METHODS:
-        raise CliError(f"unknown --method '{method}'; choose heuristic or one of {', '.join(METHODS)}")
-    try:
-        planner = GraspPlanner.shared(weights or DEFAULT_WEIGHTS_DIR)  # loaded once per process, kept warm
-    except FileNotFoundError as e:
-        raise CliError(f"{e}. Or run with --method heuristic, which needs no weights.") from e
-    if method not in planner.available_methods():
-        raise CliError(f"method '{method}' needs weights that are not in "
-                       f"{weights or 'dexgrasp_system/weights'} (loaded methods: "
-                       f"{', '.join(planner.available_methods()) or 'none'}); run `make train`")
-
-    def plan(p_OP):
-        result = planner.plan(np.asarray(p_OP, dtype=np.float32), num_grasps=200, method=method, seed=seed)
-        if info is not None:
-            info["scores"] = result.scores
-            info["timings_ms"] = dict(result.timings_ms)
-        return result.grasps_O, result.timings_ms["total"]
-
-    return plan
-
-
 def run_trial_cli(args: argparse.Namespace, meshcat=None) -> dict:
-    """One trial from parsed arguments (also used by ``bench station`` and ``bench soak``); returns the
-    summary dict. ``meshcat``: a Meshcat to draw in (``bench soak`` keeps one for many trials); by default
-    one is made when the arguments ask for it."""
-    from dexgrasp_system.station.pick_and_rotate import run_trial
-    from dexgrasp_system.station.scenario import load_scenario
-
-    scenario = load_scenario(args.station)
-    apply_object_args(scenario, args)
-    seed = scenario.random_seed if args.seed is None else int(args.seed)
-    hardware, with_emulator = scenario.hardware is not None, getattr(args, "with_emulator", False)
-    if hardware and not with_emulator:
-        raise CliError(f"{args.station} describes the real robot (a `hardware:` section); this command runs "
-                       "trials on it only against the emulator: add --with-emulator (or use stations/sim.yaml)")
-    if with_emulator and not hardware:
-        raise CliError(f"--with-emulator needs a hardware station YAML (e.g. stations/hardware.yaml); "
-                       f"{args.station} has no `hardware:` section")
-    # Load the planner before building anything, so that missing weights fail fast.
-    info: dict = {}
-    if args.method == "oracle" and hardware:
-        raise CliError("--method oracle is simulation only (it replays the dataset's held grasps through the "
-                       "true object pose); use a learned method or heuristic on the hardware path")
-    plan = None if args.method in STATION_PLANNERS else make_planner(args.method, None, seed,
-                                                                     getattr(args, "weights", None), info)
-    meshcat = meshcat if meshcat is not None else _meshcat(args, scenario)
-    if hardware:
-        from dexgrasp_system.station.pick_and_rotate import run_trial_with_emulator
-
-        summary = run_trial_with_emulator(scenario, plan=plan, meshcat=meshcat, seed=seed,
-                                          faults=getattr(args, "faults", None))
-    else:
-        from dexgrasp_system.station.sim_station import make_sim_station
-
-        station = make_sim_station(scenario, meshcat=meshcat)
-        factory = None
-        if args.method == "oracle":
-            from dexgrasp_system.station.oracle import OracleError, oracle_plan_factory
-
-            try:
-                factory = oracle_plan_factory(station, scenario)
-            except OracleError as e:
-                raise CliError(str(e)) from e
-        filmstrip = Path(args.record).with_name("filmstrip.png") if args.record else None
-        summary = run_trial(station, scenario, plan=plan, meshcat=meshcat, seed=seed, filmstrip_path=filmstrip,
-                            plan_factory=factory)
-    replay = _write_replay(meshcat, args.record)
-    summary.update({"method": args.method, "object": scenario.object.name, "yaw_deg": scenario.object.yaw_deg,
-                    "seed": seed, "replay_path": replay, "station": str(args.station),
-                    "hardware_path": hardware})
-    if hardware:
-        summary["faults"] = str(args.faults) if getattr(args, "faults", None) else None
-    if "scores" in info:
-        chosen = summary.get("chosen_index")
-        summary["planner_timings_ms"] = info["timings_ms"]
-        summary["top_score"] = float(info["scores"][0]) if len(info["scores"]) else None
-        summary["chosen_score"] = float(info["scores"][chosen]) if chosen is not None else None
-    return summary
+    """One trial from parsed arguments: ``trial_runner.run_trial(spec_from_args(args))``."""
+    return run_trial_spec(spec_from_args(args), meshcat=meshcat)
 
 
 def format_trial(s: dict) -> str:

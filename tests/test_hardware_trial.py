@@ -69,12 +69,48 @@ def test_planner_system_plans_once_per_trigger():
     simulator.AdvanceTo(0.2)
     for _ in range(5):
         out = system.GetOutputPort("grasps").Eval(ctx)
-    assert calls == [7] and system.num_plans == 1  # once for the trigger, not per step or evaluation
+    assert calls == [7]  # once for the trigger, not per step or evaluation
     assert out.request == 1 and out.planner_ms == 1.25 and np.allclose(out.scores, [0.9, 0.1])
     np.testing.assert_allclose(out.grasps_W[:, :3], BOX_GRASPS_O[:, :3] + X_WO[:3, 3])  # R_WO = I here
     trigger.FixValue(ctx, [2.0])
     simulator.AdvanceTo(0.3)
     assert calls == [7, 7] and system.GetOutputPort("grasps").Eval(ctx).request == 2
+
+
+def test_planner_system_in_the_background_answers_later_and_the_simulation_goes_on():
+    """On the hardware the planner runs on a worker thread: simulated time (the control loop) advances while
+    it works, the answer stays the old one until it is done, and then arrives exactly once."""
+    import threading
+
+    from pydrake.systems.analysis import Simulator
+
+    release, started, calls = threading.Event(), threading.Event(), []
+
+    def plan(p_OP):
+        started.set()
+        assert release.wait(10.0)
+        calls.append(len(p_OP))
+        return BOX_GRASPS_O, 2.0
+
+    system = GraspPlannerSystem(plan, period=0.01, background=True)
+    simulator = Simulator(system)
+    ctx = simulator.get_mutable_context()
+    system.GetInputPort("cloud").FixValue(ctx, ObservedCloud(np.zeros((5, 3)), np.eye(4), 5))
+    system.GetInputPort("trigger").FixValue(ctx, [1.0])
+    simulator.AdvanceTo(0.02)
+    assert started.wait(10.0)
+    simulator.AdvanceTo(0.5)  # 50 updates while the planner is still working
+    assert system.busy(ctx) and system.GetOutputPort("grasps").Eval(ctx).request == 0 and calls == []
+    release.set()
+    for _ in range(200):  # the worker finishes in wall time; the update picks it up at the next period
+        simulator.AdvanceTo(ctx.get_time() + 0.01)
+        if not system.busy(ctx):
+            break
+    out = system.GetOutputPort("grasps").Eval(ctx)
+    assert out.request == 1 and len(out.grasps_O) == 2 and out.planner_ms == 2.0 and calls == [5]
+    simulator.AdvanceTo(ctx.get_time() + 0.2)
+    assert calls == [5]  # answered once
+    system.shutdown()
 
 
 def test_planner_system_reports_a_failing_planner():
@@ -107,6 +143,43 @@ def test_hardware_trial_without_candidates_reports_it_and_the_lcm_traffic_flows(
                     hw.allegro_status_channel, hw.point_cloud_channel):
         assert counts[channel] >= 1, counts
     assert out["hardware_status"]["ok"] is True
+
+
+def test_commands_keep_flowing_while_a_slow_planner_works_and_the_watchdog_never_trips(hw_scenario):
+    """On the hardware path the planner runs off the control loop: while a planner that takes 2 s of wall
+    time works, PANDA_COMMAND and ALLEGRO_COMMAND keep arriving, one per command period, and the status
+    watchdog stays quiet. (Planning inside the control loop's update would send none in that window.)"""
+    import time
+
+    lcm = DrakeLcm("memq://")
+    hw = hw_scenario.hardware
+    seen = {hw.panda_command_channel: [], hw.allegro_command_channel: []}
+    types = {hw.panda_command_channel: lcmt_panda_command}
+    from drake import lcmt_allegro_command
+
+    types[hw.allegro_command_channel] = lcmt_allegro_command
+    for channel, got in seen.items():
+        lcm.Subscribe(channel, lambda data, c=channel, got=got: got.append(
+            (time.perf_counter(), types[c].decode(data).utime)))
+    window = {}
+
+    def slow_plan(p_OP):
+        window["start"] = time.perf_counter()
+        time.sleep(2.0)
+        window["end"] = time.perf_counter()
+        return np.zeros((0, 25)), 2000.0
+
+    out = run_trial_with_emulator(hw_scenario, plan=slow_plan, lcm=lcm)
+    lcm.HandleSubscriptions(0)
+    assert out["outcome"] == "no feasible grasp", out["failure_reason"]  # not a controller error
+    assert out["hardware_status"]["ok"] is True and out["hardware_status"]["tripped_at_s"] is None
+    assert out["phases_s"]["plan"]["wall_s"] >= 2.0
+    period_us = round(hw.command_period * 1e6)
+    for channel, got in seen.items():
+        during = [u for t, u in got if window["start"] < t < window["end"]]
+        assert len(during) >= 10, (channel, len(during))  # the stream went on while the planner slept
+        utime = np.array([u for _, u in got])
+        assert (np.diff(utime) == period_us).all(), channel  # one command per period, none missing
 
 
 def test_stale_status_aborts_the_trial_and_the_arm_holds_its_last_measured_position(hw_scenario):
@@ -179,18 +252,19 @@ def test_vision_judge_decides_from_the_cloud_after_the_rotation(hw_scenario, rng
     q_grasp = np.array(hw_scenario.q_home_panda)
     q_after = q_grasp.copy()
     q_after[[0, 6]] += [0.3, 1.5]  # turned: the held object goes with the hand
-    judge.start(None, q_grasp)
+    memo = judge.start(None, q_grasp)
+    assert judge.check("rotation", _cloud(np.zeros((1, 3))), q_after, memo) == "no grasp was recorded"
     p_WO = judge._X_WH(q_grasp).multiply([0.08, 0.0, 0.05])  # in front of the palm (the IK plant's FK)
-    judge.grasped(p_WO, q_grasp)
+    memo = judge.grasped(memo, p_WO, q_grasp)
     g = np.arange(-0.3, 0.3, 0.005)
     table = np.stack(np.meshgrid(g + 0.55, g, [0.0]), axis=-1).reshape(-1, 3)
-    assert judge.check("lift", _cloud(table), q_after) == ""  # only the verdict looks
+    assert judge.check("lift", _cloud(table), q_after, memo) == ""  # only the verdict looks
     p_HO = judge._X_WH(q_grasp).inverse().multiply(p_WO)
     held = judge._X_WH(q_after).multiply(p_HO) + rng.normal(scale=0.02, size=(500, 3))
-    assert judge.check("rotation", _cloud(np.concatenate([table, held])), q_after) == ""
-    assert judge.check("rotation", _cloud(table), q_after).startswith("the camera sees 0 points near the hand")
+    assert judge.check("rotation", _cloud(np.concatenate([table, held])), q_after, memo) == ""
+    assert judge.check("rotation", _cloud(table), q_after, memo).startswith("the camera sees 0 points near the hand")
     box = rng.uniform([0.52, -0.045, 0.01], [0.58, 0.045, 0.12], size=(3000, 3))  # fell back onto the table
-    assert judge.check("rotation", _cloud(np.concatenate([table, box])), q_after) == \
+    assert judge.check("rotation", _cloud(np.concatenate([table, box])), q_after, memo) == \
         "the camera sees an object on the table"
 
 

@@ -40,13 +40,14 @@ def test_station_object_points_are_the_box_corners(tall_box_station):
 def test_a_tall_object_held_at_its_top_is_held_though_its_centre_is_far(tall_box_station):
     station, _ = tall_box_station
     judge = GroundTruthJudge.for_station(station, "box", load_trial_config())
-    judge.start(_poses(station, RigidTransform([0.5, 0.0, 0.15]), [0.5, 0.3, 0.5]), None)
+    z0 = judge.start(_poses(station, RigidTransform([0.5, 0.0, 0.15]), [0.5, 0.3, 0.5]), None)
+    assert z0 == pytest.approx(0.15)  # the memo the supervisor keeps in its Context: the start height
     # Lifted 20 cm; hand_root 12 cm above the box's top, 27 cm from its centre.
     lifted = RigidTransform([0.5, 0.0, 0.35])
-    assert judge.check("lift", _poses(station, lifted, [0.5, 0.0, 0.62]), None) == ""
+    assert judge.check("lift", _poses(station, lifted, [0.5, 0.0, 0.62]), None, z0) == ""
     # The same lift with the hand 45 cm away from every point of the box: not in the hand.
-    why = judge.check("lift", _poses(station, lifted, [0.5, 0.45, 0.62]), None)
+    why = judge.check("lift", _poses(station, lifted, [0.5, 0.45, 0.62]), None, z0)
     assert why.startswith("the object is ") and "from the hand > 20.0 cm" in why
     # Left on the table: not lifted, whatever the distance.
-    why = judge.check("lift", _poses(station, RigidTransform([0.5, 0.0, 0.15]), [0.5, 0.0, 0.42]), None)
+    why = judge.check("lift", _poses(station, RigidTransform([0.5, 0.0, 0.15]), [0.5, 0.0, 0.42]), None, z0)
     assert why == "the object rose 0.0 cm < 5.0 cm"

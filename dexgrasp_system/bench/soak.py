@@ -2,9 +2,9 @@
 
 Trial i runs method ``METHODS[i % 4]`` on object ``OBJECTS[(i // 4) % 9]`` of bench station's table at
 yaw ``YAWS[(i // 36) % 5]`` (so 36 trials visit every method x object pair once), through run_station's
-code path (``run_trial_cli``), with one Meshcat (localhost) for the whole run that every trial draws and
-records in, as a long interactive session does. After each trial it reads the process's resident memory
-(``VmRSS``), the Meshcat's size (its static HTML: the scene and the last recording) and the trial's wall
+code path (``station.trial_runner.run_trial``), with one Meshcat (localhost) for the whole run that every
+trial draws and records in, as a long interactive session does. After each trial it reads the process's
+resident memory (``VmRSS``), the Meshcat's size (its static HTML: the scene and the last recording) and the trial's wall
 time. The goal: under 50 MB of growth over 100 trials, and no drift.
 
 Rows (``soak.json``): one per trial (``trial``, ``method``, ``object``, ``yaw_deg``, ``success``,

@@ -47,18 +47,17 @@ def probe_columns(s: dict) -> dict:
 
 
 def one_trial(method: str, obj: str, yaw: float, weights: str | None, seed: int = 0, meshcat=None) -> dict:
-    """One trial through run_station's code path; errors become a row with failure_reason 'error: ...'.
-    ``meshcat``: draw in this Meshcat (bench soak), else none."""
+    """One trial through the library entry point run_station uses (station/trial_runner.run_trial); errors
+    become a row with failure_reason 'error: ...'. ``meshcat``: draw in this Meshcat (bench soak), else none."""
     import torch
 
-    from dexgrasp_system.run_station import CliError, parse_args, run_trial_cli
+    from dexgrasp_system.station.trial_runner import TrialSetupError, TrialSpec, run_trial
 
     torch.set_num_threads(1)
-    args = parse_args(["--object", obj, "--yaw", str(yaw), "--method", method, "--seed", str(seed)]
-                      + (["--weights", str(weights)] if weights else []))
     try:
-        s = run_trial_cli(args, meshcat=meshcat)
-    except (CliError, ValueError, RuntimeError) as e:
+        s = run_trial(TrialSpec(object=obj, yaw_deg=float(yaw), method=method, seed=int(seed),
+                                weights=str(weights) if weights else None), meshcat=meshcat)
+    except (TrialSetupError, ValueError, RuntimeError) as e:
         return {"method": method, "object": obj, "yaw_deg": yaw, "success": False,
                 "failure_reason": f"error: {e}"}
     row = {k: s.get(k) for k in TRIAL_KEYS} | probe_columns(s)

@@ -3,12 +3,14 @@
 A judge is a collaborator of the trial supervisor (station/supervisor.py) with
   ``input_port``   the name of a station output the supervisor connects to its ``judge`` input
                    (None: the judge reads nothing from the trial diagram)
-  ``start(value, q_arm)``          called once, at the observation, before anything moves
-  ``check(phase, value, q_arm)``   called after the lift (phase "lift"), at the carry pose ("carry") and
-                                   after the rotation ("rotation", the verdict); returns "" while the
+  ``start(value, q_arm) -> memo``  called once, at the observation, before anything moves; returns what
+                                   the judge must remember (the supervisor keeps it in its Context)
+  ``grasped(memo, p_WO, q_arm) -> memo``  (optional) called once the hand has closed
+  ``check(phase, value, q_arm, memo)``  called after the lift (phase "lift"), at the carry pose ("carry")
+                                   and after the rotation ("rotation", the verdict); returns "" while the
                                    object is held, else why not (the supervisor prefixes the outcome)
 ``value`` is the judge input's value at that moment (None without an input); ``q_arm`` the measured
-Panda position (7,).
+Panda position (7,). A judge keeps no trial state of its own: one judge may serve many trials.
 
 * ``GroundTruthJudge`` (simulation): the object body's pose from ``sim_only.body_poses``, or from any
   ``read_poses()`` callable (the in-process emulator's diagram). Held: the object's centre rose at least
@@ -41,7 +43,6 @@ class GroundTruthJudge:
         self._min_lift, self._max_dist = float(min_lift_m), float(max_hand_distance_m)
         self._read = read_poses
         self.input_port = None if read_poses is not None else input_port
-        self._z0 = None
 
     @classmethod
     def for_station(cls, sim_station, object_name: str, cfg, read_poses: Callable | None = None):
@@ -56,13 +57,14 @@ class GroundTruthJudge:
         p_WH = X_WB.multiply(self._hand.GetFixedPoseInBodyFrame()).translation()
         return X_WM, p_WH
 
-    def start(self, value, q_arm) -> None:
-        self._z0 = self._poses(value)[0].translation()[2]
+    def start(self, value, q_arm) -> float:
+        """The memo: the object's starting height z0 (m, in W)."""
+        return float(self._poses(value)[0].translation()[2])
 
-    def check(self, phase: str, value, q_arm) -> str:
+    def check(self, phase: str, value, q_arm, memo: float) -> str:
         X_WM, p_WH = self._poses(value)
         p_WV = X_WM.multiply(self._p_MV.T).T
-        rise, dist = X_WM.translation()[2] - self._z0, float(np.linalg.norm(p_WV - p_WH, axis=1).min())
+        rise, dist = X_WM.translation()[2] - memo, float(np.linalg.norm(p_WV - p_WH, axis=1).min())
         if rise < self._min_lift:
             return f"the object rose {100 * rise:.1f} cm < {100 * self._min_lift:.1f} cm"
         if dist > self._max_dist:
@@ -93,22 +95,22 @@ class VisionJudge:
         self._ctx = self._plant.CreateDefaultContext()
         self._arm = robot_models.position_indices(self._plant, robot_models.PANDA_JOINT_NAMES)
         self._H = self._plant.GetFrameByName("hand_root")
-        self._p_HO = None
 
-    def _X_WH(self, q_arm):
+    def _X_WH(self, q_arm):  # (self._ctx is scratch space for this FK, not trial state)
         q = self._plant.GetPositions(self._ctx)
         q[self._arm] = q_arm
         self._plant.SetPositions(self._ctx, q)
         return self._plant.CalcRelativeTransform(self._ctx, self._plant.world_frame(), self._H)
 
     def start(self, value, q_arm) -> None:
-        self._p_HO = None
+        """The memo: None until ``grasped`` records where the object sits in H."""
+        return None
 
-    def grasped(self, p_WO, q_arm) -> None:
-        """Called by the supervisor once the hand has closed: where the object sits in H."""
-        self._p_HO = self._X_WH(q_arm).inverse().multiply(np.asarray(p_WO, float))
+    def grasped(self, memo, p_WO, q_arm) -> np.ndarray:
+        """Called by the supervisor once the hand has closed: the memo becomes p_HO, the object in H."""
+        return self._X_WH(q_arm).inverse().multiply(np.asarray(p_WO, float))
 
-    def check(self, phase: str, value, q_arm) -> str:
+    def check(self, phase: str, value, q_arm, memo) -> str:
         if phase != "rotation":
             return ""
         from dexgrasp_system.perception.segmentation import (
@@ -124,9 +126,9 @@ class VisionJudge:
             return "the camera sees an object on the table"
         except SegmentationError:
             pass
-        if self._p_HO is None:
+        if memo is None:
             return "no grasp was recorded"
-        p_W = self._X_WH(q_arm).multiply(self._p_HO)
+        p_W = self._X_WH(q_arm).multiply(memo)
         near = int((np.linalg.norm(p_WP - p_W, axis=1) < self._radius).sum())
         if near < self._min_points:
             return f"the camera sees {near} points near the hand < {self._min_points}"
@@ -142,9 +144,9 @@ class OperatorJudge:
         self._in, self._out = stream_in or sys.stdin, stream_out or sys.stderr
 
     def start(self, value, q_arm) -> None:
-        pass
+        return None
 
-    def check(self, phase: str, value, q_arm) -> str:
+    def check(self, phase: str, value, q_arm, memo=None) -> str:
         if phase != "rotation":
             return ""
         while True:

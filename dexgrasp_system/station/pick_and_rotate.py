@@ -1,9 +1,13 @@
 """The pick-and-rotate trial on any station: observe -> plan -> IK -> approach -> close -> lift -> carry ->
 rotate -> judge.
 
-The trial is a Diagram: the station (simulated or the hardware interface; both export the DESIGN
-port names) + a ``TrialSupervisor`` (station/supervisor.py: the state machine, commands and report)
-+ a ``GraspPlannerSystem`` (station/planner_system.py: plans once when the supervisor asks). The
+The trial is a Diagram whose systems show its data flow:
+  station.camera0.point_cloud -> perception (CloudSource: segmentation, the O frame, the table plane)
+  -> planner (GraspPlannerSystem: ranked grasps) -> selector (GraspSelector: table filter, IK, motion)
+  -> supervisor (TrialSupervisor: the stages, the trajectories, the judge) -> the station's commands.
+The station is the simulated one or the hardware interface (both export the DESIGN port names). The
+supervisor raises request counters; the other three answer each request once (inline in simulation,
+on worker threads on the hardware, so the command stream never waits: station/background.py). The
 planner is a collaborator: any callable ``plan(p_OP (N, 3)) -> (grasps_O (B, 25) best first,
 planner_ms)``; ``None`` means ``cloud_heuristic_planner`` (the stand-in used until trained weights
 ship), made once the observation frame is known. ``GraspPlanner.plan`` plugs in wrapped like that.
@@ -36,7 +40,10 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from dexgrasp_system.drake_release import release_python_systems
+from dexgrasp_system.perception.segmentation import load_segmentation_config
 from dexgrasp_system.planning.heuristic import cloud_heuristic_planner, cloud_object
+from dexgrasp_system.station.cloud_source import CloudSource
+from dexgrasp_system.station.grasp_selector import GraspSelector
 from dexgrasp_system.station.judges import GroundTruthJudge, VisionJudge
 from dexgrasp_system.station.planner_system import GraspPlannerSystem
 from dexgrasp_system.station.supervisor import TrialSupervisor, new_report
@@ -56,6 +63,14 @@ class TrialDiagram:
     station: object
     filmstrip: object = None  # a FilmstripRecorder, when asked for on a simulated station
     probe: object = None  # a TrialProbe (station/probe.py), on a simulated station
+    perception: object = None  # the CloudSource (station/cloud_source.py)
+    selector: object = None  # the GraspSelector (station/grasp_selector.py)
+
+    def shutdown(self) -> None:
+        """Stops the worker threads of the trial's systems (hardware: they plan off the control loop)."""
+        for system in (self.perception, self.planner, self.selector):
+            if system is not None:
+                system.shutdown()
 
 
 def _add_probe(builder, st, sup, station, scenario):
@@ -110,24 +125,39 @@ def build_trial_diagram(station, scenario, plan: Callable | None = None, config:
     observation frame; with neither, the heuristic planner."""
     cfg = config or load_trial_config()
     judge = judge if judge is not None else default_judge(station, scenario, cfg)
-    builder = DiagramBuilder()
-    st = builder.AddNamedSystem("station", station.diagram)
-    model = station.diagram.GetOutputPort(judge.input_port).Allocate() if judge.input_port else None
-    sup = builder.AddNamedSystem("supervisor", TrialSupervisor(scenario, station.X_WC, cfg, judge, seed, model))
     if plan is not None and plan_factory is not None:
         raise ValueError("build_trial_diagram takes plan or plan_factory, not both")
     factory = plan_factory if plan_factory is not None or plan is not None else (
         lambda X_WO: cloud_heuristic_planner(X_WO, seed=seed))
-    planner = builder.AddNamedSystem("planner", GraspPlannerSystem(plan, factory, period=cfg.tick_s))
+    background = _is_hardware(station)  # on the robot, the heavy work runs off the control loop
+    builder = DiagramBuilder()
+    st = builder.AddNamedSystem("station", station.diagram)
+    model = station.diagram.GetOutputPort(judge.input_port).Allocate() if judge.input_port else None
+    perception = builder.AddNamedSystem("perception", CloudSource(
+        load_segmentation_config(), X_WC=station.X_WC, seed=seed, period=cfg.tick_s, background=background))
+    planner = builder.AddNamedSystem("planner", GraspPlannerSystem(plan, factory, period=cfg.tick_s,
+                                                                   background=background))
+    selector = builder.AddNamedSystem("selector", GraspSelector(cfg, scenario.q_home_panda, period=cfg.tick_s,
+                                                                background=background))
+    sup = builder.AddNamedSystem("supervisor", TrialSupervisor(cfg, judge, model))
     cam = scenario.camera.name
-    for src, dst in (("panda.state_estimated", "panda.state"), ("allegro.state_estimated", "allegro.state"),
-                     (f"{cam}.point_cloud", "point_cloud")):
-        builder.Connect(st.GetOutputPort(src), sup.GetInputPort(dst))
-    for name in ("panda.position_commanded", "allegro.position_commanded"):
-        builder.Connect(sup.GetOutputPort(name), st.GetInputPort(name))
-    builder.Connect(sup.GetOutputPort("cloud"), planner.GetInputPort("cloud"))
-    builder.Connect(sup.GetOutputPort("plan_trigger"), planner.GetInputPort("trigger"))
-    builder.Connect(planner.GetOutputPort("grasps"), sup.GetInputPort("grasps"))
+    for src, dst in ((st.GetOutputPort(f"{cam}.point_cloud"), perception.GetInputPort("point_cloud")),
+                     (sup.GetOutputPort("observe_trigger"), perception.GetInputPort("trigger")),
+                     (perception.GetOutputPort("observed"), planner.GetInputPort("cloud")),
+                     (sup.GetOutputPort("plan_trigger"), planner.GetInputPort("trigger")),
+                     (planner.GetOutputPort("grasps"), selector.GetInputPort("grasps")),
+                     (perception.GetOutputPort("observed"), selector.GetInputPort("cloud")),
+                     (sup.GetOutputPort("panda.position_commanded"), selector.GetInputPort("q_arm")),
+                     (sup.GetOutputPort("allegro.position_commanded"), selector.GetInputPort("q_hand")),
+                     (perception.GetOutputPort("observed"), sup.GetInputPort("cloud")),
+                     (planner.GetOutputPort("grasps"), sup.GetInputPort("grasps")),
+                     (selector.GetOutputPort("selection"), sup.GetInputPort("selection")),
+                     (st.GetOutputPort("panda.state_estimated"), sup.GetInputPort("panda.state")),
+                     (st.GetOutputPort("allegro.state_estimated"), sup.GetInputPort("allegro.state")),
+                     (sup.GetOutputPort("panda.position_commanded"), st.GetInputPort("panda.position_commanded")),
+                     (sup.GetOutputPort("allegro.position_commanded"),
+                      st.GetInputPort("allegro.position_commanded"))):
+        builder.Connect(src, dst)
     if _is_hardware(station):
         builder.Connect(st.GetOutputPort("hardware.status"), sup.GetInputPort("status"))
     if judge.input_port:
@@ -136,7 +166,7 @@ def build_trial_diagram(station, scenario, plan: Callable | None = None, config:
     probe = _add_probe(builder, st, sup, station, scenario)
     diagram = builder.Build()
     diagram.set_name("pick_and_rotate")
-    return TrialDiagram(diagram, sup, planner, station, recorder, probe)
+    return TrialDiagram(diagram, sup, planner, station, recorder, probe, perception, selector)
 
 
 def write_diagram(td: TrialDiagram, path) -> str:
@@ -219,6 +249,7 @@ def run_trial(station, scenario, plan: Callable | None = None, config: TrialConf
     try:
         return _run(td, station, scenario, cfg, meshcat, emulator, stall_emulator_at, filmstrip_path)
     finally:  # the finished trial's diagram would otherwise stay alive (drake_release.py)
+        td.shutdown()
         release_python_systems(td.diagram)
 
 

@@ -11,7 +11,9 @@ Ports
                         runs once, on the cloud of that moment
   output   ``grasps``   a PlannedGrasps: the last result (``request == 0`` until the first one)
 Planning happens in a periodic unrestricted update (every ``period`` s) that sees the trigger change,
-never in an output calculation, so evaluating ``grasps`` is free and never re-plans.
+never in an output calculation, so evaluating ``grasps`` is free and never re-plans. With
+``background`` (the hardware station) the planner runs on a worker thread and the update polls it
+(station/background.py): the trial keeps commanding the robot meanwhile.
 """
 
 from __future__ import annotations
@@ -25,22 +27,10 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from dexgrasp_system.grasp.frames import transform_grasps
+from dexgrasp_system.station.background import RequestSystem
+from dexgrasp_system.station.cloud_source import ObservedCloud
 
-
-@dc.dataclass(frozen=True)
-class ObservedCloud:
-    """The segmented object: p_OP (N, 3) in O, and X_WO (4, 4). ``num_points`` before resampling; ``plane_W``
-    the support (table) plane perception found, [a, b, c, d] with a x + b y + c z + d = 0 in W, c > 0."""
-
-    p_OP: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
-    X_WO: np.ndarray = dc.field(default_factory=lambda: np.eye(4))
-    num_points: int = 0
-    plane_W: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 0.0)
-
-    @property
-    def p_WP(self) -> np.ndarray:
-        """The cloud in W (N, 3): p_WP = X_WO p_OP."""
-        return self.p_OP @ self.X_WO[:3, :3].T + self.X_WO[:3, 3]
+__all__ = ["GraspPlannerSystem", "ObservedCloud", "PlannedGrasps"]
 
 
 @dc.dataclass(frozen=True)
@@ -69,41 +59,39 @@ def _unpack(result):
     return grasps, (None if ms is None else float(ms)), scores
 
 
-class GraspPlannerSystem(LeafSystem):
+class GraspPlannerSystem(RequestSystem, LeafSystem):
     """See the module docstring. Exactly one of ``plan`` and ``plan_factory`` is given."""
 
-    def __init__(self, plan: Callable | None = None, plan_factory: Callable | None = None, period: float = 0.01):
-        super().__init__()
+    def __init__(self, plan: Callable | None = None, plan_factory: Callable | None = None, period: float = 0.01,
+                 background: bool = False):
+        LeafSystem.__init__(self)
         if (plan is None) == (plan_factory is None):
             raise ValueError("GraspPlannerSystem takes exactly one of plan(p_OP) and plan_factory(X_WO)")
         self._plan, self._factory = plan, plan_factory
-        self.num_plans = 0  # calls made (a check that planning happens once per trigger)
         self._cloud = self.DeclareAbstractInputPort("cloud", AbstractValue.Make(ObservedCloud()))
         self._trigger = self.DeclareVectorInputPort("trigger", 1)
-        self._state = self.DeclareAbstractState(AbstractValue.Make(PlannedGrasps()))
-        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
-        self.DeclareAbstractOutputPort("grasps", lambda: AbstractValue.Make(PlannedGrasps()), self._calc,
-                                       prerequisites_of_calc={self.abstract_state_ticket(self._state)})
+        self._declare_requests(PlannedGrasps(), period, background)
+        self.DeclareAbstractOutputPort("grasps", lambda: AbstractValue.Make(PlannedGrasps()),
+                                       lambda context, out: out.set_value(self.answer(context)),
+                                       prerequisites_of_calc={self.abstract_state_ticket(self._slot)})
 
-    def _update(self, context, state):
-        request = int(round(self._trigger.Eval(context)[0]))
-        last = context.get_abstract_state(self._state).get_value()
-        if request <= 0 or request == last.request:
-            return
+    def _request(self, context) -> int:
+        return int(round(self._trigger.Eval(context)[0]))
+
+    def _work(self, context, request):
         cloud = self._cloud.Eval(context)
-        t0 = time.perf_counter()
-        self.num_plans += 1
-        try:
-            plan = self._plan if self._plan is not None else self._factory(cloud.X_WO)
-            grasps_O, ms, scores = _unpack(plan(cloud.p_OP))
-            error = ""
-        except Exception as e:  # reported as an outcome by the supervisor, never a crash of the trial
-            grasps_O, ms, scores, error = np.zeros((0, 25)), None, None, f"{type(e).__name__}: {e}"
-        wall_ms = 1000 * (time.perf_counter() - t0)
-        grasps_W = transform_grasps(cloud.X_WO, grasps_O) if len(grasps_O) else np.zeros((0, 25))
-        state.get_mutable_abstract_state(self._state).set_value(PlannedGrasps(
-            grasps_O, grasps_W, np.asarray(cloud.X_WO), scores, ms if ms is not None else wall_ms, wall_ms,
-            request, error))
+        plan, factory = self._plan, self._factory
 
-    def _calc(self, context, output):
-        output.set_value(context.get_abstract_state(self._state).get_value())
+        def work():
+            t0 = time.perf_counter()
+            result = (plan if plan is not None else factory(cloud.X_WO))(cloud.p_OP)
+            return cloud.X_WO, _unpack(result), 1000 * (time.perf_counter() - t0)
+        return work
+
+    def _answer(self, request, payload, error):
+        if error:  # reported as an outcome by the supervisor, never a crash of the trial
+            return PlannedGrasps(request=request, error=error)
+        X_WO, (grasps_O, ms, scores), wall_ms = payload
+        grasps_W = transform_grasps(X_WO, grasps_O) if len(grasps_O) else np.zeros((0, 25))
+        return PlannedGrasps(grasps_O, grasps_W, np.asarray(X_WO), scores, ms if ms is not None else wall_ms,
+                             wall_ms, request)

@@ -1,15 +1,20 @@
 """The pick-and-rotate trial supervisor: a state machine that sequences the trial and commands the robot.
 
-Stages (a periodic unrestricted update every ``tick_s`` advances them):
-  start        latch the measured arm and hand positions (the commands hold them until the motion)
-  observe      segment the camera cloud into the object cloud in O (perception.segmentation); an empty
-               cloud is waited for up to ``observe_timeout_s``
-  plan         raise the ``plan_trigger`` output and wait for the GraspPlannerSystem's answer
-  feasibility  (within the tick that receives the grasps) the first grasp, best first, that
-               GraspFeasibility accepts and whose waypoints (planning.motion.plan_motion) solve
-  motion       follow the trial's trajectories (phases in trial_motion); the judge checks after the
+It does no heavy work itself: perception, planning and grasp selection are systems of their own,
+which it asks by raising request counters and whose numbered answers it waits for. The data flow:
+camera0.point_cloud -> CloudSource -> GraspPlannerSystem -> GraspSelector -> TrialSupervisor -> the
+station's command ports. Meanwhile it keeps commanding the held position at every tick, so the command
+stream never stops, however long they take (on the hardware they run on worker threads).
+
+Stages (``Stage``, in the Context; a periodic unrestricted update every ``tick_s`` advances them):
+  START        latch the measured arm and hand positions (the commands hold them until the motion)
+  OBSERVE      raise ``observe_trigger`` and wait for the CloudSource's observation; while the camera
+               has given no finite point yet, ask again, up to ``observe_timeout_s``
+  PLAN         raise ``plan_trigger`` and wait for the GraspPlannerSystem's answer
+  SELECT       wait for the GraspSelector's answer to those grasps: the grasp and its motion, or none
+  MOTION       follow the trial's trajectories (phases in trial_motion); the judge checks after the
                lift, at the carry pose and after the rotation (the verdict)
-  done         the report is final; the commands hold (frozen where a failure happened)
+  DONE         the report is final; the commands hold (frozen where a failure happened)
 Outcomes (``report["outcome"]``; ``failure_reason`` carries the detail):
   "success", "no object" (reason "perception: ..."), "no feasible grasp", "planner error",
   "dropped during lift" (after the lift or at the carry pose), "dropped during rotation",
@@ -18,14 +23,16 @@ Outcomes (``report["outcome"]``; ``failure_reason`` carries the detail):
 A tracking error beyond that bound while a hand body is within ``table_clearance_m`` of the table top
 is "collision with the table".
 
+The judge's memory (where the object started, where it sits in the hand) is part of the state too:
+a judge's ``start`` returns it and its ``check`` reads it (station/judges.py).
+
 Ports
-  inputs   panda.state (14), allegro.state (32), point_cloud (PointCloud in W), grasps (PlannedGrasps),
-           status (watchdog.StatusReport; optional: unconnected on the simulated station),
-           judge (only when the judge names an ``input_port``; its type is that port's)
-  outputs  panda.position_commanded (7), allegro.position_commanded (16), cloud (ObservedCloud),
+  inputs   panda.state (14), allegro.state (32), cloud (ObservedCloud), grasps (PlannedGrasps),
+           selection (SelectedGrasp), status (watchdog.StatusReport; optional: unconnected on the
+           simulated station), judge (only when the judge names an ``input_port``; its type is that port's)
+  outputs  panda.position_commanded (7), allegro.position_commanded (16), observe_trigger (1),
            plan_trigger (1), progress (TrialProgress: the phases finished so far and the outcome, for
            observers such as the filmstrip recorder)
-Heavy work (segmentation, IK) runs inside the tick's event, so simulated time does not advance meanwhile.
 One supervisor runs one trial; ``report(context)`` reads the result.
 """
 
@@ -33,18 +40,17 @@ from __future__ import annotations
 
 import copy
 import dataclasses as dc
+import enum
 import time
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform
-from pydrake.perception import PointCloud
 from pydrake.systems.framework import LeafSystem
 
-from dexgrasp_system.perception.segmentation import SegmentationError, load_segmentation_config, segment_object
-from dexgrasp_system.planning.heuristic import cloud_object
-from dexgrasp_system.planning.motion import TrialMotion, plan_motion
-from dexgrasp_system.station.planner_system import ObservedCloud, PlannedGrasps
+from dexgrasp_system.planning.motion import TrialMotion
+from dexgrasp_system.station.cloud_source import ObservedCloud
+from dexgrasp_system.station.grasp_selector import SelectedGrasp
+from dexgrasp_system.station.planner_system import PlannedGrasps
 from dexgrasp_system.station.trial_motion import TrialConfig
 from dexgrasp_system.station.watchdog import StatusReport
 
@@ -52,19 +58,30 @@ CHECKS = {"lift": ("lift", "dropped during lift"), "carry": ("carry", "dropped d
           "hold": ("rotation", "dropped during rotation")}
 
 
+class Stage(enum.Enum):
+    START = "start"
+    OBSERVE = "observe"
+    PLAN = "plan"
+    SELECT = "select"
+    MOTION = "motion"
+    DONE = "done"
+
+
 @dc.dataclass
 class _State:
-    stage: str = "start"
+    stage: Stage = Stage.START
     t_stage: float = 0.0  # sim time the stage began
     wall_stage: float = 0.0  # perf_counter when the stage (or motion phase) began
     q_arm: np.ndarray | None = None  # held commands outside the motion
     q_hand: np.ndarray | None = None
     observed: ObservedCloud = dc.field(default_factory=ObservedCloud)
-    request: int = 0
+    observe_request: int = 0
+    request: int = 0  # the planning request (the selector answers the same number)
     motion: TrialMotion | None = None
     t_motion: float = 0.0
     phase: int = 0
     t_freeze: float | None = None
+    judge_memo: object = None  # what the judge's start() returned, updated by its grasped()
     report: dict = dc.field(default_factory=dict)
 
 
@@ -93,18 +110,15 @@ class TrialSupervisor(LeafSystem):
     """See the module docstring. ``judge``: a judges.* object; ``judge_model``: an AbstractValue of the
     type of the station port the judge reads (``port.Allocate()``), needed when it names one."""
 
-    def __init__(self, scenario, X_WC, config: TrialConfig, judge=None, seed: int = 0, judge_model=None,
-                 segmentation_config=None):
+    def __init__(self, config: TrialConfig, judge=None, judge_model=None):
         super().__init__()
-        self._cfg, self._judge, self._seed = config, judge, int(seed)
-        self._X_WC = RigidTransform(X_WC)
-        self._q_home = np.array(scenario.q_home_panda, float)
-        self._seg = segmentation_config or load_segmentation_config()
+        self._cfg, self._judge = config, judge
         self._fk = _RobotFk()  # a constant kinematic model (no trial state): the hand's height for the table check
         self._panda = self.DeclareVectorInputPort("panda.state", 14)
         self._hand = self.DeclareVectorInputPort("allegro.state", 32)
-        self._cloud = self.DeclareAbstractInputPort("point_cloud", AbstractValue.Make(PointCloud()))
+        self._cloud = self.DeclareAbstractInputPort("cloud", AbstractValue.Make(ObservedCloud()))
         self._grasps = self.DeclareAbstractInputPort("grasps", AbstractValue.Make(PlannedGrasps()))
+        self._selection = self.DeclareAbstractInputPort("selection", AbstractValue.Make(SelectedGrasp()))
         self._status = self.DeclareAbstractInputPort("status", AbstractValue.Make(StatusReport()))
         self._judge_in = None
         if judge is not None and judge.input_port is not None:
@@ -119,9 +133,10 @@ class TrialSupervisor(LeafSystem):
                                      prerequisites_of_calc=cmd | {self.input_port_ticket(self._panda.get_index())})
         self.DeclareVectorOutputPort("allegro.position_commanded", 16, self._calc_hand,
                                      prerequisites_of_calc=cmd | {self.input_port_ticket(self._hand.get_index())})
-        self.DeclareAbstractOutputPort("cloud", lambda: AbstractValue.Make(ObservedCloud()), self._calc_cloud,
-                                       prerequisites_of_calc=state)
-        self.DeclareVectorOutputPort("plan_trigger", 1, self._calc_trigger, prerequisites_of_calc=state)
+        self.DeclareVectorOutputPort("observe_trigger", 1, lambda c, o: o.SetFromVector(
+            [self._get(c).observe_request]), prerequisites_of_calc=state)
+        self.DeclareVectorOutputPort("plan_trigger", 1, lambda c, o: o.SetFromVector([self._get(c).request]),
+                                     prerequisites_of_calc=state)
         self.DeclareAbstractOutputPort("progress", lambda: AbstractValue.Make(TrialProgress()), self._calc_progress,
                                        prerequisites_of_calc=state)
 
@@ -129,18 +144,21 @@ class TrialSupervisor(LeafSystem):
 
     def state(self, root_context) -> _State:
         """The supervisor's state in the trial diagram's (root) Context."""
-        return self.GetMyContextFromRoot(root_context).get_abstract_state(self._s).get_value()
+        return self._get(self.GetMyContextFromRoot(root_context))
 
     def report(self, root_context) -> dict:
         return copy.deepcopy(self.state(root_context).report)
 
     def done(self, root_context) -> bool:
-        return self.state(root_context).stage == "done"
+        return self.state(root_context).stage is Stage.DONE
 
     # ---- outputs ----------------------------------------------------------------------------------
 
+    def _get(self, context) -> _State:
+        return context.get_abstract_state(self._s).get_value()
+
     def _command(self, context, which):
-        s = context.get_abstract_state(self._s).get_value()
+        s = self._get(context)
         if s.motion is not None:
             t = context.get_time() if s.t_freeze is None else s.t_freeze
             traj = s.motion.arm if which == "arm" else s.motion.hand
@@ -157,30 +175,24 @@ class TrialSupervisor(LeafSystem):
     def _calc_hand(self, context, output):
         output.SetFromVector(self._command(context, "hand"))
 
-    def _calc_cloud(self, context, output):
-        output.set_value(context.get_abstract_state(self._s).get_value().observed)
-
     def _calc_progress(self, context, output):
-        s = context.get_abstract_state(self._s).get_value()
+        s = self._get(context)
         r = s.report
         chosen = r.get("chosen_grasp_W")
-        done = s.stage == "done"
+        done = s.stage is Stage.DONE
         output.set_value(TrialProgress(tuple(r["phases_s"]), r["outcome"], r["failure_reason"], done,
                                        r["sim_time_s"] if done else None, s.t_stage, s.observed,
                                        None if chosen is None else np.asarray(chosen)))
 
-    def _calc_trigger(self, context, output):
-        output.SetFromVector([context.get_abstract_state(self._s).get_value().request])
-
     # ---- the state machine ------------------------------------------------------------------------
 
     def _tick(self, context, state):
-        s = context.get_abstract_state(self._s).get_value()
-        if s.stage == "done":
+        s = self._get(context)
+        if s.stage is Stage.DONE:
             return
         new = copy.copy(s)
         new.report = copy.deepcopy(s.report)
-        if getattr(self, f"_{s.stage}")(context, new, context.get_time()):
+        if getattr(self, f"_{s.stage.value}")(context, new, context.get_time()):
             state.get_mutable_abstract_state(self._s).set_value(new)
 
     def _phase_done(self, s: _State, name: str, t: float):
@@ -189,7 +201,7 @@ class TrialSupervisor(LeafSystem):
         s.t_stage, s.wall_stage = t, now
 
     def _fail(self, s: _State, t: float, outcome: str, reason: str) -> bool:
-        s.stage, s.t_freeze = "done", t
+        s.stage, s.t_freeze = Stage.DONE, t
         s.report.update(success=False, outcome=outcome, failure_reason=reason, sim_time_s=t)
         return True
 
@@ -213,17 +225,20 @@ class TrialSupervisor(LeafSystem):
         if self._status_failure(context, s, t):
             return True
         s.q_arm, s.q_hand = self._panda.Eval(context)[:7].copy(), self._hand.Eval(context)[:16].copy()
-        s.stage, s.t_stage, s.wall_stage = "observe", t, time.perf_counter()
+        s.stage, s.t_stage, s.wall_stage = Stage.OBSERVE, t, time.perf_counter()
+        s.observe_request += 1
         return True
 
     def _observe(self, context, s, t) -> bool:
         if self._status_failure(context, s, t):
             return True
-        p_WP = self._cloud.Eval(context).xyzs().T
-        p_WP = p_WP[np.isfinite(p_WP).all(axis=1)]
-        if not len(p_WP):
+        obs: ObservedCloud = self._cloud.Eval(context)
+        if obs.request != s.observe_request:
+            return False  # the CloudSource answers at its next update
+        if obs.error and obs.camera_points == 0:
             if t - s.t_stage < self._cfg.observe_timeout_s:
-                return False  # the camera driver has not sent a cloud yet
+                s.observe_request += 1  # the camera driver has not sent a cloud yet: look again
+                return True
             if self._status.HasValue(context) and not self._status.Eval(context).camera_accepted:
                 status = self._status.Eval(context)  # on the hardware: the camera link, not the scene
                 why = f" ({status.camera_rejected} rejected: {status.camera_reason})" if status.camera_rejected else ""
@@ -231,17 +246,15 @@ class TrialSupervisor(LeafSystem):
                                   f"within {self._cfg.observe_timeout_s} s{why}")
             return self._fail(s, t, "no object", f"perception: no camera points within "
                               f"{self._cfg.observe_timeout_s} s")
-        try:
-            obs = segment_object(p_WP, self._X_WC, self._seg, np.random.default_rng(self._seed))
-        except SegmentationError as e:
+        if obs.error:
             self._phase_done(s, "observe", t)
-            return self._fail(s, t, "no object", f"perception: {e}")
+            return self._fail(s, t, "no object", obs.error)
         s.report["object_points"] = obs.num_points
-        s.observed = ObservedCloud(obs.p_OP, obs.X_WO, obs.num_points, tuple(float(v) for v in obs.plane_W))
+        s.observed = obs
         if self._judge is not None:
-            self._judge.start(self._judge_value(context), s.q_arm)
+            s.judge_memo = self._judge.start(self._judge_value(context), s.q_arm)
         self._phase_done(s, "observe", t)
-        s.stage, s.request = "plan", s.request + 1
+        s.stage, s.request = Stage.PLAN, s.request + 1
         return True
 
     def _plan(self, context, s, t) -> bool:
@@ -249,72 +262,28 @@ class TrialSupervisor(LeafSystem):
             return True
         g: PlannedGrasps = self._grasps.Eval(context)
         if g.request != s.request:
-            return False  # the planner runs at its next update
+            return False  # the planner answers at its next update
         self._phase_done(s, "plan", t)
         s.report["phases_s"]["plan"]["wall_s"] = (g.wall_ms or 0.0) / 1000
         s.report.update(planner_ms=g.planner_ms, num_candidates=len(g.grasps_O))
         if g.error:
             return self._fail(s, t, "planner error", f"planner error: {g.error}")
-        if not len(g.grasps_O):
-            return self._fail(s, t, "no feasible grasp", "no feasible grasp: the planner gave no candidates")
-        return self._feasibility(context, s, t, g)
+        s.stage = Stage.SELECT
+        return True
 
-    def _feasibility(self, context, s, t, g: PlannedGrasps) -> bool:
-        """Table filter (no IK) -> rank -> IK and waypoints, best first, within the search budget."""
-        from dexgrasp_system.planning.grasp_filter import TableFilter, rank_for_ik
-        from dexgrasp_system.planning.ik import GraspFeasibility
-        from dexgrasp_system.planning.ik_config import load_ik_config
-        from dexgrasp_system.planning.preshape import ClearingPreshape
-        from dexgrasp_system.sim.protocol import load_protocol
-
-        t0 = time.perf_counter()
-        obs = s.observed
-        ik, protocol = load_ik_config(), load_protocol(self._cfg.closing_protocol)
-        table_filter = TableFilter(obs.plane_W, ik.pregrasp_retreat_m, protocol.closing_targets,
-                                   ik.table_clearance_m)
-        table = table_filter.check(g.grasps_W)
-        order = [int(i) for i in rank_for_ik(g.grasps_W, g.scores) if table.keep[i]]
-        filter_ms = 1000 * (time.perf_counter() - t0)
-        preshape = ClearingPreshape(obs.p_WP, protocol, ik.pregrasp_retreat_m, ik.pregrasp_q_allegro,
-                                    clearance_m=ik.pregrasp_min_distance_m, table=table_filter)
-        feas = GraspFeasibility(RigidTransform(obs.X_WO), cloud_object(obs.p_OP, obs.X_WO), ik,
-                                q_home_panda=self._q_home, pregrasp_hands=preshape)
-        attempts, tried, last, motion, idx, exhausted = 0, 0, "n/a", None, None, False
-        for i in order:
-            if attempts >= ik.search_budget_solves or time.perf_counter() - t0 >= ik.search_budget_s:
-                exhausted = True
-                break
-            res = feas.check(g.grasps_O[i], q_panda_current=s.q_arm)
-            attempts, tried = attempts + res.attempts, tried + 1
-            if not res.feasible:
-                last = res.reason
-                continue
-            motion = plan_motion(feas, res, s.q_arm, s.q_hand, self._cfg)
-            if isinstance(motion, TrialMotion):
-                idx = i
-                break
-            last, motion = f"grasp #{i}: {motion}", None
-        s.report.update(ik_ms=1000 * (time.perf_counter() - t0), ik_attempts=attempts, grasps_tried=tried,
-                        table_rejected=int((~table.keep).sum()), table_filter_ms=filter_ms,
-                        search_budget_exhausted=exhausted)
+    def _select(self, context, s, t) -> bool:
+        if self._status_failure(context, s, t):
+            return True
+        sel: SelectedGrasp = self._selection.Eval(context)
+        if sel.request != s.request:
+            return False  # the selector answers at its next update
+        s.report.update(sel.report)
         self._phase_done(s, "feasibility", t)
-        if motion is None:
-            n = len(g.grasps_O)
-            if exhausted:
-                why = (f"the IK search budget ({ik.search_budget_solves} solves, {ik.search_budget_s:.0f} s) ran "
-                       f"out after {tried} of {len(order)} grasps (last: {last})")
-            elif not order:
-                why = f"all {n} grasps cut the table ({table.reasons(ik.table_clearance_m)[0]} for the first)"
-            else:
-                why = (f"none of {len(order)} grasps is feasible ({n - len(order)} more cut the table; "
-                       f"last: {last})")
-            return self._fail(s, t, "no feasible grasp", f"no feasible grasp: {why}")
-        s.report.update(chosen_index=int(idx), chosen_grasp_O=g.grasps_O[idx].tolist(),
-                        chosen_grasp_W=g.grasps_W[idx].tolist(), motion_duration_s=motion.duration,
-                        pregrasp_q_allegro=motion.knots["hand_pregrasp"].tolist())
-        if g.scores is not None:
-            s.report["chosen_score"] = float(g.scores[idx])
-        s.stage, s.motion, s.t_motion, s.phase = "motion", motion, t, 0
+        if sel.wall_ms is not None:
+            s.report["phases_s"]["feasibility"]["wall_s"] = sel.wall_ms / 1000
+        if sel.motion is None:
+            return self._fail(s, t, "no feasible grasp", sel.failure_reason)
+        s.stage, s.motion, s.t_motion, s.phase = Stage.MOTION, sel.motion, t, 0
         return True
 
     def _motion(self, context, s, t) -> bool:
@@ -342,19 +311,19 @@ class TrialSupervisor(LeafSystem):
             s.phase += 1
             changed = True
             if name == "close" and hasattr(self._judge, "grasped"):
-                self._judge.grasped(s.observed.X_WO[:3, 3], q_meas)
+                s.judge_memo = self._judge.grasped(s.judge_memo, s.observed.X_WO[:3, 3], q_meas)
             if name in CHECKS and self._judge is not None:
                 phase, outcome = CHECKS[name]
                 if self._judge_reads_a_stale_camera(context):
                     age = self._status.Eval(context).camera_age_s
                     return self._fail(s, t, "controller error", f"controller error: camera: the last cloud is "
                                       f"{'missing' if age is None else f'{age:.2f} s old'} at the {phase} check")
-                why = self._judge.check(phase, self._judge_value(context), q_meas)
+                why = self._judge.check(phase, self._judge_value(context), q_meas, s.judge_memo)
                 if why:
                     where = " (at the carry pose)" if name == "carry" else ""
                     return self._fail(s, t, outcome, f"{outcome}{where}: {why}")
         if s.phase == len(s.motion.phases):
-            s.stage = "done"
+            s.stage = Stage.DONE
             s.report.update(success=True, outcome="success", failure_reason="", sim_time_s=t)
         return changed
 

@@ -1,0 +1,192 @@
+"""One pick-and-rotate trial from a ``TrialSpec``: the library entry point of ``run_station`` and the benches.
+
+``run_trial(TrialSpec(object="sugar_box", yaw_deg=72, method="dexs-bps-esr2"))`` loads the scenario,
+puts the object in it, loads the planner (the shipped weights, kept warm per process), builds the
+station (simulated, or the hardware interface against the in-process emulator) and runs the trial
+(station/pick_and_rotate.py). It returns the DESIGN summary dict with the spec's fields added.
+Errors a user can act on (missing weights, a method the station cannot run) are ``TrialSetupError``,
+raised before anything is built.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import math
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from dexgrasp_system import paths
+
+DEFAULT_OBJECT = "mustard_bottle"
+DEFAULT_METHOD = "dexs-bps-esr2"
+SCENARIO_OBJECT = "box"  # object="box": the object exactly as the station YAML describes it
+# Planners of the station itself, not of GraspPlanner: the learning-free stand-in, and the execution
+# ceiling (station/oracle.py: the dataset's own held grasps; simulation only).
+STATION_PLANNERS = ("heuristic", "oracle")
+
+
+class TrialSetupError(Exception):
+    """The trial cannot run as specified; the message says what to change."""
+
+
+@dc.dataclass(frozen=True)
+class TrialSpec:
+    """What one trial is. ``object``: a library object, ``"box"`` for the station YAML's own, or None for
+    DEFAULT_OBJECT; ``object_mesh`` (a mesh file, ``mesh_scale`` to metres) instead. ``yaw_deg`` / ``seed``:
+    None keeps the scenario's. ``faults`` (a link_faults.FaultSpec or its text) needs ``with_emulator``.
+    ``record``: the HTML replay's path (the filmstrip goes beside it); ``meshcat``: serve the scene live."""
+
+    station: str = str(paths.DEFAULT_STATION)
+    object: str | None = None
+    object_mesh: str | None = None
+    mesh_scale: float = 1.0
+    yaw_deg: float | None = None
+    method: str = DEFAULT_METHOD
+    seed: int | None = None
+    weights: str | None = None
+    with_emulator: bool = False
+    faults: object = None
+    record: str | None = None
+    meshcat: bool = False
+
+    def __post_init__(self):
+        if self.object is not None and self.object_mesh is not None:
+            raise ValueError("TrialSpec takes object or object_mesh, not both")
+        if self.yaw_deg is not None and not math.isfinite(self.yaw_deg):
+            raise ValueError(f"yaw_deg must be a finite angle in degrees, got {self.yaw_deg}")
+        if self.seed is not None and not 0 <= int(self.seed) < 2**32:
+            raise ValueError(f"seed must be an integer in [0, 2**32), got {self.seed}")
+        if not (math.isfinite(self.mesh_scale) and self.mesh_scale > 0):
+            raise ValueError(f"mesh_scale must be > 0, got {self.mesh_scale}")
+        if self.faults is not None and not self.with_emulator:
+            raise ValueError("faults act on the link to the emulator: set with_emulator (and a hardware station)")
+
+
+def _mesh_object_name(path: str) -> str:
+    name = re.sub(r"[^A-Za-z0-9_]", "_", Path(path).stem) or "mesh"
+    return name if name[0].isalpha() else f"mesh_{name}"
+
+
+def apply_object(scenario, spec: TrialSpec) -> None:
+    """The spec's object (or mesh) and yaw onto the scenario's object; see TrialSpec."""
+    obj = scenario.object
+    if spec.object_mesh is not None:
+        obj.mesh_file = str(Path(spec.object_mesh).resolve())
+        obj.mesh_scale = float(spec.mesh_scale)
+        obj.library = ""
+        obj.name = _mesh_object_name(spec.object_mesh)
+    else:
+        name = spec.object if spec.object is not None else DEFAULT_OBJECT
+        if name != SCENARIO_OBJECT:
+            obj.library, obj.name, obj.mesh_file = name, name, ""
+    if spec.yaw_deg is not None:
+        obj.yaw_deg = float(spec.yaw_deg)
+
+
+def make_planner(method: str, seed: int, weights: str | None = None, info: dict | None = None):
+    """The planner callable for the trial: (p_OP) -> (grasps_O best first, planner_ms), for a DexDiffuser
+    or baseline method of GraspPlanner (the shipped weights by default, loaded once per process and
+    kept warm; TrialSetupError saying to run `make train` when they are missing). ``info``, if given,
+    receives the planner's scores and per-stage milliseconds of the last call."""
+    from dexgrasp_system.planning import METHODS, GraspPlanner
+    from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR
+
+    if method not in METHODS:
+        raise TrialSetupError(f"unknown method '{method}'; choose {', '.join(STATION_PLANNERS)} or one of "
+                              f"{', '.join(METHODS)}")
+    try:
+        planner = GraspPlanner.shared(weights or DEFAULT_WEIGHTS_DIR)
+    except FileNotFoundError as e:
+        raise TrialSetupError(f"{e}. Or run with --method heuristic, which needs no weights.") from e
+    if method not in planner.available_methods():
+        raise TrialSetupError(f"method '{method}' needs weights that are not in "
+                              f"{weights or 'dexgrasp_system/weights'} (loaded methods: "
+                              f"{', '.join(planner.available_methods()) or 'none'}); run `make train`")
+
+    def plan(p_OP):
+        result = planner.plan(np.asarray(p_OP, dtype=np.float32), num_grasps=200, method=method, seed=seed)
+        if info is not None:
+            info["scores"] = result.scores
+            info["timings_ms"] = dict(result.timings_ms)
+        return result.grasps_O, result.timings_ms["total"]
+
+    return plan
+
+
+def make_meshcat(spec: TrialSpec, scenario):
+    """A localhost Meshcat aimed at the object when the spec serves or records the scene, else None."""
+    if not (spec.meshcat or spec.record):
+        return None
+    from dexgrasp_system import viz
+
+    meshcat = viz.local_meshcat()  # never bound beyond loopback
+    viz.aim_camera(meshcat, *scenario.viewer.pose(scenario.object.p_WO))  # on the object and the hand
+    if spec.meshcat:
+        print(f"Meshcat: {meshcat.web_url()}", file=sys.stderr)
+    return meshcat
+
+
+def write_replay(meshcat, path: str | None) -> str | None:
+    if meshcat is None or not path:
+        return None
+    replay = Path(path)
+    replay.parent.mkdir(parents=True, exist_ok=True)
+    replay.write_text(meshcat.StaticHtml())
+    return str(replay)
+
+
+def run_trial(spec: TrialSpec, meshcat=None) -> dict:
+    """Runs the trial the spec describes (module docstring). ``meshcat``: draw in this Meshcat (bench soak
+    keeps one for many trials); by default one is made when the spec serves or records the scene."""
+    from dexgrasp_system.station import pick_and_rotate
+    from dexgrasp_system.station.scenario import load_scenario
+
+    scenario = load_scenario(spec.station)
+    apply_object(scenario, spec)
+    seed = scenario.random_seed if spec.seed is None else int(spec.seed)
+    hardware = scenario.hardware is not None
+    if hardware and not spec.with_emulator:
+        raise TrialSetupError(f"{spec.station} describes the real robot (a `hardware:` section); this command "
+                              "runs trials on it only against the emulator: add --with-emulator (or use "
+                              "stations/sim.yaml)")
+    if spec.with_emulator and not hardware:
+        raise TrialSetupError(f"--with-emulator needs a hardware station YAML (e.g. stations/hardware.yaml); "
+                              f"{spec.station} has no `hardware:` section")
+    if spec.method == "oracle" and hardware:
+        raise TrialSetupError("--method oracle is simulation only (it replays the dataset's held grasps through "
+                              "the true object pose); use a learned method or heuristic on the hardware path")
+    info: dict = {}  # the planner is loaded before anything is built, so that missing weights fail fast
+    plan = None if spec.method in STATION_PLANNERS else make_planner(spec.method, seed, spec.weights, info)
+    meshcat = meshcat if meshcat is not None else make_meshcat(spec, scenario)
+    if hardware:
+        summary = pick_and_rotate.run_trial_with_emulator(scenario, plan=plan, meshcat=meshcat, seed=seed,
+                                                          faults=spec.faults)
+    else:
+        from dexgrasp_system.station.sim_station import make_sim_station
+
+        station = make_sim_station(scenario, meshcat=meshcat)
+        factory = None
+        if spec.method == "oracle":
+            from dexgrasp_system.station.oracle import OracleError, oracle_plan_factory
+
+            try:
+                factory = oracle_plan_factory(station, scenario)
+            except OracleError as e:
+                raise TrialSetupError(str(e)) from e
+        filmstrip = Path(spec.record).with_name("filmstrip.png") if spec.record else None
+        summary = pick_and_rotate.run_trial(station, scenario, plan=plan, meshcat=meshcat, seed=seed,
+                                            filmstrip_path=filmstrip, plan_factory=factory)
+    summary.update({"method": spec.method, "object": scenario.object.name, "yaw_deg": scenario.object.yaw_deg,
+                    "seed": seed, "replay_path": write_replay(meshcat, spec.record), "station": str(spec.station),
+                    "hardware_path": hardware})
+    if hardware:
+        summary["faults"] = str(spec.faults) if spec.faults else None
+    if "scores" in info:
+        chosen = summary.get("chosen_index")
+        summary["planner_timings_ms"] = info["timings_ms"]
+        summary["top_score"] = float(info["scores"][0]) if len(info["scores"]) else None
+        summary["chosen_score"] = float(info["scores"][chosen]) if chosen is not None else None
+    return summary
