@@ -45,7 +45,7 @@ from dexgrasp_system.station.trial_runner import (  # the trial's library entry 
     write_replay,
 )
 from dexgrasp_system.station.trial_runner import TrialSetupError as CliError  # printed as one line, exit 1
-from dexgrasp_system.station.trial_runner import run_trial as run_trial_spec
+from dexgrasp_system.station import trial_runner
 
 __all__ = ["DEFAULT_METHOD", "DEFAULT_OBJECT", "CliError", "main", "parse_args", "spec_from_args"]
 KNOWN_OBJECTS = (SCENARIO_OBJECT,)
@@ -268,7 +268,7 @@ def run_hold(args: argparse.Namespace) -> dict:
 
 def run_trial_cli(args: argparse.Namespace, meshcat=None) -> dict:
     """One trial from parsed arguments: ``trial_runner.run_trial(spec_from_args(args))``."""
-    return run_trial_spec(spec_from_args(args), meshcat=meshcat)
+    return trial_runner.run_trial(spec_from_args(args), meshcat=meshcat)
 
 
 def format_trial(s: dict) -> str:

@@ -62,6 +62,31 @@ def test_protocols_squeeze_the_flexion_and_thumb_twist_joints(name):
     assert tuple(sorted(load_protocol(name).squeeze_joints)) == joint_roles.joints(("flexion", "twist"))
 
 
+@pytest.mark.parametrize("name", ["strict", "dexdiffuser"])
+def test_protocols_read_the_hand_gains_the_station_uses(name):
+    """The gains live once, in controllers/sim_gains.yaml; the protocols name that file instead of copying it.
+    Independent reference: Drake's Allegro example (FACTS section 2), Kp 13.6, Kd 1.09, 1.6x on joint_12."""
+    from dexgrasp_system.robot_models import load_gains
+
+    p, table = load_protocol(name), load_gains()["allegro"]
+    assert p.hand_kp == tuple(table[f"joint_{i}"][0] for i in range(16))
+    assert p.hand_kd == tuple(table[f"joint_{i}"][1] for i in range(16))
+    expected_kp = np.full(16, 13.6)
+    expected_kp[12] *= 1.6
+    np.testing.assert_allclose(p.hand_kp, expected_kp)
+    np.testing.assert_allclose(p.hand_kd[12], 1.6 * 1.09)
+
+
+def test_a_protocol_with_a_gains_file_without_the_hand_is_refused(tmp_path):
+    text = (load_protocol.__globals__["PROTOCOL_DIR"] / "strict.yaml").read_text()
+    gains = tmp_path / "gains.yaml"
+    gains.write_text("panda:\n  kp: {panda_joint1: 1.0}\n  kd: {panda_joint1: 0.1}\n")
+    bad = tmp_path / "p.yaml"
+    bad.write_text(text.replace("hand_gains: controllers/sim_gains.yaml", f"hand_gains: {gains}"))
+    with pytest.raises(ValueError, match="needs an allegro table"):
+        load_protocol(bad)
+
+
 def test_closing_targets_open_the_preshape_squeeze_the_goal_and_respect_limits():
     p = load_protocol("strict")
     lo, hi = (t.numpy() for t in allegro_kinematics().limits(dtype=torch.float64))

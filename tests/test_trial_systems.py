@@ -226,3 +226,40 @@ def test_grasp_selector_system_answers_each_planner_answer_once(box_observation,
     sel.GetInputPort("grasps").FixValue(ctx, PlannedGrasps(BOX_GRASPS_O, BOX_GRASPS_O, request=2))
     sim.AdvanceTo(0.3)
     assert calls == [2] and sel.GetOutputPort("selection").Eval(ctx).request == 2
+
+
+def test_trial_spec_refuses_bad_values_with_the_field_named():
+    from dexgrasp_system.station.trial_runner import TrialSpec
+
+    for kwargs, match in (({"yaw_deg": float("nan")}, "yaw_deg must be a finite angle"),
+                          ({"seed": -1}, r"seed must be an integer in \[0, 2\*\*32\)"),
+                          ({"mesh_scale": 0.0}, "mesh_scale must be > 0"),
+                          ({"faults": "status.drop=0.1"}, "set with_emulator"),
+                          ({"object": "box", "object_mesh": "x.obj"}, "object or object_mesh")):
+        with pytest.raises(ValueError, match=match):
+            TrialSpec(**kwargs)
+
+
+def test_run_station_and_bench_station_both_run_the_library_entry_point(tmp_path, monkeypatch):
+    """One entry point: the CLI and the bench build a TrialSpec and call trial_runner.run_trial."""
+    import dexgrasp_system.bench.station as bench_station
+    from dexgrasp_system import run_station
+    from dexgrasp_system.station import trial_runner
+
+    specs = []
+
+    def fake(spec, meshcat=None):
+        specs.append(spec)
+        return {"success": True, "failure_reason": "", "outcome": "success", "method": spec.method,
+                "object": spec.object, "yaw_deg": spec.yaw_deg, "phases_s": {}}
+
+    monkeypatch.setattr(trial_runner, "run_trial", fake)
+    assert run_station.main(["--object", "sugar_box", "--yaw", "72", "--method", "heuristic", "--seed", "3",
+                             "--out", str(tmp_path), "--json"]) == 0
+    row = bench_station.one_trial("dexs-bps", "goblet", 144.0, None, seed=5)
+    assert row["success"] is True
+    cli, bench = specs
+    assert (cli.object, cli.yaw_deg, cli.method, cli.seed, cli.with_emulator) == ("sugar_box", 72.0, "heuristic", 3,
+                                                                                 False)
+    assert (bench.object, bench.yaw_deg, bench.method, bench.seed, bench.record) == ("goblet", 144.0, "dexs-bps", 5,
+                                                                                    None)

@@ -51,11 +51,12 @@ def one_trial(method: str, obj: str, yaw: float, weights: str | None, seed: int 
     become a row with failure_reason 'error: ...'. ``meshcat``: draw in this Meshcat (bench soak), else none."""
     import torch
 
-    from dexgrasp_system.station.trial_runner import TrialSetupError, TrialSpec, run_trial
+    from dexgrasp_system.station import trial_runner
+    from dexgrasp_system.station.trial_runner import TrialSetupError, TrialSpec
 
     torch.set_num_threads(1)
     try:
-        s = run_trial(TrialSpec(object=obj, yaw_deg=float(yaw), method=method, seed=int(seed),
+        s = trial_runner.run_trial(TrialSpec(object=obj, yaw_deg=float(yaw), method=method, seed=int(seed),
                                 weights=str(weights) if weights else None), meshcat=meshcat)
     except (TrialSetupError, ValueError, RuntimeError) as e:
         return {"method": method, "object": obj, "yaw_deg": yaw, "success": False,

@@ -92,6 +92,21 @@ class Protocol:
         return self.close_duration_s + len(self.directions) * self.direction_duration_s
 
 
+def _hand_gains(protocol_path: Path, gains_file: str) -> dict:
+    """``hand_kp`` / ``hand_kd`` (joint_0..15) from the ``allegro`` table of a controller gains file, named
+    relative to the repository (as the station YAMLs name it)."""
+    from dexgrasp_system import paths
+    from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
+    from dexgrasp_system.robot_models import load_gains
+
+    gains_path = Path(gains_file) if Path(gains_file).is_absolute() else paths.REPO_DIR / gains_file
+    table = load_gains(gains_path).get("allegro")
+    if table is None or set(table) != set(ALLEGRO_JOINT_NAMES):
+        raise ValueError(f"protocol '{protocol_path}': hand_gains '{gains_file}' needs an allegro table of "
+                         f"{', '.join(ALLEGRO_JOINT_NAMES)}")
+    return {"hand_kp": [table[j][0] for j in ALLEGRO_JOINT_NAMES], "hand_kd": [table[j][1] for j in ALLEGRO_JOINT_NAMES]}
+
+
 def load_protocol(name_or_path: str | Path) -> Protocol:
     """A protocol by name ('dexdiffuser', 'strict') or from a YAML file path."""
     if isinstance(name_or_path, Protocol):
@@ -104,6 +119,8 @@ def load_protocol(name_or_path: str | Path) -> Protocol:
     if not path.is_file():
         raise FileNotFoundError(f"protocol file not found: '{path}'")
     raw = yaml.safe_load(path.read_text())
+    if "hand_gains" in raw:  # the hand's PD gains live once, in a controllers/*.yaml file
+        raw.update(_hand_gains(path, raw.pop("hand_gains")))
     fields = {f.name for f in dc.fields(Protocol)}
     unknown, missing = set(raw) - fields, fields - set(raw)
     if unknown or missing:

@@ -20,8 +20,7 @@ point_contact_stiffness: 20000.0
 hunt_crossley_dissipation: 1.0
 object_mass: density
 object_density_kg_m3: 1000.0
-hand_kp: [13.6, 13.6, 13.6, 13.6, 13.6, 13.6, 13.6, 13.6, 13.6, 13.6, 13.6, 13.6, 21.76, 13.6, 13.6, 13.6]
-hand_kd: [1.09, 1.09, 1.09, 1.09, 1.09, 1.09, 1.09, 1.09, 1.09, 1.09, 1.09, 1.09, 1.744, 1.09, 1.09, 1.09]
+hand_gains: controllers/sim_gains.yaml  # the hand's PD gains (its allegro table), as the station uses them
 squeeze_rad: 0.2
 squeeze_joints: [1, 2, 3, 5, 6, 7, 9, 10, 11, 13, 14, 15]
 preshape_open_rad: 0.1

@@ -10,8 +10,7 @@ point_contact_stiffness: 20000.0  # N/m on each side (1e4 N/m combined, as Drake
 hunt_crossley_dissipation: 1.0  # s/m
 object_mass: real  # the object's own mass (spec mass or density x volume)
 object_density_kg_m3: 500.0  # unused when object_mass is real
-hand_kp: [13.6, 13.6, 13.6, 13.6, 13.6, 13.6, 13.6, 13.6, 13.6, 13.6, 13.6, 13.6, 21.76, 13.6, 13.6, 13.6]
-hand_kd: [1.09, 1.09, 1.09, 1.09, 1.09, 1.09, 1.09, 1.09, 1.09, 1.09, 1.09, 1.09, 1.744, 1.09, 1.09, 1.09]
+hand_gains: controllers/sim_gains.yaml  # the hand's PD gains (its allegro table), as the station uses them
 squeeze_rad: 0.2  # added to the grasp's joints on squeeze_joints for the PD targets
 squeeze_joints: [1, 2, 3, 5, 6, 7, 9, 10, 11, 13, 14, 15]  # flexion joints, by Allegro index
 preshape_open_rad: 0.1  # the hand starts this much more open than the grasp on squeeze_joints
