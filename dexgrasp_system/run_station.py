@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from dexgrasp_system import paths
+from dexgrasp_system.station import trial_runner
 from dexgrasp_system.station.trial_runner import (  # the trial's library entry point
     DEFAULT_METHOD,
     DEFAULT_OBJECT,
@@ -45,7 +46,6 @@ from dexgrasp_system.station.trial_runner import (  # the trial's library entry 
     write_replay,
 )
 from dexgrasp_system.station.trial_runner import TrialSetupError as CliError  # printed as one line, exit 1
-from dexgrasp_system.station import trial_runner
 
 __all__ = ["DEFAULT_METHOD", "DEFAULT_OBJECT", "CliError", "main", "parse_args", "spec_from_args"]
 KNOWN_OBJECTS = (SCENARIO_OBJECT,)

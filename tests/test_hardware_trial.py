@@ -179,7 +179,7 @@ def test_commands_keep_flowing_while_a_slow_planner_works_and_the_watchdog_never
         during = [u for t, u in got if window["start"] < t < window["end"]]
         assert len(during) >= 10, (channel, len(during))  # the stream went on while the planner slept
         utime = np.array([u for _, u in got])
-        assert (np.diff(utime) == period_us).all(), channel  # one command per period, none missing
+        assert (np.abs(np.diff(utime) - period_us) <= 1).all(), channel  # one per period (1 us: rounding), none missing
 
 
 def test_stale_status_aborts_the_trial_and_the_arm_holds_its_last_measured_position(hw_scenario):

@@ -104,7 +104,8 @@ def _hand_gains(protocol_path: Path, gains_file: str) -> dict:
     if table is None or set(table) != set(ALLEGRO_JOINT_NAMES):
         raise ValueError(f"protocol '{protocol_path}': hand_gains '{gains_file}' needs an allegro table of "
                          f"{', '.join(ALLEGRO_JOINT_NAMES)}")
-    return {"hand_kp": [table[j][0] for j in ALLEGRO_JOINT_NAMES], "hand_kd": [table[j][1] for j in ALLEGRO_JOINT_NAMES]}
+    return {"hand_kp": [table[j][0] for j in ALLEGRO_JOINT_NAMES],
+            "hand_kd": [table[j][1] for j in ALLEGRO_JOINT_NAMES]}
 
 
 def load_protocol(name_or_path: str | Path) -> Protocol:

@@ -192,7 +192,9 @@ class TrialSupervisor(LeafSystem):
             return
         new = copy.copy(s)
         new.report = copy.deepcopy(s.report)
-        if getattr(self, f"_{s.stage.value}")(context, new, context.get_time()):
+        t = context.get_time()
+        # A stale or bad robot status (the hardware watchdog) ends the trial in any stage.
+        if self._status_failure(context, new, t) or getattr(self, f"_{s.stage.value}")(context, new, t):
             state.get_mutable_abstract_state(self._s).set_value(new)
 
     def _phase_done(self, s: _State, name: str, t: float):
@@ -222,16 +224,12 @@ class TrialSupervisor(LeafSystem):
         return self._judge_in.Eval(context) if self._judge_in is not None else None
 
     def _start(self, context, s, t) -> bool:
-        if self._status_failure(context, s, t):
-            return True
         s.q_arm, s.q_hand = self._panda.Eval(context)[:7].copy(), self._hand.Eval(context)[:16].copy()
         s.stage, s.t_stage, s.wall_stage = Stage.OBSERVE, t, time.perf_counter()
         s.observe_request += 1
         return True
 
     def _observe(self, context, s, t) -> bool:
-        if self._status_failure(context, s, t):
-            return True
         obs: ObservedCloud = self._cloud.Eval(context)
         if obs.request != s.observe_request:
             return False  # the CloudSource answers at its next update
@@ -258,8 +256,6 @@ class TrialSupervisor(LeafSystem):
         return True
 
     def _plan(self, context, s, t) -> bool:
-        if self._status_failure(context, s, t):
-            return True
         g: PlannedGrasps = self._grasps.Eval(context)
         if g.request != s.request:
             return False  # the planner answers at its next update
@@ -272,8 +268,6 @@ class TrialSupervisor(LeafSystem):
         return True
 
     def _select(self, context, s, t) -> bool:
-        if self._status_failure(context, s, t):
-            return True
         sel: SelectedGrasp = self._selection.Eval(context)
         if sel.request != s.request:
             return False  # the selector answers at its next update
@@ -287,8 +281,6 @@ class TrialSupervisor(LeafSystem):
         return True
 
     def _motion(self, context, s, t) -> bool:
-        if self._status_failure(context, s, t):
-            return True
         t_rel = t - s.t_motion
         name = s.motion.phases[s.phase][0]
         q_meas = self._panda.Eval(context)[:7]
