@@ -56,7 +56,11 @@ def cloud() -> np.ndarray:
 def test_method_names_parse():
     assert set(DESIGN_METHODS) <= set(METHODS)
     for sfx in ("-ddim", "-dpm", "-unipc"):
-        assert {m for m in METHODS if m.endswith(sfx)} == {f"{m}{sfx}" for m in DESIGN_METHODS if m.startswith("dexs")}
+        assert {m for m in METHODS if m.endswith(sfx)} == {f"{m}{cr}{sfx}" for m in DESIGN_METHODS for cr in ("", "-cr")
+                                                          if m.startswith("dexs")}
+    assert {"dexs-bps-cr", "dexs-bps-esr2-cr", "dexs-bps-egd-esr2-cr", "ffhnet-cr"} <= set(METHODS)
+    s = parse_method("dexs-bps-egd-esr2-cr-dpm")
+    assert (s.family, s.egd, s.refinement, s.cloud_refine, s.scheduler) == ("dexs-bps", True, "esr2", True, "dpm")
     assert parse_method("dexs-bps-esr2-unipc").scheduler == "unipc" and parse_method("dexs-bps").scheduler == "ddpm"
     s = parse_method("dexs-bps-egd-esr2-ddim")
     assert (s.family, s.egd, s.refinement, s.scheduler) == ("dexs-bps", True, "esr2", "ddim")
@@ -76,9 +80,28 @@ def test_every_method_runs(planner, cloud, method):
     R = torch.as_tensor(r.grasps_O[:, 3:9])
     assert torch.allclose(torch.cat([rot6d_to_matrix(R)[..., 0], rot6d_to_matrix(R)[..., 1]], -1), R, atol=1e-6)
     assert r.method == method and r.seed == 1
-    assert set(r.timings_ms) == {"encode", "sample", "refine", "evaluate", "total"}
+    assert set(r.timings_ms) == {"encode", "sample", "refine", "evaluate", "cloud_refine", "total"}
     assert all(v >= 0 for v in r.timings_ms.values())
     assert r.timings_ms["total"] >= r.timings_ms["sample"]
+
+
+def test_cr_refines_the_best_k_rescores_them_and_leaves_the_rest(planner, cloud):
+    import dataclasses
+
+    p = GraspPlanner(**planner.models, bps=planner.bps, normalizer=planner.normalizer,
+                     config=dataclasses.replace(planner.config, cr_top_k=3))
+    base = p.plan(cloud, 7, "dexs-bps-esr2", seed=5)
+    cr = p.plan(cloud, 7, "dexs-bps-esr2-cr", seed=5)
+    assert parse_method("dexs-bps-esr2-cr").cloud_refine and not parse_method("dexs-bps-esr2").cloud_refine
+    np.testing.assert_allclose(cr.grasps_O[3:], base.grasps_O[3:])  # below the top 3: untouched, same order
+    np.testing.assert_allclose(cr.scores[3:], base.scores[3:])
+    assert not np.allclose(cr.grasps_O[:3], base.grasps_O[:3])
+    x = p.normalizer.normalize(torch.as_tensor(cr.grasps_O[:3])).float()  # the refined ones carry their own scores
+    np.testing.assert_allclose(p.models["evaluator"].predict_proba(x, p.bps.encode(cloud)).numpy(), cr.scores[:3],
+                               atol=1e-5)
+    assert np.all(np.diff(cr.scores[:3]) <= 0) and cr.timings_ms["cloud_refine"] > 0
+    plane = p.plan(cloud, 7, "dexs-bps-esr2-cr", seed=5, support_plane_O=[0.0, 0.0, 1.0, 0.5])
+    assert not np.allclose(plane.grasps_O[:3], cr.grasps_O[:3])  # the table term acts
 
 
 def test_ranking_scores_are_the_evaluators(planner, cloud):

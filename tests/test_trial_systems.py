@@ -263,3 +263,36 @@ def test_run_station_and_bench_station_both_run_the_library_entry_point(tmp_path
                                                                                  False)
     assert (bench.object, bench.yaw_deg, bench.method, bench.seed, bench.record) == ("goblet", 144.0, "dexs-bps", 5,
                                                                                     None)
+
+
+def test_the_table_plane_in_O_is_the_plane_in_W_seen_from_O():
+    rng = np.random.default_rng(0)
+    from scipy.spatial.transform import Rotation
+
+    X_WO = np.eye(4)
+    X_WO[:3, :3], X_WO[:3, 3] = Rotation.random(random_state=1).as_matrix(), [0.5, -0.1, 0.09]
+    obs = ObservedCloud(X_WO=X_WO, plane_W=(0.0, 0.0, 1.0, -0.02))  # the table at z = 0.02 in W
+    p_O = rng.normal(size=(20, 3))
+    p_W = p_O @ X_WO[:3, :3].T + X_WO[:3, 3]
+    a, b, c, d = obs.plane_O
+    np.testing.assert_allclose(p_O @ [a, b, c] + d, p_W[:, 2] - 0.02, atol=1e-12)  # signed heights agree
+
+
+def test_the_planner_system_gives_the_table_plane_to_planners_that_take_it():
+    from dexgrasp_system.station.planner_system import GraspPlannerSystem
+
+    seen = []
+
+    def plan(p_OP, plane_O=None):
+        seen.append(plane_O)
+        return BOX_GRASPS_O, 1.0
+
+    plan.takes_support_plane = True
+    system = GraspPlannerSystem(plan)
+    sim = Simulator(system)
+    ctx = sim.get_mutable_context()
+    obs = _observed(1)
+    system.GetInputPort("cloud").FixValue(ctx, obs)
+    system.GetInputPort("trigger").FixValue(ctx, [1.0])
+    sim.AdvanceTo(0.05)
+    assert seen == [obs.plane_O] and system.GetOutputPort("grasps").Eval(ctx).request == 1

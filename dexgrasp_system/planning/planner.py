@@ -1,8 +1,10 @@
 """GraspPlanner: object cloud in O -> ranked Allegro grasps in O, by one of the DESIGN method names.
 
-A method name is [family][-egd][-esr1 | -esr2][-ddim | -ddimt | -dpm | -dpmk | -unipc | -deis]:
+A method name is [family][-egd][-esr1 | -esr2][-cr][-ddim | -ddimt | -dpm | -dpmk | -unipc | -deis]:
 - family: `ffhnet` (CVAE baseline), `dexs-bps` (DexSampler on BPS), `dexs-pn2` (DexSampler on PointNet++);
 - `-egd`: evaluator-guided diffusion (dexs-* only); `-esr1` / `-esr2`: evaluator-sampling refinement;
+- `-cr`: the top `PlannerConfig.cr_top_k` grasps refined against the observed cloud and, when given, the
+  support plane (planning/cloud_refine.py; beyond the paper), then re-scored;
 - `-ddim`, `-ddimt` (DDIM, trailing timesteps), `-dpm` (DPM-Solver++ 2M), `-dpmk` (the same on Karras
   sigmas), `-unipc` (UniPC), `-deis` (DEIS 2nd order): a few-step solver with `PlannerConfig.ddim_steps`
   (default 20) steps instead of the T DDPM steps (dexs-* only).
@@ -48,6 +50,7 @@ Refinement = Literal["none", "esr1", "esr2"]
 
 _BASE_METHODS = ("ffhnet", "ffhnet-esr1", "ffhnet-esr2", "dexs-pn2", "dexs-bps", "dexs-bps-esr1", "dexs-bps-esr2",
                  "dexs-bps-egd", "dexs-bps-egd-esr1", "dexs-bps-egd-esr2")
+_BASE_METHODS = _BASE_METHODS + tuple(f"{m}-cr" for m in _BASE_METHODS)
 _SOLVER_SUFFIXES = tuple(f"-{k}" for k in FEW_STEP_SCHEDULERS)
 METHODS = _BASE_METHODS + tuple(f"{m}{sfx}" for sfx in _SOLVER_SUFFIXES for m in _BASE_METHODS
                                 if m.startswith("dexs-"))
@@ -67,6 +70,7 @@ class MethodSpec:
     egd: bool
     refinement: Refinement
     scheduler: SchedulerKind
+    cloud_refine: bool = False  # -cr
 
 
 def parse_method(name: str) -> MethodSpec:
@@ -75,10 +79,12 @@ def parse_method(name: str) -> MethodSpec:
         raise ValueError(f"unknown method {name!r}; known methods: {', '.join(METHODS)}")
     scheduler = next((sfx[1:] for sfx in _SOLVER_SUFFIXES if name.endswith(sfx)), "ddpm")
     base = name.removesuffix(f"-{scheduler}")
+    cloud_refine = base.endswith("-cr")
+    base = base.removesuffix("-cr")
     family: Family = "ffhnet" if base.startswith("ffhnet") else ("dexs-pn2" if base.startswith("dexs-pn2")
                                                                   else "dexs-bps")
     refinement: Refinement = "esr2" if base.endswith("-esr2") else ("esr1" if base.endswith("-esr1") else "none")
-    return MethodSpec(name, family, "-egd" in base, refinement, scheduler)
+    return MethodSpec(name, family, "-egd" in base, refinement, scheduler, cloud_refine)
 
 
 @dataclass(frozen=True)
@@ -94,6 +100,7 @@ class PlannerConfig:
     # quarter of the time. With delta = 0.001 a chain moves little either way.
     esr_steps: int = 25
     esr_delta: float = 0.001  # ESR proposal half-width, normalised grasp units
+    cr_top_k: int = 32  # -cr refines this many of the best-scored grasps (the rest follow them, unrefined)
 
     def __post_init__(self):
         if self.ddim_steps is not None and not 1 <= self.ddim_steps <= self.diffusion.num_train_timesteps:
@@ -104,6 +111,8 @@ class PlannerConfig:
             raise ValueError(f"{self.esr_steps=} must be >= 1")
         if not self.esr_delta > 0:
             raise ValueError(f"{self.esr_delta=} must be > 0")
+        if self.cr_top_k < 1:
+            raise ValueError(f"{self.cr_top_k=} must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -238,8 +247,11 @@ class GraspPlanner:
             raise ValueError(f"method {spec.name!r} needs the {' and '.join(missing)} model(s), which this "
                              "planner was not given (load trained weights, e.g. GraspPlanner.from_pretrained)")
 
-    def plan(self, p_OP, num_grasps: int = 200, method: str = "dexs-bps-esr2", seed: int = 0) -> PlanResult:
-        """Cloud p_OP (N, 3), metres in O (segmented, centred at its centroid) -> num_grasps grasps."""
+    def plan(self, p_OP, num_grasps: int = 200, method: str = "dexs-bps-esr2", seed: int = 0,
+             support_plane_O=None) -> PlanResult:
+        """Cloud p_OP (N, 3), metres in O (segmented, centred at its centroid) -> num_grasps grasps.
+        ``support_plane_O``: the table [a, b, c, d] in O (a x + b y + c z + d = 0, normal up), which the
+        ``-cr`` methods keep the hand above; None: no table term."""
         t_start = time.perf_counter()
         spec = parse_method(method)
         self._check_models(spec)
@@ -293,11 +305,29 @@ class GraspPlanner:
         scores = score_fn(x)
         order = torch.argsort(scores, descending=True, stable=True)
         grasps_O = self.normalizer.denormalize(x[order].double())
+        scores = scores[order]
         t4 = _now(device)
+        if spec.cloud_refine:  # the best K, refined against the cloud (and table), re-scored, still first
+            k = min(c.cr_top_k, len(grasps_O))
+            refined = self._cloud_refiner().refine(grasps_O[:k].cpu(), cloud[0].cpu(), support_plane_O).grasps_O
+            x_top = self.normalizer.normalize(refined.to(device=device, dtype=x.dtype))
+            s_top = score_fn(x_top)
+            top = torch.argsort(s_top, descending=True, stable=True)
+            grasps_O = torch.cat([refined.to(grasps_O)[top], grasps_O[k:]])
+            scores = torch.cat([s_top[top], scores[k:]])
+        t5 = _now(device)
         timings = {"encode": t1 - t0, "sample": t2 - t1, "refine": t3 - t2, "evaluate": t4 - t3,
-                   "total": t4 - t_start}
-        return PlanResult(grasps_O.cpu().numpy(), scores[order].double().cpu().numpy(), spec.name, int(seed),
+                   "cloud_refine": t5 - t4, "total": t5 - t_start}
+        return PlanResult(grasps_O.cpu().numpy(), scores.double().cpu().numpy(), spec.name, int(seed),
                           {k: 1000.0 * v for k, v in timings.items()})
+
+    def _cloud_refiner(self):
+        """The CR stage (planning/cloud_refine.py), built on first use and kept."""
+        if getattr(self, "_cr", None) is None:
+            from dexgrasp_system.planning.cloud_refine import CloudRefiner
+
+            self._cr = CloudRefiner()
+        return self._cr
 
 
 def orthonormalize_rot6d(x: torch.Tensor) -> torch.Tensor:

@@ -58,6 +58,13 @@ class ObservedCloud:
         return self.request > 0 and not self.error
 
     @property
+    def plane_O(self) -> tuple[float, float, float, float]:
+        """The support plane in O: n_O = R_OW n_W, d_O = n_W . p_WO + d_W."""
+        n_W, d_W = np.asarray(self.plane_W[:3], float), float(self.plane_W[3])
+        n_O = self.X_WO[:3, :3].T @ n_W
+        return (*(float(v) for v in n_O), float(n_W @ self.X_WO[:3, 3] + d_W))
+
+    @property
     def p_WP(self) -> np.ndarray:
         """The cloud in W (N, 3): p_WP = X_WO p_OP."""
         return self.p_OP @ self.X_WO[:3, :3].T + self.X_WO[:3, 3]

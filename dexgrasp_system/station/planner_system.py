@@ -2,7 +2,9 @@
 
 ``GraspPlannerSystem`` wraps any planner callable ``plan(p_OP (N, 3)) -> (grasps_O (B, 25) best first,
 planner_ms)`` (or ``(grasps_O, planner_ms, scores (B,))``), e.g. ``GraspPlanner.plan`` wrapped as
-run_station.make_planner does, or the learning-free ``cloud_heuristic_planner``. A planner that needs
+trial_runner.make_planner does (a callable with ``takes_support_plane = True`` is called as
+``plan(p_OP, plane_O)``, the observed table plane in O, for the ``-cr`` methods), or the learning-free
+``cloud_heuristic_planner``. A planner that needs
 the observation frame (the heuristic does) comes as ``plan_factory(X_WO) -> plan`` instead.
 
 Ports
@@ -84,7 +86,8 @@ class GraspPlannerSystem(RequestSystem, LeafSystem):
 
         def work():
             t0 = time.perf_counter()
-            result = (plan if plan is not None else factory(cloud.X_WO))(cloud.p_OP)
+            fn = plan if plan is not None else factory(cloud.X_WO)
+            result = fn(cloud.p_OP, cloud.plane_O) if getattr(fn, "takes_support_plane", False) else fn(cloud.p_OP)
             return cloud.X_WO, _unpack(result), 1000 * (time.perf_counter() - t0)
         return work
 

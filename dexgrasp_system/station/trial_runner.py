@@ -106,13 +106,15 @@ def make_planner(method: str, seed: int, weights: str | None = None, info: dict 
                               f"{weights or 'dexgrasp_system/weights'} (loaded methods: "
                               f"{', '.join(planner.available_methods()) or 'none'}); run `make train`")
 
-    def plan(p_OP):
-        result = planner.plan(np.asarray(p_OP, dtype=np.float32), num_grasps=200, method=method, seed=seed)
+    def plan(p_OP, plane_O=None):
+        result = planner.plan(np.asarray(p_OP, dtype=np.float32), num_grasps=200, method=method, seed=seed,
+                              support_plane_O=plane_O)
         if info is not None:
             info["scores"] = result.scores
             info["timings_ms"] = dict(result.timings_ms)
         return result.grasps_O, result.timings_ms["total"]
 
+    plan.takes_support_plane = True  # the -cr methods keep the hand above the observed table
     return plan
 
 

@@ -1,0 +1,187 @@
+"""CR: refinement of planned grasps against what the camera sees (beyond the paper; method suffix ``-cr``).
+
+After sampling (and ESR), the planner's grasps are moved by a few tens of batched gradient steps on an
+energy that knows only the observed cloud p_OP (in O) and, when given, the support plane. On the
+project's own hand model (hand/: torch FK, the hand SDF, contact candidates), per grasp:
+  pen      observed points inside the hand: sum over points of relu(-phi_hand(p))      (m)
+  contact  per finger, its contact candidate nearest to the cloud: its distance beyond a tolerance,
+           summed over the four fingers                                               (m)
+  table    hand-surface points closer to the support plane than a clearance, at the grasp and at the
+           pre-grasp (the same hand ``pregrasp_retreat_m`` back along its approach, +x of H)   (m)
+  spen     keypoints of different fingers closer than a threshold (as grasp synthesis)  (m)
+  joints   joint-limit violation                                                          (rad)
+  prox     (|t - t0| / prox_scale)^2: the sample's position is evidence too
+E = w_pen pen + w_contact contact + w_table table + w_spen spen + w_joints joints + w_prox prox, every
+number in ``cloud_refine.yaml``. Adam from the sample, step sizes cosine-decayed to 0, so a grasp moves
+at most ``steps x lr`` and one whose energy terms are all zero (in contact, clear of the cloud and the
+table) does not move at all. Joints are clipped to their limits and rot6d re-orthonormalised after.
+What it cannot fix: penetration into the object's unobserved side (the cloud is one view).
+Shapes: B grasps, N cloud points, G = 25.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from dexgrasp_system.grasp.rotations import rot6d_to_matrix
+from dexgrasp_system.hand import HandSdf, allegro_kinematics, contact_candidates, sample_surface_points
+from dexgrasp_system.hand.joint_roles import FINGER_LINKS, FINGERS
+
+CONFIG_PATH = Path(__file__).with_name("cloud_refine.yaml")
+ENERGY_NAMES = ("pen", "contact", "table", "spen", "joints", "prox", "total")
+
+
+@dc.dataclass(frozen=True)
+class CloudRefineConfig:
+    version: int
+    steps: int
+    lr_translation_m: float
+    lr_rot6d: float
+    lr_joints_rad: float
+    cloud_points: int
+    hand_points: int
+    w_pen: float
+    w_contact: float
+    contact_tolerance_m: float
+    w_table: float
+    table_clearance_m: float
+    pregrasp_retreat_m: float
+    w_spen: float
+    spen_threshold_m: float
+    w_joints: float
+    w_prox: float
+    prox_scale_m: float
+
+    def __post_init__(self):
+        for f in dc.fields(self):
+            v = getattr(self, f.name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"cloud_refine config: {f.name}={v!r} must be a finite number >= 0")
+        for name in ("cloud_points", "hand_points", "prox_scale_m"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"cloud_refine config: {name}={getattr(self, name)} must be > 0")
+
+
+def load_cloud_refine_config(path: str | Path = CONFIG_PATH, **overrides) -> CloudRefineConfig:
+    raw = yaml.safe_load(Path(path).read_text())
+    raw.update(overrides)
+    names = {f.name for f in dc.fields(CloudRefineConfig)}
+    if not isinstance(raw, dict) or set(raw) != names:
+        raise ValueError(f"cloud_refine config '{path}': unknown {sorted(set(raw) - names)}, "
+                         f"missing {sorted(names - set(raw))}")
+    return CloudRefineConfig(**raw)
+
+
+@dc.dataclass(frozen=True)
+class CloudRefineResult:
+    grasps_O: torch.Tensor  # (B, 25) metric, refined
+    before: dict[str, torch.Tensor]  # energy terms (B,) of the input grasps
+    after: dict[str, torch.Tensor]  # ... of the refined grasps
+
+
+class CloudRefiner:
+    """See the module docstring. ``config``: a CloudRefineConfig (default: cloud_refine.yaml)."""
+
+    def __init__(self, config: CloudRefineConfig | None = None, seed: int = 0):
+        self.cfg = config or load_cloud_refine_config()
+        self.kin = allegro_kinematics()
+        self.hand_sdf = HandSdf(self.kin)
+        self.q_lo, self.q_hi = self.kin.limits(dtype=torch.float64)
+        cand = contact_candidates(self.kin)
+        self.cand_link, self.cand_p = cand.link_idx, cand.p_LP.double()
+        link_of = {i: name for name, i in self.kin.link_index.items()}
+        finger_of_link = {link: f for f, links in FINGER_LINKS.items() for link in links}
+        finger = [FINGERS.index(finger_of_link[link_of[int(i)]]) if link_of[int(i)] in finger_of_link else -1
+                  for i in cand.link_idx]
+        self.cand_finger = torch.as_tensor(finger)  # -1: the palm's candidates (no finger term)
+        hand = sample_surface_points(self.kin, self.cfg.hand_points, seed=seed)
+        self.hand_link, self.hand_p = hand.link_idx, hand.p_LP.double()
+        shapes = {s.link: s for s in self.kin.model.shapes}
+        key_links = [link for f in FINGERS for link in FINGER_LINKS[f]]
+        self.key_idx = torch.as_tensor([self.kin.link_index[link] for link in key_links])
+        self.key_p = torch.as_tensor(np.stack([shapes[link].X_LS[:3, 3] for link in key_links]))
+        key_finger = torch.as_tensor([FINGERS.index(f) for f in FINGERS for _ in FINGER_LINKS[f]])
+        self.key_pairs = (key_finger[:, None] != key_finger[None, :]).double()
+        self._seed = int(seed)
+
+    # ---- the energy -------------------------------------------------------------------------------
+
+    def energies(self, g: torch.Tensor, p_OP: torch.Tensor, plane_O: torch.Tensor | None,
+                 t0: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Energy terms (B,) of metric grasps g (B, 25) against the cloud p_OP (N, 3) and plane_O (4,) or None."""
+        c = self.cfg
+        t, R, q = g[:, :3], rot6d_to_matrix(g[:, 3:9], check=False), g[:, 9:]
+        X_HL = self.kin.forward(q)
+        p_HQ = (p_OP[None] - t[:, None]) @ R  # R^T (p - t): the cloud in each hand's frame
+        pen = self.hand_sdf.penetration(q, p_HQ, X_HL)
+        p_HC = self.kin.transform_points(q, self.cand_link, self.cand_p, X_HL)
+        p_OC = torch.einsum("bij,bcj->bci", R, p_HC) + t[:, None]
+        with torch.no_grad():  # each candidate's nearest cloud point; the distance to it carries the gradient
+            nearest = torch.cdist(p_OC, p_OP[None].expand(len(g), -1, -1)).argmin(dim=2)  # (B, C)
+        d = torch.linalg.vector_norm(p_OC - p_OP[nearest], dim=-1)  # (B, C)
+        contact = torch.zeros(len(g), dtype=g.dtype)
+        for f in range(len(FINGERS)):
+            mine = self.cand_finger == f
+            contact = contact + torch.relu(d[:, mine].min(dim=1).values - c.contact_tolerance_m)
+        table = torch.zeros(len(g), dtype=g.dtype)
+        if plane_O is not None:
+            n, off = plane_O[:3], plane_O[3]
+            p_HP = self.kin.transform_points(q, self.hand_link, self.hand_p, X_HL)
+            p_OP_hand = torch.einsum("bij,bpj->bpi", R, p_HP) + t[:, None]
+            for back in (0.0, c.pregrasp_retreat_m):  # the grasp, then the pre-grasp along -x of H
+                h = (p_OP_hand - back * R[:, None, :, 0]) @ n + off
+                table = table + torch.relu(c.table_clearance_m - h).sum(1)
+        p_HK = self.kin.transform_points(q, self.key_idx, self.key_p, X_HL)
+        spen = (torch.relu(c.spen_threshold_m - torch.cdist(p_HK, p_HK)) * self.key_pairs).sum((1, 2)) / 2
+        joints = (torch.relu(q - self.q_hi) + torch.relu(self.q_lo - q)).sum(1)
+        prox = torch.zeros(len(g), dtype=g.dtype) if t0 is None else ((t - t0) ** 2).sum(1) / c.prox_scale_m ** 2
+        total = (c.w_pen * pen + c.w_contact * contact + c.w_table * table + c.w_spen * spen
+                 + c.w_joints * joints + c.w_prox * prox)
+        return {"pen": pen, "contact": contact, "table": table, "spen": spen, "joints": joints, "prox": prox,
+                "total": total}
+
+    # ---- the refinement ---------------------------------------------------------------------------
+
+    def refine(self, grasps_O, p_OP, plane_O=None) -> CloudRefineResult:
+        """Refines metric grasps (B, 25) in O against the cloud (N, 3) in O and the plane [a, b, c, d] in O
+        (a x + b y + c z + d = 0, (a, b, c) the unit normal pointing up; None: no table term)."""
+        c = self.cfg
+        g0 = torch.as_tensor(np.asarray(grasps_O), dtype=torch.float64).reshape(-1, 25)
+        cloud = torch.as_tensor(np.asarray(p_OP), dtype=torch.float64).reshape(-1, 3)
+        if not (torch.isfinite(g0).all() and torch.isfinite(cloud).all()) or not len(cloud):
+            raise ValueError("CloudRefiner.refine: grasps and cloud must be finite, and the cloud non-empty")
+        if len(cloud) > c.cloud_points:
+            pick = np.random.default_rng(self._seed).choice(len(cloud), c.cloud_points, replace=False)
+            cloud = cloud[torch.as_tensor(np.sort(pick))]
+        plane = None if plane_O is None else torch.as_tensor(np.asarray(plane_O), dtype=torch.float64).reshape(4)
+        if plane is not None:
+            norm = torch.linalg.vector_norm(plane[:3])
+            if not norm > 0:
+                raise ValueError(f"CloudRefiner.refine: plane_O={plane.tolist()} has no normal")
+            plane = plane / norm
+        t0 = g0[:, :3].clone()
+        with torch.no_grad():
+            before = self.energies(g0, cloud, plane, t0)
+        params = [g0[:, :3].clone().requires_grad_(), g0[:, 3:9].clone().requires_grad_(),
+                  g0[:, 9:].clone().requires_grad_()]
+        lrs = (c.lr_translation_m, c.lr_rot6d, c.lr_joints_rad)
+        opt = torch.optim.Adam([{"params": [p], "lr": lr} for p, lr in zip(params, lrs, strict=True)])
+        for k in range(int(c.steps)):
+            for group, lr in zip(opt.param_groups, lrs, strict=True):
+                group["lr"] = lr * 0.5 * (1 + math.cos(math.pi * k / c.steps))
+            opt.zero_grad()
+            self.energies(torch.cat(params, dim=1), cloud, plane, t0)["total"].sum().backward()
+            opt.step()
+        with torch.no_grad():
+            g = torch.cat([p.detach() for p in params], dim=1)
+            R = rot6d_to_matrix(g[:, 3:9], check=False)
+            g[:, 3:9] = torch.cat([R[..., 0], R[..., 1]], dim=-1)
+            g[:, 9:] = torch.minimum(torch.maximum(g[:, 9:], self.q_lo), self.q_hi)
+            after = self.energies(g, cloud, plane, t0)
+        return CloudRefineResult(g, before, after)
