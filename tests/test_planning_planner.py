@@ -167,7 +167,8 @@ def test_bad_method_and_missing_models(planner, cloud):
         planner.plan(cloud, 0, "dexs-bps")
     only_ffh = GraspPlanner(ffhnet=planner.models["ffhnet"], ffhnet_evaluator=planner.models["ffhnet_evaluator"],
                             bps=planner.bps, normalizer=planner.normalizer, config=CONFIG)
-    assert only_ffh.available_methods() == ("ffhnet", "ffhnet-esr1", "ffhnet-esr2")
+    assert only_ffh.available_methods() == ("ffhnet", "ffhnet-esr1", "ffhnet-esr2", "ffhnet-cr", "ffhnet-esr1-cr",
+                                            "ffhnet-esr2-cr")
     assert only_ffh.plan(cloud, 3, "ffhnet-esr2").grasps_O.shape == (3, 25)  # FFHNet evaluator fallback
     for m in ("dexs-bps", "dexs-pn2", "dexs-bps-egd-ddim"):
         with pytest.raises(ValueError, match=f"method '{m}' needs the"):
@@ -249,3 +250,19 @@ def test_the_shared_planner_loads_once_and_again_when_a_checkpoint_changes(tmp_p
     os.utime(evaluator, ns=(evaluator.stat().st_atime_ns, evaluator.stat().st_mtime_ns + 10**9))
     again = GraspPlanner.shared(tmp_path)
     assert again is not first and GraspPlanner.shared(tmp_path) is again
+
+
+def test_few_step_solvers_take_few_steps_by_default(planner, cloud, monkeypatch):
+    import dataclasses
+
+    import dexgrasp_system.planning.planner as planner_module
+
+    seen = []
+    real = planner_module.sample
+    monkeypatch.setattr(planner_module, "sample", lambda *a, **k: seen.append((a[3], a[4])) or real(*a, **k))
+    big = dataclasses.replace(CONFIG, diffusion=dataclasses.replace(CONFIG.diffusion, num_train_timesteps=50))
+    p = GraspPlanner(**planner.models, bps=planner.bps, normalizer=planner.normalizer, config=big)
+    p.plan(cloud, 2, "dexs-bps-dpm", seed=0)
+    p.plan(cloud, 2, "dexs-bps", seed=0)
+    assert seen == [("dpm", planner_module.FEW_STEPS), ("ddpm", 50)]
+    assert planner_module.FEW_STEPS == 5

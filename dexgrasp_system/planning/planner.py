@@ -7,7 +7,7 @@ A method name is [family][-egd][-esr1 | -esr2][-cr][-ddim | -ddimt | -dpm | -dpm
   support plane (planning/cloud_refine.py; beyond the paper), then re-scored;
 - `-ddim`, `-ddimt` (DDIM, trailing timesteps), `-dpm` (DPM-Solver++ 2M), `-dpmk` (the same on Karras
   sigmas), `-unipc` (UniPC), `-deis` (DEIS 2nd order): a few-step solver with `PlannerConfig.ddim_steps`
-  (default 20) steps instead of the T DDPM steps (dexs-* only).
+  (default FEW_STEPS = 5) steps instead of the T DDPM steps (dexs-* only).
 Only the combinations in METHODS exist (DESIGN "Interfaces").
 Every method refines (ESR) and ranks with the DexEvaluator. FFHNet methods use the DexEvaluator too
 when it is loaded, so their scores are comparable with DexS ones, and fall back to the FFHNet
@@ -55,6 +55,11 @@ _SOLVER_SUFFIXES = tuple(f"-{k}" for k in FEW_STEP_SCHEDULERS)
 METHODS = _BASE_METHODS + tuple(f"{m}{sfx}" for sfx in _SOLVER_SUFFIXES for m in _BASE_METHODS
                                 if m.startswith("dexs-"))
 DEFAULT_WEIGHTS_DIR = PACKAGE_DIR / "weights"
+# Steps of the few-step solvers by default. Measured on the shipped x0-predicting sampler, side by side in
+# one run (bench grasps, 8 test + 8 egad_like objects, 2 views x 20 grasps): 5 steps of DPM-Solver++ 2M
+# give 17.7 % under strict and 98.8 % under dexdiffuser against DDPM-100's 18.8 % / 99.2 %, in 86 ms
+# against 1036 ms per view; 10 steps were worse (10.3 % strict). README "Few steps".
+FEW_STEPS = 5
 # Checkpoint names (NAME.safetensors + NAME.json) in a weights dir, written by `make train`.
 CHECKPOINTS = {key: CHECKPOINT_NAMES[kind] for key, kind in (
     ("sampler", "sampler"), ("pn2_sampler", "sampler-pn2"), ("evaluator", "evaluator"), ("ffhnet", "ffhnet"),
@@ -90,7 +95,7 @@ def parse_method(name: str) -> MethodSpec:
 @dataclass(frozen=True)
 class PlannerConfig:
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)  # must match the sampler's training
-    ddim_steps: int | None = None  # steps of the -ddim/-dpm/-unipc methods; None: diffusion.ddim_steps (20)
+    ddim_steps: int | None = None  # steps of the few-step solvers (-dpm, -ddim, ...); None: FEW_STEPS
     # EGD's lambda (dimensionless; FACTS 4 leaves it to tuning). Measured (bench grasps, 6 objects x 40 grasps):
     # 0.001 and 0.01 match unguided sampling; 0.1 drops dexdiffuser success to 10-19 %; >= 1 pushes every
     # grasp off the object (0 %). The (10, 4, 0) encoding's 2^9 frequencies make the gradient large.
@@ -283,8 +288,8 @@ class GraspPlanner:
                                              c.diffusion.num_train_timesteps, c.egd_scale_by_variance,
                                              make_scheduler("ddpm", c.diffusion))
             cond = bps if spec.family == "dexs-bps" else cloud.to(device)
-            steps = ((c.ddim_steps or c.diffusion.ddim_steps) if spec.scheduler in FEW_STEP_SCHEDULERS
-                     else c.diffusion.num_train_timesteps)
+            steps = ((c.ddim_steps or min(FEW_STEPS, c.diffusion.num_train_timesteps))
+                     if spec.scheduler in FEW_STEP_SCHEDULERS else c.diffusion.num_train_timesteps)
             x = sample(gen_model, cond, int(num_grasps), spec.scheduler, steps, generator, guidance, c.diffusion)
         t2 = _now(device)
 
