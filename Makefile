@@ -41,12 +41,18 @@ data: $(STAMP)
 train: $(STAMP)
 	$(PY) -m dexgrasp_system.train --model all $(ARGS)
 
-# Every built benchmark suite, full size; each writes bench_results/<suite>.json and .md.
+# The benchmark suites, full size (several hours on 2 cores); each writes bench_results/<suite>.json,
+# .md and its plot. `bench grasps` at the published size (every test/egad_like/ycb_like object, 10 views x
+# 20 grasps, 12 methods) is far longer and runs on its own: python -m dexgrasp_system.bench grasps.
 bench: $(STAMP)
 	$(PY) -m dexgrasp_system.bench trials $(ARGS)
 	$(PY) -m dexgrasp_system.bench datagen $(ARGS)
-	$(PY) -m dexgrasp_system.bench station $(ARGS)
+	$(PY) -m dexgrasp_system.bench planner $(ARGS)
+	$(PY) -m dexgrasp_system.bench evaluator $(ARGS)
 	$(PY) -m dexgrasp_system.bench fidelity $(ARGS)
+	$(PY) -m dexgrasp_system.bench station $(ARGS)
+	$(PY) -m dexgrasp_system.bench faults $(ARGS)
+	$(PY) -m dexgrasp_system.bench soak $(ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
