@@ -174,13 +174,6 @@ def spec_from_args(args: argparse.Namespace) -> TrialSpec:
                      record=args.record, meshcat=bool(args.meshcat))
 
 
-def apply_object_args(scenario, args) -> None:
-    """--object / --object-mesh and --yaw onto the scenario's object (see trial_runner.apply_object)."""
-    apply_object(scenario, TrialSpec(object=getattr(args, "object", None),
-                                     object_mesh=getattr(args, "object_mesh", None),
-                                     mesh_scale=float(getattr(args, "mesh_scale", 1.0)), yaw_deg=args.yaw))
-
-
 def show_cloud(meshcat, path: str, cloud, max_points: int = 20000, seed: int = 0) -> None:
     """Adds a subsample of a Drake PointCloud (finite points only) to meshcat."""
     from dexgrasp_system import viz
@@ -200,7 +193,7 @@ def run_hold(args: argparse.Namespace) -> dict:
     from dexgrasp_system.station.sim_station import make_sim_station
 
     scenario = load_scenario(args.station)
-    apply_object_args(scenario, args)
+    apply_object(scenario, spec_from_args(args))
     if args.seed is not None:
         scenario.random_seed = int(args.seed)
     meshcat = make_meshcat(spec_from_args(args), scenario)
@@ -337,7 +330,7 @@ def write_trial_diagram(args: argparse.Namespace) -> str:
     scenario = load_scenario(args.station)
     if scenario.hardware is not None:
         raise CliError("--diagram draws the simulated trial; use a simulated station YAML (e.g. stations/sim.yaml)")
-    apply_object_args(scenario, args)
+    apply_object(scenario, spec_from_args(args))
     station = make_sim_station(scenario)
     td = build_trial_diagram(station, scenario, plan=lambda p_OP: (np.zeros((0, 25)), 0.0), filmstrip=True)
     try:

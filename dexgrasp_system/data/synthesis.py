@@ -20,19 +20,13 @@ from dexgrasp_system.data.object_sdf import ObjectSdf
 from dexgrasp_system.grasp.representation import GraspNormalizer, make_grasps
 from dexgrasp_system.grasp.rotations import rot6d_to_matrix
 from dexgrasp_system.hand import HandSdf, allegro_kinematics, contact_candidates, sample_surface_points
+from dexgrasp_system.hand.geometry import FingerKeypoints
 from dexgrasp_system.objects.model import ObjectModel
 from dexgrasp_system.sim.sanity import palm_facing_pose
 
 CONFIG_PATH = Path(__file__).resolve().parent / "synthesis.yaml"
 SYNTHESIS_VERSION = 2  # bump when the energy or optimiser changes (the YAML has its own version)
 ENERGY_NAMES = ("fc", "dis", "pen", "spen", "joints", "total")
-# Keypoints for self-penetration: centres of the three distal links and the tip of each finger.
-KEYPOINT_LINKS = {
-    "index": ("link_1", "link_2", "link_3", "link_3_tip"),
-    "middle": ("link_5", "link_6", "link_7", "link_7_tip"),
-    "ring": ("link_9", "link_10", "link_11", "link_11_tip"),
-    "thumb": ("link_13", "link_14", "link_15", "link_15_tip"),
-}
 # A canonical open hand to start from: fingers slightly flexed, thumb half opposed.
 Q_OPEN = np.array([0.0, 0.3, 0.3, 0.3] * 3 + [0.9, 0.3, 0.3, 0.3])
 
@@ -118,18 +112,7 @@ class GraspEnergy:
         self.p_MQ = torch.as_tensor(np.asarray(pts), dtype=torch.float32)
         self.cand = contact_candidates(self.kin)
         self.hand_pts = sample_surface_points(self.kin, cfg.hand_points, seed=seed)
-        key_idx, finger = [], []
-        for f, links in enumerate(KEYPOINT_LINKS.values()):
-            for link in links:
-                key_idx.append(self.kin.link_index[link])
-                finger.append(f)
-        self.key_idx = torch.as_tensor(key_idx)
-        self.key_p = torch.zeros(len(key_idx), 3)
-        shapes = {s.link: s for s in self.kin.model.shapes}
-        for k, link in enumerate(sum(KEYPOINT_LINKS.values(), ())):
-            self.key_p[k] = torch.as_tensor(shapes[link].X_LS[:3, 3], dtype=torch.float32)
-        finger = torch.as_tensor(finger)
-        self.pair_mask = finger[:, None] != finger[None, :]
+        self.keypoints = FingerKeypoints(self.kin)  # self-penetration: the fingers' link centres
         lo, hi = self.kin.limits(dtype=torch.float32)
         self.q_lo, self.q_hi = lo, hi
 
@@ -161,10 +144,7 @@ class GraspEnergy:
         if self.table_z_M is not None:  # the table as one more thing the hand may not enter
             z = self._place_hand_points(q, X_HL, R, t)[..., 2]
             e_pen = e_pen + torch.relu(self.table_z_M - z).sum(1)
-        # Self-penetration between fingers.
-        p_HK = self.kin.transform_points(q, self.key_idx, self.key_p, X_HL)
-        dk = torch.cdist(p_HK, p_HK)
-        e_spen = (torch.relu(cfg.spen_threshold_m - dk) * self.pair_mask.to(x)).sum((1, 2)) / 2
+        e_spen = self.keypoints.self_penetration(q, cfg.spen_threshold_m, X_HL)  # between fingers
         e_joints = (torch.relu(q - self.q_hi.to(x)) + torch.relu(self.q_lo.to(x) - q)).sum(1)
         total = e_fc + cfg.w_dis * e_dis + cfg.w_pen * e_pen + cfg.w_spen * e_spen + cfg.w_joints * e_joints
         return {"fc": e_fc, "dis": e_dis, "pen": e_pen, "spen": e_spen, "joints": e_joints, "total": total}

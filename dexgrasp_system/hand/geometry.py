@@ -129,3 +129,24 @@ def contact_candidates(kin: HandKinematics, per_face: tuple[int, int] = (2, 3)) 
         pts.append(p_L)
         nrm.append(n_L)
     return _pack(kin, links, pts, nrm)
+
+
+class FingerKeypoints:
+    """The centres of each finger's link primitives (hand.joint_roles.FINGER_LINKS), for the penetration
+    between fingers that grasp synthesis and CR both penalise."""
+
+    def __init__(self, kin: HandKinematics):
+        from dexgrasp_system.hand.joint_roles import FINGER_LINKS, FINGERS
+
+        shapes = {s.link: s for s in kin.model.shapes}
+        links = [link for f in FINGERS for link in FINGER_LINKS[f]]
+        self.kin = kin
+        self.link_idx = torch.as_tensor([kin.link_index[link] for link in links])
+        self.p_LK = torch.as_tensor(np.stack([shapes[link].X_LS[:3, 3] for link in links]))  # (K, 3) float64
+        finger = torch.as_tensor([i for i, f in enumerate(FINGERS) for _ in FINGER_LINKS[f]])
+        self.other_finger = finger[:, None] != finger[None, :]  # (K, K)
+
+    def self_penetration(self, q: torch.Tensor, threshold_m: float, X_HL: torch.Tensor | None = None) -> torch.Tensor:
+        """(B,) summed relu(threshold - distance) over pairs of keypoints on different fingers (each pair once)."""
+        p_HK = self.kin.transform_points(q, self.link_idx, self.p_LK, X_HL)
+        return (torch.relu(threshold_m - torch.cdist(p_HK, p_HK)) * self.other_finger.to(p_HK)).sum((1, 2)) / 2

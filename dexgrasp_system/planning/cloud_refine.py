@@ -31,6 +31,7 @@ import yaml
 
 from dexgrasp_system.grasp.rotations import rot6d_to_matrix
 from dexgrasp_system.hand import HandSdf, allegro_kinematics, contact_candidates, sample_surface_points
+from dexgrasp_system.hand.geometry import FingerKeypoints
 from dexgrasp_system.hand.joint_roles import FINGER_LINKS, FINGERS
 
 CONFIG_PATH = Path(__file__).with_name("cloud_refine.yaml")
@@ -102,12 +103,7 @@ class CloudRefiner:
         self.cand_finger = torch.as_tensor(finger)  # -1: the palm's candidates (no finger term)
         hand = sample_surface_points(self.kin, self.cfg.hand_points, seed=seed)
         self.hand_link, self.hand_p = hand.link_idx, hand.p_LP.double()
-        shapes = {s.link: s for s in self.kin.model.shapes}
-        key_links = [link for f in FINGERS for link in FINGER_LINKS[f]]
-        self.key_idx = torch.as_tensor([self.kin.link_index[link] for link in key_links])
-        self.key_p = torch.as_tensor(np.stack([shapes[link].X_LS[:3, 3] for link in key_links]))
-        key_finger = torch.as_tensor([FINGERS.index(f) for f in FINGERS for _ in FINGER_LINKS[f]])
-        self.key_pairs = (key_finger[:, None] != key_finger[None, :]).double()
+        self.keypoints = FingerKeypoints(self.kin)
         self._seed = int(seed)
 
     # ---- the energy -------------------------------------------------------------------------------
@@ -137,8 +133,7 @@ class CloudRefiner:
             for back in (0.0, c.pregrasp_retreat_m):  # the grasp, then the pre-grasp along -x of H
                 h = (p_OP_hand - back * R[:, None, :, 0]) @ n + off
                 table = table + torch.relu(c.table_clearance_m - h).sum(1)
-        p_HK = self.kin.transform_points(q, self.key_idx, self.key_p, X_HL)
-        spen = (torch.relu(c.spen_threshold_m - torch.cdist(p_HK, p_HK)) * self.key_pairs).sum((1, 2)) / 2
+        spen = self.keypoints.self_penetration(q, c.spen_threshold_m, X_HL)
         joints = (torch.relu(q - self.q_hi) + torch.relu(self.q_lo - q)).sum(1)
         prox = torch.zeros(len(g), dtype=g.dtype) if t0 is None else ((t - t0) ** 2).sum(1) / c.prox_scale_m ** 2
         total = (c.w_pen * pen + c.w_contact * contact + c.w_table * table + c.w_spen * spen

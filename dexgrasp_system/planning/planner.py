@@ -180,6 +180,7 @@ class GraspPlanner:
                 raise ValueError(f"{name} expects {k} BPS features but the basis has {bps.num_points} points")
         self.bps, self.normalizer = bps, normalizer
         self.config = config or PlannerConfig()
+        self._cr = None  # the CR stage, built on first use (_cloud_refiner)
 
     _shared: dict = {}  # shared(): {(folder, its checkpoint files' (name, size, mtime)): GraspPlanner}
 
@@ -328,7 +329,7 @@ class GraspPlanner:
 
     def _cloud_refiner(self):
         """The CR stage (planning/cloud_refine.py), built on first use and kept."""
-        if getattr(self, "_cr", None) is None:
+        if self._cr is None:
             from dexgrasp_system.planning.cloud_refine import CloudRefiner
 
             self._cr = CloudRefiner()

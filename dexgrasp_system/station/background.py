@@ -37,7 +37,7 @@ def _done(value) -> cf.Future:
 
 
 class RequestWorker:
-    """Runs ``work()`` for a request, inline or on one daemon worker thread (``background``).
+    """Runs ``work()`` for a request, inline or on one worker thread (``background``).
 
     The thread is a resource of the system, made on first use; what it computes lives in the Job,
     which the caller keeps in its Context. Exceptions come back through the Job's future."""
@@ -78,7 +78,9 @@ class _Slot:
 class RequestSystem:
     """Mixin for a LeafSystem that answers numbered requests once each (see the module docstring).
 
-    The subclass calls ``_declare_requests(model, period)`` in its constructor and implements
+    The subclass calls ``_declare_requests(output_name, model, period, background)`` in its constructor,
+    which declares the periodic update and the output port ``output_name`` holding the last answer
+    (``model``: its value before the first answer), and implements
       ``_request(context) -> int``            the request wanted now (0: none yet)
       ``_work(context, request) -> work()``   reads its inputs (here, on the simulation's thread) and
                                               returns the closure that computes the answer's payload
@@ -86,16 +88,15 @@ class RequestSystem:
                                               of what the work raised), with ``answer.request == request``
     ``answer(context)`` is the last answer; ``busy(context)`` says whether a request is being worked on."""
 
-    def _declare_requests(self, model, period: float, background: bool = False):
-        self._worker = RequestWorker(background, name=type(self).__name__)
+    def _declare_requests(self, output_name: str, model, period: float, background: bool = False):
         from pydrake.common.value import AbstractValue
 
+        self._worker = RequestWorker(background, name=type(self).__name__)
         self._slot = self.DeclareAbstractState(AbstractValue.Make(_Slot(model)))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._serve)
-
-    @property
-    def background(self) -> bool:
-        return self._worker.background
+        self.DeclareAbstractOutputPort(output_name, lambda: AbstractValue.Make(model),
+                                       lambda context, out: out.set_value(self.answer(context)),
+                                       prerequisites_of_calc={self.abstract_state_ticket(self._slot)})
 
     def answer(self, context):
         return context.get_abstract_state(self._slot).get_value().answer

@@ -38,6 +38,12 @@ from dexgrasp_system.perception.segmentation import ObjectCloud, SegmentationCon
 from dexgrasp_system.station.background import RequestSystem
 
 
+def _finite_points(cloud: PointCloud) -> np.ndarray:
+    """The cloud's finite points (N, 3), a new array (NaN marks the camera's invalid pixels)."""
+    p = cloud.xyzs().T
+    return p[np.isfinite(p).all(axis=1)]
+
+
 @dc.dataclass(frozen=True)
 class ObservedCloud:
     """The segmented object: p_OP (N, 3) in O, and X_WO (4, 4). ``num_points`` before resampling; ``plane_W``
@@ -114,13 +120,10 @@ class CloudSource(RequestSystem, LeafSystem):
         self.DeclareAbstractOutputPort("object_cloud", lambda: AbstractValue.Make(CloudResult(None, "not computed")),
                                        self._calc_object_cloud, prerequisites_of_calc=tickets)
         self._trigger = self.DeclareVectorInputPort("trigger", 1)
-        self._declare_requests(ObservedCloud(), period, background)
-        self.DeclareAbstractOutputPort("observed", lambda: AbstractValue.Make(ObservedCloud()),
-                                       lambda context, out: out.set_value(self.answer(context)),
-                                       prerequisites_of_calc={self.abstract_state_ticket(self._slot)})
+        self._declare_requests("observed", ObservedCloud(), period, background)
 
     def _segment(self, p_WP, X_WC) -> CloudResult:
-        p_WP = p_WP[np.isfinite(p_WP).all(axis=1)]  # the camera's invalid pixels
+        """Segmentation of the finite points p_WP (N, 3) in W."""
         try:
             return CloudResult(segment_object(p_WP, X_WC, self._config, np.random.default_rng(self._seed),
                                               hint_p_W=self._hint_p_W))
@@ -131,7 +134,7 @@ class CloudSource(RequestSystem, LeafSystem):
         return self._X_WC if self._pose_port is None else self._pose_port.Eval(context)
 
     def _calc_object_cloud(self, context, output):
-        output.set_value(self._segment(self._cloud_port.Eval(context).xyzs().T, self._X_WC_now(context)))
+        output.set_value(self._segment(_finite_points(self._cloud_port.Eval(context)), self._X_WC_now(context)))
 
     # ---- the triggered observation (RequestSystem) ------------------------------------------------
 
@@ -139,9 +142,8 @@ class CloudSource(RequestSystem, LeafSystem):
         return int(round(self._trigger.Eval(context)[0])) if self._trigger.HasValue(context) else 0
 
     def _work(self, context, request):
-        p_WP = np.array(self._cloud_port.Eval(context).xyzs().T)  # copied: the worker owns it
+        p_WP = _finite_points(self._cloud_port.Eval(context))  # a copy: the worker owns it
         X_WC = RigidTransform(self._X_WC_now(context))
-        p_WP = p_WP[np.isfinite(p_WP).all(axis=1)]
         return lambda: (len(p_WP), self._segment(p_WP, X_WC) if len(p_WP) else None)
 
     def _answer(self, request, payload, error):

@@ -122,10 +122,7 @@ class GraspSelector(RequestSystem, LeafSystem):
         self._cloud = self.DeclareAbstractInputPort("cloud", AbstractValue.Make(ObservedCloud()))
         self._q_arm = self.DeclareVectorInputPort("q_arm", 7)
         self._q_hand = self.DeclareVectorInputPort("q_hand", 16)
-        self._declare_requests(SelectedGrasp(), period, background)
-        self.DeclareAbstractOutputPort("selection", lambda: AbstractValue.Make(SelectedGrasp()),
-                                       lambda context, out: out.set_value(self.answer(context)),
-                                       prerequisites_of_calc={self.abstract_state_ticket(self._slot)})
+        self._declare_requests("selection", SelectedGrasp(), period, background)
 
     def _request(self, context) -> int:
         g = self._grasps.Eval(context)

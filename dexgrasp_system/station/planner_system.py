@@ -72,10 +72,7 @@ class GraspPlannerSystem(RequestSystem, LeafSystem):
         self._plan, self._factory = plan, plan_factory
         self._cloud = self.DeclareAbstractInputPort("cloud", AbstractValue.Make(ObservedCloud()))
         self._trigger = self.DeclareVectorInputPort("trigger", 1)
-        self._declare_requests(PlannedGrasps(), period, background)
-        self.DeclareAbstractOutputPort("grasps", lambda: AbstractValue.Make(PlannedGrasps()),
-                                       lambda context, out: out.set_value(self.answer(context)),
-                                       prerequisites_of_calc={self.abstract_state_ticket(self._slot)})
+        self._declare_requests("grasps", PlannedGrasps(), period, background)
 
     def _request(self, context) -> int:
         return int(round(self._trigger.Eval(context)[0]))

@@ -24,11 +24,12 @@ from dexgrasp_system.train.config import (
     DEFAULT_RUNS,
     LR_SCHEDULES,
     MODEL_KINDS,
+    SAMPLER_KINDS,
     TrainConfig,
 )
 
 # `all`: every kind the planner's methods need, generators first.
-ALL_KINDS = ("sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator")
+ALL_KINDS = MODEL_KINDS
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -112,8 +113,8 @@ def _config(args: argparse.Namespace, k: str, r: dict) -> TrainConfig:
                        seed=args.seed,
                        val_fraction=args.val_fraction, val_every=args.val_every, save_every=args.save_every,
                        resume=args.resume, device=args.device, paper_size=args.paper_size,
-                       width=args.width if k in ("sampler", "sampler-pn2") else None,
-                       num_blocks=args.blocks if k in ("sampler", "sampler-pn2") else None,
+                       width=args.width if k in SAMPLER_KINDS else None,
+                       num_blocks=args.blocks if k in SAMPLER_KINDS else None,
                        progress=not args.no_progress, tensorboard=not args.no_tensorboard)
 
 

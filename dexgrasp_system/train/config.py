@@ -26,6 +26,7 @@ ModelKind = Literal["sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-eva
 MODEL_KINDS: tuple[str, ...] = ("sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator")
 # Kinds whose model is a success classifier (trained on all grasps with BCE).
 CLASSIFIER_KINDS = ("evaluator", "ffhnet-evaluator")
+SAMPLER_KINDS = ("sampler", "sampler-pn2")  # the diffusion samplers (a width, blocks and a noise schedule)
 DEFAULT_OUT = paths.PACKAGE_DIR / "weights"
 DEFAULT_RUNS = paths.REPO_DIR / "runs"  # TensorBoard logs and resume state (gitignored)
 
@@ -86,7 +87,7 @@ class TrainConfig:
                 raise ValueError(f"{name}={getattr(self, name)} must be > 0")
         for name in ("width", "num_blocks"):
             if getattr(self, name) is not None:
-                if self.model not in ("sampler", "sampler-pn2"):
+                if self.model not in SAMPLER_KINDS:
                     raise ValueError(f"{name}={getattr(self, name)}: only the samplers take a width or block count")
                 if not getattr(self, name) > 0:
                     raise ValueError(f"{name}={getattr(self, name)} must be > 0")
@@ -159,7 +160,7 @@ def default_model_config(config: TrainConfig):
 
 def _family_config(config: TrainConfig):
     K = config.bps_points
-    if config.model in ("sampler", "sampler-pn2"):
+    if config.model in SAMPLER_KINDS:
         base = DexSamplerConfig.paper() if config.paper_size else DexSamplerConfig()
         size = {k: v for k, v in (("width", config.width), ("num_blocks", config.num_blocks)) if v is not None}
         base = replace(base, **size)

@@ -38,7 +38,7 @@ from dexgrasp_system.models.bps import BpsBasis
 from dexgrasp_system.models.checkpoint import MODEL_FAMILIES, load_checkpoint, save_checkpoint
 from dexgrasp_system.models.diffusion import DiffusionConfig, training_loss
 from dexgrasp_system.train import ddp
-from dexgrasp_system.train.config import TrainConfig, default_model_config
+from dexgrasp_system.train.config import SAMPLER_KINDS, TrainConfig, default_model_config
 from dexgrasp_system.train.data import FeatureTable, build_table, count_labels, split_objects
 
 log = logging.getLogger(__name__)
@@ -211,7 +211,7 @@ class LossModule(nn.Module):
         self.bps, self.clouds = bps, clouds  # plain attributes: not parameters, not buffers
 
     def forward(self, x, view_row, label):
-        if self.kind in ("sampler", "sampler-pn2"):
+        if self.kind in SAMPLER_KINDS:
             rows, cloud_index = torch.unique(view_row, return_inverse=True)
             cond = self.bps[rows] if self.kind == "sampler" else self.clouds[rows]
             loss = training_loss(self.model, x, cond, self.generator, cloud_index, self.diffusion)
@@ -299,7 +299,7 @@ def build_model(config: TrainConfig, model_config=None) -> nn.Module:
               "ffhnet": "ffhnet", "ffhnet-evaluator": "ffhnet_evaluator"}[config.model]
     model_cls, _ = MODEL_FAMILIES[family]
     mc = model_config if model_config is not None else default_model_config(config)
-    if config.model in ("sampler", "sampler-pn2"):
+    if config.model in SAMPLER_KINDS:
         want = "bps" if config.model == "sampler" else "pn2"
         if mc.encoder != want:
             raise ValueError(f"--model {config.model} needs a DexSamplerConfig with encoder='{want}', "
@@ -403,7 +403,7 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
                 "wall_s": round(time.time() - started, 1), "metrics": dict(metrics)}
         if pos_weight is not None:
             prov["class_balance"] = {"pos_weight": pos_weight}
-        if config.model in ("sampler", "sampler-pn2"):  # the noise schedule it was trained under
+        if config.model in SAMPLER_KINDS:  # the noise schedule it was trained under
             prov["diffusion"] = dataclasses.asdict(config.diffusion)
         save_checkpoint(ckpt_path, model, normalizer, bps, prov, weights_dtype=config.save_dtype)
         save_state(state_path, {"step": step, "optimizer": opt.state_dict(), "epoch": stream.epoch,
