@@ -10,7 +10,9 @@ import numpy as np
 import torch
 import yaml
 
-PROTOCOL_DIR = Path(__file__).resolve().parent / "protocols"
+from dexgrasp_system import paths
+
+PROTOCOL_DIR = paths.PROTOCOLS_DIR
 PROTOCOL_NAMES = ("dexdiffuser", "strict")
 _AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
 

@@ -12,12 +12,11 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.geometry import AddContactMaterial, Convex, ProximityProperties, RoleAssign
+from pydrake.geometry import Convex
 from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import (
     AddMultibodyPlant,
-    CoulombFriction,
     ExternallyAppliedSpatialForce,
     MultibodyPlantConfig,
 )
@@ -31,6 +30,7 @@ from dexgrasp_system.grasp.frames import grasp_poses
 from dexgrasp_system.grasp.representation import Q_SLICE, check_grasps
 from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
 from dexgrasp_system.objects.model import ObjectModel
+from dexgrasp_system.sim.contact import assign_contact, contact_properties
 from dexgrasp_system.sim.penetration import PenetrationQuery
 from dexgrasp_system.sim.protocol import Protocol, load_protocol
 
@@ -76,14 +76,6 @@ class TrialResults:
             np.concatenate([p.sim_time_s for p in parts]), np.concatenate([p.wall_time_s for p in parts]))
 
 
-def _contact_properties(protocol: Protocol) -> ProximityProperties:
-    props = ProximityProperties()
-    AddContactMaterial(dissipation=protocol.hunt_crossley_dissipation,
-                       point_stiffness=protocol.point_contact_stiffness,
-                       friction=CoulombFriction(protocol.friction, protocol.friction), properties=props)
-    return props
-
-
 def object_mass(obj: ObjectModel, protocol: Protocol) -> tuple[float, np.ndarray]:
     """(mass kg, inertia about the COM in M) under the protocol's mass rule."""
     if protocol.object_mass == "real":
@@ -105,10 +97,8 @@ class GraspTrialSimulator:
                                  discrete_contact_approximation=p.discrete_contact_approximation), builder)
         plant.mutable_gravity_field().set_gravity_vector(np.zeros(3))
         hand = robot_models.add_hand(plant, RigidTransform())
-        props = _contact_properties(p)
-        for body_index in plant.GetBodyIndices(hand):
-            for gid in plant.GetCollisionGeometriesForBody(plant.get_body(body_index)):
-                scene_graph.AssignRole(plant.get_source_id(), gid, props, RoleAssign.kReplace)
+        props = contact_properties(p)
+        assign_contact(plant, scene_graph, [plant.get_body(b) for b in plant.GetBodyIndices(hand)], props)
         instance = plant.AddModelInstance("object")
         inertia = RotationalInertia(*np.diag(self.inertia_M), *self.inertia_M[[0, 0, 1], [1, 2, 2]])
         body = plant.AddRigidBody("object", instance,

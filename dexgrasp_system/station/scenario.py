@@ -245,6 +245,11 @@ class HardwareConfig:
             self.camera_source)
 
 
+def _protocol_names() -> set[str]:
+    """The grasp-trial protocols shipped in sim/protocols/."""
+    return {p.stem for p in paths.PROTOCOLS_DIR.glob("*.yaml")}
+
+
 @dc.dataclass
 class Scenario:
     directives: str = str(paths.ROBOT_DIRECTIVES.relative_to(paths.REPO_DIR))  # repo-relative path
@@ -252,6 +257,14 @@ class Scenario:
     time_step: float = 0.001  # plant discrete step, s
     discrete_contact_approximation: str = "sap"
     contact_model: str = "point"
+    # SAP's near-rigid threshold (Drake's beta, MultibodyPlantConfig): Drake's default 1.0 softens stiff contacts
+    # artificially, and the fingertips' light links make every grasp contact "stiff": a squeezed object creeps
+    # out of the hand while it is carried (sim/contact.py). 0 turns that softening off.
+    sap_near_rigid_threshold: float = 0.0
+    # the grasp-trial protocol (sim/protocols/NAME.yaml) whose contact material the hand and the object get
+    # (point stiffness, dissipation, friction; sim/contact.py): a grasp is simulated here as it was there.
+    # None: Drake's defaults (a stiffness estimated from the whole plant's mass).
+    contact_protocol: str | None = "strict"
     q_home_panda: list[float] = dc.field(default_factory=lambda: [0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785])  # rad
     q_home_allegro: list[float] = dc.field(default_factory=lambda: [0.0] * 12 + [0.6, 0.0, 0.0, 0.0])  # rad
     camera: CameraConfig = dc.field(default_factory=CameraConfig)
@@ -268,6 +281,10 @@ class Scenario:
         """Every field, nested ones included (yaml_load_typed fills them after constructing them)."""
         _check(_finite(self.time_step) and 0 < self.time_step <= 0.01, "", "time_step", self.time_step,
                "must be in (0, 0.01] seconds")
+        _check(_finite(self.sap_near_rigid_threshold) and 0 <= self.sap_near_rigid_threshold <= 1, "",
+               "sap_near_rigid_threshold", self.sap_near_rigid_threshold, "must be in [0, 1]")
+        _check(self.contact_protocol is None or self.contact_protocol in _protocol_names(), "",
+               "contact_protocol", self.contact_protocol, f"must be one of {sorted(_protocol_names())}")
         _vector("", "q_home_panda", self.q_home_panda, 7, "finite joint angles (radians)")
         _vector("", "q_home_allegro", self.q_home_allegro, 16, "finite joint angles (radians)")
         _check(isinstance(self.random_seed, int) and 0 <= self.random_seed < 2**32, "", "random_seed",

@@ -41,6 +41,8 @@ from pydrake.systems.sensors import CameraInfo, ImageDepth32F, PixelType, RgbdSe
 
 from dexgrasp_system import robot_models, robot_visuals
 from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
+from dexgrasp_system.sim.contact import assign_contact, contact_properties
+from dexgrasp_system.sim.protocol import load_protocol
 from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV, look_at
 from dexgrasp_system.station.gravity_compensation import GravityCompensation
 from dexgrasp_system.station.scenario import BoxObjectConfig, Scenario
@@ -175,7 +177,8 @@ def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(time_step=scenario.time_step, contact_model=scenario.contact_model,
-                             discrete_contact_approximation=scenario.discrete_contact_approximation),
+                             discrete_contact_approximation=scenario.discrete_contact_approximation,
+                             sap_near_rigid_threshold=scenario.sap_near_rigid_threshold),
         builder)
     plant.set_name("plant")
     instances = robot_models.add_robot(plant, scenario.resolve(scenario.directives))
@@ -192,6 +195,10 @@ def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
         X_WM = object_default_pose(scenario.object)
     body = plant.GetBodyByName(scenario.object.name, obj)
     plant.SetDefaultFloatingBaseBodyPose(body, X_WM)
+    if scenario.contact_protocol is not None:  # the hand and the object touch as in the grasp trial
+        hand_and_object = [plant.get_body(b) for b in plant.GetBodyIndices(instances.allegro)] + [body]
+        assign_contact(plant, scene_graph, hand_and_object,
+                       contact_properties(load_protocol(scenario.contact_protocol)))
     plant.Finalize()
     q0 = plant.GetDefaultPositions()
     q0[robot_models.position_indices(plant, robot_models.PANDA_JOINT_NAMES)] = scenario.q_home_panda
