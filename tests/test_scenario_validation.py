@@ -31,6 +31,9 @@ def _with_line(tmp_path, pattern: str, replacement: str):
     (r"^  mass:.*$", "  mass: -0.4", "object.mass", r"\[0.001, 20\] kg"),
     (r"^  size:.*$", "  size: [0.06, 0.09]", "object.size", "3 extents"),
     (r"^  size:.*$", "  size: [0.06, 0.09, big]", "object.size", "list of numbers"),
+    (r"^sap_near_rigid_threshold:.*$", "sap_near_rigid_threshold: -0.5", "sap_near_rigid_threshold", r"\[0, 1\]"),
+    (r"^sap_near_rigid_threshold:.*$", "sap_near_rigid_threshold: .nan", "sap_near_rigid_threshold", r"\[0, 1\]"),
+    (r"^contact_protocol:.*$", "contact_protocol: rubbery", "contact_protocol", "dexdiffuser.*strict"),
 ])
 def test_bad_scenario_values_name_file_field_and_range(tmp_path, pattern, line, field, allowed):
     f = _with_line(tmp_path, pattern, line)

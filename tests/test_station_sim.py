@@ -404,3 +404,44 @@ def test_a_trial_runs_on_the_noisy_station(tmp_path, capsys):
 def test_allegro_state_is_reported_by_joint_name(station):
     S = robot_models.instance_state_selector(station.plant, station.instances.allegro, ALLEGRO_JOINT_NAMES)
     assert np.array_equal(S @ S.T, np.eye(32))  # a permutation
+
+
+def test_hand_and_object_touch_with_the_grasp_trial_material_and_no_near_rigid_softening(station):
+    """The station's hand and object carry the contact material of the closing protocol (its YAML is the
+    reference), every other body keeps its own, and SAP's near-rigid softening is off (stations/sim.yaml)."""
+    from dexgrasp_system.sim.protocol import load_protocol
+
+    scenario = load_scenario()
+    p = load_protocol(scenario.contact_protocol)
+    plant, inspector = station.plant, station.scene_graph.model_inspector()
+    assert plant.get_sap_near_rigid_threshold() == scenario.sap_near_rigid_threshold == 0.0
+
+    def material(body):
+        out = []
+        for gid in plant.GetCollisionGeometriesForBody(body):
+            props = inspector.GetProximityProperties(gid)
+            k = props.GetPropertyOrDefault("material", "point_contact_stiffness", None)
+            d = props.GetPropertyOrDefault("material", "hunt_crossley_dissipation", None)
+            mu = props.GetPropertyOrDefault("material", "coulomb_friction", None)
+            out.append((k, d, None if mu is None else (mu.static_friction(), mu.dynamic_friction())))
+        return out
+
+    hand = [plant.get_body(b) for b in plant.GetBodyIndices(station.instances.allegro)]
+    obj = plant.GetBodyByName(scenario.object.name, station.object_instance)
+    expected = (p.point_contact_stiffness, p.hunt_crossley_dissipation, (p.friction, p.friction))
+    touched = [m for b in hand + [obj] for m in material(b)]
+    assert len(touched) >= 17 and all(m == expected for m in touched)  # 16 links' boxes/tips and the palm
+    panda = [m for b in plant.GetBodyIndices(station.instances.panda) for m in material(plant.get_body(b))]
+    assert all(m[0] != p.point_contact_stiffness for m in panda)
+
+
+def test_contact_protocol_none_keeps_drakes_defaults_and_a_bad_one_is_refused():
+    s = Scenario(contact_protocol=None)
+    st = make_sim_station(s)
+    gid = st.plant.GetCollisionGeometriesForBody(st.plant.GetBodyByName(s.object.name, st.object_instance))[0]
+    props = st.scene_graph.model_inspector().GetProximityProperties(gid)
+    assert props.GetPropertyOrDefault("material", "point_contact_stiffness", None) is None
+    from dexgrasp_system.station.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match="contact_protocol"):
+        Scenario(contact_protocol="rubbery")

@@ -5,10 +5,12 @@ the Coulomb friction of the hand's and the object's surfaces. The grasp trial (s
 its grasps with them, and the station (station/sim_station.py, ``Scenario.contact_protocol``) gives its
 hand and object the same, so that a grasp is simulated alike in both.
 
-Without it the station's contacts took Drake's defaults: a stiffness estimated from the whole plant's
-mass (the Panda's included), so stiff that SAP treats every fingertip contact as near-rigid and
-regularises it; a squeezed object then creeps out of the fingers over seconds of lifting (1.3 cm over a
-1.5 s lift for metal_mug's held grasp, before it fell), while the 1.8 s grasp trial never saw it.
+Without it the station's contacts took Drake's defaults (a stiffness and a dissipation that Drake
+estimates from the plant's masses and its penetration allowance), so the station judged a physics other
+than the one that labelled the grasps. On the oracle's 45 station trials (bench_results/
+station_contactB.md, station_contactC.md) the defaults hold more of them (82.2 % against 75.6 %); the
+station keeps the trial's material all the same, so that the execution ceiling measures the execution
+and not a kinder contact model.
 """
 
 from __future__ import annotations

@@ -257,9 +257,10 @@ class Scenario:
     time_step: float = 0.001  # plant discrete step, s
     discrete_contact_approximation: str = "sap"
     contact_model: str = "point"
-    # SAP's near-rigid threshold (Drake's beta, MultibodyPlantConfig): Drake's default 1.0 softens stiff contacts
-    # artificially, and the fingertips' light links make every grasp contact "stiff": a squeezed object creeps
-    # out of the hand while it is carried (sim/contact.py). 0 turns that softening off.
+    # SAP's near-rigid threshold (Drake's beta, MultibodyPlantConfig): Drake's default 1.0 may soften stiff
+    # contacts artificially (its docs), and the fingertips' light links make grasp contacts "stiff": with Drake's
+    # default contact material a held metal_mug crept 1.3 cm out of the hand during the lift and fell; at 0 it
+    # held. 0 turns that softening off.
     sap_near_rigid_threshold: float = 0.0
     # the grasp-trial protocol (sim/protocols/NAME.yaml) whose contact material the hand and the object get
     # (point stiffness, dissipation, friction; sim/contact.py): a grasp is simulated here as it was there.
