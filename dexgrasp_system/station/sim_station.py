@@ -41,9 +41,9 @@ from pydrake.systems.sensors import CameraInfo, ImageDepth32F, PixelType, RgbdSe
 
 from dexgrasp_system import robot_models, robot_visuals
 from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
+from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV, look_at
 from dexgrasp_system.sim.contact import assign_contact, contact_properties
 from dexgrasp_system.sim.protocol import load_protocol
-from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV, look_at
 from dexgrasp_system.station.gravity_compensation import GravityCompensation
 from dexgrasp_system.station.scenario import BoxObjectConfig, Scenario
 
