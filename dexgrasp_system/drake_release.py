@@ -31,3 +31,27 @@ def release_python_systems(root) -> int:
             system.__dict__.clear()
             n += 1
     return n
+
+
+def add_plant_and_scene_graph(builder, config=None):
+    """``AddMultibodyPlant(config, builder)`` without its leak: returns (plant, scene_graph), added to
+    ``builder`` and connected, named "plant" and "scene_graph". ``config``: a MultibodyPlantConfig
+    (default: a continuous plant).
+
+    In drake 1.51 a Diagram whose plant came from pydrake's AddMultibodyPlant or
+    AddMultibodyPlantSceneGraph is never freed (0.44 MB per Panda + Allegro IK scene, measured in a loop);
+    adding a SceneGraph and a MultibodyPlant made in Python with ``builder.AddSystem`` frees it
+    (tests/test_drake_release.py)."""
+    from pydrake.geometry import SceneGraph
+    from pydrake.multibody.plant import ApplyMultibodyPlantConfig, MultibodyPlant, MultibodyPlantConfig
+
+    config = config if config is not None else MultibodyPlantConfig(time_step=0.0)
+    scene_graph = builder.AddSystem(SceneGraph())
+    scene_graph.set_name("scene_graph")
+    plant = builder.AddSystem(MultibodyPlant(config.time_step))
+    plant.set_name("plant")
+    ApplyMultibodyPlantConfig(config, plant)
+    plant.RegisterAsSourceForSceneGraph(scene_graph)
+    builder.Connect(plant.get_geometry_pose_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
+    builder.Connect(scene_graph.get_query_output_port(), plant.get_geometry_query_input_port())
+    return plant, scene_graph

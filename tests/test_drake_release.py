@@ -70,3 +70,69 @@ def test_run_trial_frees_the_trial_and_station_diagrams():
     del station
     gc.collect()
     assert plant() is None
+
+
+def _rss_growth_per_build(add_plant, builds: int = 16) -> float:
+    """Resident-memory growth (MB) per Panda + Allegro plant Diagram built with ``add_plant(builder)`` and
+    dropped, after two warm-up builds; freed heap is returned to the OS before each reading."""
+    import ctypes
+
+    from dexgrasp_system import robot_models
+    from dexgrasp_system.bench.soak import rss_mb
+
+    libc = ctypes.CDLL("libc.so.6")
+
+    def one():
+        builder = DiagramBuilder()
+        plant, _ = add_plant(builder)
+        robot_models.add_robot(plant)
+        plant.Finalize()
+        builder.Build().CreateDefaultContext()
+        gc.collect()
+        libc.malloc_trim(0)
+
+    one(), one()
+    start = rss_mb()
+    for _ in range(builds):
+        one()
+    return (rss_mb() - start) / builds
+
+
+def test_add_plant_and_scene_graph_frees_its_diagram_where_pydrakes_helper_does_not():
+    """Every plant in the package is made by add_plant_and_scene_graph. Its Diagram is freed (under 0.05
+    MB per build); pydrake's AddMultibodyPlantSceneGraph keeps about 0.44 MB of each (drake 1.51). If the
+    second assertion fails, Drake frees it by itself now and the helper may be retired."""
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+
+    from dexgrasp_system.drake_release import add_plant_and_scene_graph
+
+    assert _rss_growth_per_build(add_plant_and_scene_graph) < 0.05
+    assert _rss_growth_per_build(lambda b: AddMultibodyPlantSceneGraph(b, 0.0)) > 0.2
+
+
+def test_add_plant_and_scene_graph_applies_the_config_and_connects_geometry():
+    from pydrake.geometry import Sphere
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import CoulombFriction, MultibodyPlantConfig
+    from pydrake.multibody.tree import SpatialInertia
+
+    from dexgrasp_system.drake_release import add_plant_and_scene_graph
+
+    builder = DiagramBuilder()
+    config = MultibodyPlantConfig(time_step=0.002, contact_model="point", discrete_contact_approximation="sap",
+                                  sap_near_rigid_threshold=0.25)
+    plant, scene_graph = add_plant_and_scene_graph(builder, config)
+    ball = plant.AddRigidBody("ball", SpatialInertia.SolidSphereWithMass(0.1, 0.02))
+    plant.RegisterCollisionGeometry(ball, RigidTransform(), Sphere(0.02), "ball", CoulombFriction(1.0, 1.0))
+    plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0, 0, -0.5]), Sphere(0.5), "ground",
+                                    CoulombFriction(1.0, 1.0))
+    plant.Finalize()
+    diagram = builder.Build()
+    assert (plant.get_name(), scene_graph.get_name()) == ("plant", "scene_graph")
+    assert plant.time_step() == 0.002 and plant.get_sap_near_rigid_threshold() == 0.25
+    assert plant.get_contact_model().name == "kPoint"
+    context = diagram.CreateDefaultContext()
+    plant.SetFreeBodyPose(plant.GetMyMutableContextFromRoot(context), ball, RigidTransform([0, 0, 0.019]))
+    # the geometry query is wired: the ball, 1 mm into the ground, is one contact pair
+    query = plant.get_geometry_query_input_port().Eval(plant.GetMyContextFromRoot(context))
+    assert len(query.ComputePointPairPenetration()) == 1

@@ -17,11 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.geometry import CollisionFilterDeclaration, Convex, GeometrySet, ProximityProperties
 from pydrake.math import RigidTransform
-from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.multibody.tree import ModelInstanceIndex, SpatialInertia
 from pydrake.systems.framework import DiagramBuilder
 
 from dexgrasp_system import robot_models
+from dexgrasp_system.drake_release import add_plant_and_scene_graph
 from dexgrasp_system.objects.model import ObjectModel
 
 OBJECT_INSTANCE_NAME = "ik_object"
@@ -52,7 +52,7 @@ def build_ik_scene(X_WM: RigidTransform, obj: ObjectModel) -> IkScene:
     if not obj.convex_pieces_M:
         raise ValueError(f"object '{obj.spec.name}' has no convex collision pieces; rebuild it with build_object")
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    plant, scene_graph = add_plant_and_scene_graph(builder)
     instances = robot_models.add_robot(plant)
     instance = plant.AddModelInstance(OBJECT_INSTANCE_NAME)
     body = plant.AddRigidBody("object", instance, SpatialInertia.SolidSphereWithMass(1.0, 0.05))

@@ -16,7 +16,6 @@ from pydrake.geometry import Convex
 from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import (
-    AddMultibodyPlant,
     ExternallyAppliedSpatialForce,
     MultibodyPlantConfig,
 )
@@ -26,6 +25,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import MatrixGain
 
 from dexgrasp_system import robot_models
+from dexgrasp_system.drake_release import add_plant_and_scene_graph
 from dexgrasp_system.grasp.frames import grasp_poses
 from dexgrasp_system.grasp.representation import Q_SLICE, check_grasps
 from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
@@ -92,9 +92,9 @@ class GraspTrialSimulator:
         self.protocol = p = load_protocol(protocol)
         self.mass_kg, self.inertia_M = object_mass(obj, p)
         builder = DiagramBuilder()
-        plant, scene_graph = AddMultibodyPlant(
-            MultibodyPlantConfig(time_step=p.time_step, contact_model=p.contact_model,
-                                 discrete_contact_approximation=p.discrete_contact_approximation), builder)
+        plant, scene_graph = add_plant_and_scene_graph(builder, MultibodyPlantConfig(
+            time_step=p.time_step, contact_model=p.contact_model,
+            discrete_contact_approximation=p.discrete_contact_approximation))
         plant.mutable_gravity_field().set_gravity_vector(np.zeros(3))
         hand = robot_models.add_hand(plant, RigidTransform())
         props = contact_properties(p)

@@ -33,13 +33,14 @@ from pydrake.geometry import (
     Role,
 )
 from pydrake.math import RigidTransform, RollPitchYaw
-from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig
+from pydrake.multibody.plant import CoulombFriction, MultibodyPlantConfig
 from pydrake.perception import DepthImageToPointCloud
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantValueSource, MatrixGain
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, PixelType, RgbdSensor
 
 from dexgrasp_system import robot_models, robot_visuals
+from dexgrasp_system.drake_release import add_plant_and_scene_graph
 from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
 from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV, look_at
 from dexgrasp_system.sim.contact import assign_contact, contact_properties
@@ -175,12 +176,10 @@ def viewer_camera(scenario: Scenario, scene_graph) -> RgbdSensor:
 def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
     """Builds the simulated station Diagram. ``meshcat`` (optional) receives live visualisation."""
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlant(
+    plant, scene_graph = add_plant_and_scene_graph(builder,
         MultibodyPlantConfig(time_step=scenario.time_step, contact_model=scenario.contact_model,
                              discrete_contact_approximation=scenario.discrete_contact_approximation,
-                             sap_near_rigid_threshold=scenario.sap_near_rigid_threshold),
-        builder)
-    plant.set_name("plant")
+                             sap_near_rigid_threshold=scenario.sap_near_rigid_threshold))
     instances = robot_models.add_robot(plant, scenario.resolve(scenario.directives))
     robot_visuals.dress_panda(plant, scene_graph, instances.panda)
     gains = robot_models.load_gains(scenario.resolve(scenario.gains))
