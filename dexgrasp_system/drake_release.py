@@ -33,6 +33,24 @@ def release_python_systems(root) -> int:
     return n
 
 
+def return_freed_memory() -> None:
+    """Collects Python's garbage and hands the C heap's free pages back to the OS (glibc's malloc_trim;
+    elsewhere only the collection). A finished trial frees tens of MB in pieces between live ones;
+    without this the process's resident memory keeps that high-water mark (``bench soak``)."""
+    import ctypes
+    import ctypes.util
+    import gc
+
+    gc.collect()
+    name = ctypes.util.find_library("c")
+    try:
+        trim = ctypes.CDLL(name).malloc_trim if name else None
+    except (OSError, AttributeError):  # not glibc
+        trim = None
+    if trim is not None:
+        trim(0)
+
+
 def add_plant_and_scene_graph(builder, config=None):
     """``AddMultibodyPlant(config, builder)`` without its leak: returns (plant, scene_graph), added to
     ``builder`` and connected, named "plant" and "scene_graph". ``config``: a MultibodyPlantConfig

@@ -136,3 +136,37 @@ def test_add_plant_and_scene_graph_applies_the_config_and_connects_geometry():
     # the geometry query is wired: the ball, 1 mm into the ground, is one contact pair
     query = plant.get_geometry_query_input_port().Eval(plant.GetMyContextFromRoot(context))
     assert len(query.ComputePointPairPenetration()) == 1
+
+
+def test_return_freed_memory_collects_garbage_cycles():
+    """The per-trial hand-back runs Python's collector (the C heap's trim is glibc's and is not observable
+    here): an unreachable reference cycle is gone after it."""
+    from dexgrasp_system.drake_release import return_freed_memory
+
+    a, b = _Payload(), _Payload()
+    a.other, b.other = b, a
+    ref = weakref.ref(a)
+    gc.disable()
+    try:
+        del a, b
+        assert ref() is not None
+        return_freed_memory()
+        assert ref() is None
+    finally:
+        gc.enable()
+
+
+def test_trial_runner_gives_memory_back_after_a_trial_even_when_it_fails(monkeypatch):
+    from dexgrasp_system.station import trial_runner
+
+    import pytest
+
+    def broken_trial(spec, meshcat):
+        raise RuntimeError("the trial broke")
+
+    calls = []
+    monkeypatch.setattr(trial_runner, "return_freed_memory", lambda: calls.append(1))
+    monkeypatch.setattr(trial_runner, "_run_trial", broken_trial)
+    with pytest.raises(RuntimeError, match="the trial broke"):
+        trial_runner.run_trial(trial_runner.TrialSpec())
+    assert calls == [1]

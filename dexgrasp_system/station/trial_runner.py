@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from dexgrasp_system import paths
+from dexgrasp_system.drake_release import return_freed_memory
 
 DEFAULT_OBJECT = "mustard_bottle"
 DEFAULT_METHOD = "dexs-bps-esr2"
@@ -142,7 +143,16 @@ def write_replay(meshcat, path: str | None) -> str | None:
 
 def run_trial(spec: TrialSpec, meshcat=None) -> dict:
     """Runs the trial the spec describes (module docstring). ``meshcat``: draw in this Meshcat (bench soak
-    keeps one for many trials); by default one is made when the spec serves or records the scene."""
+    keeps one for many trials); by default one is made when the spec serves or records the scene.
+    When it returns, the trial's memory is given back (drake_release.return_freed_memory), so that many
+    trials in one process do not keep the high-water mark of each."""
+    try:
+        return _run_trial(spec, meshcat)
+    finally:
+        return_freed_memory()
+
+
+def _run_trial(spec: TrialSpec, meshcat) -> dict:
     from dexgrasp_system.station import pick_and_rotate
     from dexgrasp_system.station.scenario import load_scenario
 
