@@ -157,9 +157,9 @@ def test_return_freed_memory_collects_garbage_cycles():
 
 
 def test_trial_runner_gives_memory_back_after_a_trial_even_when_it_fails(monkeypatch):
-    from dexgrasp_system.station import trial_runner
-
     import pytest
+
+    from dexgrasp_system.station import trial_runner
 
     def broken_trial(spec, meshcat):
         raise RuntimeError("the trial broke")
