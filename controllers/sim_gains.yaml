@@ -1,9 +1,7 @@
 # Joint PD gains of the simulated robot (N*m/rad and N*m*s/rad), applied by the plant's
 # PD-controlled actuators (implicit in the SAP solver) on top of gravity compensation.
 # panda: the joint-impedance gains of franka_ros's joint impedance example (Franka's own
-#        controller also compensates gravity). The station differentiates the commanded positions and
-#        gives the arm's PD the command's velocity too, as that controller tracks q_d and dq_d
-#        (station/sim_station.py); without it the arm lags a moving command by kd/kp x its speed.
+#        controller also compensates gravity).
 # allegro: Drake's Allegro example (shared/FACTS.md section 2): Kp 13.6, Kd 1.09; 1.6 x on the
 #          thumb's first joint. Stable at a 1 ms step thanks to the reflected rotor inertia.
 panda:

@@ -123,16 +123,11 @@ def instance_state_selector(plant: MultibodyPlant, instance: ModelInstanceIndex,
     return S
 
 
-def desired_state_selector(plant: MultibodyPlant, instance: ModelInstanceIndex, names,
-                           with_velocity: bool = False) -> np.ndarray:
-    """D with x_desired (actuator order, [q; v]) = D @ q_named: (2n, n), zero desired velocity; or, with
-    ``with_velocity``, D @ [q_named; v_named]: (2n, 2n)."""
+def desired_state_selector(plant: MultibodyPlant, instance: ModelInstanceIndex, names) -> np.ndarray:
+    """D (2n, n) with x_desired (actuator order, [q; v]) = D @ q_named, zero desired velocity."""
     order = [plant.get_joint_actuator(a).joint().name() for a in _actuators(plant, instance)]
     n = len(names)
-    D = np.zeros((2 * n, 2 * n if with_velocity else n))
+    D = np.zeros((2 * n, n))
     for k, name in enumerate(order):
-        j = list(names).index(name)
-        D[k, j] = 1
-        if with_velocity:
-            D[n + k, n + j] = 1
+        D[k, list(names).index(name)] = 1
     return D

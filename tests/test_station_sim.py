@@ -445,37 +445,3 @@ def test_contact_protocol_none_keeps_drakes_defaults_and_a_bad_one_is_refused():
 
     with pytest.raises(ScenarioError, match="contact_protocol"):
         Scenario(contact_protocol="rubbery")
-
-
-def test_the_arm_tracks_a_moving_command_without_the_velocity_lag_of_a_position_only_pd():
-    """A ramp of 0.5 rad/s on panda_joint7. A PD that is given only positions lags it by kd/kp x speed
-    (10/50 x 0.5 = 0.1 rad, sim_gains.yaml); the station differentiates the command (as the arm's
-    impedance controller tracks q_d and dq_d), so the lag nearly vanishes."""
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import TrajectorySource
-    from pydrake.trajectories import PiecewisePolynomial
-
-    scenario = load_scenario()
-    q0 = np.asarray(scenario.q_home_panda, float)
-    speed, t_end = 0.5, 1.5
-    q1 = q0.copy()
-    q1[6] += speed * (t_end - 0.5)
-    traj = PiecewisePolynomial.FirstOrderHold([0.0, 0.5, t_end], np.column_stack([q0, q0, q1]))
-    st = make_sim_station(scenario)
-    builder = DiagramBuilder()
-    s = builder.AddSystem(st.diagram)
-    src = builder.AddSystem(TrajectorySource(traj))
-    builder.Connect(src.get_output_port(), s.GetInputPort("panda.position_commanded"))
-    diagram = builder.Build()
-    sim = Simulator(diagram)
-    ctx = sim.get_mutable_context()
-    s.GetInputPort("allegro.position_commanded").FixValue(s.GetMyMutableContextFromRoot(ctx),
-                                                          scenario.q_home_allegro)
-    sim.AdvanceTo(t_end - 0.05)  # 0.95 s into the ramp
-    q = s.GetOutputPort("panda.state_estimated").Eval(s.GetMyContextFromRoot(ctx))[:7]
-    lag = traj.value(t_end - 0.05)[6, 0] - q[6]
-    gains = robot_models.load_gains(scenario.resolve(scenario.gains))["panda"]
-    kp, kd = gains["panda_joint7"]
-    position_only_lag = kd / kp * speed
-    assert position_only_lag == pytest.approx(0.1)
-    assert abs(lag) < 0.2 * position_only_lag

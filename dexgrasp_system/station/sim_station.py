@@ -36,7 +36,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlantConfig
 from pydrake.perception import DepthImageToPointCloud
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import ConstantValueSource, MatrixGain, StateInterpolatorWithDiscreteDerivative
+from pydrake.systems.primitives import ConstantValueSource, MatrixGain
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, PixelType, RgbdSensor
 
 from dexgrasp_system import robot_models, robot_visuals
@@ -209,17 +209,10 @@ def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
     builder.Connect(gravity.get_output_port(0), plant.get_actuation_input_port())
     for prefix, instance, names in (("panda", instances.panda, robot_models.PANDA_JOINT_NAMES),
                                     ("allegro", instances.allegro, ALLEGRO_JOINT_NAMES)):
-        arm = prefix == "panda"  # the arm's impedance controller also tracks the command's velocity
-        D = builder.AddNamedSystem(f"{prefix}.desired_state", MatrixGain(
-            robot_models.desired_state_selector(plant, instance, names, with_velocity=arm)))
+        D = builder.AddNamedSystem(f"{prefix}.desired_state",
+                                   MatrixGain(robot_models.desired_state_selector(plant, instance, names)))
         builder.Connect(D.get_output_port(), plant.get_desired_state_input_port(instance))
-        if arm:
-            diff = builder.AddNamedSystem(f"{prefix}.command_velocity",
-                                          StateInterpolatorWithDiscreteDerivative(len(names), scenario.time_step))
-            builder.Connect(diff.get_output_port(), D.get_input_port())
-            builder.ExportInput(diff.get_input_port(), f"{prefix}.position_commanded")
-        else:
-            builder.ExportInput(D.get_input_port(), f"{prefix}.position_commanded")
+        builder.ExportInput(D.get_input_port(), f"{prefix}.position_commanded")
         S = builder.AddNamedSystem(f"{prefix}.state_by_name",
                                    MatrixGain(robot_models.instance_state_selector(plant, instance, names)))
         builder.Connect(plant.get_state_output_port(instance), S.get_input_port())
