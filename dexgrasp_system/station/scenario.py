@@ -264,7 +264,7 @@ class Scenario:
     sap_near_rigid_threshold: float = 0.0
     # the grasp-trial protocol (sim/protocols/NAME.yaml) whose contact material the hand and the object get
     # (point stiffness, dissipation, friction; sim/contact.py): a grasp is simulated here as it was there.
-    # None: Drake's defaults (a stiffness estimated from the whole plant's mass).
+    # None: Drake's defaults (it estimates them from the plant's masses and its penetration allowance).
     contact_protocol: str | None = "strict"
     q_home_panda: list[float] = dc.field(default_factory=lambda: [0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785])  # rad
     q_home_allegro: list[float] = dc.field(default_factory=lambda: [0.0] * 12 + [0.6, 0.0, 0.0, 0.0])  # rad
