@@ -16,6 +16,8 @@ diagram, so that a Drake upgrade that changes this is noticed.
 
 from __future__ import annotations
 
+import functools
+
 
 def release_python_systems(root) -> int:
     """Clears the ``__dict__`` of every Python-defined system in the Diagram ``root`` (recursively);
@@ -37,18 +39,25 @@ def return_freed_memory() -> None:
     """Collects Python's garbage and hands the C heap's free pages back to the OS (glibc's malloc_trim;
     elsewhere only the collection). A finished trial frees tens of MB in pieces between live ones;
     without this the process's resident memory keeps that high-water mark (``bench soak``)."""
-    import ctypes
-    import ctypes.util
     import gc
 
     gc.collect()
-    name = ctypes.util.find_library("c")
-    try:
-        trim = ctypes.CDLL(name).malloc_trim if name else None
-    except (OSError, AttributeError):  # not glibc
-        trim = None
+    trim = _malloc_trim()
     if trim is not None:
         trim(0)
+
+
+@functools.cache
+def _malloc_trim():
+    """glibc's malloc_trim, looked up once (find_library runs ldconfig), or None elsewhere."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    try:
+        return ctypes.CDLL(name).malloc_trim if name else None
+    except (OSError, AttributeError):  # not glibc
+        return None
 
 
 def add_plant_and_scene_graph(builder, config=None):

@@ -9,7 +9,8 @@ REPO_DIR = PACKAGE_DIR.parent
 MODELS_DIR = REPO_DIR / "models" / "franka_allegro"
 CONTROLLERS_DIR = REPO_DIR / "controllers"
 STATIONS_DIR = REPO_DIR / "stations"
-PROTOCOLS_DIR = PACKAGE_DIR / "sim" / "protocols"  # the grasp-trial protocols, one YAML each
+PROTOCOLS_DIR = PACKAGE_DIR / "sim" / "protocols"  # the grasp-trial protocols, one YAML each ...
+PROTOCOL_NAMES = ("dexdiffuser", "strict")  # ... named so (sim/protocol.py loads them)
 
 PANDA_URDF = MODELS_DIR / "panda_arm.urdf"
 ALLEGRO_URDF = MODELS_DIR / "allegro_hand_right.urdf"

@@ -13,7 +13,7 @@ import yaml
 from dexgrasp_system import paths
 
 PROTOCOL_DIR = paths.PROTOCOLS_DIR
-PROTOCOL_NAMES = ("dexdiffuser", "strict")
+PROTOCOL_NAMES = paths.PROTOCOL_NAMES
 _AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
 
 

@@ -245,11 +245,6 @@ class HardwareConfig:
             self.camera_source)
 
 
-def _protocol_names() -> set[str]:
-    """The grasp-trial protocols shipped in sim/protocols/."""
-    return {p.stem for p in paths.PROTOCOLS_DIR.glob("*.yaml")}
-
-
 @dc.dataclass
 class Scenario:
     directives: str = str(paths.ROBOT_DIRECTIVES.relative_to(paths.REPO_DIR))  # repo-relative path
@@ -284,8 +279,8 @@ class Scenario:
                "must be in (0, 0.01] seconds")
         _check(_finite(self.sap_near_rigid_threshold) and 0 <= self.sap_near_rigid_threshold <= 1, "",
                "sap_near_rigid_threshold", self.sap_near_rigid_threshold, "must be in [0, 1]")
-        _check(self.contact_protocol is None or self.contact_protocol in _protocol_names(), "",
-               "contact_protocol", self.contact_protocol, f"must be one of {sorted(_protocol_names())}")
+        _check(self.contact_protocol is None or self.contact_protocol in paths.PROTOCOL_NAMES, "",
+               "contact_protocol", self.contact_protocol, f"must be one of {sorted(paths.PROTOCOL_NAMES)}")
         _vector("", "q_home_panda", self.q_home_panda, 7, "finite joint angles (radians)")
         _vector("", "q_home_allegro", self.q_home_allegro, 16, "finite joint angles (radians)")
         _check(isinstance(self.random_seed, int) and 0 <= self.random_seed < 2**32, "", "random_seed",
