@@ -229,6 +229,7 @@ class GraspDataset(Dataset):
         self._starts = np.concatenate([[0], np.cumsum(sizes)])
         self._clouds: OrderedDict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._memory_cache_size = memory_cache_size
+        self._complete_M: dict[int, np.ndarray] = {}  # complete_cloud's points in M, per object
 
     def __len__(self) -> int:
         return int(self._starts[-1])
@@ -274,6 +275,19 @@ class GraspDataset(Dataset):
         while len(self._clouds) > self._memory_cache_size:
             self._clouds.popitem(last=False)
         return out
+
+    def complete_cloud(self, key: int | str, view: int) -> np.ndarray:
+        """(COMPLETE_POINTS, 3) float32: points of the object's whole surface (perception/complete.py), in the
+        view's frame O. The points in M are drawn once per object, seeded by its name."""
+        from dexgrasp_system.perception.complete import complete_cloud_M
+
+        o = self._object_index(key)
+        obj = self._objects[o]
+        if o not in self._complete_M:
+            seed = int.from_bytes(hashlib.sha256(f"complete/{obj.name}".encode()).digest()[:4], "little")
+            self._complete_M[o] = complete_cloud_M(build_object(obj.spec).mesh, seed=seed)
+        _, X_MO = self.cloud(o, view)
+        return ((self._complete_M[o] - X_MO[:3, 3]) @ X_MO[:3, :3]).astype(np.float32)
 
     def grasps_in_O(self, key: int | str, view: int) -> np.ndarray:
         """All grasps (N, 25) float32 of an object re-expressed in the observation frame O of one view."""

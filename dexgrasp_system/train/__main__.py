@@ -1,4 +1,4 @@
-"""`python -m dexgrasp_system.train --model {sampler,sampler-pn2,evaluator,ffhnet,ffhnet-evaluator,all}`.
+"""`python -m dexgrasp_system.train --model {sampler,sampler-pn2,evaluator,ffhnet,ffhnet-evaluator,unidexgrasp,all}`.
 
 Trains on the committed dataset (data/grasps) or --data DIR and writes NAME.safetensors + NAME.json
 to --out (default dexgrasp_system/weights); TensorBoard logs and resume state go to --runs (default
@@ -41,7 +41,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--runs", type=Path, default=DEFAULT_RUNS, help="TensorBoard + resume state (default: %(default)s)")
     p.add_argument("--steps", type=int, default=None,
                    help="total optimiser steps (default: per model, from train/recipe.yaml)")
-    p.add_argument("--batch-size", type=int, default=TrainConfig.batch_size, help="grasps per step per process")
+    p.add_argument("--batch-size", type=int, default=None,
+                   help=f"grasps per step per process (default: per model, recipe.yaml, else {TrainConfig.batch_size})")
     p.add_argument("--lr", type=float, default=None, help="Adam learning rate (default: per model, recipe.yaml)")
     p.add_argument("--weight-decay", type=float, default=None, help="default: 5e-4 for FFHNet kinds, else 0")
     p.add_argument("--seed", type=int, default=TrainConfig.seed)
@@ -75,7 +76,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 RECIPE = Path(__file__).with_name("recipe.yaml")
-_RECIPE_KEYS = ("steps", "lr", "lr_schedule", "dropout", "prediction", "class_balance")
+_RECIPE_KEYS = ("steps", "lr", "lr_schedule", "dropout", "prediction", "class_balance", "batch_size")
 
 
 def recipe(kind: str) -> dict:
@@ -92,6 +93,7 @@ def recipe(kind: str) -> dict:
     out["dropout"] = None if entry.get("dropout") is None else float(entry["dropout"])
     out["prediction"] = entry.get("prediction", "epsilon")
     out["class_balance"] = bool(entry.get("class_balance", False))
+    out["batch_size"] = int(entry.get("batch_size", TrainConfig.batch_size))
     return out
 
 
@@ -105,7 +107,8 @@ def _config(args: argparse.Namespace, k: str, r: dict) -> TrainConfig:
     return TrainConfig(model=k, data=args.data, sets=tuple(s for s in args.sets.split(",") if s),
                        protocol=args.evaluator_protocol if k in CLASSIFIER_KINDS else args.protocol,
                        out=args.out, runs=args.runs, steps=args.steps or r["steps"],
-                       batch_size=args.batch_size, lr=args.lr or r["lr"], weight_decay=args.weight_decay,
+                       batch_size=args.batch_size or r["batch_size"], lr=args.lr or r["lr"],
+                       weight_decay=args.weight_decay,
                        lr_schedule=args.lr_schedule or r["lr_schedule"],
                        dropout=args.dropout if args.dropout is not None else r["dropout"],
                        prediction=args.prediction or r["prediction"],

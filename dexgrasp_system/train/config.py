@@ -1,9 +1,10 @@
 """The schema of one training run, and the model families it can train.
 
 Model kinds (CLI `--model`): `sampler` (DexS-BPS, the compact DexSamplerConfig), `sampler-pn2`
-(DexS-PN2), `evaluator` (DexEvaluator), `ffhnet` (the FFHNet CVAE generator) and `ffhnet-evaluator`
-(FFHNet's own evaluator, used by ffhnet-esr2). Generators train on positive grasps only, evaluators
-on all grasps with BCE. Hyperparameters follow FACTS sections 4-5.
+(DexS-PN2), `evaluator` (DexEvaluator), `ffhnet` (the FFHNet CVAE generator), `ffhnet-evaluator`
+(FFHNet's own evaluator, used by ffhnet-esr2) and `unidexgrasp` (UniDexGrasp's IPDF, flow and ContactNet,
+on complete clouds). Generators train on positive grasps only, evaluators on all grasps with BCE.
+Hyperparameters follow FACTS sections 4-5.
 """
 
 from __future__ import annotations
@@ -20,10 +21,11 @@ from dexgrasp_system.models.dexevaluator import DexEvaluatorConfig
 from dexgrasp_system.models.dexsampler import DexSamplerConfig
 from dexgrasp_system.models.diffusion import DiffusionConfig
 from dexgrasp_system.models.ffhnet import FFHNetConfig, FFHNetEvaluatorConfig
+from dexgrasp_system.models.unidexgrasp import UniDexGraspConfig
 
 LR_SCHEDULES = ("constant", "cosine", "plateau")
-ModelKind = Literal["sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator"]
-MODEL_KINDS: tuple[str, ...] = ("sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator")
+ModelKind = Literal["sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator", "unidexgrasp"]
+MODEL_KINDS: tuple[str, ...] = ("sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator", "unidexgrasp")
 # Kinds whose model is a success classifier (trained on all grasps with BCE).
 CLASSIFIER_KINDS = ("evaluator", "ffhnet-evaluator")
 SAMPLER_KINDS = ("sampler", "sampler-pn2")  # the diffusion samplers (a width, blocks and a noise schedule)
@@ -67,7 +69,8 @@ class TrainConfig:
     width: int | None = None
     num_blocks: int | None = None
     # Batches drawn from this many views (train/loops.ViewGroupedStream); None: grasps drawn uniformly.
-    # "auto" picks 4 for the PN2 sampler (its encoder's cost grows with distinct clouds per batch).
+    # "auto" picks 4 for the PN2 sampler and 8 for UniDexGrasp (their cloud encoders' and IPDF's costs grow
+    # with the distinct clouds in a batch).
     views_per_batch: int | None | Literal["auto"] = "auto"
     save_dtype: str = "float16"  # checkpoint storage of the weights (half the size; resume casts back to float32)
     progress: bool = True  # tqdm bars (rank 0 only)
@@ -77,7 +80,8 @@ class TrainConfig:
         if self.model not in MODEL_KINDS:
             raise ValueError(f"{self.model=} must be one of {MODEL_KINDS}")
         if self.views_per_batch == "auto":
-            object.__setattr__(self, "views_per_batch", 4 if self.model == "sampler-pn2" else None)
+            auto = {"sampler-pn2": 4, "unidexgrasp": 8}.get(self.model)
+            object.__setattr__(self, "views_per_batch", auto)
         if self.views_per_batch is not None and not 1 <= self.views_per_batch <= self.batch_size:
             raise ValueError(f"{self.views_per_batch=} must be in [1, batch_size={self.batch_size}] or None")
         if self.protocol not in LABEL_PROTOCOLS:
@@ -171,4 +175,6 @@ def _family_config(config: TrainConfig):
         return DexEvaluatorConfig(num_bps=K)
     if config.model == "ffhnet":
         return FFHNetConfig(num_bps=K)
+    if config.model == "unidexgrasp":
+        return UniDexGraspConfig()
     return FFHNetEvaluatorConfig(num_bps=K)

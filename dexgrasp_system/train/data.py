@@ -60,8 +60,14 @@ class FeatureTable:
 
 
 def build_table(source, objects: list[str], bps: BpsBasis, normalizer: GraspNormalizer, positives_only: bool,
-                keep_clouds: bool = False, progress: bool = False, desc: str = "features") -> FeatureTable:
-    """Encodes every view of `objects` once and lists its grasps (positives only, if asked)."""
+                keep_clouds: bool = False, progress: bool = False, desc: str = "features",
+                complete: bool = False) -> FeatureTable:
+    """Encodes every view of `objects` once and lists its grasps (positives only, if asked).
+
+    ``complete``: the kept clouds are the source's complete clouds (``complete_cloud(o, v)``) in frame U,
+    the view's O moved to the complete cloud's centroid, and the grasps are expressed in U too (UniDexGrasp).
+    The BPS rows stay the partial view's."""
+    keep_clouds = keep_clouds or complete
     rows_bps, rows_cloud, xs, rows, labels = [], [], [], [], []
     views = [(o, v) for o in objects for v in range(len(source.object_grasps(o).X_MC))]
     for o, v in tqdm(views, desc=desc, disable=not progress, leave=False):
@@ -73,6 +79,11 @@ def build_table(source, objects: list[str], bps: BpsBasis, normalizer: GraspNorm
         g_O = np.asarray(source.grasps_in_O(o, v), np.float32)[keep]
         r = len(rows_bps)
         rows_bps.append(bps.encode(np.asarray(p_OP, np.float32))[0])
+        if complete:
+            p_OQ = np.asarray(source.complete_cloud(o, v), np.float32)
+            p_OU = p_OQ.mean(axis=0)
+            p_OP, g_O = p_OQ - p_OU, g_O.copy()
+            g_O[:, :3] -= p_OU
         if keep_clouds:
             rows_cloud.append(torch.from_numpy(np.asarray(p_OP, np.float32)))
         xs.append(normalizer.normalize(torch.from_numpy(g_O).to(torch.float64)).to(torch.float32))

@@ -106,7 +106,8 @@ def make_tables(config: TrainConfig, source, bps: BpsBasis, normalizer: GraspNor
                              f"--model {config.model} trains on positives only; label the data or pick another "
                              "--protocol")
     keep_clouds = config.model == "sampler-pn2"
-    kw = dict(positives_only=positives_only, keep_clouds=keep_clouds, progress=progress)
+    kw = dict(positives_only=positives_only, keep_clouds=keep_clouds, progress=progress,
+              complete=config.model == "unidexgrasp")
     train_t = build_table(source, train_names, bps, normalizer, desc="train BPS", **kw)
     val_t = build_table(source, val_names, bps, normalizer, desc="val BPS", **kw)
     if config.is_classifier and train_t.num_positive in (0, len(train_t)):
@@ -203,9 +204,10 @@ class LossModule(nn.Module):
 
     def __init__(self, kind: str, model: nn.Module, bps: torch.Tensor, clouds: torch.Tensor | None,
                  generator: torch.Generator | None = None, diffusion: DiffusionConfig | None = None,
-                 pos_weight: float | None = None):
+                 pos_weight: float | None = None, normalizer: GraspNormalizer | None = None):
         super().__init__()
         self.kind, self.model, self.generator = kind, model, generator
+        self.normalizer = normalizer  # UniDexGrasp's ContactNet measures the hand in metres
         self.pos_weight = None if pos_weight is None else torch.tensor(float(pos_weight))
         self.diffusion = diffusion or DiffusionConfig()
         self.bps, self.clouds = bps, clouds  # plain attributes: not parameters, not buffers
@@ -216,6 +218,9 @@ class LossModule(nn.Module):
             cond = self.bps[rows] if self.kind == "sampler" else self.clouds[rows]
             loss = training_loss(self.model, x, cond, self.generator, cloud_index, self.diffusion)
             return loss, {}
+        if self.kind == "unidexgrasp":
+            rows, cloud_index = torch.unique(view_row, return_inverse=True)
+            return self.model.loss(x, self.clouds[rows], cloud_index, self.normalizer, self.generator)
         bps = self.bps[view_row]
         if self.kind == "ffhnet":
             return self.model.loss(x, bps, self.generator)
@@ -226,7 +231,7 @@ class LossModule(nn.Module):
 
 @torch.no_grad()
 def evaluate(kind: str, model: nn.Module, table: FeatureTable, seed: int,
-             diffusion: DiffusionConfig | None = None) -> dict:
+             diffusion: DiffusionConfig | None = None, normalizer: GraspNormalizer | None = None) -> dict:
     """Mean loss over a table (eval mode, fixed noise); classifiers add accuracy and per-class recall."""
     if len(table) == 0:
         return {}
@@ -234,7 +239,7 @@ def evaluate(kind: str, model: nn.Module, table: FeatureTable, seed: int,
     model.eval()
     dev = table.x.device
     gen = torch.Generator(device=dev).manual_seed(seed)
-    lm = LossModule(kind, model, table.bps, table.clouds, gen, diffusion)
+    lm = LossModule(kind, model, table.bps, table.clouds, gen, diffusion, normalizer=normalizer)
     total, tp, tn, n_pos, n_neg = 0.0, 0, 0, 0, 0
     for i0 in range(0, len(table), _EVAL_CHUNK):
         sl = slice(i0, i0 + _EVAL_CHUNK)
@@ -296,7 +301,7 @@ def _tensorboard(config: TrainConfig, info: ddp.DistInfo):
 
 def build_model(config: TrainConfig, model_config=None) -> nn.Module:
     family = {"sampler": "dexsampler", "sampler-pn2": "dexsampler", "evaluator": "dexevaluator",
-              "ffhnet": "ffhnet", "ffhnet-evaluator": "ffhnet_evaluator"}[config.model]
+              "ffhnet": "ffhnet", "ffhnet-evaluator": "ffhnet_evaluator", "unidexgrasp": "unidexgrasp"}[config.model]
     model_cls, _ = MODEL_FAMILIES[family]
     mc = model_config if model_config is not None else default_model_config(config)
     if config.model in SAMPLER_KINDS:
@@ -304,7 +309,7 @@ def build_model(config: TrainConfig, model_config=None) -> nn.Module:
         if mc.encoder != want:
             raise ValueError(f"--model {config.model} needs a DexSamplerConfig with encoder='{want}', "
                              f"got {mc.encoder!r}")
-    if getattr(mc, "encoder", "bps") == "bps" and mc.num_bps != config.bps_points:
+    if getattr(mc, "encoder", "bps") == "bps" and hasattr(mc, "num_bps") and mc.num_bps != config.bps_points:
         mc = replace(mc, num_bps=config.bps_points)
     return model_cls(mc)
 
@@ -365,7 +370,8 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
             sched.load_state_dict(state["scheduler"])
         epoch = int(state.get("epoch", 0)) + 1
     pos_weight = class_weight(train_t.label) if config.class_balance and config.is_classifier else None
-    loss_module = LossModule(config.model, model, train_t.bps, train_t.clouds, gen, config.diffusion, pos_weight)
+    loss_module = LossModule(config.model, model, train_t.bps, train_t.clouds, gen, config.diffusion, pos_weight,
+                             normalizer)
     runner = loss_module
     if info.distributed:
         # static_graph: the sampler's single-token self-attention leaves q/k without gradients; a
@@ -435,7 +441,7 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
                 if k != "logits":
                     writer.add_scalar(f"train/{k}", float(v.detach()), step)
         if step % config.val_every == 0 or step == config.steps:
-            metrics.update(evaluate(config.model, model, val_t, config.seed, config.diffusion))
+            metrics.update(evaluate(config.model, model, val_t, config.seed, config.diffusion, normalizer))
             if sched is not None:
                 sched.step(metrics.get("val_loss", sum(window) / len(window)))
             if writer is not None:

@@ -15,3 +15,6 @@ sampler-pn2: {steps: 2000, lr: 1.0e-3}
 evaluator: {steps: 3000, lr: 1.0e-4}
 ffhnet: {steps: 6000, lr: 1.0e-4}
 ffhnet-evaluator: {steps: 3000, lr: 1.0e-4}
+# unidexgrasp: IPDF + flow + ContactNet on complete clouds, batches of 8 views x 16 grasps; ~0.55 s per step
+# on one core (batch 128), so 4000 steps is about 40 min.
+unidexgrasp: {steps: 4000, lr: 1.0e-3, lr_schedule: cosine, batch_size: 128}

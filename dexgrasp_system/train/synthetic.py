@@ -56,5 +56,8 @@ class SyntheticViews:
     def cloud(self, key: str, view: int) -> tuple[np.ndarray, np.ndarray]:
         return self._objects[key].clouds[view], np.eye(4)
 
+    def complete_cloud(self, key: str, view: int) -> np.ndarray:
+        return self._objects[key].clouds[view]  # a whole sphere already
+
     def grasps_in_O(self, key: str, view: int) -> np.ndarray:
         return self._objects[key].grasps
