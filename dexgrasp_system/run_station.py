@@ -68,7 +68,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--method", default=DEFAULT_METHOD,
                     help=f"grasp planning method (default {DEFAULT_METHOD}): a DexDiffuser method, which needs "
                          "the shipped weights; heuristic (no weights); or oracle (simulation only: the dataset's "
-                         "own strict-held grasps of the object, the execution ceiling)")
+                         "own strict-held grasps of the object, the execution ceiling); unidexgrasp[-tta] needs "
+                         "--complete-cloud")
+    ap.add_argument("--complete-cloud", action="store_true",
+                    help="simulation only, for unidexgrasp[-tta]: plan on the object's whole mesh (the true pose) "
+                         "instead of the camera's partial view, as UniDexGrasp's paper does")
     ap.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
     ap.add_argument("--weights", default=None, help="folder of trained checkpoints (default dexgrasp_system/weights)")
     ap.add_argument("--hold", action="store_true", help="hold the home pose instead of running the trial")
@@ -171,7 +175,7 @@ def spec_from_args(args: argparse.Namespace) -> TrialSpec:
     return TrialSpec(station=str(args.station), object=args.object, object_mesh=args.object_mesh,
                      mesh_scale=float(args.mesh_scale), yaw_deg=args.yaw, method=args.method, seed=args.seed,
                      weights=args.weights, with_emulator=bool(args.with_emulator), faults=args.faults,
-                     record=args.record, meshcat=bool(args.meshcat))
+                     record=args.record, meshcat=bool(args.meshcat), complete_cloud=bool(args.complete_cloud))
 
 
 def show_cloud(meshcat, path: str, cloud, max_points: int = 20000, seed: int = 0) -> None:

@@ -53,3 +53,13 @@ def _one_torch_thread():
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def tiny_unidex_config():
+    """A UniDexGrasp config small enough to train and sample in milliseconds."""
+    from dexgrasp_system.models.unidexgrasp import UniDexGraspConfig
+
+    return UniDexGraspConfig(num_points=32, encoder_widths=(8, 16), ipdf_width=16, ipdf_layers=1, ipdf_negatives=16,
+                             grid_size=512, flow_width=16, flow_layers=2, contact_local=(8,), contact_global=(8,),
+                             contact_head=(8,), contact_hand_points=64)

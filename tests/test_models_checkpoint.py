@@ -16,6 +16,7 @@ from dexgrasp_system.models.dexevaluator import DexEvaluator, DexEvaluatorConfig
 from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig
 from dexgrasp_system.models.ffhnet import FFHNet, FFHNetConfig, FFHNetEvaluator, FFHNetEvaluatorConfig
 from dexgrasp_system.models.pointnet2 import PointNet2Config
+from dexgrasp_system.models.unidexgrasp import UniDexGrasp, UniDexGraspConfig
 
 K = 64
 PN2 = PointNet2Config(num_centroids=(16, 8), radii=(0.05, 0.1), group_size=(8, 8), mlp1=(8,), mlp2=(16,),
@@ -39,6 +40,8 @@ def _run(model, seed=0):
             return model(x, torch.tensor([0, 10, 50, 99]), cond)
         if isinstance(model, FFHNet):
             return model.sample(bps[:2], 2, torch.Generator().manual_seed(3))
+        if isinstance(model, UniDexGrasp):
+            return model.sample(cloud[0], 4, torch.Generator().manual_seed(3))[0]
         return model(x, bps)
 
 
@@ -48,9 +51,11 @@ MAKERS = {
     "dexevaluator": lambda: DexEvaluator(DexEvaluatorConfig(width=32, num_bps=K)),
     "ffhnet": lambda: FFHNet(FFHNetConfig(width=32, num_bps=K)),
     "ffhnet_evaluator": lambda: FFHNetEvaluator(FFHNetEvaluatorConfig(width=32, num_bps=K)),
+    "unidexgrasp": lambda: UniDexGrasp(UniDexGraspConfig(num_points=32, encoder_widths=(8, 16), ipdf_width=16,
+                                                         ipdf_layers=1, grid_size=512, flow_width=16, flow_layers=2)),
 }
 SHAPES = {"dexsampler-bps": (4, 25), "dexsampler-pn2": (4, 25), "dexevaluator": (4,), "ffhnet": (4, 25),
-          "ffhnet_evaluator": (4,)}
+          "ffhnet_evaluator": (4,), "unidexgrasp": (4, 25)}
 
 
 def _make(name, seed=0):

@@ -36,9 +36,11 @@ def _normalizer() -> GraspNormalizer:
 
 
 @pytest.fixture(scope="module")
-def planner() -> GraspPlanner:
+def planner(tiny_unidex_config) -> GraspPlanner:
+    from dexgrasp_system.models.unidexgrasp import UniDexGrasp
+
     torch.manual_seed(0)
-    return GraspPlanner(
+    return GraspPlanner(unidexgrasp=UniDexGrasp(tiny_unidex_config),
         sampler=_tiny_sampler("bps"), pn2_sampler=_tiny_sampler("pn2"),
         evaluator=DexEvaluator(DexEvaluatorConfig(width=16, num_blocks=1, num_bps=K)),
         ffhnet=FFHNet(FFHNetConfig(width=16, num_blocks=1, num_bps=K)),

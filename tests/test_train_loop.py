@@ -16,6 +16,7 @@ from dexgrasp_system.models.dexevaluator import DexEvaluatorConfig
 from dexgrasp_system.models.dexsampler import DexSamplerConfig
 from dexgrasp_system.models.ffhnet import FFHNetConfig, FFHNetEvaluatorConfig
 from dexgrasp_system.models.pointnet2 import PointNet2Config
+from dexgrasp_system.models.unidexgrasp import UniDexGraspConfig
 from dexgrasp_system.train.__main__ import main
 from dexgrasp_system.train.config import TrainConfig
 from dexgrasp_system.train.data import split_objects
@@ -31,6 +32,10 @@ TINY = {
     "evaluator": DexEvaluatorConfig(width=32, num_blocks=1, num_bps=K, dropout=0.0),
     "ffhnet": FFHNetConfig(width=32, num_blocks=1, num_bps=K),
     "ffhnet-evaluator": FFHNetEvaluatorConfig(width=32, num_blocks=1, num_bps=K, dropout=0.0),
+    "unidexgrasp": UniDexGraspConfig(num_points=32, encoder_widths=(8, 16), ipdf_width=16, ipdf_layers=1,
+                                     ipdf_negatives=16, grid_size=512, flow_width=16, flow_layers=2,
+                                     contact_local=(8,), contact_global=(8,), contact_head=(8,),
+                                     contact_hand_points=64),
 }
 
 
@@ -73,7 +78,7 @@ def test_every_kind_trains_and_round_trips(tmp_path, source, model):
     assert any((tmp_path / "runs" / c.name).glob("events.out.tfevents.*"))  # TensorBoard scalars
 
 
-@pytest.mark.parametrize("model", ["sampler", "evaluator", "ffhnet"])
+@pytest.mark.parametrize("model", ["sampler", "evaluator", "ffhnet", "unidexgrasp"])
 def test_loss_decreases_on_a_memorisable_batch(tmp_path, normalizer, model):
     one = SyntheticViews(normalizer, num_objects=1, num_views=1, num_grasps=8, positive_rate=0.5, seed=1)
     if model != "evaluator":  # generators see positives only: make every grasp one
@@ -86,9 +91,12 @@ def test_loss_decreases_on_a_memorisable_batch(tmp_path, normalizer, model):
     table, _ = make_tables(c, one, BpsBasis.make(K, 0.2, 0), normalizer, progress=False)
     # The fixed-noise loss over the (repeated) batch, so the diffusion loss compares like with like.
     table.x, table.view_row, table.label = table.x.repeat(16, 1), table.view_row.repeat(16), table.label.repeat(16)
-    before = evaluate(model, initial, table, seed=5)["val_loss"]
-    after = evaluate(model, r.model, table, seed=5)["val_loss"]
-    assert after < 0.85 * before, (before, after)
+    before = evaluate(model, initial, table, seed=5, normalizer=normalizer)["val_loss"]
+    after = evaluate(model, r.model, table, seed=5, normalizer=normalizer)["val_loss"]
+    if model == "unidexgrasp":  # a sum of negative log densities: it falls by nats, not by a factor
+        assert after < before - 5.0, (before, after)
+    else:
+        assert after < 0.85 * before, (before, after)
 
 
 def test_resume_continues_the_step_count(tmp_path, source):

@@ -3,7 +3,9 @@
 For every object of the `test`, `egad_like` and `ycb_like` sets (and any ``--mesh-dir`` meshes), V
 partial views are rendered (perception.views, a seed per object); every method plans G grasps per view
 from the view's cloud through ``GraspPlanner.plan`` (shipped weights, or ``--weights DIR``); the grasps
-go back to the object frame M (g_M = X_MO g_O) and are simulated under both protocols. Reported per
+go back to the object frame M (g_M = X_MO g_O) and are simulated under both protocols. The
+``unidexgrasp`` methods are given the view's *complete* cloud instead (perception/complete.py: points
+from the whole mesh, expressed in the view's O), as in UniDexGrasp's paper and DexDiffuser's Table III. Reported per
 method: the success rate per set and protocol, the joint-angle diversity (mean and std over joints of
 the per-joint entropy, bits, 100 bins) and the mean max penetration (cm) over all its grasps, and the
 median planning milliseconds per view.
@@ -29,8 +31,15 @@ from dexgrasp_system.bench.plots import plot_grasps
 from dexgrasp_system.grasp.frames import transform_grasps
 from dexgrasp_system.hand import allegro_kinematics
 from dexgrasp_system.objects import build_object, import_mesh, object_set
+from dexgrasp_system.perception.complete import complete_cloud_O
 from dexgrasp_system.perception.views import render_views
-from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR, GraspPlanner, PlannerConfig, parse_method
+from dexgrasp_system.planning.planner import (
+    DEFAULT_WEIGHTS_DIR,
+    UNIDEX_METHODS,
+    GraspPlanner,
+    PlannerConfig,
+    parse_method,
+)
 from dexgrasp_system.sim import metrics
 from dexgrasp_system.sim.trial import GraspTrialSimulator
 
@@ -82,7 +91,10 @@ def evaluate_object(obj, methods: tuple[str, ...], num_views: int, grasps_per_vi
             planner = planners[key]
             g_M, plan_ms = [], []
             for v, view in enumerate(views):
-                res = planner.plan(view.p_OP, grasps_per_view, base, seed=v)
+                cloud = view.p_OP
+                if base in UNIDEX_METHODS:  # the whole surface, in the view's O
+                    cloud = complete_cloud_O(obj.mesh, view.X_MO, seed=object_seed(obj.spec.name) + v)
+                res = planner.plan(cloud, grasps_per_view, base, seed=v)
                 g_M.append(transform_grasps(view.X_MO, res.grasps_O))
                 plan_ms.append(res.timings_ms["total"])
         except (FileNotFoundError, ValueError) as e:

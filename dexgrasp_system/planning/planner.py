@@ -1,14 +1,19 @@
 """GraspPlanner: object cloud in O -> ranked Allegro grasps in O, by one of the DESIGN method names.
 
 A method name is [family][-egd][-esr1 | -esr2][-cr][-ddim | -ddimt | -dpm | -dpmk | -unipc | -deis]:
-- family: `ffhnet` (CVAE baseline), `dexs-bps` (DexSampler on BPS), `dexs-pn2` (DexSampler on PointNet++);
+- family: `ffhnet` (CVAE baseline), `dexs-bps` (DexSampler on BPS), `dexs-pn2` (DexSampler on PointNet++),
+  `unidexgrasp` (UniDexGrasp's proposal, Table III's baseline: it wants a *complete* cloud, see below);
 - `-egd`: evaluator-guided diffusion (dexs-* only); `-esr1` / `-esr2`: evaluator-sampling refinement;
 - `-cr`: the top `PlannerConfig.cr_top_k` grasps refined against the observed cloud and, when given, the
   support plane (planning/cloud_refine.py; beyond the paper), then re-scored;
 - `-ddim`, `-ddimt` (DDIM, trailing timesteps), `-dpm` (DPM-Solver++ 2M), `-dpmk` (the same on Karras
   sigmas), `-unipc` (UniPC), `-deis` (DEIS 2nd order): a few-step solver with `PlannerConfig.ddim_steps`
   (default FEW_STEPS = 5) steps instead of the T DDPM steps (dexs-* only).
+- `unidexgrasp-tta`: UniDexGrasp with its test-time adaptation (planning/tta.py).
 Only the combinations in METHODS exist (DESIGN "Interfaces").
+The unidexgrasp methods are given a complete object cloud (perception/complete.py: the whole surface, in
+O) where the others get the partial view; they re-centre it at its own centroid (frame U), have no
+evaluator, and rank by their own density (its scores are the density relative to the best grasp's).
 Every method refines (ESR) and ranks with the DexEvaluator. FFHNet methods use the DexEvaluator too
 when it is loaded, so their scores are comparable with DexS ones, and fall back to the FFHNet
 evaluator (pose only) otherwise; EGD always needs the DexEvaluator (it differentiates it).
@@ -45,12 +50,13 @@ from dexgrasp_system.models.layers import config_from_dict
 from dexgrasp_system.paths import PACKAGE_DIR
 from dexgrasp_system.planning.refine import esr1, esr2, make_egd_guidance
 
-Family = Literal["ffhnet", "dexs-bps", "dexs-pn2"]
+Family = Literal["ffhnet", "dexs-bps", "dexs-pn2", "unidexgrasp"]
 Refinement = Literal["none", "esr1", "esr2"]
 
 _BASE_METHODS = ("ffhnet", "ffhnet-esr1", "ffhnet-esr2", "dexs-pn2", "dexs-bps", "dexs-bps-esr1", "dexs-bps-esr2",
                  "dexs-bps-egd", "dexs-bps-egd-esr1", "dexs-bps-egd-esr2")
-_BASE_METHODS = _BASE_METHODS + tuple(f"{m}-cr" for m in _BASE_METHODS)
+_BASE_METHODS = _BASE_METHODS + tuple(f"{m}-cr" for m in _BASE_METHODS) + ("unidexgrasp", "unidexgrasp-tta")
+UNIDEX_METHODS = ("unidexgrasp", "unidexgrasp-tta")  # they plan on complete clouds
 _SOLVER_SUFFIXES = tuple(f"-{k}" for k in FEW_STEP_SCHEDULERS)
 METHODS = _BASE_METHODS + tuple(f"{m}{sfx}" for sfx in _SOLVER_SUFFIXES for m in _BASE_METHODS
                                 if m.startswith("dexs-"))
@@ -63,9 +69,10 @@ FEW_STEPS = 5
 # Checkpoint names (NAME.safetensors + NAME.json) in a weights dir, written by `make train`.
 CHECKPOINTS = {key: CHECKPOINT_NAMES[kind] for key, kind in (
     ("sampler", "sampler"), ("pn2_sampler", "sampler-pn2"), ("evaluator", "evaluator"), ("ffhnet", "ffhnet"),
-    ("ffhnet_evaluator", "ffhnet-evaluator"))}
+    ("ffhnet_evaluator", "ffhnet-evaluator"), ("unidexgrasp", "unidexgrasp"))}
 REQUIRED_CHECKPOINTS = ("sampler", "evaluator")  # the others are loaded when present
-_GENERATOR_OF = {"ffhnet": "ffhnet", "dexs-bps": "sampler", "dexs-pn2": "pn2_sampler"}  # family -> model key
+_GENERATOR_OF = {"ffhnet": "ffhnet", "dexs-bps": "sampler", "dexs-pn2": "pn2_sampler",
+                 "unidexgrasp": "unidexgrasp"}  # family -> model key
 
 
 @dataclass(frozen=True)
@@ -76,6 +83,7 @@ class MethodSpec:
     refinement: Refinement
     scheduler: SchedulerKind
     cloud_refine: bool = False  # -cr
+    tta: bool = False  # -tta (unidexgrasp only)
 
 
 def parse_method(name: str) -> MethodSpec:
@@ -86,6 +94,8 @@ def parse_method(name: str) -> MethodSpec:
     base = name.removesuffix(f"-{scheduler}")
     cloud_refine = base.endswith("-cr")
     base = base.removesuffix("-cr")
+    if base.startswith("unidexgrasp"):
+        return MethodSpec(name, "unidexgrasp", False, "none", "ddpm", False, base.endswith("-tta"))
     family: Family = "ffhnet" if base.startswith("ffhnet") else ("dexs-pn2" if base.startswith("dexs-pn2")
                                                                   else "dexs-bps")
     refinement: Refinement = "esr2" if base.endswith("-esr2") else ("esr1" if base.endswith("-esr1") else "none")
@@ -123,7 +133,7 @@ class PlannerConfig:
 @dataclass(frozen=True)
 class PlanResult:
     grasps_O: np.ndarray  # (B, 25) [p_OH metres | rot6d(R_OH) | q radians], sorted by score, best first
-    scores: np.ndarray  # (B,) evaluator success probability, descending
+    scores: np.ndarray  # (B,) evaluator success probability, descending (unidexgrasp: its relative density)
     method: str
     seed: int
     timings_ms: dict[str, float]  # encode, sample, refine, evaluate, total (milliseconds)
@@ -159,8 +169,8 @@ class GraspPlanner:
     published sampling assumes; bps and normalizer must be the ones the models were trained with.
     """
 
-    def __init__(self, sampler=None, evaluator=None, ffhnet=None, ffhnet_evaluator=None, pn2_sampler=None, *,
-                 bps: BpsBasis, normalizer: GraspNormalizer, config: PlannerConfig | None = None):
+    def __init__(self, sampler=None, evaluator=None, ffhnet=None, ffhnet_evaluator=None, pn2_sampler=None,
+                 unidexgrasp=None, *, bps: BpsBasis, normalizer: GraspNormalizer, config: PlannerConfig | None = None):
         if not isinstance(bps, BpsBasis):
             raise ValueError(f"bps must be a BpsBasis, got {type(bps).__name__}")
         if not isinstance(normalizer, GraspNormalizer):
@@ -170,17 +180,18 @@ class GraspPlanner:
         if pn2_sampler is not None and pn2_sampler.config.encoder != "pn2":
             raise ValueError(f"pn2_sampler must use the PointNet++ encoder, got {pn2_sampler.config.encoder!r}")
         self.models = {"sampler": sampler, "evaluator": evaluator, "ffhnet": ffhnet,
-                       "ffhnet_evaluator": ffhnet_evaluator, "pn2_sampler": pn2_sampler}
+                       "ffhnet_evaluator": ffhnet_evaluator, "pn2_sampler": pn2_sampler, "unidexgrasp": unidexgrasp}
         for name, m in self.models.items():
             if m is None:
                 continue
             m.eval()
             k = getattr(m.config, "num_bps", None)
-            if name != "pn2_sampler" and k != bps.num_points:
+            if name not in ("pn2_sampler", "unidexgrasp") and k != bps.num_points:
                 raise ValueError(f"{name} expects {k} BPS features but the basis has {bps.num_points} points")
         self.bps, self.normalizer = bps, normalizer
         self.config = config or PlannerConfig()
         self._cr = None  # the CR stage, built on first use (_cloud_refiner)
+        self._tta = None  # UniDexGrasp's TTA, built on first use
 
     _shared: dict = {}  # shared(): {(folder, its checkpoint files' (name, size, mtime)): GraspPlanner}
 
@@ -246,7 +257,9 @@ class GraspPlanner:
 
     def _check_models(self, spec: MethodSpec) -> None:
         needs = [_GENERATOR_OF[spec.family]]
-        if spec.family != "ffhnet" or spec.egd or self.models["ffhnet_evaluator"] is None:
+        if spec.family == "unidexgrasp":
+            pass  # no evaluator: it ranks by its own density
+        elif spec.family != "ffhnet" or spec.egd or self.models["ffhnet_evaluator"] is None:
             needs.append("evaluator")
         missing = [n for n in needs if self.models[n] is None]
         if missing:
@@ -271,6 +284,8 @@ class GraspPlanner:
         gen_model = self.models[_GENERATOR_OF[spec.family]]
         device = next(gen_model.parameters()).device
         generator = torch.Generator(device=device).manual_seed(int(seed))
+        if spec.family == "unidexgrasp":
+            return self._plan_unidexgrasp(p_OP, int(num_grasps), spec, int(seed), generator, t_start)
         evaluator = self.models["evaluator"]  # ESR and ranking; FFHNet's own only as a fallback
         if evaluator is None:
             evaluator = self.models["ffhnet_evaluator"]
@@ -325,6 +340,42 @@ class GraspPlanner:
         timings = {"encode": t1 - t0, "sample": t2 - t1, "refine": t3 - t2, "evaluate": t4 - t3,
                    "cloud_refine": t5 - t4, "total": t5 - t_start}
         return PlanResult(grasps_O.cpu().numpy(), scores.double().cpu().numpy(), spec.name, int(seed),
+                          {k: 1000.0 * v for k, v in timings.items()})
+
+    def _plan_unidexgrasp(self, p_OP, num_grasps: int, spec: MethodSpec, seed: int, generator: torch.Generator,
+                          t_start: float) -> PlanResult:
+        """UniDexGrasp on a complete cloud in O: re-centred at its centroid (U), sampled, adapted (-tta),
+        ranked by the model's log density, and moved back to O."""
+        model = self.models["unidexgrasp"]
+        device = next(model.parameters()).device
+        cloud = torch.as_tensor(np.asarray(p_OP, dtype=np.float32) if not isinstance(p_OP, torch.Tensor) else p_OP)
+        if cloud.ndim != 2 or cloud.shape[1] != 3 or not torch.is_floating_point(cloud):
+            raise ValueError(f"cloud p_OP must be a float (N, 3) array, got {tuple(cloud.shape)} {cloud.dtype}")
+        if not torch.isfinite(cloud).all():
+            raise ValueError("cloud p_OP contains NaN or infinite points; drop invalid pixels first")
+        p_OU = cloud.to(torch.float64).mean(dim=0)
+        cloud_U = self.bps.check_cloud((cloud.to(torch.float64) - p_OU).to(torch.float32))[0]  # extent, degeneracy
+        t0 = time.perf_counter()
+        x, log_p = model.sample(cloud_U.to(device), num_grasps, generator)
+        x = orthonormalize_rot6d(x)
+        g_U = self.normalizer.denormalize(x.double()).cpu()
+        lo, hi = (torch.as_tensor(v, dtype=torch.float64) for v in (self.normalizer.q_lower, self.normalizer.q_upper))
+        g_U[:, 9:] = torch.minimum(torch.maximum(g_U[:, 9:], lo), hi)
+        t1 = time.perf_counter()
+        if spec.tta:
+            if self._tta is None:
+                from dexgrasp_system.planning.tta import TestTimeAdaptation
+
+                self._tta = TestTimeAdaptation(model)
+            g_U = self._tta.adapt(g_U, cloud_U.cpu()).grasps_U
+        t2 = time.perf_counter()
+        order = torch.argsort(log_p.cpu(), descending=True, stable=True)
+        g_O = g_U[order].clone()
+        g_O[:, :3] += p_OU
+        log_p = log_p.cpu().double()[order]
+        timings = {"encode": 0.0, "sample": t1 - t0, "refine": t2 - t1, "evaluate": 0.0, "cloud_refine": 0.0,
+                   "total": t2 - t_start}
+        return PlanResult(g_O.numpy(), torch.exp(log_p - log_p[0]).numpy(), spec.name, seed,
                           {k: 1000.0 * v for k, v in timings.items()})
 
     def _cloud_refiner(self):

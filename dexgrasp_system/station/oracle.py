@@ -9,6 +9,10 @@ the sides, where the shard's come from anywhere) joins them. Order: synthesised 
 energy (lowest first), then jittered ones by initial penetration.
 
 It needs ground truth, so it refuses the hardware station, and objects without a shard.
+
+``complete_cloud_plan_factory`` uses the same ground truth another way: it hands a planner the points of
+the object's whole mesh, in O, instead of the camera's view (``run_station --complete-cloud``, for
+UniDexGrasp, which plans on complete clouds; simulation only).
 """
 
 from __future__ import annotations
@@ -55,14 +59,19 @@ def held_grasps_M(object_name: str, root=None) -> np.ndarray:
     return np.asarray(grasps[order], dtype=np.float64)
 
 
+def _true_X_WM(station, scenario, what: str) -> np.ndarray:
+    """The object's pose at rest, before the trial, from the simulator (OracleError on the hardware)."""
+    if not station.diagram.HasOutputPort("sim_only.body_poses"):
+        raise OracleError(f"{what} is simulation only: it reads the true object pose, which the hardware "
+                          "station does not have")
+    body = station.plant.GetBodyByName(scenario.object.name, station.object_instance)
+    return station.plant.GetDefaultFloatingBaseBodyPose(body).GetAsMatrix4()
+
+
 def oracle_plan_factory(station, scenario, root=None) -> Callable:
     """``plan_factory(X_WO) -> plan(p_OP)`` for GraspPlannerSystem, on a simulated station (sim only)."""
-    if not station.diagram.HasOutputPort("sim_only.body_poses"):
-        raise OracleError(f"--method {ORACLE} is simulation only: it reads the true object pose, which the "
-                          "hardware station does not have")
+    X_WM = _true_X_WM(station, scenario, f"--method {ORACLE}")
     g_M = held_grasps_M(scenario.object.name, root)
-    body = station.plant.GetBodyByName(scenario.object.name, station.object_instance)
-    X_WM = station.plant.GetDefaultFloatingBaseBodyPose(body).GetAsMatrix4()  # at rest, before the trial
 
     def factory(X_WO):
         g_O = transform_grasps(np.linalg.inv(np.asarray(X_WO)) @ X_WM, g_M)
@@ -72,5 +81,29 @@ def oracle_plan_factory(station, scenario, root=None) -> Callable:
             return g_O.copy(), 1000 * (time.perf_counter() - t0)
 
         return plan
+
+    return factory
+
+
+def complete_cloud_plan_factory(station, scenario, plan: Callable) -> Callable:
+    """``plan_factory(X_WO) -> plan(p_OP)`` that calls ``plan`` with the object's complete cloud in O
+    (perception/complete.py: the whole mesh surface through the true X_WM) instead of the camera's p_OP."""
+    from dexgrasp_system.perception.complete import complete_cloud_M
+
+    X_WM = _true_X_WM(station, scenario, "--complete-cloud")
+    if station.object_model is None:
+        raise OracleError("--complete-cloud needs the object's mesh; the station YAML's own box has none "
+                          "(pick a library object or a mesh file)")
+    p_MQ = complete_cloud_M(station.object_model.mesh)
+
+    def factory(X_WO):
+        X_OM = np.linalg.inv(np.asarray(X_WO)) @ X_WM
+        p_OQ = (p_MQ @ X_OM[:3, :3].T + X_OM[:3, 3]).astype(np.float32)
+
+        def plan_complete(p_OP, plane_O=None):
+            return plan(p_OQ, plane_O)
+
+        plan_complete.takes_support_plane = True
+        return plan_complete
 
     return factory

@@ -52,6 +52,7 @@ class TrialSpec:
     faults: object = None
     record: str | None = None
     meshcat: bool = False
+    complete_cloud: bool = False  # simulation only: plan on the object's whole mesh (unidexgrasp methods)
 
     def __post_init__(self):
         if self.object is not None and self.object_mesh is not None:
@@ -170,6 +171,16 @@ def _run_trial(spec: TrialSpec, meshcat) -> dict:
     if spec.method == "oracle" and hardware:
         raise TrialSetupError("--method oracle is simulation only (it replays the dataset's held grasps through "
                               "the true object pose); use a learned method or heuristic on the hardware path")
+    from dexgrasp_system.planning.planner import UNIDEX_METHODS
+
+    if spec.method in UNIDEX_METHODS and not spec.complete_cloud:
+        raise TrialSetupError(f"--method {spec.method} plans on a complete object cloud, which no camera observes "
+                              "(the station sees one partial view); in simulation, add --complete-cloud to give it "
+                              "the true mesh's points, or use a DexDiffuser method")
+    if spec.complete_cloud and (hardware or spec.method not in UNIDEX_METHODS):
+        raise TrialSetupError("--complete-cloud is simulation only and for the methods that plan on complete clouds "
+                              f"({', '.join(UNIDEX_METHODS)}); got method {spec.method!r} on "
+                              f"{'the hardware path' if hardware else 'the simulated station'}")
     info: dict = {}  # the planner is loaded before anything is built, so that missing weights fail fast
     plan = None if spec.method in STATION_PLANNERS else make_planner(spec.method, seed, spec.weights, info)
     meshcat = meshcat if meshcat is not None else make_meshcat(spec, scenario)
@@ -181,11 +192,14 @@ def _run_trial(spec: TrialSpec, meshcat) -> dict:
 
         station = make_sim_station(scenario, meshcat=meshcat)
         factory = None
-        if spec.method == "oracle":
-            from dexgrasp_system.station.oracle import OracleError, oracle_plan_factory
+        if spec.method == "oracle" or spec.complete_cloud:
+            from dexgrasp_system.station.oracle import OracleError, complete_cloud_plan_factory, oracle_plan_factory
 
             try:
-                factory = oracle_plan_factory(station, scenario)
+                if spec.complete_cloud:
+                    factory, plan = complete_cloud_plan_factory(station, scenario, plan), None
+                else:
+                    factory = oracle_plan_factory(station, scenario)
             except OracleError as e:
                 raise TrialSetupError(str(e)) from e
         filmstrip = Path(spec.record).with_name("filmstrip.png") if spec.record else None
