@@ -2,7 +2,8 @@
 
 Compute time does not depend on the weights, so the models are freshly initialised with the default
 (compact) configs, plus the paper-size DexSampler for ``dexs-bps`` and ``dexs-bps-ddim``. The cloud is
-a real partial view of `mustard_bottle`. Every method runs ``repeats`` times after one warm-up, side
+a real partial view of `mustard_bottle` (for the unidexgrasp methods, the complete cloud of that view's
+frame, perception/complete.py). Every method runs ``repeats`` times after one warm-up, side
 by side in one process on one torch thread; rows give medians.
 """
 
@@ -19,9 +20,12 @@ from dexgrasp_system.models.bps import BpsBasis
 from dexgrasp_system.models.dexevaluator import DexEvaluator, DexEvaluatorConfig
 from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig
 from dexgrasp_system.models.ffhnet import FFHNet, FFHNetConfig, FFHNetEvaluator, FFHNetEvaluatorConfig
+from dexgrasp_system.models.unidexgrasp import UniDexGrasp, UniDexGraspConfig
 from dexgrasp_system.objects import build_object, find_object
+from dexgrasp_system.perception.complete import complete_cloud_O
 from dexgrasp_system.perception.views import render_views
 from dexgrasp_system.planning import METHODS, GraspPlanner
+from dexgrasp_system.planning.planner import UNIDEX_METHODS
 
 STAGES = ("encode", "sample", "refine", "evaluate")
 
@@ -32,7 +36,7 @@ def _planner(paper_size: bool) -> GraspPlanner:
     return GraspPlanner(
         sampler=DexSampler(sampler_cfg), evaluator=DexEvaluator(DexEvaluatorConfig()),
         ffhnet=FFHNet(FFHNetConfig()), ffhnet_evaluator=FFHNetEvaluator(FFHNetEvaluatorConfig()),
-        pn2_sampler=DexSampler(DexSamplerConfig(encoder="pn2")),
+        pn2_sampler=DexSampler(DexSamplerConfig(encoder="pn2")), unidexgrasp=UniDexGrasp(UniDexGraspConfig()),
         bps=BpsBasis.make(), normalizer=GraspNormalizer.from_kinematics(allegro_kinematics()))
 
 
@@ -41,13 +45,15 @@ def run(quick: bool = False, json_path=None, mesh_dir=None) -> dict:
     repeats = 2 if quick else 5
     num_grasps = 200
     obj = build_object(find_object("mustard_bottle"))
-    cloud = render_views(obj.mesh.vertices, obj.mesh.faces, num_views=1, seed=0)[0].p_OP
+    view = render_views(obj.mesh.vertices, obj.mesh.faces, num_views=1, seed=0)[0]
+    clouds = {False: view.p_OP, True: complete_cloud_O(obj.mesh, view.X_MO)}
     runs = [("compact", m) for m in (METHODS if not quick else ("ffhnet", "dexs-bps-ddim", "dexs-bps-esr2"))]
     runs += [("paper", m) for m in (("dexs-bps", "dexs-bps-ddim") if not quick else ("dexs-bps-ddim",))]
     planners = {"compact": _planner(False), "paper": _planner(True)}
     rows = []
     for size, method in tqdm(runs, desc="bench planner", unit="method"):
         planner = planners[size]
+        cloud = clouds[method in UNIDEX_METHODS]
         planner.plan(cloud, num_grasps=num_grasps, method=method, seed=0)  # warm-up
         times = [planner.plan(cloud, num_grasps=num_grasps, method=method, seed=k).timings_ms
                  for k in range(repeats)]

@@ -9,7 +9,9 @@ Reports (DESIGN's row format): ``station.json/.md`` with one row per trial, ``st
 with one row per method (per-object success counts out of the yaws, the average, median planner ms,
 IK ms and attempts, trial wall time, sim real-time factor and failure reasons), and ``station.png``
 (success per object and method, bench/plots.py). ``oracle`` (station/oracle.py, the dataset's own
-held grasps) is the execution ceiling, first in every table. ``--quick``: 2 objects x 1 yaw.
+held grasps) is the execution ceiling, first in every table. The ``unidexgrasp`` methods, when asked
+for, plan on the object's complete cloud through its true pose (``run_station --complete-cloud``; no
+camera sees one). ``--quick``: 2 objects x 1 yaw.
 """
 
 from __future__ import annotations
@@ -51,13 +53,15 @@ def one_trial(method: str, obj: str, yaw: float, weights: str | None, seed: int 
     become a row with failure_reason 'error: ...'. ``meshcat``: draw in this Meshcat (bench soak), else none."""
     import torch
 
+    from dexgrasp_system.planning.planner import UNIDEX_METHODS
     from dexgrasp_system.station import trial_runner
     from dexgrasp_system.station.trial_runner import TrialSetupError, TrialSpec
 
     torch.set_num_threads(1)
-    try:
+    try:  # the unidexgrasp methods plan on the true mesh's complete cloud (simulation only), as in their paper
         s = trial_runner.run_trial(TrialSpec(object=obj, yaw_deg=float(yaw), method=method, seed=int(seed),
-                                weights=str(weights) if weights else None), meshcat=meshcat)
+                                             weights=str(weights) if weights else None,
+                                             complete_cloud=method in UNIDEX_METHODS), meshcat=meshcat)
     except (TrialSetupError, ValueError, RuntimeError) as e:
         return {"method": method, "object": obj, "yaw_deg": yaw, "success": False,
                 "failure_reason": f"error: {e}"}
