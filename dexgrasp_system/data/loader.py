@@ -43,7 +43,10 @@ log = logging.getLogger(__name__)
 
 DENSE_SOURCE = "held_jitter"  # data.densify's strict-held small jitters
 DENSE_CODE = len(SOURCE_NAMES)  # its source code, after the shards' own
-LOADER_SOURCES: tuple[str, ...] = (*SOURCE_NAMES, DENSE_SOURCE)
+SAMPLED_SOURCE = "sampled"  # data.sampled: the planner's own grasps, labelled under strict
+SAMPLED_CODE = DENSE_CODE + 1
+LOADER_SOURCES: tuple[str, ...] = (*SOURCE_NAMES, DENSE_SOURCE, SAMPLED_SOURCE)
+_STRICT_ONLY = (DENSE_SOURCE, SAMPLED_SOURCE)  # files labelled under strict alone
 CLOUD_CACHE_VERSION = 1  # bump when rendering changes in a way the key below does not capture
 
 
@@ -167,6 +170,30 @@ class ObjectGrasps:
     shard: Shard  # everything the shard holds (both protocols' outcomes, energies, meta)
 
 
+def _extra_grasps(root: Path, source: str, set_name: str, shard_path: Path):
+    """(grasps_M, strict labels, source code, parent) of an object's dense or sampled file, None if it has none
+    (or a stale one, made from another shard: warned)."""
+    if source == DENSE_SOURCE:
+        from dexgrasp_system.data.densify import dense_path as where  # lazy: `-m data.densify` runs clean
+        from dexgrasp_system.data.densify import read_dense as read
+        job, kind = "densify", "dense"
+    else:
+        from dexgrasp_system.data.sampled import read_sampled as read
+        from dexgrasp_system.data.sampled import sampled_path as where
+        job = kind = "sampled"
+    d = read(where(root, set_name, shard_path.stem))
+    if d is not None and d["meta"].get("shard_sha256") != expected_sha256(shard_path):
+        warnings.warn(f"ignoring stale {kind} file for '{shard_path.stem}' (made from another shard); "
+                      f"rerun python -m dexgrasp_system.data.{job}", CorruptShardWarning, stacklevel=3)
+        d = None
+    if d is None or not len(d["grasps_M"]):
+        return None
+    n = len(d["grasps_M"])
+    if source == DENSE_SOURCE:
+        return d["grasps_M"], np.ones(n, bool), DENSE_CODE, d["parent"]
+    return d["grasps_M"], d["strict"].astype(bool), SAMPLED_CODE, np.full(n, -1, np.int32)
+
+
 class GraspDataset(Dataset):
     """Items (p_OP (2048, 3) float32, g_O (25,) float32, label bool) over every (object, view, grasp).
 
@@ -174,7 +201,9 @@ class GraspDataset(Dataset):
     are skipped with a CorruptShardWarning naming them (also listed in ``skipped``); the rest load.
     ``sources`` selects grasp sources by name (LOADER_SOURCES), the shards' own by default. The source
     ``held_jitter`` adds the object's dense file (data.densify: strict-held small jitters, labelled
-    positive), protocol `strict` only; their ``parent`` is the shard row they were jittered from.
+    positive), protocol `strict` only; their ``parent`` is the shard row they were jittered from. The
+    source ``sampled`` adds the object's sampled file (data.sampled: the planner's own grasps with their
+    `strict` labels), protocol `strict` only, ``parent`` -1.
     """
 
     def __init__(self, root: str | Path | None = None, sets=("train",), protocol: str = "dexdiffuser",
@@ -192,11 +221,11 @@ class GraspDataset(Dataset):
         self.skipped: list[tuple[Path, str]] = []
         self._objects: list[ObjectGrasps] = []
         wanted = tuple(sources or SOURCE_NAMES)
-        dense = DENSE_SOURCE in wanted
-        if dense and protocol != "strict":
-            raise ValueError(f"the grasp source '{DENSE_SOURCE}' holds strict-held grasps only; "
+        extras = [s for s in _STRICT_ONLY if s in wanted]
+        if extras and protocol != "strict":
+            raise ValueError(f"the grasp source '{extras[0]}' is labelled under `strict` only; "
                              f"it cannot be labelled under protocol '{protocol}'")
-        keep_codes = [SOURCE_NAMES.index(s) for s in wanted if s != DENSE_SOURCE]
+        keep_codes = [SOURCE_NAMES.index(s) for s in wanted if s not in _STRICT_ONLY]
         for set_name, path in find_shards(self.root, sets):
             try:
                 shard = read_shard(path)
@@ -206,19 +235,12 @@ class GraspDataset(Dataset):
                 continue
             keep = np.isin(shard.source, keep_codes)
             g, y, src, par = shard.grasps_M[keep], shard.labels[protocol][keep], shard.source[keep], shard.parent[keep]
-            if dense:
-                from dexgrasp_system.data.densify import dense_path, read_dense  # lazy: `-m data.densify` runs clean
-
-                d = read_dense(dense_path(self.root, set_name, path.stem))
-                if d is not None and d["meta"].get("shard_sha256") != expected_sha256(path):
-                    warnings.warn(f"ignoring stale dense file for '{path.stem}' (made from another shard); "
-                                  "rerun python -m dexgrasp_system.data.densify", CorruptShardWarning, stacklevel=2)
-                    d = None
-                if d is not None and len(d["grasps_M"]):
-                    n = len(d["grasps_M"])
-                    g, y = np.concatenate([g, d["grasps_M"]]), np.concatenate([y, np.ones(n, bool)])
-                    src = np.concatenate([src, np.full(n, DENSE_CODE, np.uint8)])
-                    par = np.concatenate([par, d["parent"]])
+            for extra in extras:
+                got = _extra_grasps(self.root, extra, set_name, path)
+                if got is not None:
+                    g, y = np.concatenate([g, got[0]]), np.concatenate([y, got[1]])
+                    src = np.concatenate([src, np.full(len(got[0]), got[2], np.uint8)])
+                    par = np.concatenate([par, got[3]])
             self._objects.append(ObjectGrasps(path.stem, set_name, shard.spec, np.stack([rigid(X) for X in shard.X_MC]),
                                               g, y, src, par, shard))
         if not self._objects:

@@ -102,6 +102,11 @@ def parse_method(name: str) -> MethodSpec:
     return MethodSpec(name, family, "-egd" in base, refinement, scheduler, cloud_refine)
 
 
+def generator_checkpoint(method: str) -> str:
+    """The checkpoint file stem (in a weights folder) of the model that generates a method's grasps."""
+    return CHECKPOINTS[_GENERATOR_OF[parse_method(method).family]]
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)  # must match the sampler's training
