@@ -171,7 +171,7 @@ class ObjectGrasps:
 
 
 def _extra_grasps(root: Path, source: str, set_name: str, shard_path: Path):
-    """(grasps_M, strict labels, source code, parent) of an object's dense or sampled file, None if it has none
+    """(grasps_M, strict labels, source code, parent, path) of an object's dense or sampled file, None if it has none
     (or a stale one, made from another shard: warned)."""
     if source == DENSE_SOURCE:
         from dexgrasp_system.data.densify import dense_path as where  # lazy: `-m data.densify` runs clean
@@ -189,9 +189,10 @@ def _extra_grasps(root: Path, source: str, set_name: str, shard_path: Path):
     if d is None or not len(d["grasps_M"]):
         return None
     n = len(d["grasps_M"])
+    file = where(root, set_name, shard_path.stem)
     if source == DENSE_SOURCE:
-        return d["grasps_M"], np.ones(n, bool), DENSE_CODE, d["parent"]
-    return d["grasps_M"], d["strict"].astype(bool), SAMPLED_CODE, np.full(n, -1, np.int32)
+        return d["grasps_M"], np.ones(n, bool), DENSE_CODE, d["parent"], file
+    return d["grasps_M"], d["strict"].astype(bool), SAMPLED_CODE, np.full(n, -1, np.int32), file
 
 
 class GraspDataset(Dataset):
@@ -221,6 +222,8 @@ class GraspDataset(Dataset):
         self.skipped: list[tuple[Path, str]] = []
         self._objects: list[ObjectGrasps] = []
         wanted = tuple(sources or SOURCE_NAMES)
+        self.sources = wanted
+        self._extra_files: list[Path] = []  # the dense / sampled files the items come from
         extras = [s for s in _STRICT_ONLY if s in wanted]
         if extras and protocol != "strict":
             raise ValueError(f"the grasp source '{extras[0]}' is labelled under `strict` only; "
@@ -238,6 +241,7 @@ class GraspDataset(Dataset):
             for extra in extras:
                 got = _extra_grasps(self.root, extra, set_name, path)
                 if got is not None:
+                    self._extra_files.append(got[4])
                     g, y = np.concatenate([g, got[0]]), np.concatenate([y, got[1]])
                     src = np.concatenate([src, np.full(len(got[0]), got[2], np.uint8)])
                     par = np.concatenate([par, got[3]])
@@ -255,6 +259,17 @@ class GraspDataset(Dataset):
 
     def __len__(self) -> int:
         return int(self._starts[-1])
+
+    def extra_files_sha256(self) -> str | None:
+        """One SHA-256 over the dense and sampled files the dataset read (their names and contents), for
+        provenance; None when it read none."""
+        if not self._extra_files:
+            return None
+        h = hashlib.sha256()
+        for p in sorted(self._extra_files):
+            h.update(f"{p.parent.name}/{p.name}\n".encode())
+            h.update(p.read_bytes())
+        return h.hexdigest()
 
     @property
     def object_names(self) -> list[str]:

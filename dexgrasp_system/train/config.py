@@ -40,6 +40,9 @@ class TrainConfig:
     sets: tuple[str, ...] = ("train",)  # object sets to train on
     protocol: str = "strict"  # which label protocol defines a positive grasp (the generators learn clean ones)
     generator_sources: tuple[str, ...] = ("synthesised", "jittered")  # grasp sources generators learn from
+    # ... and the classifiers: every shard source, plus the planner's own labelled grasps (data.sampled, where
+    # its files exist; `strict` labels only, so under another --evaluator-protocol it is left out)
+    classifier_sources: tuple[str, ...] = ("synthesised", "jittered", "random", "sampled")
     out: Path = DEFAULT_OUT  # checkpoints (safetensors + JSON) go here
     runs: Path = DEFAULT_RUNS  # TensorBoard logs and resume state (torch.save) go under runs/<name>/
     steps: int = 10000  # total optimiser steps (a resumed run continues up to this count)

@@ -72,7 +72,9 @@ def load_source(config: TrainConfig):
     # Generators learn positives of synthesised grasps and their labelled jitters; the random baseline
     # poses (labelled positive two times in three under the lenient dexdiffuser protocol) would teach
     # them random grasps. Evaluators see every source.
-    sources = None if config.is_classifier else config.generator_sources
+    sources = config.generator_sources
+    if config.is_classifier:
+        sources = tuple(s for s in config.classifier_sources if config.protocol == "strict" or s != "sampled")
     return GraspDataset(root, config.sets, config.protocol, sources=sources)
 
 
@@ -94,7 +96,7 @@ def make_tables(config: TrainConfig, source, bps: BpsBasis, normalizer: GraspNor
         raise ValueError("the dataset has no objects; make some with `make data`")
     total, positives = count_labels(source, names)
     if total == 0:
-        kinds = "" if config.is_classifier else f" from the sources {list(config.generator_sources)}"
+        kinds = f" from the sources {list(getattr(source, 'sources', None) or config.generator_sources)}"
         raise ValueError(f"the dataset's {len(names)} objects hold no grasps{kinds}; regenerate it with `make data`")
     train_names, val_names = split_objects(names, config.val_fraction, config.seed)
     positives_only = not config.is_classifier
@@ -400,7 +402,9 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
         dataset = {"root": paths.repo_relative(getattr(source, "root", "")), "sets": list(config.sets),
                    "protocol": config.protocol,
                    "train_objects": len(train_t.objects), "val_objects": val_t.objects, "train_grasps": len(train_t),
-                   "val_grasps": len(val_t), "positives_only": not config.is_classifier}
+                   "val_grasps": len(val_t), "positives_only": not config.is_classifier,
+                   "sources": list(getattr(source, "sources", ()) or ()),
+                   "extra_files_sha256": getattr(source, "extra_files_sha256", lambda: None)()}
         prov = {"command": command if command is not None else " ".join(sys.argv), "git_commit": git_commit(),
                 "dataset_hash": hash_, "dataset": dataset,
                 "model_kind": config.model, "steps": step, "seed": config.seed, "batch_size": config.batch_size,
