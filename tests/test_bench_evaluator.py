@@ -58,3 +58,18 @@ def test_scoring_only_a_weights_folder_trains_nothing(tiny_dataset, tmp_path, mo
     with pytest.raises(FileNotFoundError, match="no dexevaluator"):
         bench_evaluator.run(json_path=tmp_path / "e.json", data=tiny_dataset, methods=("shipped",),
                             weights=tmp_path)
+
+
+def test_top1_success_is_whether_the_best_scored_grasp_of_each_view_holds():
+    import numpy as np
+    import torch
+
+    from dexgrasp_system.train.data import FeatureTable
+
+    label = torch.tensor([0, 1, 0, 1, 0, 0], dtype=torch.float32)
+    view_row = torch.tensor([0, 0, 0, 1, 1, 1])
+    table = FeatureTable(torch.zeros(2, 4), None, torch.zeros(6, 25), view_row, label, ["a"])
+    prob = np.array([0.1, 0.9, 0.2, 0.3, 0.8, 0.1])  # view 0: the positive on top; view 1: a negative on top
+    s = bench_evaluator.scores(prob, table)
+    assert s["top1_success"] == pytest.approx(0.5) and s["mean_success"] == pytest.approx(2 / 6)
+    assert s["auroc"] == pytest.approx(7 / 8)  # 8 (positive, negative) pairs, 7 ranked right

@@ -9,6 +9,11 @@ rate the accuracy must beat (bench/calibration.py), plus a reliability diagram o
 All encodings are trained and scored in one run, side by side, and beside them the shipped evaluator
 (the row ``shipped (F_p,F_r,F_q)``: the score the planner reads as a probability). ``--quick`` trains
 each for 300 steps instead of the default 3000 (``--steps N`` overrides both).
+
+Where the `test` objects have sampled files (data.sampled: the planner's own grasps, labelled under
+`strict`), every evaluator is also scored on those (rows with ``scored_on`` = ``sampled``): they are
+what the planner must rank. Those rows add ``top1_success`` (per (object, view), does the grasp it
+scores highest hold?) beside ``mean_success`` (what a random pick holds).
 """
 
 from __future__ import annotations
@@ -30,13 +35,24 @@ ENCODINGS = ((0, 0, 0), (10, 0, 0), (0, 10, 0), (0, 0, 10), (5, 5, 5), (10, 10, 
              (10, 4, 0))
 
 
-def score_table(protocol: str, bps, normalizer, data=None):
-    """Every grasp of the dataset's `test` objects, BPS-encoded (train/data.build_table)."""
+SCORED_ON = ("dataset", "sampled")  # the shards' grasps; the planner's own (data.sampled)
+
+
+def score_table(protocol: str, bps, normalizer, data=None, scored_on: str = "dataset"):
+    """Every grasp of the dataset's `test` objects, BPS-encoded (train/data.build_table): the shards' own
+    (``dataset``) or the sampled files' (``sampled``; None when there are none, or the protocol is not strict)."""
     from dexgrasp_system.data.loader import GraspDataset
     from dexgrasp_system.data.manifest import default_root
     from dexgrasp_system.train.data import build_table
 
-    source = GraspDataset(Path(data) if data else default_root(), ("test",), protocol)
+    root = Path(data) if data else default_root()
+    if scored_on == "sampled":
+        if protocol != "strict" or not any((root / "sampled" / "test").glob("*.npz")):
+            return None
+        source = GraspDataset(root, ("test",), protocol, sources=("sampled",))
+        names = [n for n in source.object_names if len(source.object_grasps(n).grasps_M)]
+        return build_table(source, names, bps, normalizer, positives_only=False), names
+    source = GraspDataset(root, ("test",), protocol)
     names = list(source.object_names)
     if not names:  # (the loader already refuses a split with no valid shards; this guards an empty one)
         raise ValueError("the dataset has no `test` objects to score the evaluators on; generate some with "
@@ -70,22 +86,37 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = 
         # The basis and normaliser every fresh training run makes (train/loops.py), so the test table is
         # encoded once, up front, and a missing test split fails before any training.
         bps = BpsBasis.make(base.bps_points, base.bps_radius, base.bps_seed)
-        table, names = score_table(protocol, bps, GraspNormalizer.from_kinematics(allegro_kinematics()), data)
+        normalizer = GraspNormalizer.from_kinematics(allegro_kinematics())
+        tables = {k: score_table(protocol, bps, normalizer, data, k) for k in SCORED_ON}
+        tables = {k: v for k, v in tables.items() if v is not None}
+        table, names = tables["dataset"]
         for enc in tqdm(encodings, desc="bench evaluator", unit="encoding"):
             cfg = replace(base, out=Path(tmp) / "x".join(map(str, enc)))
             result = train(cfg, model_config=DexEvaluatorConfig(frequencies=enc), command="bench evaluator")
-            prob = predict(result.model, table)
             name = "none" if enc == (0, 0, 0) else ",".join(map(str, enc))
-            curves[name] = (prob, table.label.numpy())
-            rows.append({"encoding": name, **classifier_metrics(prob, table.label.numpy()),
-                         "val_accuracy": result.metrics["val_accuracy"], "steps": result.steps})
-        shipped = shipped_row(protocol, table, bps, data, weights)
-        if shipped is None and methods:
+            for on, (t, _) in tables.items():
+                prob = predict(result.model, t)
+                if on == "dataset":
+                    curves[name] = (prob, t.label.numpy())
+                rows.append({"encoding": name, "scored_on": on, **scores(prob, t),
+                             "val_accuracy": result.metrics["val_accuracy"], "steps": result.steps})
+        found = False
+        for on, (t, _) in tables.items():
+            shipped = shipped_row(protocol, t, bps, data, weights, on)
+            if shipped is not None:
+                found = True
+                rows.append(shipped[0])
+                if on == "dataset":
+                    curves[shipped[0]["encoding"]] = shipped[1]
+        if not found and methods:
             raise FileNotFoundError(f"no dexevaluator checkpoint in {weights or 'the shipped weights'}")
-        if shipped is not None:
-            rows.append(shipped[0])
-            curves[shipped[0]["encoding"]] = shipped[1]
     n_pos = int(table.label.sum())
+    sampled_note = ""
+    if "sampled" in tables:
+        t, sn = tables["sampled"]
+        sampled_note = (f" Rows `scored_on` sampled: {len(t)} (view, grasp) pairs ({int(t.label.sum())} positive) of "
+                        f"the planner's own grasps on {len(sn)} `test` objects (data.sampled); top1_success is the "
+                        "mean over (object, view) of whether the top-scored grasp holds, mean_success a random pick's.")
     notes = (f"Labels: `{protocol}` protocol. The shipped row: the dexevaluator of "
              f"`{weights or 'dexgrasp_system/weights'}`. Trained {n_steps} steps each (batch {base.batch_size}, seed "
              f"{base.seed}) on the `train` objects; scored on {len(table)} (view, grasp) pairs ({n_pos} positive, "
@@ -93,14 +124,25 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = 
              "every view of its object); val_accuracy is on "
              "the held-out 10% of `train` objects. Rates are fractions; majority_rate is what always answering "
              "the larger class scores; ece the expected calibration error over 10 equal-width bins (the "
-             "reliability diagram is next to this file). The paper's (10, 4, 0) accuracy is 80.91%.")
+             "reliability diagram is next to this file). The paper's (10, 4, 0) accuracy is 80.91%." + sampled_note)
     report = write_report("evaluator", rows, json_path, notes)
     out = Path(json_path) if json_path else RESULTS_DIR / "evaluator.json"
     plot_reliability(curves, out.with_name(out.stem + "_reliability.png"))
     return report
 
 
-def shipped_row(protocol: str, table, bps, data=None, weights=None):
+def scores(prob, table) -> dict:
+    """classifier_metrics, plus top1_success and mean_success over the table's views (rows of bps)."""
+    import numpy as np
+
+    y = table.label.numpy() > 0.5
+    out = classifier_metrics(prob, y)
+    rows = table.view_row.numpy()
+    top = [y[rows == r][np.argmax(prob[rows == r])] for r in np.unique(rows)]
+    return out | {"top1_success": float(np.mean(top)) if top else None, "mean_success": float(y.mean())}
+
+
+def shipped_row(protocol: str, table, bps, data=None, weights=None, scored_on: str = "dataset"):
     """(row, (probabilities, labels)) of the shipped DexEvaluator on the same `test` pairs (re-encoded with
     its own BPS basis if that differs), or None when no evaluator ships. This is the score the planner
     reads as a probability, so its calibration is the one that matters."""
@@ -112,10 +154,10 @@ def shipped_row(protocol: str, table, bps, data=None, weights=None):
         return None
     ckpt = load_checkpoint(path, family="dexevaluator")
     same_basis = ckpt.bps is not None and torch.equal(ckpt.bps.b_OB, bps.b_OB)
-    own = table if same_basis else score_table(protocol, ckpt.bps, ckpt.normalizer, data)[0]
+    own = table if same_basis else score_table(protocol, ckpt.bps, ckpt.normalizer, data, scored_on)[0]
     prob, label = predict(ckpt.model, own), own.label.numpy()
     enc = ",".join(map(str, ckpt.model.config.frequencies))
-    return ({"encoding": f"shipped ({enc})", **classifier_metrics(prob, label),
+    return ({"encoding": f"shipped ({enc})", "scored_on": scored_on, **scores(prob, own),
              "val_accuracy": ckpt.provenance.get("metrics", {}).get("val_accuracy"),
              "steps": ckpt.provenance.get("steps")}, (prob, label))
 
