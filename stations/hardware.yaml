@@ -9,8 +9,6 @@ discrete_contact_approximation: sap
 contact_model: point
 sap_near_rigid_threshold: 0.0  # SAP's beta: Drake's 1.0 softens the fingertip contacts artificially (scenario.py)
 contact_protocol: strict  # the hand and the object get this grasp-trial protocol's contact material (sim/contact.py)
-q_home_panda: [0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785]
-q_home_allegro: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.6, 0.0, 0.0, 0.0]
 camera:
   name: camera0
   p_WC: [1.25, -0.55, 0.75]

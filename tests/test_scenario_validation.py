@@ -27,7 +27,7 @@ def _with_line(tmp_path, pattern: str, replacement: str):
     (r"^time_step:.*$", "time_step: -0.001", "time_step", r"\(0, 0.01\]"),
     (r"^time_step:.*$", "time_step: .nan", "time_step", r"\(0, 0.01\]"),
     (r"^time_step:.*$", "time_step: fast", "time_step", "must be a number"),
-    (r"^q_home_panda:.*$", "q_home_panda: [0.0, 0.1]", "q_home_panda", "7 finite joint angles"),
+    (r"^time_step:.*$", "time_step: 0.001\nq_home_panda: [0.0, 0.1]", "q_home_panda", "7 finite joint angles"),
     (r"^  mass:.*$", "  mass: -0.4", "object.mass", r"\[0.001, 20\] kg"),
     (r"^  size:.*$", "  size: [0.06, 0.09]", "object.size", "3 extents"),
     (r"^  size:.*$", "  size: [0.06, 0.09, big]", "object.size", "list of numbers"),
@@ -41,9 +41,15 @@ def test_bad_scenario_values_name_file_field_and_range(tmp_path, pattern, line, 
         load_scenario(f)
 
 
-def test_the_shipped_scenarios_load():
+def test_the_shipped_scenarios_load_and_share_the_one_home_pose():
+    import yaml
+
+    home = yaml.safe_load((paths.STATIONS_DIR / "home_pose.yaml").read_text())
     for name in ("sim.yaml", "sim_noisy.yaml", "hardware.yaml"):
-        load_scenario(paths.STATIONS_DIR / name)
+        s = load_scenario(paths.STATIONS_DIR / name)
+        assert (s.q_home_panda, s.q_home_allegro) == (home["q_home_panda"], home["q_home_allegro"])
+    assert Scenario().q_home_panda == home["q_home_panda"]
+    assert Scenario().q_home_panda is not Scenario().q_home_panda  # each scenario owns its list
 
 
 def test_code_that_runs_in_a_yaml_tag_is_refused(tmp_path):

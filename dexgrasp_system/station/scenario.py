@@ -10,6 +10,7 @@ value's type against the schema before Drake fills the dataclasses, and names th
 
 
 import dataclasses as dc
+import functools
 import math
 import types
 import typing
@@ -245,6 +246,24 @@ class HardwareConfig:
             self.camera_source)
 
 
+HOME_POSE = paths.STATIONS_DIR / "home_pose.yaml"  # the one copy of the robot's home pose
+
+
+def home_pose(name: str) -> list[float]:
+    """``q_home_panda`` (7) or ``q_home_allegro`` (16) from stations/home_pose.yaml, radians (a fresh list)."""
+    return list(_home_pose()[name])
+
+
+@functools.lru_cache(maxsize=1)
+def _home_pose() -> dict[str, tuple[float, ...]]:
+    raw = yaml.safe_load(HOME_POSE.read_text())
+    if not isinstance(raw, dict) or set(raw) != {"q_home_panda", "q_home_allegro"}:
+        raise ScenarioError(f"{HOME_POSE}: must give exactly q_home_panda and q_home_allegro")
+    for name, n in (("q_home_panda", 7), ("q_home_allegro", 16)):
+        _vector(str(HOME_POSE) + ": ", name, raw[name], n, "finite joint angles (radians)")
+    return {k: tuple(float(x) for x in v) for k, v in raw.items()}
+
+
 @dc.dataclass
 class Scenario:
     directives: str = str(paths.ROBOT_DIRECTIVES.relative_to(paths.REPO_DIR))  # repo-relative path
@@ -261,8 +280,9 @@ class Scenario:
     # (point stiffness, dissipation, friction; sim/contact.py): a grasp is simulated here as it was there.
     # None: Drake's defaults (it estimates them from the plant's masses and its penetration allowance).
     contact_protocol: str | None = "strict"
-    q_home_panda: list[float] = dc.field(default_factory=lambda: [0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785])  # rad
-    q_home_allegro: list[float] = dc.field(default_factory=lambda: [0.0] * 12 + [0.6, 0.0, 0.0, 0.0])  # rad
+    # the home pose (rad): stations/home_pose.yaml's unless the station YAML sets its own
+    q_home_panda: list[float] = dc.field(default_factory=lambda: home_pose("q_home_panda"))
+    q_home_allegro: list[float] = dc.field(default_factory=lambda: home_pose("q_home_allegro"))
     camera: CameraConfig = dc.field(default_factory=CameraConfig)
     viewer: ViewerConfig = dc.field(default_factory=ViewerConfig)  # the replay's and the filmstrip's view
     camera_noise: CameraNoiseConfig | None = None  # None: a perfect camera (depth noise, calibration error)
