@@ -91,3 +91,16 @@ def test_a_bad_station_file_is_a_bad_argument(tmp_path, capsys):
         parse_args(["--station", str(f), "--object", "box"])
     assert e.value.code == 2
     assert "object.mass=-0.4" in capsys.readouterr().err
+
+
+def test_the_camera_noise_config_is_depth_noise_flat_with_its_defaults():
+    from dexgrasp_system.perception.noise import DepthNoise
+    from dexgrasp_system.station.scenario import CameraNoiseConfig
+
+    ours = {f.name: f.default for f in dataclasses.fields(CameraNoiseConfig)}
+    for f in dataclasses.fields(DepthNoise):
+        if f.name != "enabled":
+            assert ours[f.name] == f.default, f.name
+    assert CameraNoiseConfig().depth_noise_model() == DepthNoise()
+    with pytest.raises(ScenarioError, match="edge_dropout_prob"):
+        Scenario(camera_noise=CameraNoiseConfig(edge_dropout_prob=2.0))

@@ -21,6 +21,7 @@ from pydrake.common.schema import Transform
 from pydrake.common.yaml import yaml_load_typed
 
 from dexgrasp_system import paths
+from dexgrasp_system.perception.noise import DepthNoise
 
 
 class ScenarioError(ValueError):
@@ -105,13 +106,14 @@ class CameraNoiseConfig:
     """
 
     depth_noise: bool = True  # False: no depth noise (calibration error only)
-    sigma_min_m: float = 0.0015
-    sigma_quadratic_m_per_m2: float = 0.002
-    sigma_reference_depth_m: float = 0.5
-    edge_jump_m: float = 0.02
-    edge_dropout_prob: float = 0.5
-    flying_pixel_prob: float = 0.1
-    flying_pixel_max_behind_m: float = 0.05
+    # DepthNoise's fields, flat so that the station YAML can set them; their defaults are DepthNoise's own.
+    sigma_min_m: float = DepthNoise.sigma_min_m
+    sigma_quadratic_m_per_m2: float = DepthNoise.sigma_quadratic_m_per_m2
+    sigma_reference_depth_m: float = DepthNoise.sigma_reference_depth_m
+    edge_jump_m: float = DepthNoise.edge_jump_m
+    edge_dropout_prob: float = DepthNoise.edge_dropout_prob
+    flying_pixel_prob: float = DepthNoise.flying_pixel_prob
+    flying_pixel_max_behind_m: float = DepthNoise.flying_pixel_max_behind_m
     seed: int = 0
     calibration_error: Transform = dc.field(default_factory=Transform)  # X_CC'; identity: a perfect calibration
 
@@ -123,8 +125,6 @@ class CameraNoiseConfig:
 
     def depth_noise_model(self):
         """The perception.noise.DepthNoise of these fields (validates them), or None when depth_noise is off."""
-        from dexgrasp_system.perception.noise import DepthNoise
-
         if not self.depth_noise:
             return None
         return DepthNoise(**{f.name: getattr(self, f.name) for f in dc.fields(DepthNoise) if f.name != "enabled"})
