@@ -271,7 +271,8 @@ def run_trial_cli(args: argparse.Namespace, meshcat=None) -> dict:
 def format_trial(s: dict) -> str:
     verdict = "SUCCESS: the object stayed in the hand" if s["success"] else f"FAILURE ({s['failure_reason']})"
     ms = lambda v: "-" if v is None else f"{v:.0f} ms"  # noqa: E731
-    score = "" if s.get("chosen_score") is None else f", evaluator score {s['chosen_score']:.2f}"
+    kind = "density relative to the best" if str(s.get("method", "")).startswith("unidexgrasp") else "evaluator score"
+    score = "" if s.get("chosen_score") is None else f", {kind} {s['chosen_score']:.2f}"
     lines = [
         f"pick-and-rotate: {verdict}",
         f"  object '{s['object']}' at yaw {s['yaw_deg']:.0f} deg, method {s['method']}, seed {s['seed']}"
