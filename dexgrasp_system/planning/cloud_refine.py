@@ -33,6 +33,7 @@ from dexgrasp_system.grasp.rotations import rot6d_to_matrix
 from dexgrasp_system.hand import HandSdf, allegro_kinematics, contact_candidates, sample_surface_points
 from dexgrasp_system.hand.geometry import FingerKeypoints
 from dexgrasp_system.hand.joint_roles import FINGER_LINKS, FINGERS
+from dexgrasp_system.planning.grasp_descent import descend
 
 CONFIG_PATH = Path(__file__).with_name("cloud_refine.yaml")
 ENERGY_NAMES = ("pen", "contact", "table", "spen", "joints", "prox", "total")
@@ -163,20 +164,8 @@ class CloudRefiner:
         t0 = g0[:, :3].clone()
         with torch.no_grad():
             before = self.energies(g0, cloud, plane, t0)
-        params = [g0[:, :3].clone().requires_grad_(), g0[:, 3:9].clone().requires_grad_(),
-                  g0[:, 9:].clone().requires_grad_()]
-        lrs = (c.lr_translation_m, c.lr_rot6d, c.lr_joints_rad)
-        opt = torch.optim.Adam([{"params": [p], "lr": lr} for p, lr in zip(params, lrs, strict=True)])
-        for k in range(int(c.steps)):
-            for group, lr in zip(opt.param_groups, lrs, strict=True):
-                group["lr"] = lr * 0.5 * (1 + math.cos(math.pi * k / c.steps))
-            opt.zero_grad()
-            self.energies(torch.cat(params, dim=1), cloud, plane, t0)["total"].sum().backward()
-            opt.step()
+        g = descend(g0, lambda gg: self.energies(gg, cloud, plane, t0)["total"], c.steps,
+                    (c.lr_translation_m, c.lr_rot6d, c.lr_joints_rad), self.q_lo, self.q_hi)
         with torch.no_grad():
-            g = torch.cat([p.detach() for p in params], dim=1)
-            R = rot6d_to_matrix(g[:, 3:9], check=False)
-            g[:, 3:9] = torch.cat([R[..., 0], R[..., 1]], dim=-1)
-            g[:, 9:] = torch.minimum(torch.maximum(g[:, 9:], self.q_lo), self.q_hi)
             after = self.energies(g, cloud, plane, t0)
         return CloudRefineResult(g, before, after)

@@ -8,7 +8,8 @@ should make at each of the model's object points. Then a few tens of batched Ada
   spen   keypoints of different fingers closer than a threshold (FingerKeypoints, as synthesis and CR)
   joints joint-limit violation (rad)
 E = w_contact_map cmap + w_pen pen + w_spen spen + w_joints joints, every number in ``tta.yaml``. Step
-sizes decay (cosine) to 0; joints are clipped to their limits and rot6d re-orthonormalised after.
+sizes decay (cosine) to 0; joints are clipped to their limits and rot6d re-orthonormalised after
+(planning/grasp_descent.py, shared with CR).
 Shapes: B grasps, N cloud points, n ContactNet points, G = 25.
 """
 
@@ -26,6 +27,7 @@ from dexgrasp_system.grasp.rotations import rot6d_to_matrix
 from dexgrasp_system.hand import HandSdf
 from dexgrasp_system.hand.contact_map import contact_map
 from dexgrasp_system.hand.geometry import FingerKeypoints
+from dexgrasp_system.planning.grasp_descent import descend
 
 CONFIG_PATH = Path(__file__).with_name("tta.yaml")
 ENERGY_NAMES = ("cmap", "pen", "spen", "joints", "total")
@@ -121,20 +123,8 @@ class TestTimeAdaptation:
         target = self.predicted_map(g0, points)
         with torch.no_grad():
             before = self.energies(g0, cloud, points, target)
-        params = [g0[:, :3].clone().requires_grad_(), g0[:, 3:9].clone().requires_grad_(),
-                  g0[:, 9:].clone().requires_grad_()]
-        lrs = (c.lr_translation_m, c.lr_rot6d, c.lr_joints_rad)
-        opt = torch.optim.Adam([{"params": [p], "lr": lr} for p, lr in zip(params, lrs, strict=True)])
-        for k in range(int(c.steps)):
-            for group, lr in zip(opt.param_groups, lrs, strict=True):
-                group["lr"] = lr * 0.5 * (1 + math.cos(math.pi * k / c.steps))
-            opt.zero_grad()
-            self.energies(torch.cat(params, dim=1), cloud, points, target)["total"].sum().backward()
-            opt.step()
+        g = descend(g0, lambda gg: self.energies(gg, cloud, points, target)["total"], c.steps,
+                    (c.lr_translation_m, c.lr_rot6d, c.lr_joints_rad), self.q_lo, self.q_hi)
         with torch.no_grad():
-            g = torch.cat([p.detach() for p in params], dim=1)
-            R = rot6d_to_matrix(g[:, 3:9], check=False)
-            g[:, 3:9] = torch.cat([R[..., 0], R[..., 1]], dim=-1)
-            g[:, 9:] = torch.minimum(torch.maximum(g[:, 9:], self.q_lo), self.q_hi)
             after = self.energies(g, cloud, points, target)
         return TtaResult(g, before, after)
