@@ -61,6 +61,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--evaluator-protocol", default="strict", choices=list(LABEL_PROTOCOLS),
                    help="label protocol the evaluators learn to predict (default: %(default)s; under the "
                         "lenient dexdiffuser protocol ~94%% of the committed grasps are positive)")
+    p.add_argument("--evaluator-sources", default=",".join(TrainConfig.classifier_sources),
+                   help="comma-separated grasp sources the evaluators learn (default: %(default)s; 'sampled' is the "
+                        "planner's own labelled grasps, python -m dexgrasp_system.data.sampled)")
     p.add_argument("--class-balance", action=argparse.BooleanOptionalAction, default=None,
                    help="classifiers: weigh positives by negatives/positives in the BCE (default: recipe.yaml)")
     p.add_argument("--threads", type=int, default=1,
@@ -114,6 +117,7 @@ def _config(args: argparse.Namespace, k: str, r: dict) -> TrainConfig:
                        prediction=args.prediction or r["prediction"],
                        class_balance=r["class_balance"] if args.class_balance is None else args.class_balance,
                        seed=args.seed,
+                       classifier_sources=tuple(s for s in args.evaluator_sources.split(",") if s),
                        val_fraction=args.val_fraction, val_every=args.val_every, save_every=args.save_every,
                        resume=args.resume, device=args.device, paper_size=args.paper_size,
                        width=args.width if k in SAMPLER_KINDS else None,

@@ -87,6 +87,12 @@ class TrainConfig:
             object.__setattr__(self, "views_per_batch", auto)
         if self.views_per_batch is not None and not 1 <= self.views_per_batch <= self.batch_size:
             raise ValueError(f"{self.views_per_batch=} must be in [1, batch_size={self.batch_size}] or None")
+        from dexgrasp_system.data.loader import LOADER_SOURCES
+
+        unknown = sorted(set(self.classifier_sources) - set(LOADER_SOURCES))
+        if unknown or not self.classifier_sources:
+            raise ValueError(f"classifier_sources={self.classifier_sources}: unknown {unknown}; pick from "
+                             f"{list(LOADER_SOURCES)}")
         if self.protocol not in LABEL_PROTOCOLS:
             raise ValueError(f"{self.protocol=} must be one of {list(LABEL_PROTOCOLS)}")
         for name in ("steps", "batch_size", "val_every", "save_every", "bps_points", "plateau_patience"):

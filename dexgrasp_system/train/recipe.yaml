@@ -5,6 +5,8 @@
 # - sampler: lr 1e-3 reached train/val eps-loss 0.507/0.538 at 1500 steps; lr 1e-4 0.547/0.553 at 2000.
 # - sampler-pn2: ~0.3 s per step (4 clouds per batch through PointNet++, ~0.5 s beside other jobs), so fewer steps.
 # - evaluators overfit the small dataset (val loss rising after ~1000 steps at lr 1e-4).
+# - evaluator: on the whole dataset plus the sampler's own labelled grasps (data.sampled), class-balanced BCE
+#   scores the test objects' sampled grasps with AUROC 0.69 and ECE 0.07 (unbalanced: 0.70, ECE 0.17).
 # - sampler at lr 1e-3 overfits too: val eps-loss 0.529 at 1500 steps, 0.543 at 2000, 0.587 at 8000.
 # - sampler fit (bench fidelity, tools/fidelity_probes): dropout 0 and a cosine-decayed lr fit the training
 #   objects far better than dropout 0.1 at a constant lr (4 objects, 3000 steps: strict 41 % vs 28 % of
@@ -12,7 +14,7 @@
 #   30000 steps on the whole train set took 53 min on one core (beside other jobs).
 sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample}
 sampler-pn2: {steps: 2000, lr: 1.0e-3}
-evaluator: {steps: 3000, lr: 1.0e-4}
+evaluator: {steps: 3000, lr: 1.0e-4, class_balance: true}
 ffhnet: {steps: 6000, lr: 1.0e-4}
 ffhnet-evaluator: {steps: 3000, lr: 1.0e-4}
 # unidexgrasp: IPDF + flow + ContactNet on complete clouds, batches of 8 views x 16 grasps; ~0.55 s per step
