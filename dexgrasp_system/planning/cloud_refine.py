@@ -22,18 +22,16 @@ Shapes: B grasps, N cloud points, G = 25.
 from __future__ import annotations
 
 import dataclasses as dc
-import math
 from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 
 from dexgrasp_system.grasp.rotations import rot6d_to_matrix
 from dexgrasp_system.hand import HandSdf, allegro_kinematics, contact_candidates, sample_surface_points
 from dexgrasp_system.hand.geometry import FingerKeypoints
 from dexgrasp_system.hand.joint_roles import FINGER_LINKS, FINGERS
-from dexgrasp_system.planning.grasp_descent import descend
+from dexgrasp_system.planning.grasp_descent import check_config_numbers, descend, load_config
 
 CONFIG_PATH = Path(__file__).with_name("cloud_refine.yaml")
 ENERGY_NAMES = ("pen", "contact", "table", "spen", "joints", "prox", "total")
@@ -61,23 +59,14 @@ class CloudRefineConfig:
     prox_scale_m: float
 
     def __post_init__(self):
-        for f in dc.fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"cloud_refine config: {f.name}={v!r} must be a finite number >= 0")
+        check_config_numbers(self, "cloud_refine config")
         for name in ("cloud_points", "hand_points", "prox_scale_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"cloud_refine config: {name}={getattr(self, name)} must be > 0")
 
 
 def load_cloud_refine_config(path: str | Path = CONFIG_PATH, **overrides) -> CloudRefineConfig:
-    raw = yaml.safe_load(Path(path).read_text())
-    raw.update(overrides)
-    names = {f.name for f in dc.fields(CloudRefineConfig)}
-    if not isinstance(raw, dict) or set(raw) != names:
-        raise ValueError(f"cloud_refine config '{path}': unknown {sorted(set(raw) - names)}, "
-                         f"missing {sorted(names - set(raw))}")
-    return CloudRefineConfig(**raw)
+    return load_config(CloudRefineConfig, path, "cloud_refine config", **overrides)
 
 
 @dc.dataclass(frozen=True)

@@ -34,3 +34,30 @@ def descend(g0: torch.Tensor, energy: Callable[[torch.Tensor], torch.Tensor], st
         g[:, 3:9] = torch.cat([R[..., 0], R[..., 1]], dim=-1)
         g[:, 9:] = torch.minimum(torch.maximum(g[:, 9:], q_lo), q_hi)
     return g
+
+
+def check_config_numbers(config, label: str) -> None:
+    """Every field of a refinement's config dataclass is a finite number >= 0 (ValueError naming it)."""
+    import dataclasses
+
+    for f in dataclasses.fields(config):
+        v = getattr(config, f.name)
+        if isinstance(v, bool) or not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+            raise ValueError(f"{label}: {f.name}={v!r} must be a finite number >= 0")
+
+
+def load_config(cls, path, label: str, **overrides):
+    """A refinement's config dataclass from its YAML (every field, no others), with overrides."""
+    import dataclasses
+    from pathlib import Path
+
+    import yaml
+
+    raw = yaml.safe_load(Path(path).read_text())
+    if not isinstance(raw, dict):
+        raise ValueError(f"{label} '{path}' must be a mapping")
+    raw.update(overrides)
+    names = {f.name for f in dataclasses.fields(cls)}
+    if set(raw) != names:
+        raise ValueError(f"{label} '{path}': unknown {sorted(set(raw) - names)}, missing {sorted(names - set(raw))}")
+    return cls(**raw)

@@ -16,18 +16,16 @@ Shapes: B grasps, N cloud points, n ContactNet points, G = 25.
 from __future__ import annotations
 
 import dataclasses as dc
-import math
 from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 
 from dexgrasp_system.grasp.rotations import rot6d_to_matrix
 from dexgrasp_system.hand import HandSdf
 from dexgrasp_system.hand.contact_map import contact_map
 from dexgrasp_system.hand.geometry import FingerKeypoints
-from dexgrasp_system.planning.grasp_descent import descend
+from dexgrasp_system.planning.grasp_descent import check_config_numbers, descend, load_config
 
 CONFIG_PATH = Path(__file__).with_name("tta.yaml")
 ENERGY_NAMES = ("cmap", "pen", "spen", "joints", "total")
@@ -48,23 +46,13 @@ class TtaConfig:
     w_joints: float
 
     def __post_init__(self):
-        for f in dc.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"tta config: {f.name}={v!r} must be a finite number >= 0")
+        check_config_numbers(self, "tta config")
         if not self.cloud_points >= 1:
             raise ValueError(f"tta config: cloud_points={self.cloud_points} must be >= 1")
 
 
 def load_tta_config(path: str | Path = CONFIG_PATH, **overrides) -> TtaConfig:
-    raw = yaml.safe_load(Path(path).read_text())
-    if not isinstance(raw, dict):
-        raise ValueError(f"tta config '{path}' must be a mapping")
-    raw.update(overrides)
-    names = {f.name for f in dc.fields(TtaConfig)}
-    if set(raw) != names:
-        raise ValueError(f"tta config '{path}': unknown {sorted(set(raw) - names)}, missing {sorted(names - set(raw))}")
-    return TtaConfig(**raw)
+    return load_config(TtaConfig, path, "tta config", **overrides)
 
 
 @dc.dataclass(frozen=True)
