@@ -70,3 +70,34 @@ def test_oracle_grasps_reach_o_through_the_true_object_pose():
     g_M = held_grasps_M("cracker_box")
     assert np.allclose(X_WO @ grasp_poses(g_O), X_WM @ grasp_poses(g_M), atol=1e-9)
     assert np.array_equal(g_O[:, 9:], g_M[:, 9:])
+
+
+def test_the_complete_cloud_reaches_o_through_the_true_object_pose_and_the_box_is_refused():
+    from dexgrasp_system.perception.complete import complete_cloud_M
+    from dexgrasp_system.station.oracle import complete_cloud_plan_factory
+
+    sc = load_scenario()
+    sc.object.library = sc.object.name = "cracker_box"
+    sc.object.yaw_deg = 72.0
+    station = make_sim_station(sc)
+    X_WO = np.eye(4)
+    X_WO[:3, 3] = [0.5, 0.05, 0.1]
+    seen = []
+    plan = complete_cloud_plan_factory(station, sc, lambda p, plane=None: seen.append((p, plane)))(X_WO)
+    plan(np.zeros((10, 3)), "plane")
+    (p_O, plane), = seen
+    body = station.plant.GetBodyByName("cracker_box", station.object_instance)
+    X_WM = station.plant.GetDefaultFloatingBaseBodyPose(body).GetAsMatrix4()
+    p_M = complete_cloud_M(station.object_model.mesh)
+    assert plane == "plane" and np.allclose(p_O @ X_WO[:3, :3].T + X_WO[:3, 3], p_M @ X_WM[:3, :3].T + X_WM[:3, 3],
+                                            atol=1e-5)  # the same world points, not the camera's
+    with pytest.raises(OracleError, match="simulation only"):
+        class _Hardware:
+            class diagram:  # noqa: N801
+                @staticmethod
+                def HasOutputPort(name):
+                    return False
+        complete_cloud_plan_factory(_Hardware(), sc, print)
+    box = load_scenario()
+    with pytest.raises(OracleError, match="needs the object's mesh"):
+        complete_cloud_plan_factory(make_sim_station(box), box, print)

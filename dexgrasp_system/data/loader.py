@@ -181,7 +181,8 @@ def _extra_grasps(root: Path, source: str, set_name: str, shard_path: Path):
         from dexgrasp_system.data.sampled import read_sampled as read
         from dexgrasp_system.data.sampled import sampled_path as where
         job = kind = "sampled"
-    d = read(where(root, set_name, shard_path.stem))
+    file = where(root, set_name, shard_path.stem)
+    d = read(file)
     if d is not None and d["meta"].get("shard_sha256") != expected_sha256(shard_path):
         warnings.warn(f"ignoring stale {kind} file for '{shard_path.stem}' (made from another shard); "
                       f"rerun python -m dexgrasp_system.data.{job}", CorruptShardWarning, stacklevel=3)
@@ -189,7 +190,6 @@ def _extra_grasps(root: Path, source: str, set_name: str, shard_path: Path):
     if d is None or not len(d["grasps_M"]):
         return None
     n = len(d["grasps_M"])
-    file = where(root, set_name, shard_path.stem)
     if source == DENSE_SOURCE:
         return d["grasps_M"], np.ones(n, bool), DENSE_CODE, d["parent"], file
     return d["grasps_M"], d["strict"].astype(bool), SAMPLED_CODE, np.full(n, -1, np.int32), file
@@ -316,7 +316,7 @@ class GraspDataset(Dataset):
     def complete_cloud(self, key: int | str, view: int) -> np.ndarray:
         """(COMPLETE_POINTS, 3) float32: points of the object's whole surface (perception/complete.py), in the
         view's frame O. The points in M are drawn once per object, seeded by its name."""
-        from dexgrasp_system.perception.complete import complete_cloud_M
+        from dexgrasp_system.perception.complete import complete_cloud_M, points_in_O
 
         o = self._object_index(key)
         obj = self._objects[o]
@@ -324,7 +324,7 @@ class GraspDataset(Dataset):
             seed = int.from_bytes(hashlib.sha256(f"complete/{obj.name}".encode()).digest()[:4], "little")
             self._complete_M[o] = complete_cloud_M(build_object(obj.spec).mesh, seed=seed)
         _, X_MO = self.cloud(o, view)
-        return ((self._complete_M[o] - X_MO[:3, 3]) @ X_MO[:3, :3]).astype(np.float32)
+        return points_in_O(self._complete_M[o], X_MO)
 
     def grasps_in_O(self, key: int | str, view: int) -> np.ndarray:
         """All grasps (N, 25) float32 of an object re-expressed in the observation frame O of one view."""

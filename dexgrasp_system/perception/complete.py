@@ -24,10 +24,16 @@ def complete_cloud_M(mesh: trimesh.Trimesh, num_points: int = COMPLETE_POINTS, s
     return np.asarray(points, np.float64)
 
 
-def complete_cloud_O(mesh: trimesh.Trimesh, X_MO, num_points: int = COMPLETE_POINTS, seed: int = 0) -> np.ndarray:
-    """The complete cloud in a view's frame O: p_OP = X_OM p_MP, (num_points, 3) float32 metres."""
+def points_in_O(p_MP: np.ndarray, X_MO) -> np.ndarray:
+    """Points (N, 3) in M re-expressed in O: p_OP = X_OM p_MP = R_MO^T (p_MP - p_MO), float32 metres."""
     X_MO = np.asarray(X_MO, np.float64)
     if X_MO.shape != (4, 4):
         raise ValueError(f"X_MO must be a 4x4 transform, got shape {X_MO.shape}")
-    p_M = complete_cloud_M(mesh, num_points, seed)
-    return ((p_M - X_MO[:3, 3]) @ X_MO[:3, :3]).astype(np.float32)
+    return ((np.asarray(p_MP, np.float64) - X_MO[:3, 3]) @ X_MO[:3, :3]).astype(np.float32)
+
+
+def complete_cloud_O(mesh: trimesh.Trimesh, X_MO, num_points: int = COMPLETE_POINTS, seed: int = 0) -> np.ndarray:
+    """The complete cloud in a view's frame O: p_OP = X_OM p_MP, (num_points, 3) float32 metres."""
+    if np.asarray(X_MO).shape != (4, 4):
+        raise ValueError(f"X_MO must be a 4x4 transform, got shape {np.asarray(X_MO).shape}")
+    return points_in_O(complete_cloud_M(mesh, num_points, seed), X_MO)

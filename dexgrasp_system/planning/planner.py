@@ -55,8 +55,8 @@ Refinement = Literal["none", "esr1", "esr2"]
 
 _BASE_METHODS = ("ffhnet", "ffhnet-esr1", "ffhnet-esr2", "dexs-pn2", "dexs-bps", "dexs-bps-esr1", "dexs-bps-esr2",
                  "dexs-bps-egd", "dexs-bps-egd-esr1", "dexs-bps-egd-esr2")
-_BASE_METHODS = _BASE_METHODS + tuple(f"{m}-cr" for m in _BASE_METHODS) + ("unidexgrasp", "unidexgrasp-tta")
 UNIDEX_METHODS = ("unidexgrasp", "unidexgrasp-tta")  # they plan on complete clouds
+_BASE_METHODS = _BASE_METHODS + tuple(f"{m}-cr" for m in _BASE_METHODS) + UNIDEX_METHODS
 _SOLVER_SUFFIXES = tuple(f"-{k}" for k in FEW_STEP_SCHEDULERS)
 METHODS = _BASE_METHODS + tuple(f"{m}{sfx}" for sfx in _SOLVER_SUFFIXES for m in _BASE_METHODS
                                 if m.startswith("dexs-"))

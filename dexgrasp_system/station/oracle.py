@@ -88,7 +88,7 @@ def oracle_plan_factory(station, scenario, root=None) -> Callable:
 def complete_cloud_plan_factory(station, scenario, plan: Callable) -> Callable:
     """``plan_factory(X_WO) -> plan(p_OP)`` that calls ``plan`` with the object's complete cloud in O
     (perception/complete.py: the whole mesh surface through the true X_WM) instead of the camera's p_OP."""
-    from dexgrasp_system.perception.complete import complete_cloud_M
+    from dexgrasp_system.perception.complete import complete_cloud_M, points_in_O
 
     X_WM = _true_X_WM(station, scenario, "--complete-cloud")
     if station.object_model is None:
@@ -97,8 +97,7 @@ def complete_cloud_plan_factory(station, scenario, plan: Callable) -> Callable:
     p_MQ = complete_cloud_M(station.object_model.mesh)
 
     def factory(X_WO):
-        X_OM = np.linalg.inv(np.asarray(X_WO)) @ X_WM
-        p_OQ = (p_MQ @ X_OM[:3, :3].T + X_OM[:3, 3]).astype(np.float32)
+        p_OQ = points_in_O(p_MQ, np.linalg.inv(X_WM) @ np.asarray(X_WO))  # X_MO = X_MW X_WO
 
         def plan_complete(p_OP, plane_O=None):
             return plan(p_OQ, plane_O)

@@ -393,6 +393,7 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
         log.info("checkpoint '%s' is already at step %d >= --steps %d: nothing to do", ckpt_path, start_step,
                  config.steps)
     hash_ = dataset_hash(config, source) if main else None
+    extra_hash = getattr(source, "extra_files_sha256", lambda: None)() if main else None  # its files, read once
     started = time.time()
 
     def checkpoint(step: int) -> None:
@@ -404,7 +405,7 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
                    "train_objects": len(train_t.objects), "val_objects": val_t.objects, "train_grasps": len(train_t),
                    "val_grasps": len(val_t), "positives_only": not config.is_classifier,
                    "sources": list(getattr(source, "sources", ()) or ()),
-                   "extra_files_sha256": getattr(source, "extra_files_sha256", lambda: None)()}
+                   "extra_files_sha256": extra_hash}
         prov = {"command": command if command is not None else " ".join(sys.argv), "git_commit": git_commit(),
                 "dataset_hash": hash_, "dataset": dataset,
                 "model_kind": config.model, "steps": step, "seed": config.seed, "batch_size": config.batch_size,
