@@ -12,6 +12,7 @@ import torch
 from dexgrasp_system.grasp.representation import GraspNormalizer
 from dexgrasp_system.models.bps import BpsBasis
 from dexgrasp_system.models.checkpoint import MODEL_FAMILIES, load_checkpoint, save_checkpoint
+from dexgrasp_system.models.completion import ShapeCompleter, ShapeCompleterConfig
 from dexgrasp_system.models.dexevaluator import DexEvaluator, DexEvaluatorConfig
 from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig
 from dexgrasp_system.models.ffhnet import FFHNet, FFHNetConfig, FFHNetEvaluator, FFHNetEvaluatorConfig
@@ -42,6 +43,8 @@ def _run(model, seed=0):
             return model.sample(bps[:2], 2, torch.Generator().manual_seed(3))
         if isinstance(model, UniDexGrasp):
             return model.sample(cloud[0], 4, torch.Generator().manual_seed(3))[0]
+        if isinstance(model, ShapeCompleter):
+            return model(bps)
         return model(x, bps)
 
 
@@ -53,9 +56,11 @@ MAKERS = {
     "ffhnet_evaluator": lambda: FFHNetEvaluator(FFHNetEvaluatorConfig(width=32, num_bps=K)),
     "unidexgrasp": lambda: UniDexGrasp(UniDexGraspConfig(num_points=32, encoder_widths=(8, 16), ipdf_width=16,
                                                          ipdf_layers=1, grid_size=512, flow_width=16, flow_layers=2)),
+    "completion": lambda: ShapeCompleter(ShapeCompleterConfig(num_bps=K, hidden=16, latent=8, decoder_hidden=16,
+                                                              num_points=10)),
 }
 SHAPES = {"dexsampler-bps": (4, 25), "dexsampler-pn2": (4, 25), "dexevaluator": (4,), "ffhnet": (4, 25),
-          "ffhnet_evaluator": (4,), "unidexgrasp": (4, 25)}
+          "ffhnet_evaluator": (4,), "unidexgrasp": (4, 25), "completion": (4, 10, 3)}
 
 
 def _make(name, seed=0):

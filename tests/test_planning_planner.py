@@ -268,3 +268,33 @@ def test_few_step_solvers_take_few_steps_by_default(planner, cloud, monkeypatch)
     p.plan(cloud, 2, "dexs-bps", seed=0)
     assert seen == [("dpm", planner_module.FEW_STEPS), ("ddpm", 50)]
     assert planner_module.FEW_STEPS == 5
+
+
+def test_cr_passes_the_completers_hidden_surface_to_the_refinement(planner, cloud, monkeypatch):
+    import dataclasses
+
+    from dexgrasp_system.models.completion import ShapeCompleter, ShapeCompleterConfig
+    from dexgrasp_system.planning.cloud_refine import CloudRefiner
+
+    torch.manual_seed(1)
+    completer = ShapeCompleter(ShapeCompleterConfig(num_bps=K, hidden=8, latent=8, decoder_hidden=8, num_points=12))
+    models = {**planner.models, "completer": completer}
+    seen = []
+    real = CloudRefiner.refine
+
+    def spy(self, grasps_O, p_OP, plane_O=None, hidden_O=None):
+        seen.append(None if hidden_O is None else np.asarray(hidden_O).copy())
+        return real(self, grasps_O, p_OP, plane_O, hidden_O)
+
+    monkeypatch.setattr(CloudRefiner, "refine", spy)
+    with_c = GraspPlanner(**models, bps=planner.bps, normalizer=planner.normalizer, config=CONFIG)
+    off = GraspPlanner(**models, bps=planner.bps, normalizer=planner.normalizer,
+                       config=dataclasses.replace(CONFIG, cr_completion=False))
+    a, b = with_c.plan(cloud, 5, "dexs-bps-cr", seed=2), off.plan(cloud, 5, "dexs-bps-cr", seed=2)
+    expected = completer(planner.bps.encode(cloud).float())[0].detach().numpy()
+    np.testing.assert_allclose(seen[0], expected, atol=1e-6)  # the prediction from this cloud's BPS, in O
+    assert seen[1] is None  # cr_completion off: the view alone
+    assert not np.allclose(a.grasps_O, b.grasps_O)
+    with pytest.raises(ValueError, match="completer expects 32 BPS features but the basis has 64"):
+        GraspPlanner(completer=ShapeCompleter(ShapeCompleterConfig(num_bps=32)), sampler=planner.models["sampler"],
+                     bps=planner.bps, normalizer=planner.normalizer)

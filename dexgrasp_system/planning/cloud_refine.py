@@ -15,7 +15,8 @@ E = w_pen pen + w_contact contact + w_table table + w_spen spen + w_joints joint
 number in ``cloud_refine.yaml``. Adam from the sample, step sizes cosine-decayed to 0, so a grasp moves
 at most ``steps x lr`` and one whose energy terms are all zero (in contact, clear of the cloud and the
 table) does not move at all. Joints are clipped to their limits and rot6d re-orthonormalised after.
-What it cannot fix: penetration into the object's unobserved side (the cloud is one view).
+What the view alone cannot fix: penetration into the object's unobserved side. ``hidden_O`` gives the refinement
+a prediction of that side (models/completion.py), which the planner passes when its ShapeCompleter is loaded.
 Shapes: B grasps, N cloud points, G = 25.
 """
 
@@ -133,17 +134,23 @@ class CloudRefiner:
 
     # ---- the refinement ---------------------------------------------------------------------------
 
-    def refine(self, grasps_O, p_OP, plane_O=None) -> CloudRefineResult:
+    def refine(self, grasps_O, p_OP, plane_O=None, hidden_O=None) -> CloudRefineResult:
         """Refines metric grasps (B, 25) in O against the cloud (N, 3) in O and the plane [a, b, c, d] in O
-        (a x + b y + c z + d = 0, (a, b, c) the unit normal pointing up; None: no table term)."""
+        (a x + b y + c z + d = 0, (a, b, c) the unit normal pointing up; None: no table term).
+        ``hidden_O`` (M, 3): predicted points of the surface the camera did not see (the ShapeCompleter's),
+        used in full beside the observed cloud's subsample, in every term that the cloud enters."""
         c = self.cfg
         g0 = torch.as_tensor(np.asarray(grasps_O), dtype=torch.float64).reshape(-1, 25)
         cloud = torch.as_tensor(np.asarray(p_OP), dtype=torch.float64).reshape(-1, 3)
-        if not (torch.isfinite(g0).all() and torch.isfinite(cloud).all()) or not len(cloud):
-            raise ValueError("CloudRefiner.refine: grasps and cloud must be finite, and the cloud non-empty")
+        hidden = torch.as_tensor(np.asarray(hidden_O if hidden_O is not None else np.zeros((0, 3))),
+                                 dtype=torch.float64).reshape(-1, 3)
+        if not (torch.isfinite(g0).all() and torch.isfinite(cloud).all() and torch.isfinite(hidden).all()) \
+                or not len(cloud):
+            raise ValueError("CloudRefiner.refine: grasps and clouds must be finite, and the cloud non-empty")
         if len(cloud) > c.cloud_points:
             pick = np.random.default_rng(self._seed).choice(len(cloud), c.cloud_points, replace=False)
             cloud = cloud[torch.as_tensor(np.sort(pick))]
+        cloud = torch.cat([cloud, hidden])
         plane = None if plane_O is None else torch.as_tensor(np.asarray(plane_O), dtype=torch.float64).reshape(4)
         if plane is not None:
             norm = torch.linalg.vector_norm(plane[:3])

@@ -5,7 +5,9 @@ A method name is [family][-egd][-esr1 | -esr2][-cr][-ddim | -ddimt | -dpm | -dpm
   `unidexgrasp` (UniDexGrasp's proposal, Table III's baseline: it wants a *complete* cloud, see below);
 - `-egd`: evaluator-guided diffusion (dexs-* only); `-esr1` / `-esr2`: evaluator-sampling refinement;
 - `-cr`: the top `PlannerConfig.cr_top_k` grasps refined against the observed cloud and, when given, the
-  support plane (planning/cloud_refine.py; beyond the paper), then re-scored;
+  support plane (planning/cloud_refine.py; beyond the paper), then re-scored. When the planner has a
+  ShapeCompleter (models/completion.py; `from_pretrained` loads it when its checkpoint is there) and
+  `PlannerConfig.cr_completion` is on, its prediction of the unseen surface joins the observed cloud;
 - `-ddim`, `-ddimt` (DDIM, trailing timesteps), `-dpm` (DPM-Solver++ 2M), `-dpmk` (the same on Karras
   sigmas), `-unipc` (UniPC), `-deis` (DEIS 2nd order): a few-step solver with `PlannerConfig.ddim_steps`
   (default FEW_STEPS = 5) steps instead of the T DDPM steps (dexs-* only).
@@ -69,7 +71,7 @@ FEW_STEPS = 5
 # Checkpoint names (NAME.safetensors + NAME.json) in a weights dir, written by `make train`.
 CHECKPOINTS = {key: CHECKPOINT_NAMES[kind] for key, kind in (
     ("sampler", "sampler"), ("pn2_sampler", "sampler-pn2"), ("evaluator", "evaluator"), ("ffhnet", "ffhnet"),
-    ("ffhnet_evaluator", "ffhnet-evaluator"), ("unidexgrasp", "unidexgrasp"))}
+    ("ffhnet_evaluator", "ffhnet-evaluator"), ("unidexgrasp", "unidexgrasp"), ("completer", "completion"))}
 REQUIRED_CHECKPOINTS = ("sampler", "evaluator")  # the others are loaded when present
 _GENERATOR_OF = {"ffhnet": "ffhnet", "dexs-bps": "sampler", "dexs-pn2": "pn2_sampler",
                  "unidexgrasp": "unidexgrasp"}  # family -> model key
@@ -121,6 +123,7 @@ class PlannerConfig:
     esr_steps: int = 25
     esr_delta: float = 0.001  # ESR proposal half-width, normalised grasp units
     cr_top_k: int = 32  # -cr refines this many of the best-scored grasps (the rest follow them, unrefined)
+    cr_completion: bool = True  # -cr also keeps the hand out of the ShapeCompleter's unseen surface, when loaded
 
     def __post_init__(self):
         if self.ddim_steps is not None and not 1 <= self.ddim_steps <= self.diffusion.num_train_timesteps:
@@ -175,7 +178,7 @@ class GraspPlanner:
     """
 
     def __init__(self, sampler=None, evaluator=None, ffhnet=None, ffhnet_evaluator=None, pn2_sampler=None,
-                 unidexgrasp=None, *, bps: BpsBasis, normalizer: GraspNormalizer, config: PlannerConfig | None = None):
+                 unidexgrasp=None, completer=None, *, bps: BpsBasis, normalizer: GraspNormalizer, config: PlannerConfig | None = None):
         if not isinstance(bps, BpsBasis):
             raise ValueError(f"bps must be a BpsBasis, got {type(bps).__name__}")
         if not isinstance(normalizer, GraspNormalizer):
@@ -185,7 +188,8 @@ class GraspPlanner:
         if pn2_sampler is not None and pn2_sampler.config.encoder != "pn2":
             raise ValueError(f"pn2_sampler must use the PointNet++ encoder, got {pn2_sampler.config.encoder!r}")
         self.models = {"sampler": sampler, "evaluator": evaluator, "ffhnet": ffhnet,
-                       "ffhnet_evaluator": ffhnet_evaluator, "pn2_sampler": pn2_sampler, "unidexgrasp": unidexgrasp}
+                       "ffhnet_evaluator": ffhnet_evaluator, "pn2_sampler": pn2_sampler, "unidexgrasp": unidexgrasp,
+                       "completer": completer}
         for name, m in self.models.items():
             if m is None:
                 continue
@@ -335,7 +339,12 @@ class GraspPlanner:
         t4 = _now(device)
         if spec.cloud_refine:  # the best K, refined against the cloud (and table), re-scored, still first
             k = min(c.cr_top_k, len(grasps_O))
-            refined = self._cloud_refiner().refine(grasps_O[:k].cpu(), cloud[0].cpu(), support_plane_O).grasps_O
+            hidden = None
+            if self.models["completer"] is not None and c.cr_completion:
+                with torch.no_grad():
+                    hidden = self.models["completer"](bps.float())[0].cpu()
+            refined = self._cloud_refiner().refine(grasps_O[:k].cpu(), cloud[0].cpu(), support_plane_O,
+                                                   hidden).grasps_O
             x_top = self.normalizer.normalize(refined.to(device=device, dtype=x.dtype))
             s_top = score_fn(x_top)
             top = torch.argsort(s_top, descending=True, stable=True)

@@ -17,6 +17,7 @@ from typing import Literal
 from dexgrasp_system import paths
 from dexgrasp_system.data.shards import LABEL_PROTOCOLS
 from dexgrasp_system.models.checkpoint import CHECKPOINT_NAMES  # noqa: F401 (kind -> file stem)
+from dexgrasp_system.models.completion import ShapeCompleterConfig
 from dexgrasp_system.models.dexevaluator import DexEvaluatorConfig
 from dexgrasp_system.models.dexsampler import DexSamplerConfig
 from dexgrasp_system.models.diffusion import DiffusionConfig
@@ -24,8 +25,9 @@ from dexgrasp_system.models.ffhnet import FFHNetConfig, FFHNetEvaluatorConfig
 from dexgrasp_system.models.unidexgrasp import UniDexGraspConfig
 
 LR_SCHEDULES = ("constant", "cosine", "plateau")
-ModelKind = Literal["sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator", "unidexgrasp"]
-MODEL_KINDS: tuple[str, ...] = ("sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator", "unidexgrasp")
+ModelKind = Literal["sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator", "unidexgrasp", "completion"]
+MODEL_KINDS: tuple[str, ...] = ("sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator", "unidexgrasp",
+                                "completion")
 # Kinds whose model is a success classifier (trained on all grasps with BCE).
 CLASSIFIER_KINDS = ("evaluator", "ffhnet-evaluator")
 SAMPLER_KINDS = ("sampler", "sampler-pn2")  # the diffusion samplers (a width, blocks and a noise schedule)
@@ -186,4 +188,6 @@ def _family_config(config: TrainConfig):
         return FFHNetConfig(num_bps=K)
     if config.model == "unidexgrasp":
         return UniDexGraspConfig()
+    if config.model == "completion":
+        return ShapeCompleterConfig(num_bps=K)
     return FFHNetEvaluatorConfig(num_bps=K)

@@ -318,6 +318,13 @@ def build_model(config: TrainConfig, model_config=None) -> nn.Module:
 
 def train(config: TrainConfig, source=None, model_config=None, command: str | None = None) -> TrainResult:
     """Trains one model kind (see the module docstring). `source` defaults to the dataset at config.data."""
+    if config.model == "completion":  # items are views, not grasps: its own loop (train/completion.py)
+        from dexgrasp_system.train.completion import train_completion
+
+        source = source if source is not None else load_source(config)
+        path, steps, metrics, losses, model = train_completion(
+            config, source, command, git_commit(), dataset_hash(config, source), model_config)
+        return TrainResult(path, steps, metrics, losses, model)
     info, dev = ddp.setup(config.device)
     try:
         return _train(config, source, model_config, command, info, dev)

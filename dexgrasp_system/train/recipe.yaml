@@ -20,3 +20,6 @@ ffhnet-evaluator: {steps: 3000, lr: 1.0e-4}
 # unidexgrasp: IPDF + flow + ContactNet on complete clouds, batches of 8 views x 16 grasps; ~0.55 s per step
 # on one core (batch 128), so 4000 steps is about 40 min.
 unidexgrasp: {steps: 4000, lr: 1.0e-3, lr_schedule: cosine, batch_size: 128}
+# completion: the ShapeCompleter (models/completion.py) on views (BPS -> the complete cloud, Chamfer); items are
+# views, batch_size of them per step.
+completion: {steps: 8000, lr: 1.0e-3, lr_schedule: cosine, batch_size: 32}
