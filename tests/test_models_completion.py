@@ -9,7 +9,6 @@ import pytest
 import torch
 import trimesh
 
-from dexgrasp_system.models.bps import BpsBasis
 from dexgrasp_system.models.checkpoint import load_checkpoint
 from dexgrasp_system.models.completion import ShapeCompleter, ShapeCompleterConfig, chamfer_distance
 from dexgrasp_system.perception.complete import symmetric_completion_O
@@ -29,7 +28,7 @@ def test_chamfer_matches_a_brute_force_reference_and_is_zero_on_itself():
     rng = np.random.default_rng(0)
     a, b = rng.normal(size=(3, 40, 3)), rng.normal(size=(3, 55, 3))
     got = chamfer_distance(torch.as_tensor(a), torch.as_tensor(b)).numpy()
-    np.testing.assert_allclose(got, [_reference_chamfer(x, y) for x, y in zip(a, b)], rtol=1e-9)
+    np.testing.assert_allclose(got, [_reference_chamfer(x, y) for x, y in zip(a, b, strict=True)], rtol=1e-9)
     assert float(chamfer_distance(torch.as_tensor(a), torch.as_tensor(a)).max()) == 0.0
     shifted = chamfer_distance(torch.as_tensor(a), torch.as_tensor(a + [0.0, 0.0, 0.01]))  # every point 1 cm off
     np.testing.assert_allclose(shifted.numpy(), 0.01, atol=1e-2 * 0.01 + 1e-9, rtol=0.3)

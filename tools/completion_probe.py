@@ -95,7 +95,8 @@ def main():
                 if completer is not None:
                     with torch.no_grad():
                         hidden = completer(planner.bps.encode(view.p_OP).float())[0].numpy()
-                    clouds["learned"] = hidden if not a.hidden_points else hidden[::max(1, len(hidden) // a.hidden_points)]
+                    keep = max(1, len(hidden) // a.hidden_points) if a.hidden_points else 1
+                    clouds["learned"] = hidden[::keep]
                     cham["learned"].append(chamfer(hidden, full))
                 for var in variants:
                     if var == "none":
@@ -106,7 +107,8 @@ def main():
                         g_by.setdefault(f"{var}-{tag}", []).append(transform_grasps(view.X_MO, g))
             for name, parts in g_by.items():
                 r = sim.run(np.concatenate(parts))
-                row = {"cr": a.cr, "hidden_points": a.hidden_points, "set": s, "object": spec.name, "family": spec.family, "variant": name,
+                row = {"cr": a.cr, "hidden_points": a.hidden_points, "set": s, "object": spec.name,
+                       "family": spec.family, "variant": name,
                        "n": int(len(r.success)), "strict": float(np.mean(r.success)),
                        "pen_cm_median": float(100 * np.median(r.initial_penetration_m)),
                        "pen_cm_mean": float(100 * np.mean(r.initial_penetration_m)),

@@ -178,7 +178,8 @@ class GraspPlanner:
     """
 
     def __init__(self, sampler=None, evaluator=None, ffhnet=None, ffhnet_evaluator=None, pn2_sampler=None,
-                 unidexgrasp=None, completer=None, *, bps: BpsBasis, normalizer: GraspNormalizer, config: PlannerConfig | None = None):
+                 unidexgrasp=None, completer=None, *, bps: BpsBasis, normalizer: GraspNormalizer,
+                 config: PlannerConfig | None = None):
         if not isinstance(bps, BpsBasis):
             raise ValueError(f"bps must be a BpsBasis, got {type(bps).__name__}")
         if not isinstance(normalizer, GraspNormalizer):
