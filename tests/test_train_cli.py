@@ -116,3 +116,26 @@ def test_sigkill_at_a_random_moment_then_resume_loses_at_most_save_every_steps(r
                           env={**os.environ, "DEXGRASP_CACHE": str(root / "cache")}, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert load_checkpoint(root / "w" / "dexevaluator").provenance["steps"] == target
+
+
+def test_the_completer_trains_from_the_cli_on_real_views_and_the_planner_loads_it(root):
+    """`train --model completion` on rendered views and complete clouds of real shards; from_pretrained picks the
+    checkpoint up as the planner's completer (it is optional: the folder plans without it too)."""
+    from dexgrasp_system.models.completion import ShapeCompleter
+    from dexgrasp_system.planning import GraspPlanner
+
+    common = ["--data", str(root / "data"), "--out", str(root / "w"), "--runs", str(root / "r"), "--steps", "2",
+              "--batch-size", "2", "--val-fraction", "0.5", "--no-progress"]
+    assert main(["--model", "sampler", *common]) == 0
+    assert main(["--model", "evaluator", *common]) == 0
+    assert GraspPlanner.from_pretrained(root / "w").models["completer"] is None
+    assert main(["--model", "completion", *common]) == 0
+    prov = json.loads((root / "w" / "shape_completer.json").read_text())["provenance"]
+    assert prov["steps"] == 2 and prov["dataset"]["train_views"] == 1 and prov["dataset"]["val_views"] == 1
+    assert prov["metrics"]["val_chamfer_m"] > 0
+    planner = GraspPlanner.from_pretrained(root / "w")
+    assert isinstance(planner.models["completer"], ShapeCompleter)
+    cloud = np.random.default_rng(1).normal(scale=0.03, size=(512, 3)).astype(np.float32)
+    assert planner.plan(cloud, num_grasps=3, method="dexs-bps-cr-ddim", seed=0).grasps_O.shape == (3, 25)
+    assert main(["--model", "completion", *common[:-1], "--resume", "--steps", "3"]) == 0
+    assert json.loads((root / "w" / "shape_completer.json").read_text())["provenance"]["steps"] == 3
