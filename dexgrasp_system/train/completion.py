@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +21,7 @@ from tqdm import tqdm
 
 from dexgrasp_system import paths
 from dexgrasp_system.models.bps import BpsBasis
-from dexgrasp_system.models.checkpoint import load_checkpoint, save_checkpoint
+from dexgrasp_system.models.checkpoint import save_checkpoint
 from dexgrasp_system.models.completion import ShapeCompleter, chamfer_distance
 from dexgrasp_system.train.config import TrainConfig, default_model_config
 from dexgrasp_system.train.data import split_objects
@@ -60,7 +59,7 @@ def evaluate(model: ShapeCompleter, feats: torch.Tensor, targets: torch.Tensor) 
 def train_completion(config: TrainConfig, source, command: str | None, git_commit: str, dataset_hash,
                      model_config=None):
     """Trains the ShapeCompleter on ``source``; returns (weights path, steps, metrics, model)."""
-    from dexgrasp_system.train.loops import save_state
+    from dexgrasp_system.train.loops import load_resume, save_state
 
     progress = config.progress
     ckpt_path = Path(config.out) / f"{config.name}.safetensors"
@@ -68,19 +67,10 @@ def train_completion(config: TrainConfig, source, command: str | None, git_commi
     torch.manual_seed(config.seed)
     start_step, state = 0, None
     if config.resume:
-        if not ckpt_path.is_file():
-            raise FileNotFoundError(f"--resume: no checkpoint '{ckpt_path}' to continue from; run without --resume")
-        ck = load_checkpoint(ckpt_path, family=ShapeCompleter.family)
+        ck, start_step, state = load_resume(ckpt_path, state_path, family=ShapeCompleter.family)
         model, bps = ck.model.train(), ck.bps
         if bps is None:
             raise ValueError(f"--resume: checkpoint '{ckpt_path}' lacks its BPS basis")
-        start_step = int(ck.provenance.get("steps", 0))
-        if state_path.is_file():
-            state = torch.load(state_path, map_location="cpu", weights_only=True)
-            if int(state.get("step", -1)) != start_step:
-                warnings.warn(f"resume state '{state_path}' is at step {state.get('step')}, the checkpoint at "
-                              f"{start_step}: using the checkpoint with a fresh optimiser", stacklevel=2)
-                state = None
     else:
         bps = BpsBasis.make(config.bps_points, config.bps_radius, config.bps_seed)
         model = ShapeCompleter(model_config or default_model_config(config)).train()

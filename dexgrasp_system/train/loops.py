@@ -274,6 +274,24 @@ def git_commit() -> str:
         return "unknown"
 
 
+def load_resume(ckpt_path: Path, state_path: Path, family: str | None = None):
+    """(checkpoint, the step it is at, its optimiser state or None) for ``--resume``. A missing checkpoint is
+    an error; a missing or out-of-step state only a warning (the run continues with a fresh optimiser)."""
+    if not ckpt_path.is_file():
+        raise FileNotFoundError(f"--resume: no checkpoint '{ckpt_path}' to continue from; run without --resume")
+    ck = load_checkpoint(ckpt_path, family=family)
+    start_step, state = int(ck.provenance.get("steps", 0)), None
+    if state_path.is_file():
+        state = torch.load(state_path, map_location="cpu", weights_only=True)
+        if int(state.get("step", -1)) != start_step:
+            warnings.warn(f"resume state '{state_path}' is at step {state.get('step')}, the checkpoint at "
+                          f"{start_step}: using the checkpoint with a fresh optimiser", stacklevel=2)
+            state = None
+    else:
+        warnings.warn(f"no resume state at '{state_path}': continuing with a fresh optimiser", stacklevel=2)
+    return ck, start_step, state
+
+
 def save_state(path: Path, state: dict) -> None:
     """torch.save to a temporary file, then os.replace: a killed run leaves the old state or the new."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -341,21 +359,10 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
 
     start_step, state = 0, None
     if config.resume:
-        if not ckpt_path.is_file():
-            raise FileNotFoundError(f"--resume: no checkpoint '{ckpt_path}' to continue from; run without --resume")
-        ck = load_checkpoint(ckpt_path)
+        ck, start_step, state = load_resume(ckpt_path, state_path)
         model, normalizer, bps = ck.model.train(), ck.normalizer, ck.bps
         if normalizer is None or bps is None:
             raise ValueError(f"--resume: checkpoint '{ckpt_path}' lacks its normaliser or BPS basis")
-        start_step = int(ck.provenance.get("steps", 0))
-        if state_path.is_file():
-            state = torch.load(state_path, map_location="cpu", weights_only=True)
-            if int(state.get("step", -1)) != start_step:
-                warnings.warn(f"resume state '{state_path}' is at step {state.get('step')}, the checkpoint at "
-                              f"{start_step}: using the checkpoint with a fresh optimiser", stacklevel=2)
-                state = None
-        else:
-            warnings.warn(f"no resume state at '{state_path}': continuing with a fresh optimiser", stacklevel=2)
     else:
         from dexgrasp_system.hand.kinematics import allegro_kinematics
 
