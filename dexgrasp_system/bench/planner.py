@@ -17,6 +17,7 @@ from dexgrasp_system.bench.common import write_report
 from dexgrasp_system.grasp.representation import GraspNormalizer
 from dexgrasp_system.hand import allegro_kinematics
 from dexgrasp_system.models.bps import BpsBasis
+from dexgrasp_system.models.completion import ShapeCompleter, ShapeCompleterConfig
 from dexgrasp_system.models.dexevaluator import DexEvaluator, DexEvaluatorConfig
 from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig
 from dexgrasp_system.models.ffhnet import FFHNet, FFHNetConfig, FFHNetEvaluator, FFHNetEvaluatorConfig
@@ -37,6 +38,7 @@ def _planner(paper_size: bool) -> GraspPlanner:
         sampler=DexSampler(sampler_cfg), evaluator=DexEvaluator(DexEvaluatorConfig()),
         ffhnet=FFHNet(FFHNetConfig()), ffhnet_evaluator=FFHNetEvaluator(FFHNetEvaluatorConfig()),
         pn2_sampler=DexSampler(DexSamplerConfig(encoder="pn2")), unidexgrasp=UniDexGrasp(UniDexGraspConfig()),
+        completer=ShapeCompleter(ShapeCompleterConfig()),
         bps=BpsBasis.make(), normalizer=GraspNormalizer.from_kinematics(allegro_kinematics()))
 
 
