@@ -257,11 +257,12 @@ def test_the_shared_planner_loads_once_and_again_when_a_checkpoint_changes(tmp_p
 def test_few_step_solvers_take_few_steps_by_default(planner, cloud, monkeypatch):
     import dataclasses
 
+    import dexgrasp_system.planning.methods as methods_module
     import dexgrasp_system.planning.planner as planner_module
 
     seen = []
-    real = planner_module.sample
-    monkeypatch.setattr(planner_module, "sample", lambda *a, **k: seen.append((a[3], a[4])) or real(*a, **k))
+    real = methods_module.sample  # the diffusion families sample through planning/methods.py
+    monkeypatch.setattr(methods_module, "sample", lambda *a, **k: seen.append((a[3], a[4])) or real(*a, **k))
     big = dataclasses.replace(CONFIG, diffusion=dataclasses.replace(CONFIG.diffusion, num_train_timesteps=50))
     p = GraspPlanner(**planner.models, bps=planner.bps, normalizer=planner.normalizer, config=big)
     p.plan(cloud, 2, "dexs-bps-dpm", seed=0)

@@ -33,6 +33,7 @@ from dexgrasp_system.hand import allegro_kinematics
 from dexgrasp_system.objects import build_object, import_mesh, object_set
 from dexgrasp_system.perception.complete import complete_cloud_O
 from dexgrasp_system.perception.views import render_views
+from dexgrasp_system.planning.methods import bench_methods
 from dexgrasp_system.planning.planner import (
     DEFAULT_WEIGHTS_DIR,
     UNIDEX_METHODS,
@@ -45,10 +46,9 @@ from dexgrasp_system.sim.trial import GraspTrialSimulator
 
 SETS = ("test", "egad_like", "ycb_like")
 PROTOCOLS = ("strict", "dexdiffuser")
-# Tables II/III's rows: the baselines, then DexS-BPS with every refinement, then the DDIM variants.
-DEFAULT_METHODS = ("ffhnet", "ffhnet-esr1", "ffhnet-esr2", "dexs-pn2", "dexs-bps", "dexs-bps-esr1",
-                   "dexs-bps-esr2", "dexs-bps-egd", "dexs-bps-egd-esr1", "dexs-bps-egd-esr2", "dexs-bps-ddim",
-                   "dexs-bps-esr2-ddim")
+# Tables II/III's rows, as each method family registers them (planning/methods.py): the baselines, then
+# DexS-BPS with every refinement, then its DDIM variants.
+DEFAULT_METHODS = bench_methods("grasps")
 _CONFIG_FIELDS = {f.name: f.type for f in dataclasses.fields(PlannerConfig)}
 
 

@@ -17,11 +17,7 @@ from dexgrasp_system.bench.common import write_report
 from dexgrasp_system.grasp.representation import GraspNormalizer
 from dexgrasp_system.hand import allegro_kinematics
 from dexgrasp_system.models.bps import BpsBasis
-from dexgrasp_system.models.completion import ShapeCompleter, ShapeCompleterConfig
-from dexgrasp_system.models.dexevaluator import DexEvaluator, DexEvaluatorConfig
-from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig
-from dexgrasp_system.models.ffhnet import FFHNet, FFHNetConfig, FFHNetEvaluator, FFHNetEvaluatorConfig
-from dexgrasp_system.models.unidexgrasp import UniDexGrasp, UniDexGraspConfig
+from dexgrasp_system.models.registry import KINDS, RunSize
 from dexgrasp_system.objects import build_object, find_object
 from dexgrasp_system.perception.complete import complete_cloud_O
 from dexgrasp_system.perception.views import render_views
@@ -32,14 +28,11 @@ STAGES = ("encode", "sample", "refine", "evaluate")
 
 
 def _planner(paper_size: bool) -> GraspPlanner:
+    """Every registered model kind (models/registry.py), freshly initialised at its default config."""
     torch.manual_seed(0)
-    sampler_cfg = DexSamplerConfig.paper() if paper_size else DexSamplerConfig()
-    return GraspPlanner(
-        sampler=DexSampler(sampler_cfg), evaluator=DexEvaluator(DexEvaluatorConfig()),
-        ffhnet=FFHNet(FFHNetConfig()), ffhnet_evaluator=FFHNetEvaluator(FFHNetEvaluatorConfig()),
-        pn2_sampler=DexSampler(DexSamplerConfig(encoder="pn2")), unidexgrasp=UniDexGrasp(UniDexGraspConfig()),
-        completer=ShapeCompleter(ShapeCompleterConfig()),
-        bps=BpsBasis.make(), normalizer=GraspNormalizer.from_kinematics(allegro_kinematics()))
+    size = RunSize(paper_size=paper_size)
+    return GraspPlanner(**{k.planner_arg: k.build(size) for k in KINDS.values()}, bps=BpsBasis.make(size.num_bps),
+                        normalizer=GraspNormalizer.from_kinematics(allegro_kinematics()))
 
 
 def run(quick: bool = False, json_path=None, mesh_dir=None) -> dict:

@@ -24,11 +24,13 @@ from tqdm import tqdm
 
 from dexgrasp_system.bench.common import RESULTS_DIR, write_report
 from dexgrasp_system.bench.plots import plot_station
+from dexgrasp_system.planning.methods import bench_methods
 
 OBJECTS = ("cracker_box", "sugar_box", "mustard_bottle", "bleach_cleanser", "spray_bottle", "metal_mug", "goblet",
            "toy_plane", "pringles")
 YAWS = (0.0, 72.0, 144.0, 216.0, 288.0)
-METHODS = ("oracle", "ffhnet", "ffhnet-esr2", "dexs-bps", "dexs-bps-esr2", "dexs-bps-egd", "dexs-bps-egd-esr2")
+# The execution ceiling first, then each method family's registered station rows (planning/methods.py).
+METHODS = ("oracle", *bench_methods("station"))
 # oracle: the execution ceiling (station/oracle.py), first in every table.
 TRIAL_KEYS = ("method", "object", "yaw_deg", "success", "failure_reason", "planner_ms", "ik_ms", "ik_attempts",
               "num_candidates", "chosen_index", "chosen_score", "trial_wall_s", "sim_time_s", "table_rejected",

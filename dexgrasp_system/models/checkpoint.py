@@ -21,26 +21,13 @@ import torch
 
 from dexgrasp_system.grasp.representation import GraspNormalizer
 from dexgrasp_system.models.bps import BpsBasis
-from dexgrasp_system.models.completion import ShapeCompleter, ShapeCompleterConfig
-from dexgrasp_system.models.dexevaluator import DexEvaluator, DexEvaluatorConfig
-from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig
-from dexgrasp_system.models.ffhnet import FFHNet, FFHNetConfig, FFHNetEvaluator, FFHNetEvaluatorConfig
 from dexgrasp_system.models.layers import config_from_dict, config_to_dict
-from dexgrasp_system.models.unidexgrasp import UniDexGrasp, UniDexGraspConfig
+from dexgrasp_system.models.registry import CHECKPOINT_NAMES, MODEL_FAMILIES
+
+__all__ = ["CHECKPOINT_NAMES", "MODEL_FAMILIES", "Checkpoint", "load_checkpoint", "save_checkpoint"]
 
 FORMAT = "dexgrasp_system.checkpoint/1"
-# family -> (model class, config class): every model that can be saved.
-MODEL_FAMILIES = {cls.family: (cls, cfg) for cls, cfg in [
-    (DexSampler, DexSamplerConfig), (DexEvaluator, DexEvaluatorConfig),
-    (FFHNet, FFHNetConfig), (FFHNetEvaluator, FFHNetEvaluatorConfig), (UniDexGrasp, UniDexGraspConfig),
-    (ShapeCompleter, ShapeCompleterConfig)]}
 _EXTRA_PREFIXES = ("normalizer.", "bps.")
-
-# File stems (STEM.safetensors + STEM.json) of the shipped checkpoints in a weights folder, by model kind.
-# `make train` writes them and GraspPlanner.from_pretrained reads them: this table is the only copy.
-CHECKPOINT_NAMES = {"sampler": "dexs_bps", "sampler-pn2": "dexs_pn2", "evaluator": "dexevaluator",
-                    "ffhnet": "ffhnet", "ffhnet-evaluator": "ffhnet_evaluator", "unidexgrasp": "unidexgrasp",
-                    "completion": "shape_completer"}
 
 
 @dataclass

@@ -1,22 +1,18 @@
 """GraspPlanner: object cloud in O -> ranked Allegro grasps in O, by one of the DESIGN method names.
 
-A method name is [family][-egd][-esr1 | -esr2][-cr][-ddim | -ddimt | -dpm | -dpmk | -unipc | -deis]:
-- family: `ffhnet` (CVAE baseline), `dexs-bps` (DexSampler on BPS), `dexs-pn2` (DexSampler on PointNet++),
-  `unidexgrasp` (UniDexGrasp's proposal, Table III's baseline: it wants a *complete* cloud, see below);
-- `-egd`: evaluator-guided diffusion (dexs-* only); `-esr1` / `-esr2`: evaluator-sampling refinement;
+The method names, their grammar and each family's sampling are registered in planning/methods.py; the
+models (and their checkpoint files) in models/registry.py. In short, a name is a family (`ffhnet`,
+`dexs-pn2`, `dexs-bps`, `unidexgrasp`) with `-egd` (evaluator-guided diffusion), `-esr1` / `-esr2`
+(evaluator-sampling refinement), `-tta` (UniDexGrasp's test-time adaptation, planning/tta.py), `-cr` and a
+few-step solver suffix (`-ddim`, `-dpm`, ...) where the family allows them.
 - `-cr`: the top `PlannerConfig.cr_top_k` grasps refined against the observed cloud and, when given, the
   support plane (planning/cloud_refine.py; beyond the paper), then re-scored. When the planner has a
   ShapeCompleter (models/completion.py; `from_pretrained` loads it when its checkpoint is there) and
-  `PlannerConfig.cr_completion` is on, its prediction of the unseen surface joins the observed cloud;
-- `-ddim`, `-ddimt` (DDIM, trailing timesteps), `-dpm` (DPM-Solver++ 2M), `-dpmk` (the same on Karras
-  sigmas), `-unipc` (UniPC), `-deis` (DEIS 2nd order): a few-step solver with `PlannerConfig.ddim_steps`
-  (default FEW_STEPS = 5) steps instead of the T DDPM steps (dexs-* only).
-- `unidexgrasp-tta`: UniDexGrasp with its test-time adaptation (planning/tta.py).
-Only the combinations in METHODS exist (DESIGN "Interfaces").
+  `PlannerConfig.cr_completion` is on, its prediction of the unseen surface joins the observed cloud.
 The unidexgrasp methods are given a complete object cloud (perception/complete.py: the whole surface, in
 O) where the others get the partial view; they re-centre it at its own centroid (frame U), have no
 evaluator, and rank by their own density (its scores are the density relative to the best grasp's).
-Every method refines (ESR) and ranks with the DexEvaluator. FFHNet methods use the DexEvaluator too
+Every other method refines (ESR) and ranks with the DexEvaluator. FFHNet methods use the DexEvaluator too
 when it is loaded, so their scores are comparable with DexS ones, and fall back to the FFHNet
 evaluator (pose only) otherwise; EGD always needs the DexEvaluator (it differentiates it).
 The models work on normalised grasps (grasp.representation); the planner returns metric grasps.
@@ -31,7 +27,6 @@ import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 import torch
@@ -39,74 +34,37 @@ import torch
 from dexgrasp_system.grasp.representation import R_SLICE, GraspNormalizer
 from dexgrasp_system.grasp.rotations import rot6d_to_matrix
 from dexgrasp_system.models.bps import BpsBasis
-from dexgrasp_system.models.checkpoint import CHECKPOINT_NAMES
 from dexgrasp_system.models.dexevaluator import DexEvaluator
-from dexgrasp_system.models.diffusion import (
-    FEW_STEP_SCHEDULERS,
-    DiffusionConfig,
-    SchedulerKind,
-    make_scheduler,
-    sample,
-)
+from dexgrasp_system.models.diffusion import DiffusionConfig, make_scheduler
 from dexgrasp_system.models.layers import config_from_dict
+from dexgrasp_system.models.registry import BY_PLANNER_ARG, KINDS, RunSize
 from dexgrasp_system.paths import PACKAGE_DIR
+from dexgrasp_system.planning.methods import (  # noqa: F401 (re-exported: the planner's public names)
+    COMPLETE_CLOUD_METHODS,
+    FAMILIES,
+    FEW_STEPS,
+    METHODS,
+    MethodSpec,
+    parse_method,
+)
 from dexgrasp_system.planning.refine import esr1, esr2, make_egd_guidance
 
-Family = Literal["ffhnet", "dexs-bps", "dexs-pn2", "unidexgrasp"]
-Refinement = Literal["none", "esr1", "esr2"]
-
-_BASE_METHODS = ("ffhnet", "ffhnet-esr1", "ffhnet-esr2", "dexs-pn2", "dexs-bps", "dexs-bps-esr1", "dexs-bps-esr2",
-                 "dexs-bps-egd", "dexs-bps-egd-esr1", "dexs-bps-egd-esr2")
-UNIDEX_METHODS = ("unidexgrasp", "unidexgrasp-tta")  # they plan on complete clouds
-_BASE_METHODS = _BASE_METHODS + tuple(f"{m}-cr" for m in _BASE_METHODS) + UNIDEX_METHODS
-_SOLVER_SUFFIXES = tuple(f"-{k}" for k in FEW_STEP_SCHEDULERS)
-METHODS = _BASE_METHODS + tuple(f"{m}{sfx}" for sfx in _SOLVER_SUFFIXES for m in _BASE_METHODS
-                                if m.startswith("dexs-"))
+UNIDEX_METHODS = COMPLETE_CLOUD_METHODS  # they plan on complete clouds
 DEFAULT_WEIGHTS_DIR = PACKAGE_DIR / "weights"
-# Steps of the few-step solvers by default. Measured on the shipped x0-predicting sampler, side by side in
-# one run (bench grasps, 8 test + 8 egad_like objects, 2 views x 20 grasps): 5 steps of DPM-Solver++ 2M
-# give 17.7 % under strict and 98.8 % under dexdiffuser against DDPM-100's 18.8 % / 99.2 %, in 86 ms
-# against 1036 ms per view; 10 steps were worse (10.3 % strict). README "Few steps".
-FEW_STEPS = 5
-# Checkpoint names (NAME.safetensors + NAME.json) in a weights dir, written by `make train`.
-CHECKPOINTS = {key: CHECKPOINT_NAMES[kind] for key, kind in (
-    ("sampler", "sampler"), ("pn2_sampler", "sampler-pn2"), ("evaluator", "evaluator"), ("ffhnet", "ffhnet"),
-    ("ffhnet_evaluator", "ffhnet-evaluator"), ("unidexgrasp", "unidexgrasp"), ("completer", "completion"))}
-REQUIRED_CHECKPOINTS = ("sampler", "evaluator")  # the others are loaded when present
-_GENERATOR_OF = {"ffhnet": "ffhnet", "dexs-bps": "sampler", "dexs-pn2": "pn2_sampler",
-                 "unidexgrasp": "unidexgrasp"}  # family -> model key
+# Checkpoint names (NAME.safetensors + NAME.json) in a weights dir by the planner's model keys, written by
+# `make train`; the kinds marked required must be there, the others are loaded when present.
+CHECKPOINTS = {k.planner_arg: k.checkpoint for k in KINDS.values()}
+REQUIRED_CHECKPOINTS = tuple(k.planner_arg for k in KINDS.values() if k.required)
 
 
-@dataclass(frozen=True)
-class MethodSpec:
-    name: str
-    family: Family
-    egd: bool
-    refinement: Refinement
-    scheduler: SchedulerKind
-    cloud_refine: bool = False  # -cr
-    tta: bool = False  # -tta (unidexgrasp only)
-
-
-def parse_method(name: str) -> MethodSpec:
-    """A DESIGN method name -> its parts; ValueError listing the known names otherwise."""
-    if name not in METHODS:
-        raise ValueError(f"unknown method {name!r}; known methods: {', '.join(METHODS)}")
-    scheduler = next((sfx[1:] for sfx in _SOLVER_SUFFIXES if name.endswith(sfx)), "ddpm")
-    base = name.removesuffix(f"-{scheduler}")
-    cloud_refine = base.endswith("-cr")
-    base = base.removesuffix("-cr")
-    if base.startswith("unidexgrasp"):
-        return MethodSpec(name, "unidexgrasp", False, "none", "ddpm", False, base.endswith("-tta"))
-    family: Family = "ffhnet" if base.startswith("ffhnet") else ("dexs-pn2" if base.startswith("dexs-pn2")
-                                                                  else "dexs-bps")
-    refinement: Refinement = "esr2" if base.endswith("-esr2") else ("esr1" if base.endswith("-esr1") else "none")
-    return MethodSpec(name, family, "-egd" in base, refinement, scheduler, cloud_refine)
+def _key(kind: str) -> str:
+    """The planner's model key of a model kind."""
+    return KINDS[kind].planner_arg
 
 
 def generator_checkpoint(method: str) -> str:
     """The checkpoint file stem (in a weights folder) of the model that generates a method's grasps."""
-    return CHECKPOINTS[_GENERATOR_OF[parse_method(method).family]]
+    return KINDS[FAMILIES[parse_method(method).family].generator].checkpoint
 
 
 @dataclass(frozen=True)
@@ -177,26 +135,30 @@ class GraspPlanner:
     published sampling assumes; bps and normalizer must be the ones the models were trained with.
     """
 
-    def __init__(self, sampler=None, evaluator=None, ffhnet=None, ffhnet_evaluator=None, pn2_sampler=None,
-                 unidexgrasp=None, completer=None, *, bps: BpsBasis, normalizer: GraspNormalizer,
-                 config: PlannerConfig | None = None):
+    def __init__(self, *, bps: BpsBasis, normalizer: GraspNormalizer, config: PlannerConfig | None = None,
+                 **models):
+        """``models``: by the planner's keys of models/registry.KINDS (sampler, pn2_sampler, evaluator, ffhnet,
+        ffhnet_evaluator, unidexgrasp, completer); any may be None or left out."""
         if not isinstance(bps, BpsBasis):
             raise ValueError(f"bps must be a BpsBasis, got {type(bps).__name__}")
         if not isinstance(normalizer, GraspNormalizer):
             raise ValueError(f"normalizer must be a GraspNormalizer, got {type(normalizer).__name__}")
-        if sampler is not None and sampler.config.encoder != "bps":
-            raise ValueError(f"sampler must use the BPS encoder, got encoder={sampler.config.encoder!r}")
-        if pn2_sampler is not None and pn2_sampler.config.encoder != "pn2":
-            raise ValueError(f"pn2_sampler must use the PointNet++ encoder, got {pn2_sampler.config.encoder!r}")
-        self.models = {"sampler": sampler, "evaluator": evaluator, "ffhnet": ffhnet,
-                       "ffhnet_evaluator": ffhnet_evaluator, "pn2_sampler": pn2_sampler, "unidexgrasp": unidexgrasp,
-                       "completer": completer}
+        unknown = sorted(set(models) - set(BY_PLANNER_ARG))
+        if unknown:
+            raise TypeError(f"GraspPlanner got unknown model(s) {unknown}; known: {', '.join(BY_PLANNER_ARG)}")
+        self.models = {name: models.get(name) for name in BY_PLANNER_ARG}
         for name, m in self.models.items():
             if m is None:
                 continue
+            kind = BY_PLANNER_ARG[name]
+            if not isinstance(m, kind.model_cls):
+                raise ValueError(f"{name} must be a {kind.model_cls.__name__}, got {type(m).__name__}")
+            encoder = getattr(kind.default_config(RunSize()), "encoder", None)
+            if encoder is not None and m.config.encoder != encoder:
+                raise ValueError(f"{name} must use the {encoder!r} encoder, got encoder={m.config.encoder!r}")
             m.eval()
             k = getattr(m.config, "num_bps", None)
-            if name not in ("pn2_sampler", "unidexgrasp") and k != bps.num_points:
+            if kind.condition == "bps" and k != bps.num_points:
                 raise ValueError(f"{name} expects {k} BPS features but the basis has {bps.num_points} points")
         self.bps, self.normalizer = bps, normalizer
         self.config = config or PlannerConfig()
@@ -266,10 +228,11 @@ class GraspPlanner:
         return tuple(ok)
 
     def _check_models(self, spec: MethodSpec) -> None:
-        needs = [_GENERATOR_OF[spec.family]]
-        if spec.family == "unidexgrasp":
-            pass  # no evaluator: it ranks by its own density
-        elif spec.family != "ffhnet" or spec.egd or self.models["ffhnet_evaluator"] is None:
+        fam = FAMILIES[spec.family]
+        needs = [_key(fam.generator)]
+        if fam.evaluator == "required" or spec.egd:
+            needs.append("evaluator")
+        elif fam.evaluator == "fallback" and self.models[_key(fam.own_evaluator)] is None:
             needs.append("evaluator")
         missing = [n for n in needs if self.models[n] is None]
         if missing:
@@ -291,32 +254,26 @@ class GraspPlanner:
         if isinstance(p_OP, np.ndarray | torch.Tensor) and p_OP.ndim != 2:
             raise ValueError(f"cloud p_OP must have shape (N, 3) (one object), got {tuple(p_OP.shape)}")
         c = self.config
-        gen_model = self.models[_GENERATOR_OF[spec.family]]
+        fam = FAMILIES[spec.family]
+        gen_model = self.models[_key(fam.generator)]
         device = next(gen_model.parameters()).device
         generator = torch.Generator(device=device).manual_seed(int(seed))
-        if spec.family == "unidexgrasp":
+        if fam.sample is None:  # a pipeline of its own: UniDexGrasp on a complete cloud
             return self._plan_unidexgrasp(p_OP, int(num_grasps), spec, int(seed), generator, t_start)
-        evaluator = self.models["evaluator"]  # ESR and ranking; FFHNet's own only as a fallback
-        if evaluator is None:
-            evaluator = self.models["ffhnet_evaluator"]
+        evaluator = self.models["evaluator"]  # ESR and ranking; the family's own only as a fallback
+        if evaluator is None and fam.own_evaluator is not None:
+            evaluator = self.models[_key(fam.own_evaluator)]
 
         t0 = time.perf_counter()
         cloud = self.bps.check_cloud(p_OP)  # (1, N, 3); ValueError on NaN, too few points, extent, dtype
         bps = self.bps.encode(cloud).to(device)  # (1, K), once per cloud
         t1 = _now(device)
 
-        if spec.family == "ffhnet":
-            x = self.models["ffhnet"].sample(bps, int(num_grasps), generator=generator)
-        else:
-            guidance = None
-            if spec.egd:
-                guidance = make_egd_guidance(self.models["evaluator"], bps, c.egd_lambda,
-                                             c.diffusion.num_train_timesteps, c.egd_scale_by_variance,
-                                             make_scheduler("ddpm", c.diffusion))
-            cond = bps if spec.family == "dexs-bps" else cloud.to(device)
-            steps = ((c.ddim_steps or min(FEW_STEPS, c.diffusion.num_train_timesteps))
-                     if spec.scheduler in FEW_STEP_SCHEDULERS else c.diffusion.num_train_timesteps)
-            x = sample(gen_model, cond, int(num_grasps), spec.scheduler, steps, generator, guidance, c.diffusion)
+        guidance = None
+        if spec.egd:
+            guidance = make_egd_guidance(self.models["evaluator"], bps, c.egd_lambda, c.diffusion.num_train_timesteps,
+                                         c.egd_scale_by_variance, make_scheduler("ddpm", c.diffusion))
+        x = fam.sample(gen_model, bps, cloud.to(device), int(num_grasps), spec, generator, guidance, c)
         t2 = _now(device)
 
         # DexEvaluator broadcasts one cloud row (its K-wide term is computed once per call); FFHNet's

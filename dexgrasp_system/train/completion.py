@@ -67,13 +67,13 @@ def train_completion(config: TrainConfig, source, command: str | None, git_commi
     torch.manual_seed(config.seed)
     start_step, state = 0, None
     if config.resume:
-        ck, start_step, state = load_resume(ckpt_path, state_path, family=ShapeCompleter.family)
+        ck, start_step, state = load_resume(ckpt_path, state_path, family=config.kind.family)
         model, bps = ck.model.train(), ck.bps
         if bps is None:
             raise ValueError(f"--resume: checkpoint '{ckpt_path}' lacks its BPS basis")
     else:
         bps = BpsBasis.make(config.bps_points, config.bps_radius, config.bps_seed)
-        model = ShapeCompleter(model_config or default_model_config(config)).train()
+        model = config.kind.build(config.run_size, model_config or default_model_config(config)).train()
     names = list(source.object_names)
     if not names:
         raise ValueError("the dataset has no objects; make some with `make data`")

@@ -1,10 +1,10 @@
-"""The schema of one training run, and the model families it can train.
+"""The schema of one training run.
 
-Model kinds (CLI `--model`): `sampler` (DexS-BPS, the compact DexSamplerConfig), `sampler-pn2`
-(DexS-PN2), `evaluator` (DexEvaluator), `ffhnet` (the FFHNet CVAE generator), `ffhnet-evaluator`
-(FFHNet's own evaluator, used by ffhnet-esr2) and `unidexgrasp` (UniDexGrasp's IPDF, flow and ContactNet,
-on complete clouds). Generators train on positive grasps only, evaluators on all grasps with BCE.
-Hyperparameters follow FACTS sections 4-5.
+Model kinds (CLI `--model`) are registered in models/registry.py: `sampler` (DexS-BPS, the compact
+DexSamplerConfig), `sampler-pn2` (DexS-PN2), `evaluator` (DexEvaluator), `ffhnet` (the FFHNet CVAE
+generator), `ffhnet-evaluator` (FFHNet's own evaluator, used by ffhnet-esr2), `unidexgrasp` (UniDexGrasp's
+IPDF, flow and ContactNet, on complete clouds) and `completion` (the ShapeCompleter). Generators train on
+positive grasps only, evaluators on all grasps with BCE. Hyperparameters follow FACTS sections 4-5.
 """
 
 from __future__ import annotations
@@ -16,28 +16,24 @@ from typing import Literal
 
 from dexgrasp_system import paths
 from dexgrasp_system.data.shards import LABEL_PROTOCOLS
-from dexgrasp_system.models.checkpoint import CHECKPOINT_NAMES  # noqa: F401 (kind -> file stem)
-from dexgrasp_system.models.completion import ShapeCompleterConfig
-from dexgrasp_system.models.dexevaluator import DexEvaluatorConfig
-from dexgrasp_system.models.dexsampler import DexSamplerConfig
 from dexgrasp_system.models.diffusion import DiffusionConfig
-from dexgrasp_system.models.ffhnet import FFHNetConfig, FFHNetEvaluatorConfig
-from dexgrasp_system.models.unidexgrasp import UniDexGraspConfig
+from dexgrasp_system.models.registry import (  # noqa: F401 (re-exported for the CLI)
+    CLASSIFIER_KINDS,
+    MODEL_KINDS,
+    SAMPLER_KINDS,
+    ModelKind,
+    RunSize,
+    model_kind,
+)
 
 LR_SCHEDULES = ("constant", "cosine", "plateau")
-ModelKind = Literal["sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator", "unidexgrasp", "completion"]
-MODEL_KINDS: tuple[str, ...] = ("sampler", "sampler-pn2", "evaluator", "ffhnet", "ffhnet-evaluator", "unidexgrasp",
-                                "completion")
-# Kinds whose model is a success classifier (trained on all grasps with BCE).
-CLASSIFIER_KINDS = ("evaluator", "ffhnet-evaluator")
-SAMPLER_KINDS = ("sampler", "sampler-pn2")  # the diffusion samplers (a width, blocks and a noise schedule)
 DEFAULT_OUT = paths.PACKAGE_DIR / "weights"
 DEFAULT_RUNS = paths.REPO_DIR / "runs"  # TensorBoard logs and resume state (gitignored)
 
 
 @dataclass(frozen=True)
 class TrainConfig:
-    model: ModelKind = "sampler"
+    model: str = "sampler"  # a kind of models/registry.KINDS
     data: Path | None = None  # dataset root; None: the committed data/grasps
     sets: tuple[str, ...] = ("train",)  # object sets to train on
     protocol: str = "strict"  # which label protocol defines a positive grasp (the generators learn clean ones)
@@ -85,8 +81,7 @@ class TrainConfig:
         if self.model not in MODEL_KINDS:
             raise ValueError(f"{self.model=} must be one of {MODEL_KINDS}")
         if self.views_per_batch == "auto":
-            auto = {"sampler-pn2": 4, "unidexgrasp": 8}.get(self.model)
-            object.__setattr__(self, "views_per_batch", auto)
+            object.__setattr__(self, "views_per_batch", self.kind.views_per_batch)
         if self.views_per_batch is not None and not 1 <= self.views_per_batch <= self.batch_size:
             raise ValueError(f"{self.views_per_batch=} must be in [1, batch_size={self.batch_size}] or None")
         from dexgrasp_system.data.loader import LOADER_SOURCES
@@ -106,7 +101,7 @@ class TrainConfig:
                     raise ValueError(f"{name}={getattr(self, name)}: only the samplers take a width or block count")
                 if not getattr(self, name) > 0:
                     raise ValueError(f"{name}={getattr(self, name)} must be > 0")
-        if self.model in CLASSIFIER_KINDS or self.model == "ffhnet":
+        if self.kind.batchnorm:
             if self.batch_size < 2:
                 raise ValueError(f"{self.batch_size=} must be >= 2: {self.model} uses BatchNorm")
         if not self.lr > 0:
@@ -126,18 +121,25 @@ class TrainConfig:
             raise ValueError(f"{self.device=} must be 'cpu' or 'cuda'")
 
     @property
+    def kind(self) -> ModelKind:
+        """The registered model kind (models/registry.py)."""
+        return model_kind(self.model)
+
+    @property
     def name(self) -> str:
-        return CHECKPOINT_NAMES[self.model]
+        return self.kind.checkpoint
 
     @property
     def is_classifier(self) -> bool:
-        return self.model in CLASSIFIER_KINDS
+        return self.kind.is_classifier
 
     @property
     def effective_weight_decay(self) -> float:
-        if self.weight_decay is not None:
-            return self.weight_decay
-        return 5e-4 if self.model.startswith("ffhnet") else 0.0
+        return self.weight_decay if self.weight_decay is not None else self.kind.weight_decay
+
+    @property
+    def run_size(self) -> RunSize:
+        return RunSize(self.bps_points, self.paper_size, self.width, self.num_blocks)
 
     @property
     def diffusion(self) -> DiffusionConfig:
@@ -146,10 +148,8 @@ class TrainConfig:
 
     @property
     def effective_lr_schedule(self) -> str:
-        """FACTS 4-5: the evaluators and FFHNet use a plateau scheduler; the sampler a constant LR by default."""
-        if self.lr_schedule is not None:
-            return self.lr_schedule
-        return "plateau" if self.model in ("evaluator", "ffhnet", "ffhnet-evaluator") else "constant"
+        """The run's schedule, else the kind's (FACTS 4-5: plateau for the evaluators and FFHNet, else constant)."""
+        return self.lr_schedule if self.lr_schedule is not None else self.kind.lr_schedule
 
     @property
     def uses_plateau(self) -> bool:
@@ -163,31 +163,11 @@ class TrainConfig:
 
 
 def default_model_config(config: TrainConfig):
-    """The model config for a run: the families' defaults, sized to the run's BPS basis, with the run's
-    dropout if it gives one."""
-    mc = _family_config(config)
+    """The model config for a run: the kind's default, sized to the run's BPS basis (and denoiser), with the
+    run's dropout if it gives one."""
+    mc = config.kind.default_config(config.run_size)
     if config.dropout is not None:
         if not hasattr(mc, "dropout"):
             raise ValueError(f"--dropout: {type(mc).__name__} has no dropout")
         mc = replace(mc, dropout=config.dropout)
     return mc
-
-
-def _family_config(config: TrainConfig):
-    K = config.bps_points
-    if config.model in SAMPLER_KINDS:
-        base = DexSamplerConfig.paper() if config.paper_size else DexSamplerConfig()
-        size = {k: v for k, v in (("width", config.width), ("num_blocks", config.num_blocks)) if v is not None}
-        base = replace(base, **size)
-        if config.model == "sampler-pn2":
-            return replace(base, encoder="pn2")
-        return replace(base, num_bps=K)
-    if config.model == "evaluator":
-        return DexEvaluatorConfig(num_bps=K)
-    if config.model == "ffhnet":
-        return FFHNetConfig(num_bps=K)
-    if config.model == "unidexgrasp":
-        return UniDexGraspConfig()
-    if config.model == "completion":
-        return ShapeCompleterConfig(num_bps=K)
-    return FFHNetEvaluatorConfig(num_bps=K)

@@ -24,7 +24,7 @@ import tempfile
 import time
 import warnings
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -35,10 +35,11 @@ from tqdm import tqdm
 from dexgrasp_system import paths
 from dexgrasp_system.grasp.representation import GraspNormalizer
 from dexgrasp_system.models.bps import BpsBasis
-from dexgrasp_system.models.checkpoint import MODEL_FAMILIES, load_checkpoint, save_checkpoint
-from dexgrasp_system.models.diffusion import DiffusionConfig, training_loss
+from dexgrasp_system.models.checkpoint import load_checkpoint, save_checkpoint
+from dexgrasp_system.models.diffusion import DiffusionConfig
+from dexgrasp_system.models.registry import model_kind
 from dexgrasp_system.train import ddp
-from dexgrasp_system.train.config import SAMPLER_KINDS, TrainConfig, default_model_config
+from dexgrasp_system.train.config import TrainConfig, default_model_config
 from dexgrasp_system.train.data import FeatureTable, build_table, count_labels, split_objects
 
 log = logging.getLogger(__name__)
@@ -107,9 +108,9 @@ def make_tables(config: TrainConfig, source, bps: BpsBasis, normalizer: GraspNor
                              f"training objects ({n_train} grasps, {positives} positives in the whole dataset): "
                              f"--model {config.model} trains on positives only; label the data or pick another "
                              "--protocol")
-    keep_clouds = config.model == "sampler-pn2"
-    kw = dict(positives_only=positives_only, keep_clouds=keep_clouds, progress=progress,
-              complete=config.model == "unidexgrasp")
+    condition = config.kind.condition
+    kw = dict(positives_only=positives_only, keep_clouds=condition == "cloud", progress=progress,
+              complete=condition == "complete_cloud")
     train_t = build_table(source, train_names, bps, normalizer, desc="train BPS", **kw)
     val_t = build_table(source, val_names, bps, normalizer, desc="val BPS", **kw)
     if config.is_classifier and train_t.num_positive in (0, len(train_t)):
@@ -197,11 +198,10 @@ def class_weight(label: torch.Tensor) -> float:
 
 
 class LossModule(nn.Module):
-    """forward(x (B, G), view_row (B,), label (B,)) -> (loss, {term: value}) for one model kind.
+    """forward(x (B, G), view_row (B,), label (B,)) -> (loss, {term: value}) for one model kind: the kind's
+    registered loss (models/registry.py) on the table's per-view tensors.
 
     Wrapping the loss in a Module lets DDP see the whole forward (FFHNet's loss is not `forward`).
-    Conditions are gathered from the table's per-view tensors here; the sampler encodes each
-    distinct view once per batch (cloud_index), as it does when planning.
     """
 
     def __init__(self, kind: str, model: nn.Module, bps: torch.Tensor, clouds: torch.Tensor | None,
@@ -209,26 +209,16 @@ class LossModule(nn.Module):
                  pos_weight: float | None = None, normalizer: GraspNormalizer | None = None):
         super().__init__()
         self.kind, self.model, self.generator = kind, model, generator
+        self.spec = model_kind(kind)
+        if self.spec.loss is None:
+            raise ValueError(f"model kind {kind!r} trains in a loop of its own, not through LossModule")
         self.normalizer = normalizer  # UniDexGrasp's ContactNet measures the hand in metres
         self.pos_weight = None if pos_weight is None else torch.tensor(float(pos_weight))
         self.diffusion = diffusion or DiffusionConfig()
         self.bps, self.clouds = bps, clouds  # plain attributes: not parameters, not buffers
 
     def forward(self, x, view_row, label):
-        if self.kind in SAMPLER_KINDS:
-            rows, cloud_index = torch.unique(view_row, return_inverse=True)
-            cond = self.bps[rows] if self.kind == "sampler" else self.clouds[rows]
-            loss = training_loss(self.model, x, cond, self.generator, cloud_index, self.diffusion)
-            return loss, {}
-        if self.kind == "unidexgrasp":
-            rows, cloud_index = torch.unique(view_row, return_inverse=True)
-            return self.model.loss(x, self.clouds[rows], cloud_index, self.normalizer, self.generator)
-        bps = self.bps[view_row]
-        if self.kind == "ffhnet":
-            return self.model.loss(x, bps, self.generator)
-        logits = self.model(x, bps)
-        pw = None if self.pos_weight is None else self.pos_weight.to(logits.device)
-        return nn.functional.binary_cross_entropy_with_logits(logits, label, pos_weight=pw), {"logits": logits}
+        return self.spec.loss(self, x, view_row, label)
 
 
 @torch.no_grad()
@@ -256,7 +246,7 @@ def evaluate(kind: str, model: nn.Module, table: FeatureTable, seed: int,
             n_neg += int((~y).sum())
     model.train(was_training)
     out = {"val_loss": total / len(table)}
-    if kind in ("evaluator", "ffhnet-evaluator"):
+    if model_kind(kind).is_classifier:
         out.update(val_accuracy=(tp + tn) / len(table), val_recall_pos=tp / n_pos if n_pos else None,
                    val_recall_neg=tn / n_neg if n_neg else None)
     return out
@@ -320,23 +310,14 @@ def _tensorboard(config: TrainConfig, info: ddp.DistInfo):
 
 
 def build_model(config: TrainConfig, model_config=None) -> nn.Module:
-    family = {"sampler": "dexsampler", "sampler-pn2": "dexsampler", "evaluator": "dexevaluator",
-              "ffhnet": "ffhnet", "ffhnet-evaluator": "ffhnet_evaluator", "unidexgrasp": "unidexgrasp"}[config.model]
-    model_cls, _ = MODEL_FAMILIES[family]
+    """The run's model: its kind's (models/registry.py), from model_config or the run's default config."""
     mc = model_config if model_config is not None else default_model_config(config)
-    if config.model in SAMPLER_KINDS:
-        want = "bps" if config.model == "sampler" else "pn2"
-        if mc.encoder != want:
-            raise ValueError(f"--model {config.model} needs a DexSamplerConfig with encoder='{want}', "
-                             f"got {mc.encoder!r}")
-    if getattr(mc, "encoder", "bps") == "bps" and hasattr(mc, "num_bps") and mc.num_bps != config.bps_points:
-        mc = replace(mc, num_bps=config.bps_points)
-    return model_cls(mc)
+    return config.kind.build(config.run_size, mc)
 
 
 def train(config: TrainConfig, source=None, model_config=None, command: str | None = None) -> TrainResult:
     """Trains one model kind (see the module docstring). `source` defaults to the dataset at config.data."""
-    if config.model == "completion":  # items are views, not grasps: its own loop (train/completion.py)
+    if config.kind.loss is None:  # the completer: items are views, not grasps; its own loop (train/completion.py)
         from dexgrasp_system.train.completion import train_completion
 
         source = source if source is not None else load_source(config)
@@ -359,7 +340,7 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
 
     start_step, state = 0, None
     if config.resume:
-        ck, start_step, state = load_resume(ckpt_path, state_path)
+        ck, start_step, state = load_resume(ckpt_path, state_path, family=config.kind.family)
         model, normalizer, bps = ck.model.train(), ck.normalizer, ck.bps
         if normalizer is None or bps is None:
             raise ValueError(f"--resume: checkpoint '{ckpt_path}' lacks its normaliser or BPS basis")
@@ -428,7 +409,7 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
                 "wall_s": round(time.time() - started, 1), "metrics": dict(metrics)}
         if pos_weight is not None:
             prov["class_balance"] = {"pos_weight": pos_weight}
-        if config.model in SAMPLER_KINDS:  # the noise schedule it was trained under
+        if config.kind.role == "diffusion":  # the noise schedule it was trained under
             prov["diffusion"] = dataclasses.asdict(config.diffusion)
         save_checkpoint(ckpt_path, model, normalizer, bps, prov, weights_dtype=config.save_dtype)
         save_state(state_path, {"step": step, "optimizer": opt.state_dict(), "epoch": stream.epoch,

@@ -1,0 +1,134 @@
+"""One place per planning method: the method families, the method-name grammar, and each family's sampling.
+
+A method name is [family][-egd][-esr1 | -esr2 | -tta][-cr][-ddim | -ddimt | -dpm | -dpmk | -unipc | -deis]:
+- family: `ffhnet` (CVAE baseline), `dexs-pn2` (DexSampler on PointNet++), `dexs-bps` (DexSampler on BPS),
+  `unidexgrasp` (UniDexGrasp's proposal, Table III's baseline: it wants a *complete* cloud);
+- `-egd`: evaluator-guided diffusion; `-esr1` / `-esr2`: evaluator-sampling refinement; `-tta`: UniDexGrasp's
+  test-time adaptation;
+- `-cr`: the top grasps refined against the observed cloud (planning/cloud_refine.py; beyond the paper);
+- a few-step solver suffix: that solver with `PlannerConfig.ddim_steps` (default FEW_STEPS) steps instead of
+  the T DDPM steps (diffusion families only).
+Each `MethodFamily` says which of these compose with it, which model kind (models/registry.py) generates its
+grasps, how it samples them, whether it wants the evaluator, and which of its methods the benches run by
+default. METHODS is every name the grammar allows; `parse_method` is the only parser.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+
+from dexgrasp_system.models.diffusion import FEW_STEP_SCHEDULERS, SchedulerKind, sample
+
+Refinement = Literal["none", "esr1", "esr2"]
+# Steps of the few-step solvers by default. Measured on the shipped x0-predicting sampler, side by side in
+# one run (bench grasps, 8 test + 8 egad_like objects, 2 views x 20 grasps): 5 steps of DPM-Solver++ 2M
+# give 17.7 % under strict and 98.8 % under dexdiffuser against DDPM-100's 18.8 % / 99.2 %, in 86 ms
+# against 1036 ms per view; 10 steps were worse (10.3 % strict). README "Few steps".
+FEW_STEPS = 5
+SOLVER_SUFFIXES = tuple(f"-{k}" for k in FEW_STEP_SCHEDULERS)
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    name: str
+    family: str
+    egd: bool
+    refinement: Refinement
+    scheduler: SchedulerKind
+    cloud_refine: bool = False  # -cr
+    tta: bool = False  # -tta (unidexgrasp only)
+
+
+# ------------------------------------------------------------------ how each family samples
+# sample(model, bps (1, K), cloud (1, N, 3), num_grasps, spec, generator, guidance, config) -> (B, G)
+# normalised grasps; config is the PlannerConfig, guidance EGD's hook or None.
+
+
+def _sample_cvae(model, bps, cloud, num_grasps, spec, generator, guidance, config) -> torch.Tensor:
+    return model.sample(bps, num_grasps, generator=generator)
+
+
+def _diffusion_sampler(condition: Literal["bps", "cloud"]) -> Callable:
+    def run(model, bps, cloud, num_grasps, spec, generator, guidance, config) -> torch.Tensor:
+        T = config.diffusion.num_train_timesteps
+        steps = (config.ddim_steps or min(FEW_STEPS, T)) if spec.scheduler in FEW_STEP_SCHEDULERS else T
+        cond = bps if condition == "bps" else cloud
+        return sample(model, cond, num_grasps, spec.scheduler, steps, generator, guidance, config.diffusion)
+    return run
+
+
+@dataclass(frozen=True)
+class MethodFamily:
+    name: str  # the method names' prefix
+    generator: str  # the model kind (models/registry.KINDS) that generates its grasps
+    variants: tuple[str, ...]  # the refinement suffixes that exist for it ("" for the plain family)
+    sample: Callable | None  # how it samples (None: a pipeline of its own in GraspPlanner)
+    cloud_refine: bool = True  # `-cr` composes with every variant
+    solvers: bool = False  # the few-step solver suffixes compose (diffusion families)
+    complete_cloud: bool = False  # plans on a complete object cloud, not the partial view (simulation only)
+    # "required": ESR, EGD and ranking use the DexEvaluator; "fallback": the DexEvaluator when loaded, else the
+    # family's own evaluator model kind; "none": ranks by its own density.
+    evaluator: Literal["required", "fallback", "none"] = "required"
+    own_evaluator: str | None = None  # the fallback's model kind
+    bench_grasps: tuple[str, ...] = ()  # its variants in `bench grasps`' default rows (Tables II/III)
+    bench_station: tuple[str, ...] = ()  # ... and in `bench station`'s (Table IV)
+
+    def methods(self) -> tuple[str, ...]:
+        return tuple(f"{self.name}{v}" for v in self.variants)
+
+
+FAMILIES: dict[str, MethodFamily] = {f.name: f for f in (
+    MethodFamily("ffhnet", "ffhnet", ("", "-esr1", "-esr2"), _sample_cvae, evaluator="fallback",
+                 own_evaluator="ffhnet-evaluator", bench_grasps=("", "-esr1", "-esr2"), bench_station=("", "-esr2")),
+    MethodFamily("dexs-pn2", "sampler-pn2", ("",), _diffusion_sampler("cloud"), solvers=True, bench_grasps=("",)),
+    MethodFamily("dexs-bps", "sampler", ("", "-esr1", "-esr2", "-egd", "-egd-esr1", "-egd-esr2"),
+                 _diffusion_sampler("bps"), solvers=True,
+                 bench_grasps=("", "-esr1", "-esr2", "-egd", "-egd-esr1", "-egd-esr2", "-ddim", "-esr2-ddim"),
+                 bench_station=("", "-esr2", "-egd", "-egd-esr2")),
+    MethodFamily("unidexgrasp", "unidexgrasp", ("", "-tta"), None, cloud_refine=False, complete_cloud=True,
+                 evaluator="none"),
+)}
+
+
+def _all_methods() -> tuple[str, ...]:
+    partial = [f for f in FAMILIES.values() if not f.complete_cloud]
+    base = [m for f in partial for m in f.methods()]
+    base += [f"{m}-cr" for f in partial if f.cloud_refine for m in f.methods()]
+    base += [m for f in FAMILIES.values() if f.complete_cloud for m in f.methods()]
+    family_of = {m: f for f in FAMILIES.values() for m in f.methods()}
+    solved = [f"{m}{sfx}" for sfx in SOLVER_SUFFIXES for m in base if family_of[m.removesuffix("-cr")].solvers]
+    return tuple(base + solved)
+
+
+METHODS: tuple[str, ...] = _all_methods()
+# The methods that plan on complete clouds (perception/complete.py; simulation only).
+COMPLETE_CLOUD_METHODS = tuple(m for f in FAMILIES.values() if f.complete_cloud for m in f.methods())
+
+
+def parse_method(name: str) -> MethodSpec:
+    """A DESIGN method name -> its parts; ValueError listing the known names otherwise."""
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; known methods: {', '.join(METHODS)}")
+    scheduler = next((sfx[1:] for sfx in SOLVER_SUFFIXES if name.endswith(sfx)), "ddpm")
+    base = name.removesuffix(f"-{scheduler}")
+    cloud_refine = base.endswith("-cr")
+    base = base.removesuffix("-cr")
+    family = next(f for f in sorted(FAMILIES, key=len, reverse=True) if base == f or base.startswith(f"{f}-"))
+    rest = base.removeprefix(family)
+    refinement: Refinement = "esr2" if rest.endswith("-esr2") else ("esr1" if rest.endswith("-esr1") else "none")
+    return MethodSpec(name, family, "-egd" in rest, refinement, scheduler, cloud_refine, rest.endswith("-tta"))
+
+
+def method_family(name: str) -> MethodFamily:
+    """The family of a method name (ValueError for an unknown name)."""
+    return FAMILIES[parse_method(name).family]
+
+
+def bench_methods(bench: Literal["grasps", "station"]) -> tuple[str, ...]:
+    """The methods a bench runs by default, family by family, from each family's registration."""
+    return tuple(f"{f.name}{v}" for f in FAMILIES.values() for v in (f.bench_grasps if bench == "grasps"
+                                                                      else f.bench_station))
