@@ -318,7 +318,7 @@ class GraspPlanner:
                           t_start: float) -> PlanResult:
         """UniDexGrasp on a complete cloud in O: re-centred at its centroid (U), sampled, adapted (-tta),
         ranked by the model's log density, and moved back to O."""
-        model = self.models["unidexgrasp"]
+        model = self.models[_key(FAMILIES[spec.family].generator)]
         device = next(model.parameters()).device
         cloud = torch.as_tensor(np.asarray(p_OP, dtype=np.float32) if not isinstance(p_OP, torch.Tensor) else p_OP)
         if cloud.ndim != 2 or cloud.shape[1] != 3 or not torch.is_floating_point(cloud):
