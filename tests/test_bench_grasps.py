@@ -44,6 +44,15 @@ def test_method_variants_parse_and_bad_ones_are_named():
         bench_grasps.parse_method_variant("dexs-nope")
     with pytest.raises(ValueError, match="bad planner override 'lr=3'"):
         bench_grasps.parse_method_variant("dexs-bps@lr=3")
+    assert bench_grasps.parse_method_variant("dexs-bps-cr@pg_lambda=0.5+pg_t_max=10") == (
+        "dexs-bps-cr", {"pg_lambda": 0.5, "pg_t_max": 10})
+    with pytest.raises(ValueError, match="bad planner override 'pg_t_max=1.5'"):
+        bench_grasps.parse_method_variant("dexs-bps@pg_t_max=1.5")
+    import dataclasses
+
+    from dexgrasp_system.planning.planner import PlannerConfig
+
+    assert set(bench_grasps._OVERRIDES) <= {f.name for f in dataclasses.fields(PlannerConfig)}
 
 
 def test_tiny_bench_grasps_plans_simulates_and_reports_every_set(tiny_weights, tmp_path):

@@ -299,3 +299,19 @@ def test_cr_passes_the_completers_hidden_surface_to_the_refinement(planner, clou
     with pytest.raises(ValueError, match="completer expects 32 BPS features but the basis has 64"):
         GraspPlanner(completer=ShapeCompleter(ShapeCompleterConfig(num_bps=32)), sampler=planner.models["sampler"],
                      bps=planner.bps, normalizer=planner.normalizer)
+
+
+def test_physics_guidance_steers_only_the_diffusion_families_and_is_unchanged_when_off(planner, cloud):
+    import dataclasses
+
+    def with_config(**kw):
+        return GraspPlanner(**planner.models, bps=planner.bps, normalizer=planner.normalizer,
+                            config=dataclasses.replace(planner.config, **kw))
+
+    base = planner.plan(cloud, 6, "dexs-bps", seed=3).grasps_O
+    np.testing.assert_array_equal(with_config(pg_lambda=1.0, pg_t_max=0).plan(cloud, 6, "dexs-bps", seed=3).grasps_O,
+                                  base)
+    guided = with_config(pg_lambda=1.0, pg_t_max=100).plan(cloud, 6, "dexs-bps", seed=3).grasps_O
+    assert np.isfinite(guided).all() and not np.allclose(guided, base)
+    np.testing.assert_array_equal(with_config(pg_lambda=1.0, pg_t_max=100).plan(cloud, 6, "ffhnet", seed=3).grasps_O,
+                                  planner.plan(cloud, 6, "ffhnet", seed=3).grasps_O)

@@ -18,7 +18,6 @@ Objects run as Ray tasks, one per object, on ``--workers`` local CPUs (default a
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 from pathlib import Path
 
@@ -49,7 +48,9 @@ PROTOCOLS = ("strict", "dexdiffuser")
 # Tables II/III's rows, as each method family registers them (planning/methods.py): the baselines, then
 # DexS-BPS with every refinement, then its DDIM variants.
 DEFAULT_METHODS = bench_methods("grasps")
-_CONFIG_FIELDS = {f.name: f.type for f in dataclasses.fields(PlannerConfig)}
+# The PlannerConfig numbers a method name may override after "@", and how each is read.
+_OVERRIDES = {"egd_lambda": float, "esr_steps": int, "esr_delta": float, "ddim_steps": int, "cr_top_k": int,
+              "pg_lambda": float, "pg_t_max": int, "pg_max_step": float}
 
 
 def parse_method_variant(name: str) -> tuple[str, dict]:
@@ -59,10 +60,13 @@ def parse_method_variant(name: str) -> tuple[str, dict]:
     overrides = {}
     for item in filter(None, opts.split("+")):
         key, eq, value = item.partition("=")
-        if not eq or key not in ("egd_lambda", "esr_steps", "esr_delta", "ddim_steps"):
+        if not eq or key not in _OVERRIDES:
             raise ValueError(f"bad planner override {item!r} in {name!r}; use KEY=VALUE with KEY one of "
-                             "egd_lambda, esr_steps, esr_delta, ddim_steps")
-        overrides[key] = int(value) if key in ("esr_steps", "ddim_steps") else float(value)
+                             f"{', '.join(_OVERRIDES)}")
+        try:
+            overrides[key] = _OVERRIDES[key](value)
+        except ValueError as e:
+            raise ValueError(f"bad planner override {item!r} in {name!r}: {e}") from e
     return base, overrides
 
 

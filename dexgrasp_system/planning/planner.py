@@ -82,6 +82,12 @@ class PlannerConfig:
     esr_delta: float = 0.001  # ESR proposal half-width, normalised grasp units
     cr_top_k: int = 32  # -cr refines this many of the best-scored grasps (the rest follow them, unrefined)
     cr_completion: bool = True  # -cr also keeps the hand out of the ShapeCompleter's unseen surface, when loaded
+    # Physics guidance of the diffusion families (planning/physics_guidance.py; beyond the paper): CR's energy
+    # steers the last pg_t_max denoising steps by -pg_lambda * its gradient, clipped per grasp to pg_max_step
+    # (normalised units). 0: off (bit-identical to unguided). It uses the completer's surface as -cr does.
+    pg_lambda: float = 0.0
+    pg_t_max: int = 20
+    pg_max_step: float = 0.02
 
     def __post_init__(self):
         if self.ddim_steps is not None and not 1 <= self.ddim_steps <= self.diffusion.num_train_timesteps:
@@ -94,6 +100,12 @@ class PlannerConfig:
             raise ValueError(f"{self.esr_delta=} must be > 0")
         if self.cr_top_k < 1:
             raise ValueError(f"{self.cr_top_k=} must be >= 1")
+        if not math.isfinite(self.pg_lambda) or self.pg_lambda < 0:
+            raise ValueError(f"{self.pg_lambda=} must be finite and >= 0")
+        if self.pg_t_max < 0:
+            raise ValueError(f"{self.pg_t_max=} must be >= 0")
+        if not (math.isfinite(self.pg_max_step) and self.pg_max_step > 0):
+            raise ValueError(f"{self.pg_max_step=} must be finite and > 0")
 
 
 @dataclass(frozen=True)
@@ -269,10 +281,25 @@ class GraspPlanner:
         bps = self.bps.encode(cloud).to(device)  # (1, K), once per cloud
         t1 = _now(device)
 
-        guidance = None
+        physics = c.pg_lambda > 0 and fam.solvers  # physics guidance: the diffusion families only
+        hidden = None  # the completer's prediction of the unseen surface, for -cr and physics guidance
+        if (spec.cloud_refine or physics) and self.models["completer"] is not None and c.cr_completion:
+            with torch.no_grad():
+                hidden = self.models["completer"](bps.float())[0].cpu()
+        guides = []
         if spec.egd:
-            guidance = make_egd_guidance(self.models["evaluator"], bps, c.egd_lambda, c.diffusion.num_train_timesteps,
-                                         c.egd_scale_by_variance, make_scheduler("ddpm", c.diffusion))
+            guides.append(make_egd_guidance(self.models["evaluator"], bps, c.egd_lambda,
+                                            c.diffusion.num_train_timesteps, c.egd_scale_by_variance,
+                                            make_scheduler("ddpm", c.diffusion)))
+        if physics:
+            from dexgrasp_system.planning.physics_guidance import make_physics_guidance
+
+            guides.append(make_physics_guidance(self._cloud_refiner(), self.normalizer, cloud[0].cpu(), hidden,
+                                                support_plane_O, c.pg_lambda, c.pg_t_max, c.pg_max_step))
+        guidance = guides[0] if len(guides) == 1 else None
+        if len(guides) == 2:
+            def guidance(x_t, t):
+                return guides[0](x_t, t) + guides[1](x_t, t)
         x = fam.sample(gen_model, bps, cloud.to(device), int(num_grasps), spec, generator, guidance, c)
         t2 = _now(device)
 
@@ -297,10 +324,6 @@ class GraspPlanner:
         t4 = _now(device)
         if spec.cloud_refine:  # the best K, refined against the cloud (and table), re-scored, still first
             k = min(c.cr_top_k, len(grasps_O))
-            hidden = None
-            if self.models["completer"] is not None and c.cr_completion:
-                with torch.no_grad():
-                    hidden = self.models["completer"](bps.float())[0].cpu()
             refined = self._cloud_refiner().refine(grasps_O[:k].cpu(), cloud[0].cpu(), support_plane_O,
                                                    hidden).grasps_O
             x_top = self.normalizer.normalize(refined.to(device=device, dtype=x.dtype))
