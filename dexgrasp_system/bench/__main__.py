@@ -17,6 +17,7 @@ SUITES = {
     "fidelity": "dexgrasp_system.bench.fidelity",
     "faults": "dexgrasp_system.bench.faults",
     "soak": "dexgrasp_system.bench.soak",
+    "speedups": "dexgrasp_system.bench.speedups",
 }
 PLANNED = ()
 

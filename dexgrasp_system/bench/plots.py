@@ -129,7 +129,35 @@ def plot_faults(rows: list[dict], path: str | Path) -> Path:
     return save_figure(fig, path)
 
 
-PLOTTERS = {"station": plot_station, "grasps": plot_grasps, "fidelity": plot_fidelity, "faults": plot_faults}
+def plot_speedups(rows: list[dict], path: str | Path) -> Path:
+    """Median planning ms per variant, one group per method, of a ``speedups`` report (log scale); hatched bars
+    gave different grasps from fp32."""
+    plt = pyplot()
+    ok = [r for r in rows if r.get("median_ms") is not None]
+    methods = list(dict.fromkeys(r["method"] for r in ok))
+    variants = list(dict.fromkeys(r["variant"] for r in ok))
+    fig, ax = plt.subplots(figsize=(max(6, 2.2 * len(methods)), 4.2))
+    x, width = np.arange(len(methods)), 0.8 / max(1, len(variants))
+    for k, v in enumerate(variants):
+        mine = {r["method"]: r for r in ok if r["variant"] == v}
+        for i, m in enumerate(methods):
+            if m in mine:
+                r = mine[m]
+                ax.bar(x[i] + (k - (len(variants) - 1) / 2) * width, r["median_ms"], width, color=f"C{k}",
+                       hatch=None if r.get("same_grasps") else "//", label=v)
+    ax.set_xticks(x, methods)
+    ax.set_yscale("log")
+    ax.set_ylabel("median ms for 200 grasps (log)")
+    ax.set_title("bench speedups (hatched: not the same grasps as fp32)")
+    ax.grid(axis="y", alpha=0.3)
+    handles, labels = ax.get_legend_handles_labels()
+    seen = dict(zip(labels, handles, strict=True))
+    ax.legend(seen.values(), seen.keys(), fontsize=8)
+    return save_figure(fig, path)
+
+
+PLOTTERS = {"station": plot_station, "grasps": plot_grasps, "fidelity": plot_fidelity, "faults": plot_faults,
+            "speedups": plot_speedups}
 
 
 def plot_report(json_path: str | Path) -> Path:

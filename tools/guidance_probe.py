@@ -1,0 +1,89 @@
+"""Probe: planner variants (bench grasps' METHOD@KEY=VALUE+... names) on named objects, e.g. held-out train objects,
+so that a planner number (physics guidance's pg_lambda, ...) is chosen without looking at test objects.
+
+For each object: bench grasps' own views (its seeds), every method planned and simulated under both protocols
+(bench.grasps.evaluate_object). One JSON line per (object, method) to --out; a table of the totals at the end
+(also from an existing --out with --table-only).
+
+  python tools/guidance_probe.py --names train_blob_0002,train_box_0022 --views 2 --grasps 20 \
+      --methods dexs-bps,dexs-bps@pg_lambda=0.1 --out /tmp/gp.jsonl
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+# Ten of the ShapeCompleter's held-out train objects, one per family (as tools/completion_probe.py's sweep).
+HELD_OUT = ("train_blob_0002,train_bottle_0005,train_box_0022,train_capsule_0011,train_convex_hull_0001,"
+            "train_cylinder_0002,train_ellipsoid_0004,train_goblet_0002,train_mug_0001,train_sphere_0015")
+
+
+def table(lines: list[dict]) -> str:
+    agg = defaultdict(lambda: {"n": 0, "strict": 0, "dexdiffuser": 0, "pen": [], "ms": []})
+    for d in lines:
+        a = agg[d["method"]]
+        a["n"] += d["n"]
+        a["strict"] += d["strict"]
+        a["dexdiffuser"] += d["dexdiffuser"]
+        a["pen"].append(d["pen_cm_mean"] * d["n"])
+        a["ms"] += d["plan_ms"]
+    out = ["| method | strict % | dexdiffuser % | mean max pen cm | plan ms (median per view) | grasps |",
+           "|---|---|---|---|---|---|"]
+    for m, a in agg.items():
+        n = max(a["n"], 1)
+        out.append(f"| {m} | {100 * a['strict'] / n:.1f} | {100 * a['dexdiffuser'] / n:.1f} | "
+                   f"{sum(a['pen']) / n:.2f} | {np.median(a['ms']):.0f} | {a['n']} |")
+    return "\n".join(out)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--names", default=HELD_OUT, help="comma-separated object names (default: 10 held-out train)")
+    ap.add_argument("--views", type=int, default=2)
+    ap.add_argument("--grasps", type=int, default=20)
+    ap.add_argument("--methods", required=True, help="comma-separated bench grasps method names (with @ overrides)")
+    ap.add_argument("--weights", default=None)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--table-only", action="store_true")
+    a = ap.parse_args()
+    out = Path(a.out)
+    if not a.table_only:
+        import torch
+        from tqdm import tqdm
+
+        from dexgrasp_system.bench.grasps import evaluate_object, parse_method_variant
+        from dexgrasp_system.objects import build_object, find_object
+        from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR
+
+        torch.set_num_threads(1)
+        methods = tuple(m for m in a.methods.split(",") if m)
+        for m in methods:
+            parse_method_variant(m)
+        done = set()
+        if out.is_file():
+            done = {(d["object"], d["method"]) for d in map(json.loads, out.read_text().splitlines())}
+        for name in tqdm([n for n in a.names.split(",") if n], desc="guidance probe", unit="object"):
+            todo = tuple(m for m in methods if (name, m) not in done)
+            if not todo:
+                continue
+            r = evaluate_object(build_object(find_object(name)), todo, a.views, a.grasps,
+                                a.weights or DEFAULT_WEIGHTS_DIR)
+            with out.open("a") as f:
+                for m in todo:
+                    if "error" in r[m]:
+                        raise SystemExit(f"{name} {m}: {r[m]['error']}")
+                    s = r[m]["success"]
+                    f.write(json.dumps({"object": name, "method": m, "n": int(len(s["strict"])),
+                                        "strict": int(s["strict"].sum()), "dexdiffuser": int(s["dexdiffuser"].sum()),
+                                        "pen_cm_mean": float(100 * np.mean(r[m]["penetration_m"])),
+                                        "plan_ms": [float(v) for v in r[m]["plan_ms"]]}) + "\n")
+    print(table([json.loads(x) for x in out.read_text().splitlines()]))
+
+
+if __name__ == "__main__":
+    main()
