@@ -57,9 +57,9 @@ def cloud() -> np.ndarray:
 
 def test_method_names_parse():
     assert set(DESIGN_METHODS) <= set(METHODS)
-    for sfx in ("-ddim", "-dpm", "-unipc"):
-        assert {m for m in METHODS if m.endswith(sfx)} == {f"{m}{cr}{sfx}" for m in DESIGN_METHODS for cr in ("", "-cr")
-                                                          if m.startswith("dexs")}
+    for sfx in ("-ddim", "-dpm", "-unipc"):  # the -pg forms (beyond DESIGN): tests/test_registry.py
+        assert {m for m in METHODS if m.endswith(sfx) and "-pg" not in m} == {
+            f"{m}{cr}{sfx}" for m in DESIGN_METHODS for cr in ("", "-cr") if m.startswith("dexs")}
     assert {"dexs-bps-cr", "dexs-bps-esr2-cr", "dexs-bps-egd-esr2-cr", "ffhnet-cr"} <= set(METHODS)
     s = parse_method("dexs-bps-egd-esr2-cr-dpm")
     assert (s.family, s.egd, s.refinement, s.cloud_refine, s.scheduler) == ("dexs-bps", True, "esr2", True, "dpm")
@@ -301,7 +301,7 @@ def test_cr_passes_the_completers_hidden_surface_to_the_refinement(planner, clou
                      bps=planner.bps, normalizer=planner.normalizer)
 
 
-def test_physics_guidance_steers_only_the_diffusion_families_and_is_unchanged_when_off(planner, cloud):
+def test_physics_guidance_steers_the_pg_methods_and_is_unguided_sampling_when_off(planner, cloud):
     import dataclasses
 
     def with_config(**kw):
@@ -309,9 +309,11 @@ def test_physics_guidance_steers_only_the_diffusion_families_and_is_unchanged_wh
                             config=dataclasses.replace(planner.config, **kw))
 
     base = planner.plan(cloud, 6, "dexs-bps", seed=3).grasps_O
-    np.testing.assert_array_equal(with_config(pg_lambda=1.0, pg_t_max=0).plan(cloud, 6, "dexs-bps", seed=3).grasps_O,
-                                  base)
-    guided = with_config(pg_lambda=1.0, pg_t_max=100).plan(cloud, 6, "dexs-bps", seed=3).grasps_O
+    for off in ({"pg_t_max": 0}, {"pg_lambda": 0.0}):  # bit-identical to unguided
+        np.testing.assert_array_equal(with_config(**off).plan(cloud, 6, "dexs-bps-pg", seed=3).grasps_O, base)
+    guided = with_config(pg_t_max=100).plan(cloud, 6, "dexs-bps-pg", seed=3).grasps_O
     assert np.isfinite(guided).all() and not np.allclose(guided, base)
-    np.testing.assert_array_equal(with_config(pg_lambda=1.0, pg_t_max=100).plan(cloud, 6, "ffhnet", seed=3).grasps_O,
-                                  planner.plan(cloud, 6, "ffhnet", seed=3).grasps_O)
+    np.testing.assert_array_equal(with_config(pg_t_max=100).plan(cloud, 6, "dexs-bps", seed=3).grasps_O, base)
+    assert parse_method("dexs-bps-egd-pg-esr2-cr").physics and not parse_method("dexs-bps-egd-esr2-cr").physics
+    with pytest.raises(ValueError, match="unknown method 'ffhnet-pg'"):
+        planner.plan(cloud, 6, "ffhnet-pg")

@@ -74,7 +74,7 @@ def test_unidexgrasp_plans_on_a_complete_cloud_and_is_translation_equivariant(mo
                            normalizer=GraspNormalizer.from_kinematics(allegro_kinematics()))
     assert planner.available_methods() == UNIDEX_METHODS  # no evaluator needed
     assert dataclasses.astuple(parse_method("unidexgrasp-tta"))[1:] == ("unidexgrasp", False, "none", "ddpm", False,
-                                                                       True)
+                                                                       True, False)
     cloud = sphere.numpy().astype(np.float32)
     shift = np.array([0.07, -0.03, 0.02], np.float32)  # off O's origin, as a complete cloud is
     for method in UNIDEX_METHODS:

@@ -20,11 +20,12 @@ SOLVERS = ("ddim", "ddimt", "dpm", "dpmk", "unipc", "deis")
 
 
 def _by_hand() -> set[str]:
-    """DESIGN's grammar, written out: the partial-view bases, each with -cr; UniDexGrasp's two; the solvers on
-    the DexSampler ones."""
+    """DESIGN's grammar (and -pg, beyond it), written out: the partial-view bases, each with -cr; UniDexGrasp's
+    two; the solvers on the DexSampler ones."""
     ffh = ["ffhnet", "ffhnet-esr1", "ffhnet-esr2"]
-    bps = ["dexs-bps" + r for r in ("", "-esr1", "-esr2", "-egd", "-egd-esr1", "-egd-esr2")]
-    bases = ffh + ["dexs-pn2"] + bps
+    bps = ["dexs-bps" + r for r in ("", "-esr1", "-esr2", "-egd", "-egd-esr1", "-egd-esr2", "-pg", "-pg-esr1",
+                                    "-pg-esr2", "-egd-pg", "-egd-pg-esr1", "-egd-pg-esr2")]
+    bases = ffh + ["dexs-pn2", "dexs-pn2-pg"] + bps
     with_cr = bases + [f"{m}-cr" for m in bases]
     solved = [f"{m}-{s}" for m in with_cr if m.startswith("dexs-") for s in SOLVERS]
     return set(with_cr) | {"unidexgrasp", "unidexgrasp-tta"} | set(solved)
@@ -32,7 +33,8 @@ def _by_hand() -> set[str]:
 
 def _name_of(spec) -> str:
     """A MethodSpec put back together by the grammar's order of suffixes."""
-    return "".join([spec.family, "-egd" if spec.egd else "", "" if spec.refinement == "none" else f"-{spec.refinement}",
+    return "".join([spec.family, "-egd" if spec.egd else "", "-pg" if spec.physics else "",
+                    "" if spec.refinement == "none" else f"-{spec.refinement}",
                     "-tta" if spec.tta else "", "-cr" if spec.cloud_refine else "",
                     "" if spec.scheduler == "ddpm" else f"-{spec.scheduler}"])
 
@@ -43,7 +45,8 @@ def test_the_grammar_allows_exactly_the_names_written_out_and_parses_them_back()
     for m in METHODS:
         assert _name_of(parse_method(m)) == m
     assert parse_method("dexs-pn2-cr-dpmk").family == "dexs-pn2" and method_family("ffhnet-cr").name == "ffhnet"
-    for bad in ("ffhnet-egd", "unidexgrasp-cr", "ffhnet-dpm", "dexs-bps-esr2-egd", "dexs", ""):
+    for bad in ("ffhnet-egd", "unidexgrasp-cr", "ffhnet-dpm", "dexs-bps-esr2-egd", "dexs-bps-pg-egd", "ffhnet-pg",
+                "unidexgrasp-pg", "dexs", ""):
         with pytest.raises(ValueError, match="unknown method"):
             parse_method(bad)
 

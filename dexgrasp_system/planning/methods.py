@@ -1,10 +1,11 @@
 """One place per planning method: the method families, the method-name grammar, and each family's sampling.
 
-A method name is [family][-egd][-esr1 | -esr2 | -tta][-cr][-ddim | -ddimt | -dpm | -dpmk | -unipc | -deis]:
+A method name is [family][-egd][-pg][-esr1 | -esr2 | -tta][-cr][-ddim | -ddimt | -dpm | -dpmk | -unipc | -deis]:
 - family: `ffhnet` (CVAE baseline), `dexs-pn2` (DexSampler on PointNet++), `dexs-bps` (DexSampler on BPS),
   `unidexgrasp` (UniDexGrasp's proposal, Table III's baseline: it wants a *complete* cloud);
-- `-egd`: evaluator-guided diffusion; `-esr1` / `-esr2`: evaluator-sampling refinement; `-tta`: UniDexGrasp's
-  test-time adaptation;
+- `-egd`: evaluator-guided diffusion; `-pg`: physics guidance, CR's energy guiding the last denoising steps
+  (planning/physics_guidance.py; beyond the paper); `-esr1` / `-esr2`: evaluator-sampling refinement; `-tta`:
+  UniDexGrasp's test-time adaptation;
 - `-cr`: the top grasps refined against the observed cloud (planning/cloud_refine.py; beyond the paper);
 - a few-step solver suffix: that solver with `PlannerConfig.ddim_steps` (default FEW_STEPS) steps instead of
   the T DDPM steps (diffusion families only).
@@ -41,6 +42,7 @@ class MethodSpec:
     scheduler: SchedulerKind
     cloud_refine: bool = False  # -cr
     tta: bool = False  # -tta (unidexgrasp only)
+    physics: bool = False  # -pg (diffusion families only)
 
 
 # ------------------------------------------------------------------ how each family samples
@@ -69,6 +71,7 @@ class MethodFamily:
     sample: Callable | None  # how it samples (None: a pipeline of its own in GraspPlanner)
     cloud_refine: bool = True  # `-cr` composes with every variant
     solvers: bool = False  # the few-step solver suffixes compose (diffusion families)
+    physics: bool = False  # `-pg` composes with every variant (diffusion families)
     complete_cloud: bool = False  # plans on a complete object cloud, not the partial view (simulation only)
     # "required": ESR, EGD and ranking use the DexEvaluator; "fallback": the DexEvaluator when loaded, else the
     # family's own evaluator model kind; "none": ranks by its own density.
@@ -78,15 +81,22 @@ class MethodFamily:
     bench_station: tuple[str, ...] = ()  # ... and in `bench station`'s (Table IV)
 
     def methods(self) -> tuple[str, ...]:
-        return tuple(f"{self.name}{v}" for v in self.variants)
+        plain = tuple(f"{self.name}{v}" for v in self.variants)
+        return plain + (tuple(f"{self.name}{_with_pg(v)}" for v in self.variants) if self.physics else ())
+
+
+def _with_pg(variant: str) -> str:
+    """A variant with `-pg` in its place in the grammar: after `-egd`, before the rest."""
+    return "-egd-pg" + variant.removeprefix("-egd") if variant.startswith("-egd") else "-pg" + variant
 
 
 FAMILIES: dict[str, MethodFamily] = {f.name: f for f in (
     MethodFamily("ffhnet", "ffhnet", ("", "-esr1", "-esr2"), _sample_cvae, evaluator="fallback",
                  own_evaluator="ffhnet-evaluator", bench_grasps=("", "-esr1", "-esr2"), bench_station=("", "-esr2")),
-    MethodFamily("dexs-pn2", "sampler-pn2", ("",), _diffusion_sampler("cloud"), solvers=True, bench_grasps=("",)),
+    MethodFamily("dexs-pn2", "sampler-pn2", ("",), _diffusion_sampler("cloud"), solvers=True, physics=True,
+                 bench_grasps=("",)),
     MethodFamily("dexs-bps", "sampler", ("", "-esr1", "-esr2", "-egd", "-egd-esr1", "-egd-esr2"),
-                 _diffusion_sampler("bps"), solvers=True,
+                 _diffusion_sampler("bps"), solvers=True, physics=True,
                  bench_grasps=("", "-esr1", "-esr2", "-egd", "-egd-esr1", "-egd-esr2", "-ddim", "-esr2-ddim"),
                  bench_station=("", "-esr2", "-egd", "-egd-esr2")),
     MethodFamily("unidexgrasp", "unidexgrasp", ("", "-tta"), None, cloud_refine=False, complete_cloud=True,
@@ -120,7 +130,8 @@ def parse_method(name: str) -> MethodSpec:
     family = next(f for f in sorted(FAMILIES, key=len, reverse=True) if base == f or base.startswith(f"{f}-"))
     rest = base.removeprefix(family)
     refinement: Refinement = "esr2" if rest.endswith("-esr2") else ("esr1" if rest.endswith("-esr1") else "none")
-    return MethodSpec(name, family, "-egd" in rest, refinement, scheduler, cloud_refine, rest.endswith("-tta"))
+    return MethodSpec(name, family, "-egd" in rest, refinement, scheduler, cloud_refine, rest.endswith("-tta"),
+                      "-pg" in rest)
 
 
 def method_family(name: str) -> MethodFamily:

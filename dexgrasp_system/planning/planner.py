@@ -4,7 +4,8 @@ The method names, their grammar and each family's sampling are registered in pla
 models (and their checkpoint files) in models/registry.py. In short, a name is a family (`ffhnet`,
 `dexs-pn2`, `dexs-bps`, `unidexgrasp`) with `-egd` (evaluator-guided diffusion), `-esr1` / `-esr2`
 (evaluator-sampling refinement), `-tta` (UniDexGrasp's test-time adaptation, planning/tta.py), `-cr` and a
-few-step solver suffix (`-ddim`, `-dpm`, ...) where the family allows them.
+few-step solver suffix (`-ddim`, `-dpm`, ...) where the family allows them; `-pg`: physics guidance
+(planning/physics_guidance.py; beyond the paper), CR's energy guiding the last denoising steps.
 - `-cr`: the top `PlannerConfig.cr_top_k` grasps refined against the observed cloud and, when given, the
   support plane (planning/cloud_refine.py; beyond the paper), then re-scored. When the planner has a
   ShapeCompleter (models/completion.py; `from_pretrained` loads it when its checkpoint is there) and
@@ -82,11 +83,13 @@ class PlannerConfig:
     esr_delta: float = 0.001  # ESR proposal half-width, normalised grasp units
     cr_top_k: int = 32  # -cr refines this many of the best-scored grasps (the rest follow them, unrefined)
     cr_completion: bool = True  # -cr also keeps the hand out of the ShapeCompleter's unseen surface, when loaded
-    # Physics guidance of the diffusion families (planning/physics_guidance.py; beyond the paper): CR's energy
-    # steers the last pg_t_max denoising steps by -pg_lambda * its gradient, clipped per grasp to pg_max_step
-    # (normalised units). 0: off (bit-identical to unguided). It uses the completer's surface as -cr does.
-    pg_lambda: float = 0.0
-    pg_t_max: int = 20
+    # -pg, physics guidance (planning/physics_guidance.py; beyond the paper): CR's energy steers the last
+    # pg_t_max denoising steps by -pg_lambda * its gradient, clipped per grasp to pg_max_step (normalised
+    # units); pg_lambda 0 is bit-identical to unguided. It uses the completer's surface as -cr does. Chosen on
+    # 10 held-out train objects (tools/guidance_probe.py, bench_results/guidance_probe.md): 5 steps beat 20 at
+    # a quarter of the cost, a 5x larger step clip hurt.
+    pg_lambda: float = 1.0
+    pg_t_max: int = 5
     pg_max_step: float = 0.02
 
     def __post_init__(self):
@@ -281,7 +284,7 @@ class GraspPlanner:
         bps = self.bps.encode(cloud).to(device)  # (1, K), once per cloud
         t1 = _now(device)
 
-        physics = c.pg_lambda > 0 and fam.solvers  # physics guidance: the diffusion families only
+        physics = spec.physics  # -pg
         hidden = None  # the completer's prediction of the unseen surface, for -cr and physics guidance
         if (spec.cloud_refine or physics) and self.models["completer"] is not None and c.cr_completion:
             with torch.no_grad():
