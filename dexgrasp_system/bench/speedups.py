@@ -30,6 +30,7 @@ from dexgrasp_system.bench.common import write_report
 DEFAULT_METHODS = ("dexs-bps-esr2", "dexs-bps-esr2-dpm")
 VARIANTS = ("fp32", "bf16", "compile", "2 threads")
 SAME_MM, SAME_RAD = 1.0, 0.01  # "the same grasps": every grasp within 1 mm and 0.01 rad of the fp32 one
+SLOW_S = 20.0  # a warm-up longer than this is followed by one timed plan, not ``repeats``
 
 
 def grasp_gap(ref: np.ndarray, other: np.ndarray) -> tuple[float, float]:
@@ -85,14 +86,15 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
                     t0 = time.perf_counter()
                     first = planner.plan(cloud, num_grasps=num_grasps, method=method, seed=0)  # warm-up
                     warm_s = time.perf_counter() - t0
+                    n = 1 if warm_s > SLOW_S else repeats  # a variant far slower than fp32: one timed plan
                     times = [planner.plan(cloud, num_grasps=num_grasps, method=method, seed=0).timings_ms["total"]
-                             for _ in range(repeats)]
+                             for _ in range(n)]
             except Exception as e:  # noqa: BLE001 (a variant that cannot run here is a row, not a crash)
                 rows.append(row | {"error": f"{type(e).__name__}: {str(e).splitlines()[0][:200]}"})
                 continue
             finally:
                 torch.set_num_threads(1)
-            row["median_ms"] = float(np.median(times))
+            row["median_ms"], row["repeats"] = float(np.median(times)), len(times)
             if variant == "compile":
                 row["compile_s"] = round(warm_s, 1)
             if ref is None:
