@@ -116,7 +116,7 @@ def make_planner(method: str, seed: int, weights: str | None = None, info: dict 
             info["timings_ms"] = dict(result.timings_ms)
         return result.grasps_O, result.timings_ms["total"]
 
-    plan.takes_support_plane = True  # the -cr methods keep the hand above the observed table
+    plan.takes_support_plane = True  # the -cr and -pg methods keep the hand above the observed table
     return plan
 
 
