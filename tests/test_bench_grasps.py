@@ -92,3 +92,17 @@ def test_bench_cli_rejects_options_a_suite_does_not_take_and_missing_weights(tmp
     assert "does not take views" in capsys.readouterr().err
     assert bench_main.main(["grasps", "--weights", str(tmp_path), "--json", str(tmp_path / "g.json")]) == 1
     assert "make train" in capsys.readouterr().err
+
+
+def test_goal_notes_take_the_best_dexdiffuser_method_on_the_unseen_sets():
+    def rows(method, strict, dexd, pen):
+        return [{"protocol": p, "set": s, "method": method, "success_rate": v, "max_penetration_cm": pen}
+                for s in ("test", "egad_like", "ycb_like") for p, v in (("strict", strict), ("dexdiffuser", dexd))]
+
+    notes = bench_grasps.goal_notes(rows("ffhnet", 0.1, 0.5, 2.0) + rows("dexs-bps", 0.2, 0.99, 1.2)
+                                    + rows("dexs-bps-esr2", 0.21, 0.98, 1.1) + rows("dexs-bps-cr", 0.5, 0.96, 0.8))
+    assert "best DexDiffuser method under strict: dexs-bps-cr 50.0% (goal >= 60%)" in notes
+    assert "dexs-bps-cr under dexdiffuser: 96.0%" in notes and "penetration: 0.80 cm" in notes
+    assert "dexs-bps - ffhnet = +10.0 points (goal >= +9)" in notes
+    assert "dexs-bps-esr2 - dexs-bps = +1.0 points (goal >= +5)" in notes
+    assert "no DexDiffuser method" in bench_grasps.goal_notes(rows("ffhnet", 0.1, 0.5, 2.0))

@@ -188,20 +188,25 @@ def wide_table(rows: list[dict]) -> str:
 
 
 def goal_notes(rows: list[dict]) -> str:
-    """The issue's quality goals, on test + egad_like under both protocols, from the rows."""
-    have = {r["method"] for r in rows if r.get("success_rate") is not None}
+    """Issue 15's quality goals on test + egad_like, from the rows: the best DexDiffuser method under strict
+    (>= 60 %), its dexdiffuser rate (>= 95 %) and mean max penetration (<= 0.5 cm), dexs-bps against ffhnet
+    (>= +9 points under strict) and ESR-2's gain (>= +5)."""
+    have = sorted({r["method"] for r in rows if r.get("success_rate") is not None and r["set"] in UNSEEN})
     lines = []
-    for p in PROTOCOLS:
-        if {"dexs-bps", "ffhnet"} <= have:
-            d = unseen_rate(rows, "dexs-bps", p) - unseen_rate(rows, "ffhnet", p)
-            lines.append(f"- {p}: dexs-bps - ffhnet = {d:+.1f} points (goal >= +9)")
-        if {"dexs-bps-esr2", "dexs-bps"} <= have:
-            d = unseen_rate(rows, "dexs-bps-esr2", p) - unseen_rate(rows, "dexs-bps", p)
-            lines.append(f"- {p}: dexs-bps-esr2 - dexs-bps = {d:+.1f} points (goal >= +5 under strict)")
-        if "dexs-bps" in have:
-            lines.append(f"- {p}: dexs-bps = {unseen_rate(rows, 'dexs-bps', p):.1f}% on test + egad_like "
-                         "(goals: >= 40% under strict, >= 95% under dexdiffuser)")
-    return "\n".join(lines)
+    dexs = [m for m in have if m.startswith("dexs-")]
+    if dexs:
+        best = max(dexs, key=lambda m: unseen_rate(rows, m, "strict"))
+        pen = [r["max_penetration_cm"] for r in rows if r["method"] == best and r["protocol"] == "strict"
+               and r["set"] in UNSEEN and r.get("max_penetration_cm") is not None]
+        lines += [f"- best DexDiffuser method under strict: {best} {unseen_rate(rows, best, 'strict'):.1f}% "
+                  "(goal >= 60%)",
+                  f"- {best} under dexdiffuser: {unseen_rate(rows, best, 'dexdiffuser'):.1f}% (goal >= 95%)",
+                  f"- {best} mean max penetration: {float(np.mean(pen)):.2f} cm (goal <= 0.5 cm)"]
+    for a, b, goal in (("dexs-bps", "ffhnet", 9), ("dexs-bps-esr2", "dexs-bps", 5)):
+        if {a, b} <= set(have):
+            d = unseen_rate(rows, a, "strict") - unseen_rate(rows, b, "strict")
+            lines.append(f"- strict: {a} - {b} = {d:+.1f} points (goal >= +{goal})")
+    return "\n".join(lines) or "- (no DexDiffuser method on test or egad_like in this run)"
 
 
 def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, ...] | None = None,
