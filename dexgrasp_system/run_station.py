@@ -149,10 +149,11 @@ def parse_args(argv=None) -> argparse.Namespace:
             ap.error(f"--faults: {e}")
     if args.method not in STATION_PLANNERS and not args.hold:
         from dexgrasp_system.planning import METHODS
+        from dexgrasp_system.planning.methods import unknown_method_hint
 
         if args.method not in METHODS:
-            ap.error(f"unknown --method '{args.method}'; choose {', '.join(STATION_PLANNERS)} or one of "
-                     f"{', '.join(METHODS)}")
+            ap.error(f"unknown --method '{args.method}'{unknown_method_hint(args.method)}; choose "
+                     f"{', '.join(STATION_PLANNERS)} or one of {', '.join(METHODS)}")
     return args
 
 

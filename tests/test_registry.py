@@ -14,7 +14,14 @@ from dexgrasp_system.models.bps import BpsBasis
 from dexgrasp_system.models.dexevaluator import DexEvaluator, DexEvaluatorConfig
 from dexgrasp_system.models.dexsampler import DexSamplerConfig
 from dexgrasp_system.models.registry import CHECKPOINT_NAMES, KINDS, MODEL_FAMILIES, RunSize, model_kind
-from dexgrasp_system.planning.methods import FAMILIES, METHODS, bench_methods, method_family, parse_method
+from dexgrasp_system.planning.methods import (
+    FAMILIES,
+    METHODS,
+    bench_methods,
+    method_family,
+    parse_method,
+    suggest_method,
+)
 
 SOLVERS = ("ddim", "ddimt", "dpm", "dpmk", "unipc", "deis")
 
@@ -45,6 +52,13 @@ def test_the_grammar_allows_exactly_the_names_written_out_and_parses_them_back()
     for m in METHODS:
         assert _name_of(parse_method(m)) == m
     assert parse_method("dexs-pn2-cr-dpmk").family == "dexs-pn2" and method_family("ffhnet-cr").name == "ffhnet"
+    assert suggest_method("dexs-bps-esr2-pg") == "dexs-bps-pg-esr2"
+    assert suggest_method("dexs-bps-dpm-cr-egd") == "dexs-bps-egd-cr-dpm"
+    assert suggest_method("ffhnet-cr-esr2") == "ffhnet-esr2-cr"
+    for none in ("dexs-bps-pg-esr2", "ffhnet-egd", "dexs-bps-esr2-esr2", "dexs-bps-foo", "nope", "dexs-bps-"):
+        assert suggest_method(none) is None
+    with pytest.raises(ValueError, match="unknown method 'dexs-bps-esr2-pg' \\(did you mean 'dexs-bps-pg-esr2'\\?"):
+        parse_method("dexs-bps-esr2-pg")
     for bad in ("ffhnet-egd", "unidexgrasp-cr", "ffhnet-dpm", "dexs-bps-esr2-egd", "dexs-bps-pg-egd", "ffhnet-pg",
                 "unidexgrasp-pg", "dexs", ""):
         with pytest.raises(ValueError, match="unknown method"):

@@ -119,10 +119,32 @@ METHODS: tuple[str, ...] = _all_methods()
 COMPLETE_CLOUD_METHODS = tuple(m for f in FAMILIES.values() if f.complete_cloud for m in f.methods())
 
 
+_SUFFIX_ORDER = ("egd", "pg", "esr1", "esr2", "tta", "cr", *FEW_STEP_SCHEDULERS)
+
+
+def suggest_method(name: str) -> str | None:
+    """The known method with ``name``'s suffixes in the grammar's order (e.g. dexs-bps-esr2-pg ->
+    dexs-bps-pg-esr2), if that differs from ``name`` and exists; else None."""
+    family = next((f for f in sorted(FAMILIES, key=len, reverse=True) if name.startswith(f"{f}-")), None)
+    if family is None:
+        return None
+    parts = name.removeprefix(family).strip("-").split("-")
+    if len(set(parts)) != len(parts) or not set(parts) <= set(_SUFFIX_ORDER):
+        return None
+    fixed = "-".join([family, *sorted(parts, key=_SUFFIX_ORDER.index)])
+    return fixed if fixed != name and fixed in METHODS else None
+
+
+def unknown_method_hint(name: str) -> str:
+    """' (did you mean X? ...)' for a name whose suffixes are only out of order, else ''."""
+    fixed = suggest_method(name)
+    return f" (did you mean {fixed!r}? suffixes go in the order -egd -pg -esr -cr -solver)" if fixed else ""
+
+
 def parse_method(name: str) -> MethodSpec:
     """A DESIGN method name -> its parts; ValueError listing the known names otherwise."""
     if name not in METHODS:
-        raise ValueError(f"unknown method {name!r}; known methods: {', '.join(METHODS)}")
+        raise ValueError(f"unknown method {name!r}{unknown_method_hint(name)}; known methods: {', '.join(METHODS)}")
     scheduler = next((sfx[1:] for sfx in SOLVER_SUFFIXES if name.endswith(sfx)), "ddpm")
     base = name.removesuffix(f"-{scheduler}")
     cloud_refine = base.endswith("-cr")

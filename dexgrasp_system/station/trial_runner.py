@@ -97,8 +97,10 @@ def make_planner(method: str, seed: int, weights: str | None = None, info: dict 
     from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR
 
     if method not in METHODS:
-        raise TrialSetupError(f"unknown method '{method}'; choose {', '.join(STATION_PLANNERS)} or one of "
-                              f"{', '.join(METHODS)}")
+        from dexgrasp_system.planning.methods import unknown_method_hint
+
+        raise TrialSetupError(f"unknown method '{method}'{unknown_method_hint(method)}; choose "
+                              f"{', '.join(STATION_PLANNERS)} or one of {', '.join(METHODS)}")
     try:
         planner = GraspPlanner.shared(weights or DEFAULT_WEIGHTS_DIR)
     except FileNotFoundError as e:
