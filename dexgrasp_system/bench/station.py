@@ -34,7 +34,8 @@ METHODS = ("oracle", *bench_methods("station"))
 # oracle: the execution ceiling (station/oracle.py), first in every table.
 TRIAL_KEYS = ("method", "object", "yaw_deg", "success", "failure_reason", "planner_ms", "ik_ms", "ik_attempts",
               "num_candidates", "chosen_index", "chosen_score", "trial_wall_s", "sim_time_s", "table_rejected",
-              "grasps_tried", "search_budget_exhausted", "contact_normal_force_N")
+              "grasps_tried", "search_budget_exhausted", "contact_normal_force_N", "chosen_grasp_M")
+MD_HIDDEN = ("chosen_grasp_M",)  # in the JSON rows, not in the markdown table
 
 
 def probe_columns(s: dict) -> dict:
@@ -153,8 +154,10 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
     trials.sort(key=lambda t: (methods.index(t["method"]), objects.index(t["object"]), t["yaw_deg"]))
     rows = summarize(trials, methods, objects, yaws)
     jp = Path(json_path) if json_path else RESULTS_DIR / "station.json"
+    columns = [k for k in dict.fromkeys(k for t in trials for k in t) if k not in MD_HIDDEN]
     report = write_report("station", trials, jp, "Every trial of `bench station` (per-method summary: "
-                          f"`{jp.stem}_summary.md`).")
+                          f"`{jp.stem}_summary.md`; the JSON rows also hold each executed grasp in M, "
+                          "`chosen_grasp_M`).", columns=columns)
     plot_station(trials, jp.with_suffix(".png"))
     notes = (f"Columns per object: successes out of {len(yaws)} yaw(s) ({', '.join(f'{y:.0f}' for y in yaws)} deg); "
              "avg_% over all trials. planner_ms: GraspPlanner.plan for 200 grasps, all stages; ik_ms / ik_attempts: "

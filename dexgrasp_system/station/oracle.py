@@ -59,7 +59,7 @@ def held_grasps_M(object_name: str, root=None) -> np.ndarray:
     return np.asarray(grasps[order], dtype=np.float64)
 
 
-def _true_X_WM(station, scenario, what: str) -> np.ndarray:
+def true_X_WM(station, scenario, what: str) -> np.ndarray:
     """The object's pose at rest, before the trial, from the simulator (OracleError on the hardware)."""
     if not station.diagram.HasOutputPort("sim_only.body_poses"):
         raise OracleError(f"{what} is simulation only: it reads the true object pose, which the hardware "
@@ -70,7 +70,7 @@ def _true_X_WM(station, scenario, what: str) -> np.ndarray:
 
 def oracle_plan_factory(station, scenario, root=None) -> Callable:
     """``plan_factory(X_WO) -> plan(p_OP)`` for GraspPlannerSystem, on a simulated station (sim only)."""
-    X_WM = _true_X_WM(station, scenario, f"--method {ORACLE}")
+    X_WM = true_X_WM(station, scenario, f"--method {ORACLE}")
     g_M = held_grasps_M(scenario.object.name, root)
 
     def factory(X_WO):
@@ -90,7 +90,7 @@ def complete_cloud_plan_factory(station, scenario, plan: Callable) -> Callable:
     (perception/complete.py: the whole mesh surface through the true X_WM) instead of the camera's p_OP."""
     from dexgrasp_system.perception.complete import complete_cloud_M, points_in_O
 
-    X_WM = _true_X_WM(station, scenario, "--complete-cloud")
+    X_WM = true_X_WM(station, scenario, "--complete-cloud")
     if station.object_model is None:
         raise OracleError("--complete-cloud needs the object's mesh; the station YAML's own box has none "
                           "(pick a library object or a mesh file)")

@@ -207,6 +207,12 @@ def _run_trial(spec: TrialSpec, meshcat) -> dict:
         filmstrip = Path(spec.record).with_name("filmstrip.png") if spec.record else None
         summary = pick_and_rotate.run_trial(station, scenario, plan=plan, meshcat=meshcat, seed=seed,
                                             filmstrip_path=filmstrip, plan_factory=factory)
+        if summary.get("chosen_grasp_W") is not None:  # the executed grasp in the object's frame, for replaying
+            from dexgrasp_system.grasp.frames import transform_grasps  # it in the hand-only grasp trial
+            from dexgrasp_system.station.oracle import true_X_WM
+
+            X_MW = np.linalg.inv(true_X_WM(station, scenario, "chosen_grasp_M"))
+            summary["chosen_grasp_M"] = transform_grasps(X_MW, np.asarray([summary["chosen_grasp_W"]]))[0].tolist()
     summary.update({"method": spec.method, "object": scenario.object.name, "yaw_deg": scenario.object.yaw_deg,
                     "seed": seed, "replay_path": write_replay(meshcat, spec.record), "station": str(spec.station),
                     "hardware_path": hardware})

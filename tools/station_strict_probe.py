@@ -1,0 +1,51 @@
+"""Probe: do the grasps the station executed hold in the hand-only `strict` grasp trial?
+
+Reads a `bench station` JSON (its rows carry each executed grasp in the object's frame, `chosen_grasp_M`),
+replays every executed grasp in the grasp-trial simulator under `strict` on the true mesh, and cross-tabulates
+per method: held in the station x held in the hand-only trial. A grasp that holds in the hand-only trial but
+not in the station was lost by the execution; one that fails both was a bad grasp.
+
+  python tools/station_strict_probe.py bench_results/station_executed.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+
+import numpy as np
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("report")
+    ap.add_argument("--protocol", default="strict")
+    a = ap.parse_args()
+    from dexgrasp_system.objects import build_object, find_object
+    from dexgrasp_system.sim.trial import GraspTrialSimulator
+
+    rows = [r for r in json.load(open(a.report))["rows"] if r.get("chosen_grasp_M") is not None]
+    if not rows:
+        raise SystemExit(f"{a.report}: no rows with chosen_grasp_M (run bench station at a commit that records it)")
+    by_obj = defaultdict(list)
+    for r in rows:
+        by_obj[r["object"]].append(r)
+    cells = defaultdict(lambda: defaultdict(int))
+    for name, mine in by_obj.items():
+        sim = GraspTrialSimulator(build_object(find_object(name)), a.protocol)
+        held = sim.run(np.asarray([r["chosen_grasp_M"] for r in mine], dtype=float)).success
+        for r, h in zip(mine, held, strict=True):
+            cells[r["method"]][(bool(r["success"]), bool(h))] += 1
+    print(f"| method | executed | held in the station | held hand-only ({a.protocol}) | held hand-only, lost in the "
+          "station | held in the station, not hand-only | failed both |")
+    print("|---|---|---|---|---|---|---|")
+    for m, c in cells.items():
+        n = sum(c.values())
+        station = c[(True, True)] + c[(True, False)]
+        hand = c[(True, True)] + c[(False, True)]
+        print(f"| {m} | {n} | {station} | {hand} | {c[(False, True)]} | {c[(True, False)]} | {c[(False, False)]} |")
+
+
+if __name__ == "__main__":
+    main()
