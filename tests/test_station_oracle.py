@@ -101,3 +101,25 @@ def test_the_complete_cloud_reaches_o_through_the_true_object_pose_and_the_box_i
     box = load_scenario()
     with pytest.raises(OracleError, match="needs the object's mesh"):
         complete_cloud_plan_factory(make_sim_station(box), box, print)
+
+
+def test_the_trial_records_its_executed_grasp_in_the_objects_frame(monkeypatch):
+    """chosen_grasp_M: the executed grasp through the true object pose, X_WM X_MH = X_WH (for replaying it in
+    the hand-only grasp trial, tools/station_strict_probe.py)."""
+    from dexgrasp_system.station import pick_and_rotate, trial_runner
+
+    g_W = held_grasps_M("cracker_box")[:1].copy()
+    g_W[0, :3] += [0.55, 0.02, 0.12]  # any grasp in W
+    poses = []
+
+    def fake_trial(station, scenario, **kw):
+        body = station.plant.GetBodyByName(scenario.object.name, station.object_instance)
+        poses.append(station.plant.GetDefaultFloatingBaseBodyPose(body).GetAsMatrix4())
+        return {"success": False, "failure_reason": "", "chosen_grasp_W": g_W[0].tolist()}
+
+    monkeypatch.setattr(pick_and_rotate, "run_trial", fake_trial)
+    s = trial_runner.run_trial(trial_runner.TrialSpec(object="cracker_box", yaw_deg=72.0, method="heuristic"))
+    g_M = np.asarray([s["chosen_grasp_M"]])
+    assert np.allclose(poses[0] @ grasp_poses(g_M), grasp_poses(g_W), atol=1e-9)
+    assert np.array_equal(g_M[:, 9:], g_W[:, 9:])
+    assert not np.allclose(g_M[:, :3], g_W[:, :3])  # the object is not at W's origin
