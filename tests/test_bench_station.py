@@ -49,7 +49,17 @@ def test_one_station_trial_row_has_the_reported_columns():
     if not row["failure_reason"].startswith("error"):
         assert row["planner_ms"] > 0 and row["trial_wall_s"] > 0 and row["num_candidates"] == 200
         assert row["table_rejected"] >= 0 and {"moved_close_cm", "max_rise_cm"} <= set(row)
+    g = row.pop("chosen_grasp_M")  # the executed grasp, which run() writes beside the report
+    assert g is None or len(g) == 25
     assert all(not isinstance(v, dict | list) for v in row.values())  # flat, as DESIGN's rows are
+
+
+def test_the_executed_grasps_go_beside_the_flat_rows():
+    trials = [{"method": "m", "object": "o", "yaw_deg": 0.0, "success": True, "chosen_grasp_M": [0.1] * 25},
+              {"method": "m", "object": "o", "yaw_deg": 72.0, "success": False, "chosen_grasp_M": None}]
+    flat, executed = bench_station.split_executed(trials)
+    assert [set(r) for r in flat] == [{"method", "object", "yaw_deg", "success"}] * 2
+    assert executed == [{"method": "m", "object": "o", "yaw_deg": 0.0, "chosen_grasp_M": [0.1] * 25}]
 
 
 def test_probe_columns_read_the_probe_keys():

@@ -1,6 +1,6 @@
 """Probe: do the grasps the station executed hold in the hand-only `strict` grasp trial?
 
-Reads a `bench station` JSON (its rows carry each executed grasp in the object's frame, `chosen_grasp_M`),
+Reads a `bench station` report and, beside it, its executed grasps in the object's frame (REPORT_grasps.json),
 replays every executed grasp in the grasp-trial simulator under `strict` on the true mesh, and cross-tabulates
 per method: held in the station x held in the hand-only trial. A grasp that holds in the hand-only trial but
 not in the station was lost by the execution; one that fails both was a bad grasp.
@@ -22,12 +22,17 @@ def main():
     ap.add_argument("report")
     ap.add_argument("--protocol", default="strict")
     a = ap.parse_args()
+    from pathlib import Path
+
     from dexgrasp_system.objects import build_object, find_object
     from dexgrasp_system.sim.trial import GraspTrialSimulator
 
-    rows = [r for r in json.load(open(a.report))["rows"] if r.get("chosen_grasp_M") is not None]
-    if not rows:
-        raise SystemExit(f"{a.report}: no rows with chosen_grasp_M (run bench station at a commit that records it)")
+    report = Path(a.report)
+    grasps = report.with_name(f"{report.stem}_grasps.json")
+    if not grasps.is_file():
+        raise SystemExit(f"{grasps} is missing (bench station writes it beside its report since it records them)")
+    success = {(r["method"], r["object"], r["yaw_deg"]): r["success"] for r in json.loads(report.read_text())["rows"]}
+    rows = [g | {"success": success[(g["method"], g["object"], g["yaw_deg"])]} for g in json.loads(grasps.read_text())]
     by_obj = defaultdict(list)
     for r in rows:
         by_obj[r["object"]].append(r)

@@ -55,10 +55,7 @@ def main(argv=None) -> int:
         return 1
     from dexgrasp_system.bench.common import markdown_table
 
-    rows = report["rows"]  # columns that hold arrays (a grasp per row) are in the JSON, not on the screen
-    columns = [k for k in dict.fromkeys(k for r in rows for k in r)
-               if not any(isinstance(r.get(k), list) for r in rows)]
-    print(markdown_table(rows, columns))
+    print(markdown_table(report["rows"]))
     return 0
 
 

@@ -16,12 +16,14 @@ camera sees one). ``--quick``: 2 objects x 1 yaw.
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from dexgrasp_system.atomic import atomic_write_text
 from dexgrasp_system.bench.common import RESULTS_DIR, write_report
 from dexgrasp_system.bench.plots import plot_station
 from dexgrasp_system.planning.methods import bench_methods
@@ -34,8 +36,7 @@ METHODS = ("oracle", *bench_methods("station"))
 # oracle: the execution ceiling (station/oracle.py), first in every table.
 TRIAL_KEYS = ("method", "object", "yaw_deg", "success", "failure_reason", "planner_ms", "ik_ms", "ik_attempts",
               "num_candidates", "chosen_index", "chosen_score", "trial_wall_s", "sim_time_s", "table_rejected",
-              "grasps_tried", "search_budget_exhausted", "contact_normal_force_N", "chosen_grasp_M")
-MD_HIDDEN = ("chosen_grasp_M",)  # in the JSON rows, not in the markdown table
+              "grasps_tried", "search_budget_exhausted", "contact_normal_force_N")
 
 
 def probe_columns(s: dict) -> dict:
@@ -68,10 +69,22 @@ def one_trial(method: str, obj: str, yaw: float, weights: str | None, seed: int 
     except (TrialSetupError, ValueError, RuntimeError) as e:
         return {"method": method, "object": obj, "yaw_deg": yaw, "success": False,
                 "failure_reason": f"error: {e}"}
-    row = {k: s.get(k) for k in TRIAL_KEYS} | probe_columns(s)
+    row = {k: s.get(k) for k in TRIAL_KEYS} | probe_columns(s) | {"chosen_grasp_M": s.get("chosen_grasp_M")}
     if s.get("sim_time_s") and s.get("trial_wall_s"):
         row["real_time_factor"] = s["sim_time_s"] / s["trial_wall_s"]
     return row
+
+
+def split_executed(trials: list[dict]) -> tuple[list[dict], list[dict]]:
+    """(the trial rows without their executed grasp, flat as DESIGN's rows are; [{method, object, yaw_deg,
+    chosen_grasp_M}] for the trials that executed one), for the report and its ``_grasps.json``."""
+    flat, executed = [], []
+    for t in trials:
+        row = {k: v for k, v in t.items() if k != "chosen_grasp_M"}
+        flat.append(row)
+        if t.get("chosen_grasp_M") is not None:
+            executed.append({k: t[k] for k in ("method", "object", "yaw_deg", "chosen_grasp_M")})
+    return flat, executed
 
 
 def trial_batch(method: str, obj: str, yaws, weights: str | None) -> list[dict]:
@@ -154,10 +167,11 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
     trials.sort(key=lambda t: (methods.index(t["method"]), objects.index(t["object"]), t["yaw_deg"]))
     rows = summarize(trials, methods, objects, yaws)
     jp = Path(json_path) if json_path else RESULTS_DIR / "station.json"
-    columns = [k for k in dict.fromkeys(k for t in trials for k in t) if k not in MD_HIDDEN]
+    trials, executed = split_executed(trials)
+    atomic_write_text(jp.with_name(f"{jp.stem}_grasps.json"), json.dumps(executed) + "\n")
     report = write_report("station", trials, jp, "Every trial of `bench station` (per-method summary: "
-                          f"`{jp.stem}_summary.md`; the JSON rows also hold each executed grasp in M, "
-                          "`chosen_grasp_M`).", columns=columns)
+                          f"`{jp.stem}_summary.md`; each executed grasp in the object's frame M: "
+                          f"`{jp.stem}_grasps.json`).")
     plot_station(trials, jp.with_suffix(".png"))
     notes = (f"Columns per object: successes out of {len(yaws)} yaw(s) ({', '.join(f'{y:.0f}' for y in yaws)} deg); "
              "avg_% over all trials. planner_ms: GraspPlanner.plan for 200 grasps, all stages; ik_ms / ik_attempts: "
