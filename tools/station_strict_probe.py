@@ -37,19 +37,24 @@ def main():
     for r in rows:
         by_obj[r["object"]].append(r)
     cells = defaultdict(lambda: defaultdict(int))
+    pen = defaultdict(list)  # start penetration (mm) of the grasps held in the station but not hand-only
     for name, mine in by_obj.items():
         sim = GraspTrialSimulator(build_object(find_object(name)), a.protocol)
-        held = sim.run(np.asarray([r["chosen_grasp_M"] for r in mine], dtype=float)).success
-        for r, h in zip(mine, held, strict=True):
+        res = sim.run(np.asarray([r["chosen_grasp_M"] for r in mine], dtype=float))
+        for r, h, d in zip(mine, res.success, res.initial_penetration_m, strict=True):
             cells[r["method"]][(bool(r["success"]), bool(h))] += 1
+            if r["success"] and not h:
+                pen[r["method"]].append(1000 * float(d))
     print(f"| method | executed | held in the station | held hand-only ({a.protocol}) | held hand-only, lost in the "
-          "station | held in the station, not hand-only | failed both |")
+          "station | held in the station, not hand-only (median start penetration mm) | failed both |")
     print("|---|---|---|---|---|---|---|")
     for m, c in cells.items():
         n = sum(c.values())
         station = c[(True, True)] + c[(True, False)]
         hand = c[(True, True)] + c[(False, True)]
-        print(f"| {m} | {n} | {station} | {hand} | {c[(False, True)]} | {c[(True, False)]} | {c[(False, False)]} |")
+        med = f" ({np.median(pen[m]):.1f})" if pen[m] else ""
+        lost, forgiven, both = c[(False, True)], c[(True, False)], c[(False, False)]
+        print(f"| {m} | {n} | {station} | {hand} | {lost} | {forgiven}{med} | {both} |")
 
 
 if __name__ == "__main__":
