@@ -31,18 +31,19 @@ def test_bench_station_rejects_a_mesh_dir(tmp_path):
         bench_station.run(mesh_dir=tmp_path)
 
 
-@pytest.mark.slow
 def test_bench_station_refuses_an_unknown_method_before_any_trial(tmp_path, monkeypatch):
     def no_trials(*a, **k):
         raise AssertionError("a trial ran")
 
     monkeypatch.setattr(bench_station, "one_trial", no_trials)
     monkeypatch.setattr(bench_station, "trial_batch", no_trials)
-    with pytest.raises(ValueError, match="unknown method.*dexs-bps-esr2-pg; choose heuristic, oracle or one of ffhnet"):
+    with pytest.raises(ValueError, match="unknown method.*dexs-bps-esr2-pg \\(did you mean 'dexs-bps-pg-esr2'.*; "
+                                         "choose heuristic, oracle or one of ffhnet"):
         bench_station.run(methods=("oracle", "dexs-bps-esr2-pg"), json_path=tmp_path / "s.json", workers=1)
     assert not (tmp_path / "s.json").exists()
 
 
+@pytest.mark.slow
 def test_one_station_trial_row_has_the_reported_columns():
     row = bench_station.one_trial("dexs-bps-ddim", "sugar_box", 0.0, None)
     assert row["object"] == "sugar_box" and isinstance(row["success"], bool)
