@@ -32,16 +32,9 @@ def test_it_pushes_a_hand_inside_the_box_out_by_at_most_its_step(setup):
     assert torch.all(torch.linalg.vector_norm(delta, dim=1) <= 0.02 + 1e-6)
     assert torch.all(delta[:, 0] > 0)  # out along the +x face's normal: the palm faces -x from outside it
     x_step = x.double()
-    e = [refiner.energies(norm.denormalize(xx), refiner_cloud(refiner, cloud), None)["total"]
-         for xx in (x_step, x_step + delta.double())]
+    points, _ = refiner.prepare(cloud)  # the subsample the guidance uses (the same fixed one as CR)
+    e = [refiner.energies(norm.denormalize(xx), points, None)["total"] for xx in (x_step, x_step + delta.double())]
     assert torch.all(e[1] < e[0])
-
-
-def refiner_cloud(refiner, cloud):
-    """The subsample the guidance uses (the same fixed one as CR)."""
-    n = refiner.cfg.cloud_points
-    pick = np.sort(np.random.default_rng(refiner._seed).choice(len(cloud), n, False))
-    return torch.as_tensor(cloud[pick], dtype=torch.float64)
 
 
 def test_it_is_off_at_lambda_zero_and_on_noisy_steps(setup):

@@ -134,6 +134,27 @@ class CloudRefiner:
 
     # ---- the refinement ---------------------------------------------------------------------------
 
+    def prepare(self, p_OP, plane_O=None, hidden_O=None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(the points the energy tests, (N', 3) float64: a fixed subsample of ``cloud_points`` of the observed
+        cloud, then every ``hidden_O`` point; the unit-normal plane (4,) or None). ValueError for non-finite
+        points, an empty cloud or a plane without a normal."""
+        n = self.cfg.cloud_points
+        cloud = torch.as_tensor(np.asarray(p_OP), dtype=torch.float64).reshape(-1, 3)
+        hidden = torch.as_tensor(np.asarray(hidden_O if hidden_O is not None else np.zeros((0, 3))),
+                                 dtype=torch.float64).reshape(-1, 3)
+        if not (torch.isfinite(cloud).all() and torch.isfinite(hidden).all()) or not len(cloud):
+            raise ValueError("CloudRefiner.refine: grasps and clouds must be finite, and the cloud non-empty")
+        if len(cloud) > n:
+            pick = np.random.default_rng(self._seed).choice(len(cloud), n, replace=False)
+            cloud = cloud[torch.as_tensor(np.sort(pick))]
+        plane = None if plane_O is None else torch.as_tensor(np.asarray(plane_O), dtype=torch.float64).reshape(4)
+        if plane is not None:
+            norm = torch.linalg.vector_norm(plane[:3])
+            if not norm > 0:
+                raise ValueError(f"CloudRefiner.refine: plane_O={plane.tolist()} has no normal")
+            plane = plane / norm
+        return torch.cat([cloud, hidden]), plane
+
     def refine(self, grasps_O, p_OP, plane_O=None, hidden_O=None) -> CloudRefineResult:
         """Refines metric grasps (B, 25) in O against the cloud (N, 3) in O and the plane [a, b, c, d] in O
         (a x + b y + c z + d = 0, (a, b, c) the unit normal pointing up; None: no table term).
@@ -141,22 +162,9 @@ class CloudRefiner:
         used in full beside the observed cloud's subsample, in every term that the cloud enters."""
         c = self.cfg
         g0 = torch.as_tensor(np.asarray(grasps_O), dtype=torch.float64).reshape(-1, 25)
-        cloud = torch.as_tensor(np.asarray(p_OP), dtype=torch.float64).reshape(-1, 3)
-        hidden = torch.as_tensor(np.asarray(hidden_O if hidden_O is not None else np.zeros((0, 3))),
-                                 dtype=torch.float64).reshape(-1, 3)
-        if not (torch.isfinite(g0).all() and torch.isfinite(cloud).all() and torch.isfinite(hidden).all()) \
-                or not len(cloud):
+        if not torch.isfinite(g0).all():
             raise ValueError("CloudRefiner.refine: grasps and clouds must be finite, and the cloud non-empty")
-        if len(cloud) > c.cloud_points:
-            pick = np.random.default_rng(self._seed).choice(len(cloud), c.cloud_points, replace=False)
-            cloud = cloud[torch.as_tensor(np.sort(pick))]
-        cloud = torch.cat([cloud, hidden])
-        plane = None if plane_O is None else torch.as_tensor(np.asarray(plane_O), dtype=torch.float64).reshape(4)
-        if plane is not None:
-            norm = torch.linalg.vector_norm(plane[:3])
-            if not norm > 0:
-                raise ValueError(f"CloudRefiner.refine: plane_O={plane.tolist()} has no normal")
-            plane = plane / norm
+        cloud, plane = self.prepare(p_OP, plane_O, hidden_O)
         t0 = g0[:, :3].clone()
         with torch.no_grad():
             before = self.energies(g0, cloud, plane, t0)

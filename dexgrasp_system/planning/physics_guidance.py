@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import torch
 
 from dexgrasp_system.grasp.representation import GraspNormalizer
@@ -23,24 +22,15 @@ from dexgrasp_system.models.diffusion import GuidanceFn
 
 def make_physics_guidance(refiner, normalizer: GraspNormalizer, p_OP, hidden_O=None, plane_O=None,
                           lam: float = 0.0, t_max: int = 20, max_step: float = 0.02) -> GuidanceFn:
-    """The guidance_fn(x_t (B, G), t) of the module docstring; ``refiner`` a CloudRefiner (its energy and its
-    cloud subsample size), ``p_OP`` (N, 3) and ``hidden_O`` (M, 3) in O, ``plane_O`` [a, b, c, d] or None."""
+    """The guidance_fn(x_t (B, G), t) of the module docstring; ``refiner`` a CloudRefiner (its energy, and the
+    cloud and plane it prepares), ``p_OP`` (N, 3) and ``hidden_O`` (M, 3) in O, ``plane_O`` [a, b, c, d] or None."""
     if not (math.isfinite(lam) and lam >= 0):
         raise ValueError(f"physics guidance lam={lam} must be finite and >= 0")
     if isinstance(t_max, bool) or not isinstance(t_max, int) or t_max < 0:
         raise ValueError(f"physics guidance t_max={t_max!r} must be an integer >= 0")
     if not (math.isfinite(max_step) and max_step > 0):
         raise ValueError(f"physics guidance max_step={max_step} must be finite and > 0")
-    cloud = torch.as_tensor(np.asarray(p_OP), dtype=torch.float64).reshape(-1, 3)
-    n = refiner.cfg.cloud_points
-    if len(cloud) > n:  # the same fixed subsample CR takes
-        cloud = cloud[torch.as_tensor(np.sort(np.random.default_rng(refiner._seed).choice(len(cloud), n, False)))]
-    if hidden_O is not None:
-        cloud = torch.cat([cloud, torch.as_tensor(np.asarray(hidden_O), dtype=torch.float64).reshape(-1, 3)])
-    plane = None
-    if plane_O is not None:
-        plane = torch.as_tensor(np.asarray(plane_O), dtype=torch.float64).reshape(4)
-        plane = plane / torch.linalg.vector_norm(plane[:3])
+    cloud, plane = refiner.prepare(p_OP, plane_O, hidden_O)  # the points and plane CR's energy tests
 
     def guidance_fn(x_t: torch.Tensor, t: int) -> torch.Tensor:
         if lam == 0 or int(t) >= t_max:
