@@ -106,15 +106,23 @@ class ModelKind:
     def is_classifier(self) -> bool:
         return self.role == "classifier"
 
+    @property
+    def encoder(self) -> str | None:
+        """The condition encoder the kind's config must name (the samplers' "bps" / "pn2"), or None."""
+        return getattr(self.default_config(RunSize()), "encoder", None)
+
+    def check_encoder(self, config, label: str) -> None:
+        """ValueError, naming ``label``, when ``config`` names another encoder than the kind's."""
+        if self.encoder is not None and config.encoder != self.encoder:
+            raise ValueError(f"{label} needs a {self.config_cls.__name__} with encoder='{self.encoder}', "
+                             f"got {config.encoder!r}")
+
     def build(self, run: RunSize | None = None, config=None) -> nn.Module:
         """The kind's model from ``config`` (default: the run's default config), checked against the kind."""
         mc = config if config is not None else self.default_config(run or RunSize())
         if not isinstance(mc, self.config_cls):
             raise ValueError(f"--model {self.name} needs a {self.config_cls.__name__}, got {type(mc).__name__}")
-        want = getattr(self.default_config(RunSize()), "encoder", None)
-        if want is not None and mc.encoder != want:
-            raise ValueError(f"--model {self.name} needs a {self.config_cls.__name__} with encoder='{want}', "
-                             f"got {mc.encoder!r}")
+        self.check_encoder(mc, f"--model {self.name}")
         if run is not None and getattr(mc, "encoder", "bps") == "bps" and hasattr(mc, "num_bps") \
                 and mc.num_bps != run.num_bps:
             mc = replace(mc, num_bps=run.num_bps)

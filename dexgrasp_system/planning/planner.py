@@ -38,7 +38,7 @@ from dexgrasp_system.models.bps import BpsBasis
 from dexgrasp_system.models.dexevaluator import DexEvaluator
 from dexgrasp_system.models.diffusion import DiffusionConfig, make_scheduler
 from dexgrasp_system.models.layers import config_from_dict
-from dexgrasp_system.models.registry import BY_PLANNER_ARG, KINDS, RunSize
+from dexgrasp_system.models.registry import BY_PLANNER_ARG, KINDS
 from dexgrasp_system.paths import PACKAGE_DIR
 from dexgrasp_system.planning.methods import (  # noqa: F401 (re-exported: the planner's public names)
     COMPLETE_CLOUD_METHODS,
@@ -168,9 +168,7 @@ class GraspPlanner:
             kind = BY_PLANNER_ARG[name]
             if not isinstance(m, kind.model_cls):
                 raise ValueError(f"{name} must be a {kind.model_cls.__name__}, got {type(m).__name__}")
-            encoder = getattr(kind.default_config(RunSize()), "encoder", None)
-            if encoder is not None and m.config.encoder != encoder:
-                raise ValueError(f"{name} must use the {encoder!r} encoder, got encoder={m.config.encoder!r}")
+            kind.check_encoder(m.config, name)
             m.eval()
             k = getattr(m.config, "num_bps", None)
             if kind.condition == "bps" and k != bps.num_points:
