@@ -148,12 +148,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         except FaultSpecError as e:
             ap.error(f"--faults: {e}")
     if args.method not in STATION_PLANNERS and not args.hold:
-        from dexgrasp_system.planning import METHODS
-        from dexgrasp_system.planning.methods import unknown_method_hint
+        from dexgrasp_system.station.trial_runner import unknown_method
 
-        if args.method not in METHODS:
-            ap.error(f"unknown --method '{args.method}'{unknown_method_hint(args.method)}; choose "
-                     f"{', '.join(STATION_PLANNERS)} or one of {', '.join(METHODS)}")
+        if error := unknown_method(args.method, "--method"):
+            ap.error(error)
     return args
 
 

@@ -124,14 +124,11 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
     if mesh_dir is not None:
         raise ValueError("bench station uses the ycb_like objects; --mesh-dir does not apply")
     methods = tuple(methods or METHODS)
-    from dexgrasp_system.planning.methods import METHODS as PLANNER_METHODS
-    from dexgrasp_system.planning.methods import unknown_method_hint
-    from dexgrasp_system.station.trial_runner import STATION_PLANNERS
+    from dexgrasp_system.station.trial_runner import unknown_method
 
-    unknown = [m for m in methods if m not in STATION_PLANNERS and m not in PLANNER_METHODS]
-    if unknown:  # before any trial: each would only record the same error
-        raise ValueError(f"unknown method(s) {', '.join(m + unknown_method_hint(m) for m in unknown)}; choose "
-                         f"{', '.join(STATION_PLANNERS)} or one of {', '.join(PLANNER_METHODS)}")
+    for m in methods:  # before any trial: each would only record the same error
+        if error := unknown_method(m):
+            raise ValueError(error)
     n_obj = objects_per_set or (2 if quick else len(OBJECTS))
     if yaws is not None and not 1 <= yaws <= len(YAWS):
         raise ValueError(f"--yaws {yaws} must be in [1, {len(YAWS)}]")

@@ -88,6 +88,17 @@ def apply_object(scenario, spec: TrialSpec) -> None:
         obj.yaw_deg = float(spec.yaw_deg)
 
 
+def unknown_method(method: str, what: str = "method") -> str | None:
+    """The error for a name that is neither a station planner nor a GraspPlanner method (``what`` names it
+    in the message: "method", "--method"); None for a known one."""
+    from dexgrasp_system.planning.methods import METHODS, unknown_method_hint
+
+    if method in STATION_PLANNERS or method in METHODS:
+        return None
+    return (f"unknown {what} '{method}'{unknown_method_hint(method)}; choose {', '.join(STATION_PLANNERS)} or one "
+            f"of {', '.join(METHODS)}")
+
+
 def make_planner(method: str, seed: int, weights: str | None = None, info: dict | None = None):
     """The planner callable for the trial: (p_OP) -> (grasps_O best first, planner_ms), for a DexDiffuser
     or baseline method of GraspPlanner (the shipped weights by default, loaded once per process and
@@ -97,10 +108,7 @@ def make_planner(method: str, seed: int, weights: str | None = None, info: dict 
     from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR
 
     if method not in METHODS:
-        from dexgrasp_system.planning.methods import unknown_method_hint
-
-        raise TrialSetupError(f"unknown method '{method}'{unknown_method_hint(method)}; choose "
-                              f"{', '.join(STATION_PLANNERS)} or one of {', '.join(METHODS)}")
+        raise TrialSetupError(unknown_method(method) or f"'{method}' is a station planner, not a GraspPlanner method")
     try:
         planner = GraspPlanner.shared(weights or DEFAULT_WEIGHTS_DIR)
     except FileNotFoundError as e:
