@@ -9,20 +9,80 @@ GraspPlanner with its weights). Measured: 34 MB per trial with the heuristic pla
 learned one, in one process (``bench soak``).
 
 ``release_python_systems(diagram)`` clears the attributes of every Python-defined system in it (and in
-its sub-diagrams), which drops those references; the C++ shells that stay behind are small. The
-diagram must not be used afterwards. tests/test_drake_release.py checks that it still frees a
+its sub-diagrams), which drops those references. What then stays is the system itself, kept alive by the
+callbacks it gave the C++ side (a bound method or a lambda holds ``self``): 0.5 MB per trial. So every
+system of the package derives from ``ReleasableLeafSystem``, whose Declare* calls hand C++ a
+``_Relay`` instead of the callback, and release empties the relays too; then the whole system is freed.
+The diagram must not be used afterwards. tests/test_drake_release.py checks that it still frees a
 diagram, so that a Drake upgrade that changes this is noticed.
 """
 
 from __future__ import annotations
 
 import functools
+import types
+
+from pydrake.systems.framework import Diagram, LeafSystem
+
+# The LeafSystem methods that store a callback on the C++ side.
+_CALLBACK_DECLARATIONS = (
+    "DeclareVectorOutputPort", "DeclareAbstractOutputPort", "DeclareStateOutputPort",
+    "DeclarePeriodicDiscreteUpdateEvent", "DeclarePeriodicUnrestrictedUpdateEvent", "DeclarePeriodicPublishEvent",
+    "DeclareInitializationDiscreteUpdateEvent", "DeclareInitializationUnrestrictedUpdateEvent",
+    "DeclareInitializationPublishEvent", "DeclarePerStepDiscreteUpdateEvent", "DeclarePerStepUnrestrictedUpdateEvent",
+    "DeclarePerStepPublishEvent", "DeclareForcedPublishEvent", "DeclareForcedDiscreteUpdateEvent",
+    "DeclareForcedUnrestrictedUpdateEvent",
+)
+_CALLBACK_TYPES = (types.FunctionType, types.MethodType, functools.partial)
+
+
+class _Relay:
+    """What C++ holds in place of a Python callback: calls it until ``release`` drops it."""
+
+    __slots__ = ("fn",)
+
+    def __init__(self, fn):
+        self.fn = fn
+
+    def __call__(self, *args):
+        if self.fn is None:
+            raise RuntimeError("this system was released (drake_release.release_python_systems); its diagram "
+                               "cannot be used again")
+        return self.fn(*args)
+
+
+def _relayed(name: str):
+    base = getattr(LeafSystem, name)
+
+    def declare(self, *args, **kwargs):
+        relays = self.__dict__.setdefault("_drake_release_relays", [])
+
+        def relay(a):
+            if isinstance(a, _CALLBACK_TYPES):
+                relays.append(_Relay(a))
+                return relays[-1]
+            return a
+
+        return base(self, *map(relay, args), **{k: relay(v) for k, v in kwargs.items()})
+
+    declare.__name__ = declare.__qualname__ = name
+    declare.__doc__ = f"LeafSystem.{name}, with its callbacks relayed (drake_release.py)."
+    return declare
+
+
+class ReleasableLeafSystem(LeafSystem):
+    """A LeafSystem that ``release_python_systems`` frees whole: its declared callbacks reach C++ through
+    relays that release empties (see the module docstring). Use it as LeafSystem."""
+
+
+for _name in _CALLBACK_DECLARATIONS:
+    if hasattr(LeafSystem, _name):
+        setattr(ReleasableLeafSystem, _name, _relayed(_name))
 
 
 def release_python_systems(root) -> int:
-    """Clears the ``__dict__`` of every Python-defined system in the Diagram ``root`` (recursively);
-    returns how many. The diagram is unusable afterwards."""
-    from pydrake.systems.framework import Diagram
+    """Empties the relays and clears the ``__dict__`` of every Python-defined system in the Diagram
+    ``root`` (recursively); returns how many. The diagram is unusable afterwards."""
 
     n, stack = 0, [root]
     while stack:
@@ -30,6 +90,8 @@ def release_python_systems(root) -> int:
         if isinstance(system, Diagram):
             stack.extend(system.GetSystems())
         if not type(system).__module__.startswith("pydrake"):
+            for relay in system.__dict__.get("_drake_release_relays", ()):
+                relay.fn = None
             system.__dict__.clear()
             n += 1
     return n

@@ -12,7 +12,7 @@ import weakref
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
-from dexgrasp_system.drake_release import release_python_systems
+from dexgrasp_system.drake_release import ReleasableLeafSystem, release_python_systems
 
 
 class _Holder(LeafSystem):
@@ -57,6 +57,71 @@ def test_without_release_pydrake_still_keeps_python_systems_alive():
     assert ref() is not None
 
 
+class _Callbacks(ReleasableLeafSystem):
+    """Each way a system of the package hands C++ a callback: a bound method, a lambda on self, an event."""
+
+    def __init__(self):
+        super().__init__()
+        self.DeclareVectorInputPort("u", 1)
+        self.DeclareVectorOutputPort("y", 1, self._calc)
+        self.DeclareVectorOutputPort("z", 1, lambda context, output: output.SetFromVector([self.gain]))
+        self.DeclarePeriodicPublishEvent(0.1, 0.0, self._publish)
+        self.gain, self.published = 2.0, 0
+
+    def _calc(self, context, output):
+        output.SetFromVector(self.get_input_port().Eval(context) * self.gain)
+
+    def _publish(self, context):
+        self.published += 1
+
+
+def _callbacks_diagram():
+    builder = DiagramBuilder()
+    a, b = builder.AddSystem(_Callbacks()), builder.AddSystem(_Callbacks())
+    builder.Connect(a.get_output_port(0), b.get_input_port())
+    builder.ExportInput(a.get_input_port())
+    return builder.Build(), a, b
+
+
+def test_releasable_systems_work_as_leaf_systems():
+    from pydrake.systems.analysis import Simulator
+
+    diagram, a, b = _callbacks_diagram()
+    simulator = Simulator(diagram)
+    diagram.get_input_port().FixValue(simulator.get_mutable_context(), [1.5])
+    simulator.AdvanceTo(0.35)
+    context = simulator.get_context()
+    np.testing.assert_allclose(b.get_output_port(0).Eval(b.GetMyContextFromRoot(context)), [6.0])  # 1.5 * 2 * 2
+    np.testing.assert_allclose(a.get_output_port(1).Eval(a.GetMyContextFromRoot(context)), [2.0])
+    assert a.published == b.published == 4  # t = 0, 0.1, 0.2, 0.3
+
+
+def test_release_frees_releasable_systems_whole_but_not_plain_ones():
+    """A plain LeafSystem's shell outlives release (its callbacks hold it: 0.5 MB per trial); a
+    ReleasableLeafSystem's does not. If the second half fails, Drake frees them by itself now."""
+    diagram, a, b = _callbacks_diagram()
+    refs = [weakref.ref(a), weakref.ref(b), weakref.ref(diagram)]
+    assert release_python_systems(diagram) == 2
+    del diagram, a, b
+    gc.collect()
+    assert [r() for r in refs] == [None, None, None]
+
+    plain = weakref.ref(_diagram(None).GetSystems()[0])
+    gc.collect()
+    assert plain() is not None
+
+
+def test_a_released_system_says_so_when_it_is_used_again():
+    import pytest
+
+    diagram, a, _ = _callbacks_diagram()
+    context = diagram.CreateDefaultContext()
+    diagram.get_input_port().FixValue(context, [1.0])
+    release_python_systems(diagram)
+    with pytest.raises(RuntimeError, match="released"):
+        a.get_output_port(0).Eval(a.GetMyContextFromRoot(context))
+
+
 def test_run_trial_frees_the_trial_and_station_diagrams():
     from dexgrasp_system.station.pick_and_rotate import run_trial
     from dexgrasp_system.station.scenario import load_scenario
@@ -65,11 +130,18 @@ def test_run_trial_frees_the_trial_and_station_diagrams():
     scenario = load_scenario()
     station = make_sim_station(scenario)
     plant = weakref.ref(station.plant)
+    before = _live_python_systems()
     out = run_trial(station, scenario, plan=lambda p_OP: (np.zeros((0, 25)), 0.1))
     assert out["outcome"] == "no feasible grasp"
     del station
     gc.collect()
     assert plant() is None
+    assert _live_python_systems() <= before  # the trial's own systems are gone too, not only their diagram
+
+
+def _live_python_systems() -> int:
+    gc.collect()
+    return sum(issubclass(type(o), LeafSystem) and not type(o).__module__.startswith("pydrake") for o in gc.get_objects())
 
 
 def _rss_growth_per_build(add_plant, builds: int = 16) -> float:
@@ -170,3 +242,23 @@ def test_trial_runner_gives_memory_back_after_a_trial_even_when_it_fails(monkeyp
     with pytest.raises(RuntimeError, match="the trial broke"):
         trial_runner.run_trial(trial_runner.TrialSpec())
     assert calls == [1]
+
+
+def test_every_system_of_the_package_is_releasable():
+    import importlib
+    import pkgutil
+
+    import dexgrasp_system
+
+    for module in pkgutil.walk_packages(dexgrasp_system.__path__, "dexgrasp_system."):
+        if module.name.endswith("__main__"):
+            continue
+        importlib.import_module(module.name)
+    ours, stack = [], [LeafSystem]
+    while stack:
+        cls = stack.pop()
+        stack.extend(cls.__subclasses__())
+        if cls.__module__.startswith("dexgrasp_system.") and cls is not ReleasableLeafSystem:
+            ours.append(cls)
+    assert len(ours) >= 15
+    assert [c.__qualname__ for c in ours if not issubclass(c, ReleasableLeafSystem)] == []

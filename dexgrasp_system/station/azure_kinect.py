@@ -23,8 +23,9 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.perception import PointCloud
-from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus
 
+from dexgrasp_system.drake_release import ReleasableLeafSystem
 from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV, CameraModel
 from dexgrasp_system.station.camera_lcm import back_project_depth, points_cloud
 
@@ -63,7 +64,7 @@ def depth_capture_to_points_W(capture, X_WC: RigidTransform, intrinsics: str = "
     return X_WC.multiply(p_CP) if p_CP.shape[1] else np.zeros((3, 0))
 
 
-class AzureKinectSource(LeafSystem):
+class AzureKinectSource(ReleasableLeafSystem):
     """Output ``point_cloud``: the Azure Kinect's latest depth capture as a Drake PointCloud in W.
 
     The device is opened and started here (so a missing pyk4a, SDK or camera fails when the diagram is

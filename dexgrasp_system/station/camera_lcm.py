@@ -18,8 +18,8 @@ from drake import lcmt_image, lcmt_image_array, lcmt_point_cloud, lcmt_point_clo
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.perception import BaseField, Fields, PointCloud
-from pydrake.systems.framework import LeafSystem
 
+from dexgrasp_system.drake_release import ReleasableLeafSystem
 from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV, CameraModel
 
 WORLD_FRAME_NAME = "world"
@@ -167,7 +167,7 @@ class _ReceiverState:
     report: CameraReport = CameraReport()
 
 
-class _GuardedCloudReceiver(LeafSystem):
+class _GuardedCloudReceiver(ReleasableLeafSystem):
     """Input ``lcm_type`` message -> outputs ``point_cloud`` (Drake PointCloud in W, the last accepted one;
     empty before the first) and ``report`` (CameraReport). See the module docstring."""
 

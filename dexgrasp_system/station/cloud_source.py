@@ -32,8 +32,8 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.perception import PointCloud
-from pydrake.systems.framework import LeafSystem
 
+from dexgrasp_system.drake_release import ReleasableLeafSystem
 from dexgrasp_system.perception.segmentation import ObjectCloud, SegmentationConfig, SegmentationError, segment_object
 from dexgrasp_system.station.background import RequestSystem
 
@@ -94,7 +94,7 @@ class CloudResult:
         return self.cloud
 
 
-class CloudSource(RequestSystem, LeafSystem):
+class CloudSource(RequestSystem, ReleasableLeafSystem):
     """Segments the object from a point cloud in W; see the module docstring for ports and failures.
 
     config: the segmentation numbers (stations/perception.yaml). X_WC: the camera pose, fixed; when
@@ -106,7 +106,7 @@ class CloudSource(RequestSystem, LeafSystem):
 
     def __init__(self, config: SegmentationConfig, X_WC: RigidTransform | None = None, seed: int | None = None,
                  hint_p_W=None, period: float = 0.01, background: bool = False):
-        LeafSystem.__init__(self)
+        ReleasableLeafSystem.__init__(self)
         self._config = config
         self._seed = config.random_seed if seed is None else int(seed)
         self._hint_p_W = None if hint_p_W is None else np.asarray(hint_p_W, dtype=np.float64).reshape(3).copy()

@@ -19,9 +19,9 @@ import dataclasses as dc
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
+from dexgrasp_system.drake_release import ReleasableLeafSystem
 from dexgrasp_system.station.supervisor import TrialProgress
 
 # (supervisor phase, label): the frame is taken when the phase has finished.
@@ -74,7 +74,7 @@ def hand_surface_W(grasp_W: np.ndarray, num_points: int = 600) -> np.ndarray:
     return p_HP @ X_WH[:3, :3].T + X_WH[:3, 3]
 
 
-class FilmstripRecorder(LeafSystem):
+class FilmstripRecorder(ReleasableLeafSystem):
     """See the module docstring. ``object_body``: the object's BodyIndex in the plant; ``p_MV`` (N, 3): points
     of the object in its frame M (mesh vertices or box corners), for its lowest point."""
 

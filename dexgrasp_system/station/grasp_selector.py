@@ -26,8 +26,8 @@ import time
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import LeafSystem
 
+from dexgrasp_system.drake_release import ReleasableLeafSystem
 from dexgrasp_system.planning.motion import TrialMotion
 from dexgrasp_system.station.background import RequestSystem
 from dexgrasp_system.station.cloud_source import ObservedCloud
@@ -112,11 +112,11 @@ def select_grasp(g: PlannedGrasps, obs: ObservedCloud, q_arm, q_hand, q_home_pan
     return SelectedGrasp(g.request, motion, int(idx), "", report, wall_ms)
 
 
-class GraspSelector(RequestSystem, LeafSystem):
+class GraspSelector(RequestSystem, ReleasableLeafSystem):
     """See the module docstring. ``config``: the TrialConfig; ``q_home_panda`` (7,): the arm's home."""
 
     def __init__(self, config, q_home_panda, period: float = 0.01, background: bool = False):
-        LeafSystem.__init__(self)
+        ReleasableLeafSystem.__init__(self)
         self._cfg, self._q_home = config, np.array(q_home_panda, float)
         self._grasps = self.DeclareAbstractInputPort("grasps", AbstractValue.Make(PlannedGrasps()))
         self._cloud = self.DeclareAbstractInputPort("cloud", AbstractValue.Make(ObservedCloud()))

@@ -6,10 +6,12 @@ Simulation-only stand-in for what the Franka's and the Allegro's own controllers
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector
+
+from dexgrasp_system.drake_release import ReleasableLeafSystem
 
 
-class GravityCompensation(LeafSystem):
+class GravityCompensation(ReleasableLeafSystem):
     """Input ``state``: the plant's full state. Output ``actuation``: all plant actuators."""
 
     def __init__(self, plant):

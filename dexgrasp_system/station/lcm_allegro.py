@@ -22,7 +22,9 @@ from collections.abc import Sequence
 import numpy as np
 from drake import lcmt_allegro_command, lcmt_allegro_status
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector
+
+from dexgrasp_system.drake_release import ReleasableLeafSystem
 
 NUM_ALLEGRO_JOINTS = 16
 # Our port order (the same as dexgrasp_system.hand.kinematics.ALLEGRO_JOINT_NAMES, which is not
@@ -44,7 +46,7 @@ def _utime(context) -> int:
     return int(round(context.get_time() * 1e6))
 
 
-class AllegroCommandSender(LeafSystem):
+class AllegroCommandSender(ReleasableLeafSystem):
     """Input ``position`` (16, rad, our joint order) -> output ``lcmt_allegro_command`` (message order)."""
 
     def __init__(self, message_joint_names: Sequence[str] = ()):
@@ -65,7 +67,7 @@ class AllegroCommandSender(LeafSystem):
         output.set_value(msg)
 
 
-class AllegroStatusReceiver(LeafSystem):
+class AllegroStatusReceiver(ReleasableLeafSystem):
     """Input ``lcmt_allegro_status`` -> output ``state_estimated`` (32: [q; v], rad and rad/s, our order).
 
     Until a status message with 16 joints arrives, the output is all zeros (as Drake's Panda receiver).
@@ -89,7 +91,7 @@ class AllegroStatusReceiver(LeafSystem):
         output.SetFromVector(x)
 
 
-class AllegroCommandReceiver(LeafSystem):
+class AllegroCommandReceiver(ReleasableLeafSystem):
     """Simulation only (the emulator's stand-in for the driver).
 
     Input ``lcmt_allegro_command`` -> output ``position`` (16, rad, our order). Until a command with
@@ -116,7 +118,7 @@ class AllegroCommandReceiver(LeafSystem):
         output.SetFromVector(q)
 
 
-class AllegroStatusSender(LeafSystem):
+class AllegroStatusSender(ReleasableLeafSystem):
     """Simulation only (the emulator's stand-in for the driver).
 
     Inputs ``state`` (32: [q; v], our order) and ``position_commanded`` (16, our order) ->

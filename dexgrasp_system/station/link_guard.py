@@ -27,7 +27,9 @@ import dataclasses as dc
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector
+
+from dexgrasp_system.drake_release import ReleasableLeafSystem
 
 MAX_UTIME_JUMP_S = 1.0
 # Per-joint arrays of each status type, by name; the first is the position, the second the velocity.
@@ -67,7 +69,7 @@ class GuardReport:
     last_reason: str = ""
 
 
-class StatusGuard(LeafSystem):
+class StatusGuard(ReleasableLeafSystem):
     """Input ``raw`` (a Python status lcmtype) -> outputs ``message`` (the newest accepted one; a default
     message, ``num_joints`` 0, before the first) and ``accepted`` (1 once a message has been accepted, else
     0). See the module docstring."""
@@ -113,7 +115,7 @@ class StatusGuard(LeafSystem):
         return {"rejected": g.rejected, "last_reason": g.last_reason}
 
 
-class PandaStateFromStatus(LeafSystem):
+class PandaStateFromStatus(ReleasableLeafSystem):
     """Input ``lcmt_panda_status`` (guarded) -> output ``state_estimated`` (14: [q; v]); zeros before the
     first message, as Drake's PandaStatusReceiver."""
 
@@ -133,7 +135,7 @@ class PandaStateFromStatus(LeafSystem):
         output.SetFromVector(x)
 
 
-class CommandRateLimiter(LeafSystem):
+class CommandRateLimiter(ReleasableLeafSystem):
     """Inputs ``command`` (n), ``state`` ([q; v], 2n: the measured position it starts from) and ``valid``
     (1: whether ``state`` comes from an accepted status, StatusGuard's ``accepted``) -> output ``command``
     (n). See the module docstring. Until a status is accepted there is nothing to limit against and the

@@ -26,8 +26,8 @@ from collections.abc import Callable
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
 
+from dexgrasp_system.drake_release import ReleasableLeafSystem
 from dexgrasp_system.grasp.frames import transform_grasps
 from dexgrasp_system.station.background import RequestSystem
 from dexgrasp_system.station.cloud_source import ObservedCloud
@@ -61,12 +61,12 @@ def _unpack(result):
     return grasps, (None if ms is None else float(ms)), scores
 
 
-class GraspPlannerSystem(RequestSystem, LeafSystem):
+class GraspPlannerSystem(RequestSystem, ReleasableLeafSystem):
     """See the module docstring. Exactly one of ``plan`` and ``plan_factory`` is given."""
 
     def __init__(self, plan: Callable | None = None, plan_factory: Callable | None = None, period: float = 0.01,
                  background: bool = False):
-        LeafSystem.__init__(self)
+        ReleasableLeafSystem.__init__(self)
         if (plan is None) == (plan_factory is None):
             raise ValueError("GraspPlannerSystem takes exactly one of plan(p_OP) and plan_factory(X_WO)")
         self._plan, self._factory = plan, plan_factory

@@ -21,8 +21,8 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import ContactResults
-from pydrake.systems.framework import LeafSystem
 
+from dexgrasp_system.drake_release import ReleasableLeafSystem
 from dexgrasp_system.station.supervisor import TrialProgress
 
 BEFORE_LIFT = ("observe", "plan", "feasibility", "to_above", "approach", "grasp", "close")
@@ -40,7 +40,7 @@ class ProbeRecord:
         return self
 
 
-class TrialProbe(LeafSystem):
+class TrialProbe(ReleasableLeafSystem):
     """See the module docstring. ``object_body``: the object's BodyIndex; ``hand_bodies``: {BodyIndex: name}
     of the Allegro's bodies."""
 

@@ -35,12 +35,12 @@ from pydrake.geometry import (
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlantConfig
 from pydrake.perception import DepthImageToPointCloud
-from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource, MatrixGain
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, PixelType, RgbdSensor
 
 from dexgrasp_system import robot_models, robot_visuals
-from dexgrasp_system.drake_release import add_plant_and_scene_graph
+from dexgrasp_system.drake_release import ReleasableLeafSystem, add_plant_and_scene_graph
 from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
 from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV, look_at
 from dexgrasp_system.sim.contact import assign_contact, contact_properties
@@ -73,7 +73,7 @@ def object_points_M(scenario: Scenario, model=None, max_points: int = 2000) -> n
     return v[:: max(1, len(v) // max_points)]
 
 
-class DepthNoiseSystem(LeafSystem):
+class DepthNoiseSystem(ReleasableLeafSystem):
     """Depth image (ImageDepth32F, metres) -> the same image with ``perception.noise`` depth noise.
 
     Each evaluation draws from np.random.default_rng((seed, round(t * 1e6))): one image per time is

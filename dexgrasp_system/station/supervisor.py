@@ -45,8 +45,8 @@ import time
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
 
+from dexgrasp_system.drake_release import ReleasableLeafSystem
 from dexgrasp_system.planning.motion import TrialMotion
 from dexgrasp_system.station.cloud_source import ObservedCloud
 from dexgrasp_system.station.grasp_selector import SelectedGrasp
@@ -106,7 +106,7 @@ def new_report() -> dict:
             "phases_s": {}, "max_tracking_error_rad": {}, "sim_time_s": 0.0}
 
 
-class TrialSupervisor(LeafSystem):
+class TrialSupervisor(ReleasableLeafSystem):
     """See the module docstring. ``judge``: a judges.* object; ``judge_model``: an AbstractValue of the
     type of the station port the judge reads (``port.Allocate()``), needed when it names one."""
 

@@ -24,7 +24,9 @@ import dataclasses as dc
 import numpy as np
 from drake import lcmt_allegro_status, lcmt_panda_status
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector
+
+from dexgrasp_system.drake_release import ReleasableLeafSystem
 
 NUM_PANDA = 7
 NUM_ALLEGRO = 16
@@ -54,7 +56,7 @@ class StatusReport:
     camera_stale: bool = False  # camera connected and no accepted message within camera_timeout_s
 
 
-class StatusWatchdog(LeafSystem):
+class StatusWatchdog(ReleasableLeafSystem):
     """Inputs ``panda.position_commanded`` (7), ``allegro.position_commanded`` (16), ``panda_status``
     (Python ``lcmt_panda_status``), ``allegro_status`` (Python ``lcmt_allegro_status``), ``camera``
     (optional: the camera receiver's CameraReport, passed on in ``status``);
