@@ -65,8 +65,10 @@ def test_the_executed_grasps_go_beside_the_flat_rows():
 
 def test_probe_columns_read_the_probe_keys():
     s = {"object_moved_cm": {"grasp": 0.5, "close": 1.2}, "contacts_after_close": {"link_3_tip": 1, "palm_link": 2},
-         "object_rise_cm": [[6.0, 0.1], [7.0, 12.5], [8.0, 3.0]]}
+         "object_rise_cm": [[6.0, 0.1], [7.0, 12.5], [8.0, 3.0]], "hand_error_cm": {"grasp": 0.4, "close": 3.8}}
     assert bench_station.probe_columns(s) == {"moved_approach_cm": 0.5, "moved_close_cm": 1.2,
+                                              "hand_error_grasp_cm": 0.4, "hand_error_close_cm": 3.8,
                                               "hand_bodies_touching": 2, "max_rise_cm": 12.5}
     assert bench_station.probe_columns({}) == {"moved_approach_cm": None, "moved_close_cm": None,
+                                               "hand_error_grasp_cm": None, "hand_error_close_cm": None,
                                                "hand_bodies_touching": None, "max_rise_cm": None}

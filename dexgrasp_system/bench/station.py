@@ -42,12 +42,16 @@ TRIAL_KEYS = ("method", "object", "yaw_deg", "success", "failure_reason", "plann
 def probe_columns(s: dict) -> dict:
     """Flat columns from a trial's probe keys (station/probe.py), so a failure can be read off its row:
     how far the object moved while the hand approached (``moved_approach_cm``, at the end of the grasp
-    phase) and closed (``moved_close_cm``), how many hand bodies touched it after closing, and its
-    highest rise (cm) after closing. None where the trial did not get there."""
+    phase) and closed (``moved_close_cm``), how far the hand was from the executed grasp relative to the
+    object at the end of the approach and of closing (``hand_error_grasp_cm``, ``hand_error_close_cm``),
+    how many hand bodies touched it after closing, and its highest rise (cm) after closing. None where
+    the trial did not get there."""
     moved = s.get("object_moved_cm") or {}
     contacts = s.get("contacts_after_close")
     rise = [z for _, z in s.get("object_rise_cm") or []]
+    error = s.get("hand_error_cm") or {}
     return {"moved_approach_cm": moved.get("grasp"), "moved_close_cm": moved.get("close"),
+            "hand_error_grasp_cm": error.get("grasp"), "hand_error_close_cm": error.get("close"),
             "hand_bodies_touching": None if contacts is None else len(contacts),
             "max_rise_cm": max(rise) if rise else None}
 

@@ -82,7 +82,8 @@ def _add_probe(builder, st, sup, station, scenario):
     plant = station.plant
     body = plant.GetBodyByName(scenario.object.name, station.object_instance)
     hand = {b: plant.get_body(b).name() for b in plant.GetBodyIndices(station.instances.allegro)}
-    probe = builder.AddNamedSystem("probe", TrialProbe(body.index(), hand))
+    root = plant.GetBodyByName("hand_root", station.instances.allegro).index()
+    probe = builder.AddNamedSystem("probe", TrialProbe(body.index(), hand, hand_root=root))
     for port in ("body_poses", "contact_results"):
         builder.Connect(st.GetOutputPort(f"sim_only.{port}"), probe.GetInputPort(port))
     builder.Connect(sup.GetOutputPort("progress"), probe.GetInputPort("progress"))
@@ -332,7 +333,7 @@ def _run(td: TrialDiagram, station, scenario, cfg: TrialConfig, meshcat, emulato
     if meshcat is not None:
         _draw(meshcat, td.supervisor, td.planner, ctx, out)
     if td.probe is not None:
-        out.update(td.probe.summary(ctx))
+        out.update(td.probe.summary(ctx, out.get("chosen_grasp_W")))
     if td.filmstrip is not None:
         out["filmstrip_frames"] = write_filmstrip(td, ctx, scenario, out, filmstrip_path)
         out["filmstrip_path"] = str(filmstrip_path) if out["filmstrip_frames"] else None

@@ -9,7 +9,14 @@ pose (``sim_only.body_poses``) and the supervisor's ``progress``, and keeps
   * ``contacts_after_close``: at the end of ``close``, the hand bodies touching the object and the
     number of contact points on each (from ``sim_only.contact_results``), and the total normal force;
   * ``object_rise_cm``: (t, rise) samples of the object's height above its start from the end of
-    ``close`` to the end of the trial (the lift, the carry and the rotations).
+    ``close`` to the end of the trial (the lift, the carry and the rotations);
+  * ``hand_error_cm`` / ``hand_error_deg`` (given the executed grasp and the hand's root body): at the end
+    of ``grasp``, ``close``, ``settle`` and ``lift``, how far the hand (``hand_root``, H) is from where the
+    grasp puts it relative to the object, X_MH measured against X_MH planned (in the object's frame at
+    that moment). At ``grasp`` that is the arm's placement error plus any knock; the growth after it is
+    the object moving in the hand while it closes, settles and lifts. ``hand_moved_cm``: how far H itself
+    moved in W from the end of ``grasp`` to the end of ``close`` and ``settle`` (the arm yielding to the
+    squeeze: the grasp trial's hand is welded).
 The record lives in the probe's abstract state (immutable tuples).
 """
 
@@ -26,6 +33,7 @@ from dexgrasp_system.drake_release import ReleasableLeafSystem
 from dexgrasp_system.station.supervisor import TrialProgress
 
 BEFORE_LIFT = ("observe", "plan", "feasibility", "to_above", "approach", "grasp", "close")
+HAND_PHASES = ("grasp", "close", "settle", "lift")
 
 
 @dc.dataclass(frozen=True)
@@ -35,6 +43,8 @@ class ProbeRecord:
     contacts: tuple[tuple[str, int], ...] | None = None  # (hand body, contact points) at the end of close
     normal_force_N: float | None = None
     rise_cm: tuple[tuple[float, float], ...] = ()  # (t s, rise cm)
+    X_MH: tuple[tuple[str, np.ndarray], ...] = ()  # (phase, (4, 4) the hand root in the object's frame)
+    X_WH: tuple[tuple[str, np.ndarray], ...] = ()  # (phase, (4, 4) the hand root in W)
 
     def __deepcopy__(self, memo):  # immutable: the per-tick state copy may share it
         return self
@@ -42,11 +52,12 @@ class ProbeRecord:
 
 class TrialProbe(ReleasableLeafSystem):
     """See the module docstring. ``object_body``: the object's BodyIndex; ``hand_bodies``: {BodyIndex: name}
-    of the Allegro's bodies."""
+    of the Allegro's bodies; ``hand_root``: the BodyIndex whose frame is H (None: no hand errors)."""
 
-    def __init__(self, object_body, hand_bodies: dict, period: float = 0.1):
+    def __init__(self, object_body, hand_bodies: dict, period: float = 0.1, hand_root=None):
         super().__init__()
         self._body, self._hand = int(object_body), {int(k): v for k, v in hand_bodies.items()}
+        self._root = None if hand_root is None else int(hand_root)
         self._period = float(period)
         self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
         self._contacts = self.DeclareAbstractInputPort("contact_results", AbstractValue.Make(ContactResults()))
@@ -57,10 +68,18 @@ class TrialProbe(ReleasableLeafSystem):
     def record(self, root_context) -> ProbeRecord:
         return self.GetMyContextFromRoot(root_context).get_abstract_state(self._s).get_value()
 
-    def summary(self, root_context) -> dict:
-        """The report keys (see the module docstring); empty lists/None where a phase was not reached."""
+    def summary(self, root_context, grasp_W=None) -> dict:
+        """The report keys (see the module docstring); empty lists/None where a phase was not reached.
+        ``grasp_W``: the executed grasp (25,) in W, for the hand errors."""
         r = self.record(root_context)
-        return {"object_moved_cm": {k: round(cm, 2) for k, cm, _ in r.moved_cm},
+        errors = {} if grasp_W is None or r.X_WM0 is None else hand_errors(r.X_WM0, grasp_W, r.X_MH)
+        X_WH = dict(r.X_WH)
+        moved = {k: 100 * float(np.linalg.norm(X[:3, 3] - X_WH["grasp"][:3, 3])) for k, X in r.X_WH
+                 if k != "grasp" and "grasp" in X_WH}
+        return {"hand_error_cm": {k: round(cm, 2) for k, (cm, _) in errors.items()},
+                "hand_moved_cm": {k: round(cm, 2) for k, cm in moved.items()},
+                "hand_error_deg": {k: round(deg, 1) for k, (_, deg) in errors.items()},
+                "object_moved_cm": {k: round(cm, 2) for k, cm, _ in r.moved_cm},
                 "object_turned_deg": {k: round(deg, 1) for k, _, deg in r.moved_cm},
                 "contacts_after_close": None if r.contacts is None else dict(r.contacts),
                 "contact_normal_force_N": r.normal_force_N,
@@ -95,6 +114,13 @@ class TrialProbe(ReleasableLeafSystem):
                  for k in progress.phases_done if k in BEFORE_LIFT and k not in seen]
         if moved:
             new = dc.replace(new, moved_cm=new.moved_cm + tuple(moved))
+        if self._root is not None:
+            seen = {k for k, _ in new.X_MH}
+            ends = [k for k in progress.phases_done if k in HAND_PHASES and k not in seen]
+            if ends:
+                X_WH = self._poses.Eval(context)[self._root].GetAsMatrix4()
+                new = dc.replace(new, X_MH=new.X_MH + tuple((k, np.linalg.inv(M) @ X_WH) for k in ends),
+                                 X_WH=new.X_WH + tuple((k, X_WH) for k in ends))
         closed = "close" in progress.phases_done
         if closed and new.contacts is None:
             contacts, force = self._touching(context)
@@ -103,3 +129,17 @@ class TrialProbe(ReleasableLeafSystem):
             new = dc.replace(new, rise_cm=new.rise_cm + ((context.get_time(), 100 * float(M[2, 3] - X0[2, 3])),))
         if new is not r:
             state.get_mutable_abstract_state(self._s).set_value(new)
+
+
+def hand_errors(X_WM0, grasp_W, X_MH_measured) -> dict[str, tuple[float, float]]:
+    """{phase: (cm, deg)}: each measured X_MH against the grasp's, X_MH planned = X_WM0^-1 X_WH (the
+    grasp was planned for the object where it stood at the start)."""
+    from dexgrasp_system.grasp.frames import grasp_poses
+
+    planned = np.linalg.inv(np.asarray(X_WM0)) @ grasp_poses(np.asarray(grasp_W, dtype=np.float64)[None])[0]
+    out = {}
+    for phase, X in X_MH_measured:
+        dR = planned[:3, :3].T @ X[:3, :3]
+        angle = float(np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1.0, 1.0))))
+        out[phase] = (100 * float(np.linalg.norm(X[:3, 3] - planned[:3, 3])), angle)
+    return out
