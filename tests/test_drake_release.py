@@ -141,7 +141,8 @@ def test_run_trial_frees_the_trial_and_station_diagrams():
 
 def _live_python_systems() -> int:
     gc.collect()
-    return sum(issubclass(type(o), LeafSystem) and not type(o).__module__.startswith("pydrake") for o in gc.get_objects())
+    return sum(issubclass(type(o), LeafSystem) and not type(o).__module__.startswith("pydrake")
+               for o in gc.get_objects())
 
 
 def _rss_growth_per_build(add_plant, builds: int = 16) -> float:
