@@ -12,6 +12,12 @@ pregrasp_retreat_m: 0.08             # retreat of H along -x of H (back along th
 # Open hand for the pre-grasp, joint_0..joint_15 (rad): fingers straight, thumb swung out
 # (joint_12 must stay >= its URDF lower limit 0.263).
 pregrasp_q_allegro: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.6, 0.0, 0.0, 0.0]
+# The hand carried along the approach line (planning/preshape.py): the grasp's own preshape opened at
+# least this much more on the squeeze joints (0.5, then 0.9, then the open hand above; narrower ones only
+# when none of those clears the cloud and the table). At the grasp the fingers then take the preshape
+# (controllers/trial.yaml, preclose_s) and close. Curled fingers carried in swept into the side the camera
+# does not see. 0.5 is the middle of the preshape's openings (0.2, 0.5, 0.9), taken without a sweep.
+approach_min_open_rad: 0.5
 pregrasp_joint_cost_weight: 1.0      # weight of |q_pre - q_grasp|^2 (rad^2), keeps the arm still
 num_random_restarts: 4               # uniform seeds within the Panda joint limits, after current + home
 random_seed: 0                       # of the restart RNG when none is passed in

@@ -4,7 +4,9 @@
 to_above_s: 2.0          # start (home) -> a waypoint above the pre-grasp, joint space (fingers opening)
 approach_s: 1.5          # above -> pre-grasp, joint space
 grasp_s: 1.5             # pre-grasp -> grasp along a straight line of H (approach_waypoints IK waypoints)
-close_s: 1.0             # fingers close: from the pre-grasp hand to the closing target, then hold
+preclose_s: 0.4          # at the grasp, the fingers go from the (wider) approach hand to the grasp trial's
+                         # preshape, where that trial starts them (controllers/ik.yaml, approach_min_open_rad)
+close_s: 1.0             # then they close: from the preshape to the closing target, then hold
 close_ramp_s: 0.1        # ... the target moves there in this time (the grasp trial steps it)
 # The closing target and preshape are the grasp trial's (Protocol.closing_targets of this protocol:
 # the grasp's joints + squeeze_rad on its squeeze_joints, clipped to the joint limits).

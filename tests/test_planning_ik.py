@@ -197,3 +197,30 @@ def test_joint_space_moves_are_checked_for_sweeping_through_the_table(near):
     query = near.scene.scene_graph.get_query_output_port().Eval(
         near.scene.scene_graph.GetMyContextFromRoot(near.scene.pregrasp_context))
     assert d <= min(p.distance for p in query.ComputeSignedDistancePairwiseClosestPoints(0.05)) + 1e-9
+
+
+def test_the_motion_takes_the_fingers_to_the_grasp_trials_preshape_before_closing(near):
+    """At the grasp the approach hand (wider) becomes the grasp trial's own starting hand in preclose_s, then
+    the closing target in close_ramp_s, and the arm holds the grasp pose through it (planning/motion.py)."""
+    from dexgrasp_system.planning.motion import TrialMotion, plan_motion
+    from dexgrasp_system.sim.protocol import load_protocol
+    from dexgrasp_system.station.trial_motion import load_trial_config
+
+    cfg = load_trial_config()
+    q = np.zeros(16)
+    q[[1, 2, 3, 5, 6, 7, 9, 10, 11]] = 0.5
+    q[12] = 0.9
+    res = near.check(grasp_M(X_WM_NEAR, R_WH_SIDE, [0.44, 0.09, 0.10], q))
+    assert res.feasible
+    motion = plan_motion(near, res, near.q_home_panda, open_q(near), cfg)
+    assert isinstance(motion, TrialMotion)
+    ends = dict(motion.phases)
+    t_grasp = ends["grasp"]
+    assert ends["close"] - t_grasp == pytest.approx(cfg.preclose_s + cfg.close_s)
+    shape, closed = load_protocol(cfg.closing_protocol).closing_targets(res.q_allegro_grasp)
+    np.testing.assert_allclose(motion.hand.value(t_grasp).ravel(), res.q_allegro_pregrasp)
+    np.testing.assert_allclose(motion.hand.value(t_grasp + cfg.preclose_s).ravel(), shape)
+    np.testing.assert_allclose(motion.hand.value(t_grasp + cfg.preclose_s + cfg.close_ramp_s).ravel(), closed)
+    np.testing.assert_allclose(motion.hand.value(ends["close"]).ravel(), closed)
+    np.testing.assert_allclose(motion.arm.value(t_grasp).ravel(), motion.arm.value(ends["close"]).ravel())
+    np.testing.assert_allclose(motion.knots["hand_preshape"], shape)

@@ -99,3 +99,46 @@ def test_the_pre_grasp_must_keep_its_clearance():
 def test_bad_settings_are_named():
     with pytest.raises(ValueError, match="retreat_m > 0"):
         ClearingPreshape(np.zeros((1, 3)), STRICT, 0.0, IK.pregrasp_q_allegro)
+
+
+def test_a_minimum_opening_puts_the_wide_hands_first_and_the_narrow_ones_last():
+    shape = ClearingPreshape(np.array([[2.0, 2.0, 2.0]]), STRICT, IK.pregrasp_retreat_m, IK.pregrasp_q_allegro,
+                             min_open_rad=0.5)
+    cands = shape.candidates(Q_GRASP)
+    assert [e for e, _ in cands] == [0.5, 0.9, None, 0.2, 0.0]
+    q_start = STRICT.closing_targets(Q_GRASP)[0]
+    mask = STRICT.squeeze_mask.astype(bool)
+    lo, hi = (t.numpy() for t in allegro_kinematics().limits(dtype=torch.float64))
+    for e, q in cands:
+        if e is not None:  # the preshape opened by e on the squeeze joints only (within the joint limits)
+            np.testing.assert_array_equal(q[~mask], q_start[~mask])
+            np.testing.assert_allclose(q[mask], np.clip(q_start - e, lo, hi)[mask])
+    hands = shape(X_WH, Q_GRASP)  # nothing in the way: the least open of the wide hands
+    assert np.array_equal(hands[0], cands[0][1]) and shape.last_opening_rad == 0.5
+    assert np.array_equal(hands[-1], q_start)
+
+
+def test_with_a_minimum_opening_a_table_below_still_leaves_the_narrow_hands():
+    from dexgrasp_system.planning.grasp_filter import TableFilter, retreated
+
+    far = np.array([[2.0, 2.0, 2.0]])
+    wide = ClearingPreshape(far, STRICT, IK.pregrasp_retreat_m, IK.pregrasp_q_allegro, min_open_rad=0.5)
+    cands = wide.candidates(Q_GRASP)
+    hands_all = np.stack([q for _, q in cands])
+    floor = TableFilter((0.0, 0.0, 1.0, 0.0), IK.pregrasp_retreat_m, STRICT.closing_targets)
+    X = X_WH.GetAsMatrix4()
+    low = np.min([floor.lowest(np.broadcast_to(retreated(X, f * IK.pregrasp_retreat_m), (len(cands), 4, 4)),
+                               hands_all) for f in (0.25, 0.5, 0.75, 1.0)], axis=0)
+    height = (low.max() + low.min()) / 2  # some hands clear this table, some do not
+    table = TableFilter((0.0, 0.0, 1.0, -height), IK.pregrasp_retreat_m, STRICT.closing_targets, clearance_m=0.005)
+    shape = ClearingPreshape(far, STRICT, IK.pregrasp_retreat_m, IK.pregrasp_q_allegro, table=table,
+                             min_open_rad=0.5)
+    hands = shape(X_WH, Q_GRASP)
+    expected = [q for q, lo in zip(hands_all, low, strict=True) if lo - height >= 0.005]  # in the tried order
+    assert 0 < len(hands) == len(expected) < len(cands)
+    assert all(np.array_equal(a, b) for a, b in zip(hands, expected, strict=True))
+
+
+def test_a_negative_minimum_opening_is_refused():
+    with pytest.raises(ValueError, match="min_open_rad >= 0"):
+        ClearingPreshape(np.zeros((1, 3)), STRICT, IK.pregrasp_retreat_m, IK.pregrasp_q_allegro, min_open_rad=-0.1)

@@ -24,6 +24,7 @@ class IkConfig:
     influence_distance_offset_m: float  # > 0, pairs beyond bound + offset are ignored, m
     pregrasp_retreat_m: float  # retreat of H along -x of H, m
     pregrasp_q_allegro: tuple[float, ...]  # open hand, joint_0..joint_15, rad
+    approach_min_open_rad: float  # the approach hand: the grasp's preshape opened at least this much more, rad
     pregrasp_joint_cost_weight: float  # weight of |q_pre - q_grasp|^2, 1/rad^2
     num_random_restarts: int  # random seeds after the current and home poses
     random_seed: int  # of the restart RNG when none is passed in
@@ -44,7 +45,7 @@ class IkConfig:
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"IkConfig.{name}={getattr(self, name)!r} must be > 0")
         for name in ("grasp_min_distance_m", "pregrasp_min_distance_m", "pregrasp_joint_cost_weight",
-                     "num_random_restarts", "table_clearance_m"):
+                     "num_random_restarts", "table_clearance_m", "approach_min_open_rad"):
             if not float(getattr(self, name)) >= 0:
                 raise ValueError(f"IkConfig.{name}={getattr(self, name)!r} must be >= 0")
         if len(self.pregrasp_q_allegro) != 16 or not np.all(np.isfinite(self.pregrasp_q_allegro)):

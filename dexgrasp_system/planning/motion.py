@@ -8,9 +8,11 @@ motion is, in this order (names are the phases the supervisor reports):
   approach     joint space: above -> pre-grasp
   grasp        a straight Cartesian line of H, pre-grasp -> grasp, through ``approach_waypoints``
                IK waypoints along the approach axis (the pre-grasp hand)
-  close        the fingers' target moves (in ``close_ramp_s``) to the closing target of the grasp-trial
-               protocol ``closing_protocol`` (Protocol.closing_targets: the grasp's joints + squeeze,
-               clipped to the limits), as the grasp trial closes, and holds
+  close        the fingers go (in ``preclose_s``) from the approach hand to the grasp trial's preshape,
+               where that trial starts them; then their target moves (in ``close_ramp_s``) to the
+               closing target of the grasp-trial protocol ``closing_protocol`` (Protocol.closing_targets:
+               the grasp's joints + squeeze, clipped to the limits), as the grasp trial closes, and
+               holds (``preclose_s + close_s`` in all)
   settle       hold
   lift         a straight vertical line of H, ``lift_height_m`` up, through ``lift_waypoints`` IK waypoints
   carry        joint space: -> ``carry_q_panda`` (joint 7 keeps the lift's angle, clipped so that the
@@ -104,7 +106,7 @@ def plan_motion(feas, res, q_arm0, q_hand0, cfg) -> TrialMotion | str:
     from dexgrasp_system.sim.protocol import load_protocol
 
     q_open, q_pre, q_grasp = res.q_allegro_pregrasp, res.q_panda_pregrasp, res.q_panda_grasp
-    _, q_closed = load_protocol(cfg.closing_protocol).closing_targets(res.q_allegro_grasp)
+    q_shape, q_closed = load_protocol(cfg.closing_protocol).closing_targets(res.q_allegro_grasp)
     X_pre, X_grasp = res.X_WH_pregrasp, res.X_WH_grasp
     up = lambda X, dz: RigidTransform(X.rotation(), X.translation() + [0, 0, dz])  # noqa: E731
     q_above = waypoint_ik(feas, up(X_pre, cfg.above_clearance_m), q_pre, q_open)
@@ -149,8 +151,9 @@ def plan_motion(feas, res, q_arm0, q_hand0, cfg) -> TrialMotion | str:
     arm_to("approach", cfg.approach_s, q_pre)
     arm_to("grasp", cfg.grasp_s, *approach[1:])
     hand_at(times[-1], q_open)
-    hand_at(times[-1] + cfg.close_ramp_s, q_closed)
-    arm_to("close", cfg.close_s, q_grasp)
+    hand_at(times[-1] + cfg.preclose_s, q_shape)
+    hand_at(times[-1] + cfg.preclose_s + cfg.close_ramp_s, q_closed)
+    arm_to("close", cfg.preclose_s + cfg.close_s, q_grasp)
     arm_to("settle", cfg.settle_s, q_grasp)
     arm_to("lift", cfg.lift_s, *lift[1:])
     arm_to("carry", cfg.carry_s, q_carry)
@@ -160,6 +163,6 @@ def plan_motion(feas, res, q_arm0, q_hand0, cfg) -> TrialMotion | str:
     hand_at(times[-1], q_closed)
     knots = {"start": q_arm0, "above": q_above, "pregrasp": q_pre, "grasp": q_grasp, "lift": q_lift,
              "carry": q_carry, "rotate_up": q_up, "rotate_down": q_down,
-             "hand_pregrasp": np.asarray(q_open, float), "hand_closed": q_closed}
+             "hand_pregrasp": np.asarray(q_open, float), "hand_preshape": q_shape, "hand_closed": q_closed}
     return TrialMotion(PiecewisePolynomial.FirstOrderHold(times, np.array(arm).T),
                        PiecewisePolynomial.FirstOrderHold(hand_times, np.array(hand).T), phases, knots)

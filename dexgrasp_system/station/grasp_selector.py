@@ -73,7 +73,8 @@ def select_grasp(g: PlannedGrasps, obs: ObservedCloud, q_arm, q_hand, q_home_pan
     order = [int(i) for i in rank_for_ik(g.grasps_W, g.scores) if table.keep[i]]
     filter_ms = 1000 * (time.perf_counter() - t0)
     preshape = ClearingPreshape(obs.p_WP, protocol, ik.pregrasp_retreat_m, ik.pregrasp_q_allegro,
-                                clearance_m=ik.pregrasp_min_distance_m, table=table_filter)
+                                clearance_m=ik.pregrasp_min_distance_m, table=table_filter,
+                                min_open_rad=ik.approach_min_open_rad)
     feas = GraspFeasibility(RigidTransform(obs.X_WO), cloud_object(obs.p_OP, obs.X_WO), ik,
                             q_home_panda=np.asarray(q_home_panda, float), pregrasp_hands=preshape)
     attempts, tried, last, motion, idx, exhausted = 0, 0, "n/a", None, None, False

@@ -299,8 +299,9 @@ def _run(td: TrialDiagram, station, scenario, cfg: TrialConfig, meshcat, emulato
     if hardware and emulator is None:
         sim.set_target_realtime_rate(1.0)
     t_loop = time.perf_counter()
-    t_max = sum(f for f in (cfg.to_above_s, cfg.approach_s, cfg.grasp_s, cfg.close_s, cfg.settle_s, cfg.lift_s,
-                            cfg.carry_s, 3 * cfg.rotate_s, cfg.hold_s)) + cfg.observe_timeout_s + MAX_EXTRA_SIM_S
+    t_max = sum(f for f in (cfg.to_above_s, cfg.approach_s, cfg.grasp_s, cfg.preclose_s, cfg.close_s, cfg.settle_s,
+                            cfg.lift_s, cfg.carry_s, 3 * cfg.rotate_s, cfg.hold_s))
+    t_max += cfg.observe_timeout_s + MAX_EXTRA_SIM_S
     t_done = None
     while True:
         t = ctx.get_time()

@@ -26,6 +26,7 @@ class TrialConfig:
     to_above_s: float
     approach_s: float
     grasp_s: float
+    preclose_s: float
     close_s: float
     close_ramp_s: float
     closing_protocol: str
