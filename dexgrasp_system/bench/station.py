@@ -11,7 +11,8 @@ IK ms and attempts, trial wall time, sim real-time factor and failure reasons), 
 (success per object and method, bench/plots.py). ``oracle`` (station/oracle.py, the dataset's own
 held grasps) is the execution ceiling, first in every table. The ``unidexgrasp`` methods, when asked
 for, plan on the object's complete cloud through its true pose (``run_station --complete-cloud``; no
-camera sees one). ``--quick``: 2 objects x 1 yaw.
+camera sees one). ``--quick``: 2 objects x 1 yaw. A run that is cut off resumes when the same command
+runs again: each finished batch is kept in ``<stem>.partial.jsonl`` until the report is written.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dexgrasp_system.atomic import atomic_write_text
+from dexgrasp_system.bench.checkpoint import BatchCheckpoint
 from dexgrasp_system.bench.common import RESULTS_DIR, write_report
 from dexgrasp_system.bench.plots import plot_station
 from dexgrasp_system.planning.methods import bench_methods
@@ -138,36 +140,46 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
         raise ValueError(f"--yaws {yaws} must be in [1, {len(YAWS)}]")
     objects, yaws = OBJECTS[:n_obj], YAWS[:yaws or (1 if quick else len(YAWS))]
     jobs = [(m, o, y) for o in objects for y in yaws for m in methods]
-    trials: list[dict] = []
-    bar = tqdm(total=len(jobs), desc="bench station", unit="trial")
+    batches = [(m, o, yaws) for o in objects for m in methods]
+    jp = Path(json_path) if json_path else RESULTS_DIR / "station.json"
+    # Each finished (method, object) batch goes to <stem>.partial.jsonl at once: the same command run
+    # again after a cut-off skips the batches already there (bench/checkpoint.py).
+    ckpt = BatchCheckpoint(jp.with_name(f"{jp.stem}.partial.jsonl"), {
+        "methods": methods, "objects": objects, "yaws": yaws, "weights": str(weights) if weights else None})
+    done = ckpt.done()
+    trials: list[dict] = [r for m, o, _ in batches for r in done.get(ckpt.key((m, o)), [])]
+    todo = [b for b in batches if ckpt.key(b[:2]) not in done]
+    bar = tqdm(total=len(jobs), initial=len(trials), desc="bench station", unit="trial")
+    if done:
+        print(f"resuming from {ckpt.path}: {len(batches) - len(todo)} of {len(batches)} batches already done")
     # One fresh process per (method, object), its yaws in turn (max_calls=1 / max_tasks_per_child=1): one
     # process running trial after trial grew by about 100 MB per trial and swapped the 24 GB machine
     # after ~120 trials; batching the yaws keeps the start-up cost (imports, weights) to one per batch.
-    batches = [(m, o, yaws) for o in objects for m in methods]
+
+    def finished(batch, rows):
+        ckpt.add(batch[:2], rows)
+        trials.extend(rows)
+        bar.update(len(rows))
+
     if workers == 1:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"), max_tasks_per_child=1) as pool:
-            for m, o, ys in batches:
-                rows = pool.submit(trial_batch, m, o, ys, weights).result()
-                trials += rows
-                bar.update(len(rows))
-    else:
+            for b in todo:
+                finished(b, pool.submit(trial_batch, *b, weights).result())
+    elif todo:
         from dexgrasp_system.sim.parallel import ensure_ray
 
         ray = ensure_ray(workers)
         task = ray.remote(num_cpus=1, max_calls=1)(trial_batch)
-        pending = [task.remote(m, o, ys, weights) for m, o, ys in batches]
+        pending = {task.remote(*b, weights): b for b in todo}
         while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            rows = ray.get(ready[0])
-            trials += rows
-            bar.update(len(rows))
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            finished(pending.pop(ready[0]), ray.get(ready[0]))
     bar.close()
     trials.sort(key=lambda t: (methods.index(t["method"]), objects.index(t["object"]), t["yaw_deg"]))
     rows = summarize(trials, methods, objects, yaws)
-    jp = Path(json_path) if json_path else RESULTS_DIR / "station.json"
     trials, executed = split_executed(trials)
     atomic_write_text(jp.with_name(f"{jp.stem}_grasps.json"), json.dumps(executed) + "\n")
     report = write_report("station", trials, jp, "Every trial of `bench station` (per-method summary: "
@@ -181,4 +193,5 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
              "FFHNet 42.22%, DexS-BPS 62.22%, DexS-BPS-ESR-2 68.89%, DexS-BPS-EGD-ESR-2 64.44%. oracle: the "
              "dataset's own strict-held grasps (the execution ceiling).")
     write_report("station_summary", rows, jp.with_name(jp.stem + "_summary.json"), notes)
+    ckpt.finish()
     return report
