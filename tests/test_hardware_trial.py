@@ -226,7 +226,18 @@ def test_hardware_trial_matches_a_direct_sim_trial(hw_scenario):
                                         "lift", "carry", "rotate_up", "rotate_down", "hold"}
     assert hw_out["ik_attempts"] == sim_out["ik_attempts"]
     np.testing.assert_allclose(hw_out["chosen_grasp_W"], sim_out["chosen_grasp_W"], atol=2e-3)
-    assert hw_out["sim_time_s"] == pytest.approx(sim_out["sim_time_s"], abs=0.05)
+    # The motion (every phase after feasibility) is the same trajectory on both. On the hardware station
+    # observe waits for the emulator's next cloud and plan / feasibility run off the control loop while
+    # the hold is commanded, so how much simulated time they take follows the wall time they take
+    # (machine load): those phases only must not be shorter than the direct simulation's.
+    waiting = ("observe", "plan", "feasibility")
+    assert list(hw_out["phases_s"]) == list(sim_out["phases_s"])
+    for name, hw_phase in hw_out["phases_s"].items():
+        sim_s = sim_out["phases_s"][name]["sim_s"]
+        if name in waiting:
+            assert hw_phase["sim_s"] >= sim_s - 1e-9, name
+        else:
+            assert hw_phase["sim_s"] == pytest.approx(sim_s, abs=hw_scenario.hardware.command_period), name
     counts = hw_out["lcm_messages"]
     hw = hw_scenario.hardware
     steps = hw_out["sim_time_s"] / hw.command_period
