@@ -199,6 +199,56 @@ def test_joint_space_moves_are_checked_for_sweeping_through_the_table(near):
     assert d <= min(p.distance for p in query.ComputeSignedDistancePairwiseClosestPoints(0.05)) + 1e-9
 
 
+def test_the_joint_path_check_moves_the_fingers_as_commanded(near):
+    """At a grasp pose near the object the open and the grasp's hand are at different distances from it: with
+    the hand moving between them, the check sees the nearer end whichever it is, and the path reversed is
+    the same path."""
+    from dexgrasp_system.planning.motion import joint_path_clearance
+
+    q = np.zeros(16)
+    q[[1, 2, 3, 5, 6, 7, 9, 10, 11]] = 0.5
+    q[12] = 0.9
+    res = near.check(grasp_M(X_WM_NEAR, R_WH_SIDE, [0.44, 0.09, 0.10], q))
+    assert res.feasible
+    qg = res.q_panda_grasp
+    d_open = joint_path_clearance(near, qg, qg, open_q(near))
+    d_closed = joint_path_clearance(near, qg, qg, res.q_allegro_grasp)
+    d_moving = joint_path_clearance(near, qg, qg, open_q(near), q_hand_to=res.q_allegro_grasp)
+    assert abs(d_closed - d_open) > 1e-3
+    assert d_moving <= min(d_open, d_closed) + 1e-9
+    assert joint_path_clearance(near, qg, qg, res.q_allegro_grasp, q_hand_to=open_q(near)) == pytest.approx(
+        d_moving, abs=1e-9)
+
+
+def test_a_joint_space_move_must_keep_the_pregrasps_clearance(near, monkeypatch):
+    """A to_above move that clears the scene by less than ik.yaml's pregrasp_min_distance_m makes the grasp
+    infeasible: the arm lags its command there (0.13-0.17 rad in the station), and a move planned a few
+    mm clear knocked cracker_box at 144 deg."""
+    import dexgrasp_system.planning.motion as motion
+    from dexgrasp_system.station.trial_motion import load_trial_config
+
+    q = np.zeros(16)
+    q[[1, 2, 3, 5, 6, 7, 9, 10, 11]] = 0.5
+    q[12] = 0.9
+    res = near.check(grasp_M(X_WM_NEAR, R_WH_SIDE, [0.44, 0.09, 0.10], q))
+    min_d = near.config.pregrasp_min_distance_m
+    calls = []
+
+    def clearance(feas, qa, qb, ha, q_hand_to=None):
+        calls.append((np.array(ha), None if q_hand_to is None else np.array(q_hand_to)))
+        return 0.4 * min_d
+
+    monkeypatch.setattr(motion, "joint_path_clearance", clearance)
+    why = motion.plan_motion(near, res, near.q_home_panda, open_q(near), load_trial_config())
+    assert isinstance(why, str) and why.startswith("the to_above move (joint space) comes within")
+    assert f"keeps {100 * min_d:.1f} cm" in why
+    start_hand, to_hand = calls[0]  # to_above: from the start hand to the approach hand
+    np.testing.assert_array_equal(start_hand, open_q(near))
+    np.testing.assert_array_equal(to_hand, res.q_allegro_pregrasp)
+    monkeypatch.setattr(motion, "joint_path_clearance", lambda *a, **k: 1.1 * min_d)
+    assert not isinstance(motion.plan_motion(near, res, near.q_home_panda, open_q(near), load_trial_config()), str)
+
+
 def test_the_motion_takes_the_fingers_to_the_grasp_trials_preshape_before_closing(near):
     """At the grasp the approach hand (wider) becomes the grasp trial's own starting hand in preclose_s, then
     the closing target in close_ramp_s, and the arm holds the grasp pose through it (planning/motion.py)."""

@@ -23,8 +23,9 @@ motion is, in this order (names are the phases the supervisor reports):
 Knots are joined by first-order holds (the joint PD controllers smooth them). The waypoint IK has no
 collision constraint: the grasp and pre-grasp ends are collision-checked by GraspFeasibility, and the
 waypoints lie on the straight segment between them (or straight above the grasp). The two joint-space
-moves (to_above, approach) are checked by sampling (``joint_path_clearance``): one that sweeps the robot
-through the table or the observed object makes the grasp infeasible.
+moves (to_above, approach) are checked by sampling (``joint_path_clearance``), the fingers as commanded:
+one that comes closer to the table or the observed object than the pre-grasp itself may
+(``pregrasp_min_distance_m``) makes the grasp infeasible.
 
 ``timing`` is the trial's timing config (station/trial_motion.TrialConfig, from controllers/trial.yaml):
 any object with its fields. Every waypoint is solved by GraspFeasibility's own IK (same tolerances,
@@ -79,19 +80,27 @@ def _line(feas, X_from: RigidTransform, X_to: RigidTransform, n: int, q_from, q_
     return qs, ""
 
 
-def joint_path_clearance(feas, q_from, q_to, q_hand, samples: int = 10) -> float:
+def joint_path_clearance(feas, q_from, q_to, q_hand, samples: int | None = None, q_hand_to=None,
+                         max_step_rad: float = 0.05) -> float:
     """Smallest signed distance (m) over the straight joint-space path q_from -> q_to (arm, rad) between any
     robot body and the table or the observed-object stand-in (the IK scene's pre-grasp context: nothing
-    filtered but pairs within the hand), with the hand at q_hand. Negative: the path collides."""
+    filtered but pairs within the hand). The hand moves from q_hand to ``q_hand_to`` (default: stays at
+    q_hand) in step with the arm, as the trial's first-order holds command it. ``samples`` path segments
+    (default: enough that no joint moves more than ``max_step_rad`` between samples). Negative: collides."""
     scene, plant = feas.scene, feas.plant
     ctx = scene.plant_context(scene.pregrasp_context)
     sg_ctx = scene.scene_graph.GetMyContextFromRoot(scene.pregrasp_context)
+    lo, hi = plant.GetPositionLowerLimits()[feas.hand_indices], plant.GetPositionUpperLimits()[feas.hand_indices]
+    qa, qb = np.asarray(q_from, float), np.asarray(q_to, float)
+    ha = np.clip(np.asarray(q_hand, float), lo, hi)
+    hb = ha if q_hand_to is None else np.clip(np.asarray(q_hand_to, float), lo, hi)
+    if samples is None:
+        samples = max(10, int(np.ceil(max(np.abs(qb - qa).max(), np.abs(hb - ha).max()) / max_step_rad)))
     q = plant.GetPositions(ctx)
-    q[feas.hand_indices] = np.clip(q_hand, plant.GetPositionLowerLimits()[feas.hand_indices],
-                                   plant.GetPositionUpperLimits()[feas.hand_indices])
     lowest = np.inf
     for s in np.linspace(0.0, 1.0, samples + 1):
-        q[feas.arm_indices] = (1 - s) * np.asarray(q_from) + s * np.asarray(q_to)
+        q[feas.arm_indices] = (1 - s) * qa + s * qb
+        q[feas.hand_indices] = (1 - s) * ha + s * hb
         plant.SetPositions(ctx, q)
         query = scene.scene_graph.get_query_output_port().Eval(sg_ctx)
         pairs = query.ComputeSignedDistancePairwiseClosestPoints(0.05)
@@ -112,10 +121,16 @@ def plan_motion(feas, res, q_arm0, q_hand0, cfg) -> TrialMotion | str:
     q_above = waypoint_ik(feas, up(X_pre, cfg.above_clearance_m), q_pre, q_open)
     if q_above is None:
         return f"no IK for the waypoint {cfg.above_clearance_m} m above the pre-grasp"
-    for name, (qa, qb) in (("to_above", (q_arm0, q_above)), ("approach", (q_above, q_pre))):
-        d = joint_path_clearance(feas, qa, qb, q_open)
-        if d < 0:  # the joint-space moves are not Cartesian lines: they can sweep the hand through the table
-            return f"the {name} move (joint space) collides ({100 * d:.1f} cm) with the table or the object"
+    # The joint-space moves are not Cartesian lines: they can sweep the robot through the table or the
+    # object. They keep the pre-grasp's own clearance (ik.yaml pregrasp_min_distance_m), the hand as
+    # commanded (opening from the start hand during to_above, the approach hand during approach).
+    min_d = feas.config.pregrasp_min_distance_m
+    for name, (qa, qb), (ha, hb) in (("to_above", (q_arm0, q_above), (q_hand0, q_open)),
+                                      ("approach", (q_above, q_pre), (q_open, q_open))):
+        d = joint_path_clearance(feas, qa, qb, ha, q_hand_to=hb)
+        if d < min_d:
+            return (f"the {name} move (joint space) comes within {100 * d:.1f} cm of the table or the object "
+                    f"(the pre-grasp keeps {100 * min_d:.1f} cm)")
     approach, why = _line(feas, X_pre, X_grasp, cfg.approach_waypoints, q_pre, q_grasp, q_open,
                           cfg.max_waypoint_step_rad)
     if approach is None:
