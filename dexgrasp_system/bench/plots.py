@@ -47,7 +47,8 @@ def plot_station(trials: list[dict], path: str | Path) -> Path:
     fig, ax = plt.subplots(figsize=(max(8, 1.1 * (len(objects) + 1)), 4.6))
     _grouped_bars(ax, [*objects, "average"], series, "pick-and-rotate success (%)")
     ax.set_title(f"bench station: {len(objects)} objects x {len(yaws)} yaw(s), one trial each")
-    ax.legend(fontsize=8, ncol=min(3, len(series)), loc="upper left")
+    # Beside the axes, not over them: most bars reach 100 %.
+    ax.legend(fontsize=8, bbox_to_anchor=(1.01, 1.0), loc="upper left")
     return save_figure(fig, path)
 
 
