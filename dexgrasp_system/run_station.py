@@ -68,7 +68,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--method", default=DEFAULT_METHOD,
                     help=f"grasp planning method (default {DEFAULT_METHOD}): a DexDiffuser method, which needs "
                          "the shipped weights; heuristic (no weights); or oracle (simulation only: the dataset's "
-                         "own strict-held grasps of the object, the execution ceiling); unidexgrasp[-tta] needs "
+                         "own strict-held grasps of the object, the execution ceiling; oracle-sustained: those "
+                         "that also hold under a sustained load); unidexgrasp[-tta] needs "
                          "--complete-cloud")
     ap.add_argument("--complete-cloud", action="store_true",
                     help="simulation only, for unidexgrasp[-tta]: plan on the object's whole mesh (the true pose) "

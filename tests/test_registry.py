@@ -75,7 +75,7 @@ def test_every_family_names_registered_model_kinds_and_the_benches_read_their_li
         names = bench_methods(bench)
         assert len(names) == len(set(names)) and all(parse_method(m) for m in names)
     assert grasps.DEFAULT_METHODS == bench_methods("grasps")
-    assert station.METHODS == ("oracle", *bench_methods("station"))  # the execution ceiling first
+    assert station.METHODS == ("oracle", "oracle-sustained", *bench_methods("station"))  # the execution ceiling first
 
 
 @pytest.mark.parametrize("kind", list(KINDS))

@@ -9,7 +9,8 @@ Reports (DESIGN's row format): ``station.json/.md`` with one row per trial, ``st
 with one row per method (per-object success counts out of the yaws, the average, median planner ms,
 IK ms and attempts, trial wall time, sim real-time factor and failure reasons), and ``station.png``
 (success per object and method, bench/plots.py). ``oracle`` (station/oracle.py, the dataset's own
-held grasps) is the execution ceiling, first in every table. The ``unidexgrasp`` methods, when asked
+held grasps) is the execution ceiling, first in every table, with ``oracle-sustained`` (those of them that
+also hold the object under a sustained load). The ``unidexgrasp`` methods, when asked
 for, plan on the object's complete cloud through its true pose (``run_station --complete-cloud``; no
 camera sees one). ``--quick``: 2 objects x 1 yaw. A run that is cut off resumes when the same command
 runs again: each finished batch is kept in ``<stem>.partial.jsonl`` until the report is written.
@@ -29,13 +30,14 @@ from dexgrasp_system.bench.checkpoint import BatchCheckpoint
 from dexgrasp_system.bench.common import RESULTS_DIR, write_report
 from dexgrasp_system.bench.plots import plot_station
 from dexgrasp_system.planning.methods import bench_methods
+from dexgrasp_system.station.oracle import ORACLE_METHODS
 
 OBJECTS = ("cracker_box", "sugar_box", "mustard_bottle", "bleach_cleanser", "spray_bottle", "metal_mug", "goblet",
            "toy_plane", "pringles")
 YAWS = (0.0, 72.0, 144.0, 216.0, 288.0)
 # The execution ceiling first, then each method family's registered station rows (planning/methods.py).
-METHODS = ("oracle", *bench_methods("station"))
-# oracle: the execution ceiling (station/oracle.py), first in every table.
+METHODS = (*ORACLE_METHODS, *bench_methods("station"))
+# oracle, oracle-sustained: the execution ceiling (station/oracle.py), first in every table.
 TRIAL_KEYS = ("method", "object", "yaw_deg", "success", "failure_reason", "planner_ms", "ik_ms", "ik_attempts",
               "num_candidates", "chosen_index", "chosen_score", "trial_wall_s", "sim_time_s", "table_rejected",
               "grasps_tried", "search_budget_exhausted", "contact_normal_force_N")
@@ -191,7 +193,8 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
              "collision-aware IK until the first feasible grasp; medians over trials. real_time_factor: simulated "
              "seconds per wall second of the whole trial. Failures are counted by class. Paper (real robot): "
              "FFHNet 42.22%, DexS-BPS 62.22%, DexS-BPS-ESR-2 68.89%, DexS-BPS-EGD-ESR-2 64.44%. oracle: the "
-             "dataset's own strict-held grasps (the execution ceiling).")
+             "dataset's own strict-held grasps (the execution ceiling); oracle-sustained: those of them that also hold "
+             "the object under its weight, closed on a table, for the station's lift-to-judge time.")
     write_report("station_summary", rows, jp.with_name(jp.stem + "_summary.json"), notes)
     ckpt.finish()
     return report

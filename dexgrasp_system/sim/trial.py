@@ -87,7 +87,8 @@ def object_mass(obj: ObjectModel, protocol: Protocol) -> tuple[float, np.ndarray
 class GraspTrialSimulator:
     """Builds the trial Diagram once per (object, protocol) and runs any number of grasps on it."""
 
-    def __init__(self, obj: ObjectModel, protocol: Protocol | str):
+    def __init__(self, obj: ObjectModel, protocol: Protocol | str, add_extras=None):
+        """``add_extras(plant)``: adds more bodies (e.g. a table, sim/table_hold.py) before Finalize()."""
         self.obj = obj
         self.protocol = p = load_protocol(protocol)
         self.mass_kg, self.inertia_M = object_mass(obj, p)
@@ -114,6 +115,8 @@ class GraspTrialSimulator:
                                             f"piece{i}", props)
         robot_models.apply_pd_gains(plant, hand, {n: (p.hand_kp[i], p.hand_kd[i])
                                                   for i, n in enumerate(ALLEGRO_JOINT_NAMES)})
+        if add_extras is not None:
+            add_extras(plant)
         plant.Finalize()
         desired = builder.AddSystem(MatrixGain(robot_models.desired_state_selector(plant, hand, ALLEGRO_JOINT_NAMES)))
         builder.Connect(desired.get_output_port(), plant.get_desired_state_input_port(hand))

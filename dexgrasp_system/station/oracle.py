@@ -8,6 +8,13 @@ object's supplement of table-ready held grasps (data/oracle_grasps.py: synthesis
 the sides, where the shard's come from anywhere) joins them. Order: synthesised grasps by synthesis
 energy (lowest first), then jittered ones by initial penetration.
 
+``oracle-sustained`` keeps only those of them that also hold the object under its own weight closed on
+a table and hanging as long as the station carries it (sim/table_hold.py; the check is computed once
+per object by ``python -m dexgrasp_system.station.oracle_sustained`` and committed next to the
+supplement, ``data/grasps/oracle/<object>_sustained.json``). The ``strict`` trial pushes for 0.3 s
+on a floating object; grasps that pass it and then creep out under a sustained load are a property
+of the data, which the ceiling should not charge to the execution.
+
 It needs ground truth, so it refuses the hardware station, and objects without a shard.
 
 ``complete_cloud_plan_factory`` uses the same ground truth another way: it hands a planner the points of
@@ -17,17 +24,21 @@ UniDexGrasp, which plans on complete clouds; simulation only).
 
 from __future__ import annotations
 
+import hashlib
+import json
 import time
 from collections.abc import Callable
 
 import numpy as np
 
 from dexgrasp_system.data.manifest import default_root
-from dexgrasp_system.data.oracle_grasps import read_oracle_grasps
+from dexgrasp_system.data.oracle_grasps import oracle_dir, read_oracle_grasps
 from dexgrasp_system.data.shards import SOURCE_SYNTHESISED, find_shards, read_shard
 from dexgrasp_system.grasp.frames import transform_grasps
 
 ORACLE = "oracle"
+ORACLE_SUSTAINED = "oracle-sustained"
+ORACLE_METHODS = (ORACLE, ORACLE_SUSTAINED)
 ORACLE_PROTOCOL = "strict"
 
 
@@ -59,6 +70,34 @@ def held_grasps_M(object_name: str, root=None) -> np.ndarray:
     return np.asarray(grasps[order], dtype=np.float64)
 
 
+def grasps_fingerprint(g: np.ndarray) -> str:
+    """sha256 of the grasps (N, 25) as float64: ties a sustained-hold check to the grasps it checked."""
+    return hashlib.sha256(np.ascontiguousarray(g, dtype=np.float64).tobytes()).hexdigest()
+
+
+def sustained_path(object_name: str, root=None):
+    return oracle_dir(root) / f"{object_name}_sustained.json"
+
+
+def sustained_grasps_M(object_name: str, root=None) -> np.ndarray:
+    """held_grasps_M restricted to those that passed the sustained-hold check (module docstring)."""
+    g = held_grasps_M(object_name, root)
+    path = sustained_path(object_name, root)
+    cmd = f"python -m dexgrasp_system.station.oracle_sustained --objects {object_name}"
+    if not path.is_file():
+        raise OracleError(f"--method {ORACLE_SUSTAINED}: '{object_name}' has no sustained-hold check ({path}); "
+                          f"run `{cmd}`")
+    check = json.loads(path.read_text())
+    if check.get("grasps_sha256") != grasps_fingerprint(g) or len(check.get("held", ())) != len(g):
+        raise OracleError(f"--method {ORACLE_SUSTAINED}: {path} checked other grasps than '{object_name}' has "
+                          f"now (its shard or supplement changed); run `{cmd}` again")
+    keep = np.asarray(check["held"], bool)
+    if not keep.any():
+        raise OracleError(f"--method {ORACLE_SUSTAINED}: none of the {len(g)} {ORACLE_PROTOCOL}-held grasps of "
+                          f"'{object_name}' held under a sustained load ({path})")
+    return g[keep]
+
+
 def true_X_WM(station, scenario, what: str) -> np.ndarray:
     """The object's pose at rest, before the trial, from the simulator (OracleError on the hardware)."""
     if not station.diagram.HasOutputPort("sim_only.body_poses"):
@@ -68,10 +107,14 @@ def true_X_WM(station, scenario, what: str) -> np.ndarray:
     return station.plant.GetDefaultFloatingBaseBodyPose(body).GetAsMatrix4()
 
 
-def oracle_plan_factory(station, scenario, root=None) -> Callable:
-    """``plan_factory(X_WO) -> plan(p_OP)`` for GraspPlannerSystem, on a simulated station (sim only)."""
-    X_WM = true_X_WM(station, scenario, f"--method {ORACLE}")
-    g_M = held_grasps_M(scenario.object.name, root)
+def oracle_plan_factory(station, scenario, root=None, method: str = ORACLE) -> Callable:
+    """``plan_factory(X_WO) -> plan(p_OP)`` for GraspPlannerSystem, on a simulated station (sim only).
+    ``method``: ``oracle`` (every held grasp) or ``oracle-sustained`` (those that passed the check)."""
+    if method not in ORACLE_METHODS:
+        raise OracleError(f"unknown oracle method {method!r}; one of {', '.join(ORACLE_METHODS)}")
+    X_WM = true_X_WM(station, scenario, f"--method {method}")
+    pick = held_grasps_M if method == ORACLE else sustained_grasps_M
+    g_M = pick(scenario.object.name, root)
 
     def factory(X_WO):
         g_O = transform_grasps(np.linalg.inv(np.asarray(X_WO)) @ X_WM, g_M)

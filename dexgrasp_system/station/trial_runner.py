@@ -20,13 +20,14 @@ import numpy as np
 
 from dexgrasp_system import paths
 from dexgrasp_system.drake_release import return_freed_memory
+from dexgrasp_system.station.oracle import ORACLE_METHODS
 
 DEFAULT_OBJECT = "mustard_bottle"
 DEFAULT_METHOD = "dexs-bps-esr2"
 SCENARIO_OBJECT = "box"  # object="box": the object exactly as the station YAML describes it
 # Planners of the station itself, not of GraspPlanner: the learning-free stand-in, and the execution
 # ceiling (station/oracle.py: the dataset's own held grasps; simulation only).
-STATION_PLANNERS = ("heuristic", "oracle")
+STATION_PLANNERS = ("heuristic", *ORACLE_METHODS)
 
 
 class TrialSetupError(Exception):
@@ -178,9 +179,9 @@ def _run_trial(spec: TrialSpec, meshcat) -> dict:
     if spec.with_emulator and not hardware:
         raise TrialSetupError(f"--with-emulator needs a hardware station YAML (e.g. stations/hardware.yaml); "
                               f"{spec.station} has no `hardware:` section")
-    if spec.method == "oracle" and hardware:
-        raise TrialSetupError("--method oracle is simulation only (it replays the dataset's held grasps through "
-                              "the true object pose); use a learned method or heuristic on the hardware path")
+    if spec.method in ORACLE_METHODS and hardware:
+        raise TrialSetupError(f"--method {spec.method} is simulation only (it replays the dataset's held grasps "
+                              "through the true object pose); use a learned method or heuristic on the hardware path")
     from dexgrasp_system.planning.planner import UNIDEX_METHODS
 
     if spec.method in UNIDEX_METHODS and not spec.complete_cloud:
@@ -202,14 +203,14 @@ def _run_trial(spec: TrialSpec, meshcat) -> dict:
 
         station = make_sim_station(scenario, meshcat=meshcat)
         factory = None
-        if spec.method == "oracle" or spec.complete_cloud:
+        if spec.method in ORACLE_METHODS or spec.complete_cloud:
             from dexgrasp_system.station.oracle import OracleError, complete_cloud_plan_factory, oracle_plan_factory
 
             try:
                 if spec.complete_cloud:
                     factory, plan = complete_cloud_plan_factory(station, scenario, plan), None
                 else:
-                    factory = oracle_plan_factory(station, scenario)
+                    factory = oracle_plan_factory(station, scenario, method=spec.method)
             except OracleError as e:
                 raise TrialSetupError(str(e)) from e
         filmstrip = Path(spec.record).with_name("filmstrip.png") if spec.record else None
