@@ -38,7 +38,7 @@ def test_bench_station_refuses_an_unknown_method_before_any_trial(tmp_path, monk
     monkeypatch.setattr(bench_station, "one_trial", no_trials)
     monkeypatch.setattr(bench_station, "trial_batch", no_trials)
     with pytest.raises(ValueError, match="unknown method 'dexs-bps-esr2-pg' \\(did you mean 'dexs-bps-pg-esr2'.*; "
-                                         "choose heuristic, oracle or one of ffhnet"):
+                                         "choose heuristic, oracle, oracle-sustained or one of ffhnet"):
         bench_station.run(methods=("oracle", "dexs-bps-esr2-pg"), json_path=tmp_path / "s.json", workers=1)
     assert not (tmp_path / "s.json").exists()
 

@@ -122,6 +122,7 @@ def test_the_committed_checks_match_the_grasps_they_checked():
         path = sustained_path(spec.name)
         assert path.is_file(), f"{path} missing: python -m dexgrasp_system.station.oracle_sustained"
         rec = json.loads(path.read_text())
+        assert {"held", "diverged", "moved_cm", "turned_rad", "hang_s", "grasps_sha256"} <= set(rec), spec.name
         g = held_grasps_M(spec.name)
         assert rec["grasps_sha256"] == grasps_fingerprint(g) and len(rec["held"]) == len(g), spec.name
         assert 0 < sum(rec["held"]) <= len(g)
