@@ -126,3 +126,30 @@ def test_the_committed_checks_match_the_grasps_they_checked():
         g = held_grasps_M(spec.name)
         assert rec["grasps_sha256"] == grasps_fingerprint(g) and len(rec["held"]) == len(g), spec.name
         assert 0 < sum(rec["held"]) <= len(g)
+
+
+def test_run_trial_plans_oracle_sustained_with_only_the_checked_grasps(monkeypatch):
+    """Through the library entry point: the station's planner is handed the sustained grasps of the object,
+    in O (checked back in M through the true pose), and none that the check dropped."""
+    from dexgrasp_system.grasp.frames import transform_grasps
+    from dexgrasp_system.station import pick_and_rotate, trial_runner
+
+    seen = {}
+
+    def fake_trial(station, scenario, plan_factory=None, **kw):
+        body = station.plant.GetBodyByName(scenario.object.name, station.object_instance)
+        X_WM = station.plant.GetDefaultFloatingBaseBodyPose(body).GetAsMatrix4()
+        X_WO = np.eye(4)
+        X_WO[:3, 3] = X_WM[:3, 3] + [0.01, -0.02, 0.0]  # any observation frame
+        g_O, _ = plan_factory(X_WO)(np.zeros((2048, 3)))
+        seen["g_M"] = transform_grasps(np.linalg.inv(X_WM) @ X_WO, g_O)
+        return {"success": False, "failure_reason": ""}
+
+    monkeypatch.setattr(pick_and_rotate, "run_trial", fake_trial)
+    trial_runner.run_trial(trial_runner.TrialSpec(object="toy_plane", yaw_deg=72.0, method="oracle-sustained"))
+    held, kept = held_grasps_M("toy_plane"), sustained_grasps_M("toy_plane")
+    assert len(kept) < len(held)  # the check drops some of toy_plane's held grasps
+    assert np.allclose(seen["g_M"], kept, atol=1e-9)
+    with pytest.raises(trial_runner.TrialSetupError, match="--method oracle-sustained is simulation only"):
+        trial_runner.run_trial(trial_runner.TrialSpec(station="stations/hardware.yaml", with_emulator=True,
+                                                      method="oracle-sustained"))
