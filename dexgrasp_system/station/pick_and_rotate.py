@@ -83,7 +83,10 @@ def _add_probe(builder, st, sup, station, scenario):
     body = plant.GetBodyByName(scenario.object.name, station.object_instance)
     hand = {b: plant.get_body(b).name() for b in plant.GetBodyIndices(station.instances.allegro)}
     root = plant.GetBodyByName("hand_root", station.instances.allegro).index()
-    probe = builder.AddNamedSystem("probe", TrialProbe(body.index(), hand, hand_root=root))
+    robot = {b: plant.get_body(b).name() for i in (station.instances.panda, station.instances.mount,
+                                                                   station.instances.allegro)
+             for b in plant.GetBodyIndices(i)}
+    probe = builder.AddNamedSystem("probe", TrialProbe(body.index(), hand, hand_root=root, robot_bodies=robot))
     for port in ("body_poses", "contact_results"):
         builder.Connect(st.GetOutputPort(f"sim_only.{port}"), probe.GetInputPort(port))
     builder.Connect(sup.GetOutputPort("progress"), probe.GetInputPort("progress"))

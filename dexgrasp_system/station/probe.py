@@ -8,6 +8,9 @@ pose (``sim_only.body_poses``) and the supervisor's ``progress``, and keeps
     closing?), and ``object_turned_deg``: how far it has turned;
   * ``contacts_after_close``: at the end of ``close``, the hand bodies touching the object and the
     number of contact points on each (from ``sim_only.contact_results``), and the total normal force;
+  * ``first_touch``: the first update, before the grasp phase ends, at which a robot body (arm or hand,
+    ``robot_bodies``) touches the object: the phase it happened in, the time and the bodies touching
+    (None if nothing touched it before the hand reached the grasp: no knock);
   * ``object_rise_cm``: (t, rise) samples of the object's height above its start from the end of
     ``close`` to the end of the trial (the lift, the carry and the rotations);
   * ``hand_error_cm`` / ``hand_error_deg`` (given the executed grasp and the hand's root body): at the end
@@ -45,6 +48,7 @@ class ProbeRecord:
     rise_cm: tuple[tuple[float, float], ...] = ()  # (t s, rise cm)
     X_MH: tuple[tuple[str, np.ndarray], ...] = ()  # (phase, (4, 4) the hand root in the object's frame)
     X_WH: tuple[tuple[str, np.ndarray], ...] = ()  # (phase, (4, 4) the hand root in W)
+    first_touch: tuple[str, float, tuple[str, ...]] | None = None  # (phase, t s, robot bodies) before the grasp
 
     def __deepcopy__(self, memo):  # immutable: the per-tick state copy may share it
         return self
@@ -52,11 +56,13 @@ class ProbeRecord:
 
 class TrialProbe(ReleasableLeafSystem):
     """See the module docstring. ``object_body``: the object's BodyIndex; ``hand_bodies``: {BodyIndex: name}
-    of the Allegro's bodies; ``hand_root``: the BodyIndex whose frame is H (None: no hand errors)."""
+    of the Allegro's bodies; ``hand_root``: the BodyIndex whose frame is H (None: no hand errors);
+    ``robot_bodies``: {BodyIndex: name} of every arm and hand body, for ``first_touch`` (None: the hand's)."""
 
-    def __init__(self, object_body, hand_bodies: dict, period: float = 0.1, hand_root=None):
+    def __init__(self, object_body, hand_bodies: dict, period: float = 0.1, hand_root=None, robot_bodies=None):
         super().__init__()
         self._body, self._hand = int(object_body), {int(k): v for k, v in hand_bodies.items()}
+        self._robot = {int(k): v for k, v in (robot_bodies or hand_bodies).items()}
         self._root = None if hand_root is None else int(hand_root)
         self._period = float(period)
         self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
@@ -83,7 +89,21 @@ class TrialProbe(ReleasableLeafSystem):
                 "object_turned_deg": {k: round(deg, 1) for k, _, deg in r.moved_cm},
                 "contacts_after_close": None if r.contacts is None else dict(r.contacts),
                 "contact_normal_force_N": r.normal_force_N,
+                "first_touch": None if r.first_touch is None else
+                {"phase": r.first_touch[0], "t_s": round(r.first_touch[1], 2), "bodies": list(r.first_touch[2])},
                 "object_rise_cm": [[round(t, 2), round(z, 2)] for t, z in r.rise_cm]}
+
+    def _robot_touching(self, context) -> tuple[str, ...]:
+        """Names of the robot bodies in contact with the object now (sorted)."""
+        results = self._contacts.Eval(context)
+        names = set()
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            a, b = int(info.bodyA_index()), int(info.bodyB_index())
+            other = b if a == self._body else a if b == self._body else None
+            if other in self._robot:
+                names.add(self._robot[other])
+        return tuple(sorted(names))
 
     def _touching(self, context) -> tuple[tuple[tuple[str, int], ...], float]:
         results = self._contacts.Eval(context)
@@ -121,6 +141,12 @@ class TrialProbe(ReleasableLeafSystem):
                 X_WH = self._poses.Eval(context)[self._root].GetAsMatrix4()
                 new = dc.replace(new, X_MH=new.X_MH + tuple((k, np.linalg.inv(M) @ X_WH) for k in ends),
                                  X_WH=new.X_WH + tuple((k, X_WH) for k in ends))
+        if new.first_touch is None and "grasp" not in progress.phases_done:
+            bodies = self._robot_touching(context)
+            if bodies:
+                done = [k for k in progress.phases_done if k in BEFORE_LIFT]
+                phase = BEFORE_LIFT[len(done)] if len(done) < len(BEFORE_LIFT) else "grasp"
+                new = dc.replace(new, first_touch=(phase, float(context.get_time()), bodies))
         closed = "close" in progress.phases_done
         if closed and new.contacts is None:
             contacts, force = self._touching(context)

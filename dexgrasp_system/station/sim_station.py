@@ -47,6 +47,7 @@ from dexgrasp_system.sim.contact import assign_contact, contact_properties
 from dexgrasp_system.sim.protocol import load_protocol
 from dexgrasp_system.station.gravity_compensation import GravityCompensation
 from dexgrasp_system.station.scenario import BoxObjectConfig, Scenario
+from dexgrasp_system.station.settle import settled_pose
 
 
 @dataclass
@@ -176,10 +177,10 @@ def viewer_camera(scenario: Scenario, scene_graph) -> RgbdSensor:
 def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
     """Builds the simulated station Diagram. ``meshcat`` (optional) receives live visualisation."""
     builder = DiagramBuilder()
-    plant, scene_graph = add_plant_and_scene_graph(builder,
-        MultibodyPlantConfig(time_step=scenario.time_step, contact_model=scenario.contact_model,
-                             discrete_contact_approximation=scenario.discrete_contact_approximation,
-                             sap_near_rigid_threshold=scenario.sap_near_rigid_threshold))
+    plant_config = MultibodyPlantConfig(time_step=scenario.time_step, contact_model=scenario.contact_model,
+                                        discrete_contact_approximation=scenario.discrete_contact_approximation,
+                                        sap_near_rigid_threshold=scenario.sap_near_rigid_threshold)
+    plant, scene_graph = add_plant_and_scene_graph(builder, plant_config)
     instances = robot_models.add_robot(plant, scenario.resolve(scenario.directives))
     robot_visuals.dress_panda(plant, scene_graph, instances.panda)
     gains = robot_models.load_gains(scenario.resolve(scenario.gains))
@@ -193,11 +194,13 @@ def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
         (obj,) = parser.AddModelsFromString(box_sdf(scenario.object), "sdf")
         X_WM = object_default_pose(scenario.object)
     body = plant.GetBodyByName(scenario.object.name, obj)
+    props = None if scenario.contact_protocol is None else contact_properties(load_protocol(scenario.contact_protocol))
+    if model is not None:  # a library or mesh object starts where it rests, not where it was stood (settle.py)
+        X_WM = settled_pose(model, X_WM, plant_config, props)
     plant.SetDefaultFloatingBaseBodyPose(body, X_WM)
-    if scenario.contact_protocol is not None:  # the hand and the object touch as in the grasp trial
+    if props is not None:  # the hand and the object touch as in the grasp trial
         hand_and_object = [plant.get_body(b) for b in plant.GetBodyIndices(instances.allegro)] + [body]
-        assign_contact(plant, scene_graph, hand_and_object,
-                       contact_properties(load_protocol(scenario.contact_protocol)))
+        assign_contact(plant, scene_graph, hand_and_object, props)
     plant.Finalize()
     q0 = plant.GetDefaultPositions()
     q0[robot_models.position_indices(plant, robot_models.PANDA_JOINT_NAMES)] = scenario.q_home_panda

@@ -1,0 +1,62 @@
+"""Where a library object comes to rest on the table (simulation only).
+
+``add_library_object`` stands an object on its mesh's lowest point, upright, which is not always a pose
+it can rest in: ``toy_plane`` rocks onto its wheels and turns 5 degrees in the first 3 s on its own, after
+the camera has seen it and the grasp was planned, so the hand meets an object that is no longer where
+the plan put it. ``settled_pose`` lets the object fall onto a table alone (the station's time step,
+contact model and the object's contact material; no robot) until it is at rest, and the station starts it
+there, as a real object on a real table starts at rest.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.geometry import Box, Convex
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import CoulombFriction, MultibodyPlantConfig
+from pydrake.multibody.tree import RotationalInertia, SpatialInertia
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from dexgrasp_system.drake_release import add_plant_and_scene_graph
+
+SETTLE_S = 4.0  # the object falls and rocks for this long (toy_plane tips onto its wheels after 1.5-3 s);
+CHECK_S = 1.0  # then, if it still moves more than this in the next CHECK_S, it is not resting (rolling away):
+REST_MOVE_M = 0.005
+REST_TURN_RAD = np.radians(3.0)  # (a resting box on point contacts creeps about 0.4 deg/s in place)
+
+
+def settled_pose(model, X_WM: RigidTransform, config: MultibodyPlantConfig, props=None) -> RigidTransform:
+    """The object's pose at rest on the plane z = 0 of W, starting from X_WM at rest.
+
+    ``model``: an ObjectModel (mass, inertia, convex pieces in M); ``config``: the station's plant config;
+    ``props``: ProximityProperties for the object (the station's contact material), else friction 1.
+    Raises RuntimeError if it is still moving after SETTLE_S."""
+    builder = DiagramBuilder()
+    plant, _ = add_plant_and_scene_graph(builder, config)
+    plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0.0, 0.0, -0.05]), Box(2.0, 2.0, 0.1),
+                                    "table", CoulombFriction(1.0, 1.0))
+    I = np.asarray(model.inertia_M)
+    body = plant.AddRigidBody("object", plant.AddModelInstance("object"), SpatialInertia.MakeFromCentralInertia(
+        model.mass_kg, np.zeros(3), RotationalInertia(I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2])))
+    for i, piece in enumerate(model.convex_pieces_M):
+        shape = Convex(np.asarray(piece, float).T, f"piece{i}")
+        if props is None:
+            plant.RegisterCollisionGeometry(body, RigidTransform(), shape, f"piece{i}", CoulombFriction(1.0, 1.0))
+        else:
+            plant.RegisterCollisionGeometry(body, RigidTransform(), shape, f"piece{i}", props)
+    plant.Finalize()
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    ctx = plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
+    plant.SetFreeBodyPose(ctx, body, X_WM)
+    sim.AdvanceTo(SETTLE_S)
+    X_rest = plant.EvalBodyPoseInWorld(ctx, body)
+    sim.AdvanceTo(SETTLE_S + CHECK_S)
+    X = plant.EvalBodyPoseInWorld(ctx, body)
+    moved = np.linalg.norm(X.translation() - X_rest.translation())
+    turned = (X_rest.rotation().inverse() @ X.rotation()).ToAngleAxis().angle()
+    if moved < REST_MOVE_M and turned < REST_TURN_RAD:
+        return X_rest
+    raise RuntimeError(f"the object does not come to rest on the table: after {SETTLE_S} s it still moved "
+                       f"{100 * moved:.2f} cm and turned {np.degrees(turned):.2f} deg in {CHECK_S} s")
