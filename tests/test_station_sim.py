@@ -7,6 +7,7 @@ import re
 
 import numpy as np
 import pytest
+from pydrake.math import RollPitchYaw
 from pydrake.systems.analysis import Simulator
 
 from dexgrasp_system import paths, robot_models, run_station
@@ -188,9 +189,14 @@ def test_sim_station_places_a_mesh_object_on_the_table(tmp_path):
     ctx = st.diagram.CreateDefaultContext()
     X_WM = st.plant.EvalBodyPoseInWorld(st.plant.GetMyContextFromRoot(ctx), st.plant.GetBodyByName("m"))
     lo, hi = st.object_model.mesh.bounds
-    assert X_WM.translation()[2] + lo[2] == pytest.approx(0.0, abs=1e-9)  # resting on the table top
+    # Resting on the table top (station/settle.py: where it comes to rest, sunk into the compliant point
+    # contact by its weight, less than a millimetre), upright at the scenario's place and yaw.
+    assert -1e-3 < X_WM.translation()[2] + lo[2] <= 1e-6
     assert X_WM.translation()[2] == pytest.approx(0.075, abs=1e-3)  # a 15 cm tall box, M at its centre
-    np.testing.assert_allclose(X_WM.translation()[:2], sc.object.p_WO, atol=1e-12)
+    np.testing.assert_allclose(X_WM.translation()[:2], sc.object.p_WO, atol=1e-3)
+    rpy = RollPitchYaw(X_WM.rotation())
+    assert abs(rpy.roll_angle()) < 0.01 and abs(rpy.pitch_angle()) < 0.01
+    assert rpy.yaw_angle() == pytest.approx(np.radians(90.0), abs=0.01)
 
 
 @pytest.mark.parametrize("argv, message", [
