@@ -68,3 +68,25 @@ def test_probe_without_a_hand_root_reports_no_hand_errors():
     _probe_at(simulator, 0.0, ("grasp",), X_WM0, X_WM0 @ X_MH_PLANNED)
     s = simulator.get_system().summary(simulator.get_context(), GRASP_W)
     assert s["hand_error_cm"] == {} and s["hand_moved_cm"] == {}
+
+
+def test_first_touch_is_the_first_robot_contact_before_the_grasp_phase_ends(monkeypatch):
+    simulator = _simulator(robot_bodies={1: "hand_root", 2: "panda_link7"})
+    probe, context = simulator.get_system(), simulator.get_context()
+    touching = iter([(), ("panda_link7",), ("hand_root", "panda_link7")])
+    monkeypatch.setattr(probe, "_robot_touching", lambda ctx: next(touching))
+    X_WH = X_WM0 @ X_MH_PLANNED
+    _probe_at(simulator, 0.0, (), X_WM0, X_WH)  # observing: nothing touches
+    _probe_at(simulator, 1.0, ("observe", "plan", "feasibility"), X_WM0, X_WH)  # during to_above: the arm
+    _probe_at(simulator, 2.0, ("observe", "plan", "feasibility", "to_above"), X_WM0, X_WH)  # later: kept
+    assert probe.summary(context)["first_touch"] == {"phase": "to_above", "t_s": 1.0, "bodies": ["panda_link7"]}
+
+
+def test_touches_once_the_hand_reached_the_grasp_are_no_knock(monkeypatch):
+    simulator = _simulator()
+    probe = simulator.get_system()
+    monkeypatch.setattr(probe, "_robot_touching", lambda ctx: ("hand_root",))
+    done = ("observe", "plan", "feasibility", "to_above", "approach", "grasp")
+    _probe_at(simulator, 0.0, done, X_WM0, X_WM0 @ X_MH_PLANNED)
+    _probe_at(simulator, 1.0, (*done, "close"), X_WM0, X_WM0 @ X_MH_PLANNED)
+    assert probe.summary(simulator.get_context())["first_touch"] is None
