@@ -11,14 +11,14 @@ there, as a real object on a real table starts at rest.
 from __future__ import annotations
 
 import numpy as np
-from pydrake.geometry import Box, Convex
+from pydrake.geometry import Box
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlantConfig
-from pydrake.multibody.tree import RotationalInertia, SpatialInertia
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from dexgrasp_system.drake_release import add_plant_and_scene_graph
+from dexgrasp_system.station.object_body import add_object_body
 
 SETTLE_S = 4.0  # the object falls and rocks for this long (toy_plane tips onto its wheels after 1.5-3 s);
 CHECK_S = 1.0  # then, if it still moves more than this in the next CHECK_S, it is not resting (rolling away):
@@ -36,15 +36,7 @@ def settled_pose(model, X_WM: RigidTransform, config: MultibodyPlantConfig, prop
     plant, _ = add_plant_and_scene_graph(builder, config)
     plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0.0, 0.0, -0.05]), Box(2.0, 2.0, 0.1),
                                     "table", CoulombFriction(1.0, 1.0))
-    I = np.asarray(model.inertia_M)
-    body = plant.AddRigidBody("object", plant.AddModelInstance("object"), SpatialInertia.MakeFromCentralInertia(
-        model.mass_kg, np.zeros(3), RotationalInertia(I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2])))
-    for i, piece in enumerate(model.convex_pieces_M):
-        shape = Convex(np.asarray(piece, float).T, f"piece{i}")
-        if props is None:
-            plant.RegisterCollisionGeometry(body, RigidTransform(), shape, f"piece{i}", CoulombFriction(1.0, 1.0))
-        else:
-            plant.RegisterCollisionGeometry(body, RigidTransform(), shape, f"piece{i}", props)
+    body = add_object_body(plant, "object", model, props)
     plant.Finalize()
     diagram = builder.Build()
     sim = Simulator(diagram)

@@ -33,7 +33,7 @@ from pydrake.geometry import (
     Role,
 )
 from pydrake.math import RigidTransform, RollPitchYaw
-from pydrake.multibody.plant import CoulombFriction, MultibodyPlantConfig
+from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.perception import DepthImageToPointCloud
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource, MatrixGain
@@ -46,6 +46,7 @@ from dexgrasp_system.perception.camera import AZURE_KINECT_NFOV, look_at
 from dexgrasp_system.sim.contact import assign_contact, contact_properties
 from dexgrasp_system.sim.protocol import load_protocol
 from dexgrasp_system.station.gravity_compensation import GravityCompensation
+from dexgrasp_system.station.object_body import add_object_body
 from dexgrasp_system.station.scenario import BoxObjectConfig, Scenario
 from dexgrasp_system.station.settle import settled_pose
 
@@ -145,18 +146,9 @@ def add_library_object(plant, cfg: BoxObjectConfig, model=None):
     Returns (model instance, X_WM, ObjectModel). ``cfg.name`` becomes the body's name. ``model``: an
     ObjectModel already built from cfg (else built here). Call before Finalize().
     """
-    from pydrake.geometry import Convex
-    from pydrake.multibody.tree import RotationalInertia, SpatialInertia
-
     model = model if model is not None else object_model(cfg)
-    instance = plant.AddModelInstance(cfg.name)
-    I = np.asarray(model.inertia_M)
-    body = plant.AddRigidBody(cfg.name, instance, SpatialInertia.MakeFromCentralInertia(
-        model.mass_kg, np.zeros(3), RotationalInertia(I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2])))
-    for i, piece in enumerate(model.convex_pieces_M):
-        shape = Convex(np.asarray(piece, float).T, f"{cfg.name}_piece{i}")
-        plant.RegisterCollisionGeometry(body, RigidTransform(), shape, f"piece{i}", CoulombFriction(1.0, 1.0))
-        plant.RegisterVisualGeometry(body, RigidTransform(), shape, f"visual{i}", np.asarray(cfg.rgba, float))
+    body = add_object_body(plant, cfg.name, model, rgba=cfg.rgba)
+    instance = body.model_instance()
     X_WM = RigidTransform(RollPitchYaw(0, 0, np.radians(cfg.yaw_deg)),
                           [cfg.p_WO[0], cfg.p_WO[1], -float(model.mesh.bounds[0][2])])
     return instance, X_WM, model
