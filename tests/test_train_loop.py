@@ -284,3 +284,46 @@ def test_class_balance_weighs_positives_by_the_class_ratio(tmp_path, source):
     r = train(cfg(tmp_path, "evaluator", class_balance=True), source=source, model_config=TINY["evaluator"])
     w = load_checkpoint(r.checkpoint).provenance["class_balance"]["pos_weight"]
     assert w > 0 and np.isfinite(w)
+
+
+def test_generator_sources_are_checked_and_never_the_random_baseline(tmp_path):
+    with pytest.raises(ValueError, match="unknown"):
+        cfg(tmp_path, generator_sources=("synthesised", "nope"))
+    with pytest.raises(ValueError, match="random"):
+        cfg(tmp_path, generator_sources=("synthesised", "random"))
+    assert cfg(tmp_path, generator_sources=("synthesised", "sampled", "refined")).generator_sources[-1] == "refined"
+
+
+def test_init_from_starts_at_step_0_from_the_checkpoints_weights_and_records_it(tmp_path, source):
+    import hashlib
+
+    first = train(cfg(tmp_path / "a", prediction="sample", steps=3), source=source, model_config=TINY["sampler"],
+                  command="a")
+    init = load_checkpoint(first.checkpoint)
+    # lr so small that one step cannot move a weight: the fine-tune's first checkpoint is its init
+    tuned = train(cfg(tmp_path / "b", prediction="sample", steps=1, lr=1e-30, init_from=first.checkpoint),
+                  source=source, command="b")
+    out = load_checkpoint(tuned.checkpoint)
+    assert tuned.steps == 1 and out.provenance["steps"] == 1
+    a, b = init.model.state_dict(), out.model.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    note = out.provenance["init_from"]
+    assert note["steps"] == 3
+    assert note["weights_sha256"] == hashlib.sha256(first.checkpoint.read_bytes()).hexdigest()
+    # a different noise target, an architecture override or --resume with it: refused before any work
+    with pytest.raises(ValueError, match="diffusion"):
+        train(cfg(tmp_path / "c", prediction="epsilon", init_from=first.checkpoint), source=source)
+    with pytest.raises(ValueError, match="architecture"):
+        cfg(tmp_path, width=64, init_from=first.checkpoint)
+    with pytest.raises(ValueError, match="exclude"):
+        cfg(tmp_path, resume=True, init_from=first.checkpoint)
+    with pytest.raises(ValueError, match="expected"):  # another family's checkpoint
+        train(cfg(tmp_path / "d", "evaluator", init_from=first.checkpoint), source=source)
+
+
+def test_cli_passes_generator_sources_and_init_from(tmp_path):
+    from dexgrasp_system.train.__main__ import configs, parse_args
+
+    c, = configs(parse_args(["--model", "sampler", "--generator-sources", "synthesised,refined",
+                             "--init-from", str(tmp_path / "x.safetensors")]))
+    assert c.generator_sources == ("synthesised", "refined") and c.init_from == tmp_path / "x.safetensors"

@@ -29,6 +29,7 @@ import numpy as np
 import yaml
 
 from dexgrasp_system.atomic import atomic_write_bytes
+from dexgrasp_system.data.jobs import run_objects
 from dexgrasp_system.data.manifest import default_root
 from dexgrasp_system.data.negatives import jitter_grasps
 from dexgrasp_system.data.shards import SOURCE_SYNTHESISED, expected_sha256, find_shards, read_shard
@@ -149,8 +150,6 @@ def interleave_by_family(shards: list[tuple[str, Path]]) -> list[tuple[str, Path
 def run_densify(root: str | Path | None = None, sets=("train",), config: DensifyConfig | None = None,
                 num_workers: int = 1, max_objects: int | None = None, progress: bool = True) -> dict:
     """Makes every missing or stale dense file of the sets' shards; returns a summary."""
-    from tqdm import tqdm
-
     root = Path(root) if root is not None else default_root()
     config = config or load_config()
     shards = find_shards(root, tuple(sets))
@@ -160,7 +159,6 @@ def run_densify(root: str | Path | None = None, sets=("train",), config: Densify
     todo = [(s, p) for s, p in order if not up_to_date(dense_path(root, s, p.stem), p, config)]
     summary = {"objects": len(order), "skipped": len(order) - len(todo), "done": 0, "tried": 0, "held": 0,
                "failed": {}}
-    bar = tqdm(total=len(todo), desc=f"densify ({summary['skipped']} up to date)", unit="obj", disable=not progress)
     t0 = time.perf_counter()
 
     def finish(s, p, arrays, stats):
@@ -168,38 +166,10 @@ def run_densify(root: str | Path | None = None, sets=("train",), config: Densify
         summary["done"] += 1
         summary["tried"] += stats["tried"]
         summary["held"] += stats["held"]
-        bar.update()
-        rate = 60 * summary["tried"] / (time.perf_counter() - t0)
-        bar.set_postfix(held=summary["held"], trials_per_min=f"{rate:.0f}")
+        return {"held": summary["held"], "trials_per_min": f"{60 * summary['tried'] / (time.perf_counter() - t0):.0f}"}
 
-    try:
-        if num_workers == 1:
-            for s, p in todo:
-                try:
-                    finish(s, p, *densify_object(str(p), config))
-                except Exception as e:  # one bad object must not stop the others
-                    log.error("densify %s failed: %s", p, e)
-                    summary["failed"][p.stem] = f"{type(e).__name__}: {e}"
-                    bar.update()
-        elif todo:
-            import ray
-
-            from dexgrasp_system.sim.parallel import ensure_ray
-
-            ensure_ray(num_workers)
-            remote = ray.remote(num_cpus=1)(densify_object)
-            pending = {remote.remote(str(p), config): (s, p) for s, p in todo}
-            while pending:
-                done, _ = ray.wait(list(pending), num_returns=1)
-                s, p = pending.pop(done[0])
-                try:
-                    finish(s, p, *ray.get(done[0]))
-                except Exception as e:
-                    log.error("densify %s failed: %s", p, e)
-                    summary["failed"][p.stem] = f"{type(e).__name__}: {e}"
-                    bar.update()
-    finally:
-        bar.close()
+    summary["failed"] = run_objects(todo, densify_object, (config,), num_workers, finish,
+                                    f"densify ({summary['skipped']} up to date)", progress)
     summary["wall_s"] = round(time.perf_counter() - t0, 1)
     summary["trials_per_core_min"] = round(60 * summary["tried"] / max(summary["wall_s"] * num_workers, 1e-9), 1)
     return summary

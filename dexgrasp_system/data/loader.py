@@ -45,8 +45,10 @@ DENSE_SOURCE = "held_jitter"  # data.densify's strict-held small jitters
 DENSE_CODE = len(SOURCE_NAMES)  # its source code, after the shards' own
 SAMPLED_SOURCE = "sampled"  # data.sampled: the planner's own grasps, labelled under strict
 SAMPLED_CODE = DENSE_CODE + 1
-LOADER_SOURCES: tuple[str, ...] = (*SOURCE_NAMES, DENSE_SOURCE, SAMPLED_SOURCE)
-_STRICT_ONLY = (DENSE_SOURCE, SAMPLED_SOURCE)  # files labelled under strict alone
+REFINED_SOURCE = "refined"  # data.flywheel: the planner's grasps refined on the full mesh, labelled under strict
+REFINED_CODE = SAMPLED_CODE + 1
+LOADER_SOURCES: tuple[str, ...] = (*SOURCE_NAMES, DENSE_SOURCE, SAMPLED_SOURCE, REFINED_SOURCE)
+_STRICT_ONLY = (DENSE_SOURCE, SAMPLED_SOURCE, REFINED_SOURCE)  # files labelled under strict alone
 CLOUD_CACHE_VERSION = 1  # bump when rendering changes in a way the key below does not capture
 
 
@@ -165,22 +167,28 @@ class ObjectGrasps:
     X_MC: np.ndarray  # (V, 4, 4) float64 camera poses in M
     grasps_M: np.ndarray  # (N, 25) float32
     labels: np.ndarray  # (N,) bool under the dataset's protocol
-    source: np.ndarray  # (N,) uint8, codes of SOURCE_NAMES, or DENSE_CODE for held_jitter
+    source: np.ndarray  # (N,) uint8, codes of SOURCE_NAMES, or DENSE_CODE / SAMPLED_CODE / REFINED_CODE
     parent: np.ndarray  # (N,) int32, -1 unless jittered
     shard: Shard  # everything the shard holds (both protocols' outcomes, energies, meta)
 
 
 def _extra_grasps(root: Path, source: str, set_name: str, shard_path: Path):
-    """(grasps_M, strict labels, source code, parent, path) of an object's dense or sampled file, None if it has none
-    (or a stale one, made from another shard: warned)."""
+    """(grasps_M, strict labels, source code, parent, path) of an object's dense, sampled or refined file, None
+    if it has none (or a stale one, made from another shard: warned)."""
+    # lazy imports: `python -m dexgrasp_system.data.<job>` runs clean
     if source == DENSE_SOURCE:
-        from dexgrasp_system.data.densify import dense_path as where  # lazy: `-m data.densify` runs clean
+        from dexgrasp_system.data.densify import dense_path as where
         from dexgrasp_system.data.densify import read_dense as read
-        job, kind = "densify", "dense"
-    else:
+        job, kind, code = "densify", "dense", DENSE_CODE
+    elif source == SAMPLED_SOURCE:
         from dexgrasp_system.data.sampled import read_sampled as read
         from dexgrasp_system.data.sampled import sampled_path as where
         job = kind = "sampled"
+        code = SAMPLED_CODE
+    else:
+        from dexgrasp_system.data.flywheel import read_refined as read
+        from dexgrasp_system.data.flywheel import refined_path as where
+        job, kind, code = "flywheel", "refined", REFINED_CODE
     file = where(root, set_name, shard_path.stem)
     d = read(file)
     if d is not None and d["meta"].get("shard_sha256") != expected_sha256(shard_path):
@@ -191,8 +199,8 @@ def _extra_grasps(root: Path, source: str, set_name: str, shard_path: Path):
         return None
     n = len(d["grasps_M"])
     if source == DENSE_SOURCE:
-        return d["grasps_M"], np.ones(n, bool), DENSE_CODE, d["parent"], file
-    return d["grasps_M"], d["strict"].astype(bool), SAMPLED_CODE, np.full(n, -1, np.int32), file
+        return d["grasps_M"], np.ones(n, bool), code, d["parent"], file
+    return d["grasps_M"], d["strict"].astype(bool), code, np.full(n, -1, np.int32), file
 
 
 class GraspDataset(Dataset):
@@ -204,7 +212,9 @@ class GraspDataset(Dataset):
     ``held_jitter`` adds the object's dense file (data.densify: strict-held small jitters, labelled
     positive), protocol `strict` only; their ``parent`` is the shard row they were jittered from. The
     source ``sampled`` adds the object's sampled file (data.sampled: the planner's own grasps with their
-    `strict` labels), protocol `strict` only, ``parent`` -1.
+    `strict` labels), protocol `strict` only, ``parent`` -1; the source ``refined`` the object's refined file
+    (data.flywheel: those grasps refined by the synthesis energy on the full mesh, with their `strict`
+    labels), likewise.
     """
 
     def __init__(self, root: str | Path | None = None, sets=("train",), protocol: str = "dexdiffuser",

@@ -121,11 +121,7 @@ class GraspEnergy:
         g = self.norm.denormalize(x)
         t, R, q = g[:, :3], rot6d_to_matrix(g[:, 3:9], check=False), g[:, 9:]
         X_HL = self.kin.forward(q)
-        # Contacts, in M.
-        idx = self.cand.link_idx[contacts]  # (B, n)
-        X = torch.gather(X_HL, 1, idx[..., None, None].expand(-1, -1, 4, 4))
-        p_HC = (X[..., :3, :3] @ self.cand.p_LP.to(x)[contacts][..., None])[..., 0] + X[..., :3, 3]
-        p_MC = (R[:, None] @ p_HC[..., None])[..., 0] + t[:, None]
+        p_MC = self._contact_points(X_HL, R, t, contacts)
         d = self.obj_sdf(p_MC)
         e_dis = d.abs().sum(1)
         n_M = self.obj_sdf.normals(p_MC).detach()
@@ -148,6 +144,23 @@ class GraspEnergy:
         e_joints = (torch.relu(q - self.q_hi.to(x)) + torch.relu(self.q_lo.to(x) - q)).sum(1)
         total = e_fc + cfg.w_dis * e_dis + cfg.w_pen * e_pen + cfg.w_spen * e_spen + cfg.w_joints * e_joints
         return {"fc": e_fc, "dis": e_dis, "pen": e_pen, "spen": e_spen, "joints": e_joints, "total": total}
+
+    def _contact_points(self, X_HL, R, t, contacts: torch.Tensor) -> torch.Tensor:
+        """The contact candidates ``contacts`` (B, n) of each grasp, placed in M: (B, n, 3)."""
+        idx = self.cand.link_idx[contacts]  # (B, n)
+        X = torch.gather(X_HL, 1, idx[..., None, None].expand(-1, -1, 4, 4))
+        p_HC = (X[..., :3, :3] @ self.cand.p_LP.to(R)[contacts][..., None])[..., 0] + X[..., :3, 3]
+        return (R[:, None] @ p_HC[..., None])[..., 0] + t[:, None]
+
+    @torch.no_grad()
+    def nearest_contacts(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, n) indices of each grasp's n contact candidates nearest the object's surface (by |SDF|): where a
+        grasp that already touches the object starts its contacts."""
+        g = self.norm.denormalize(x)
+        R = rot6d_to_matrix(g[:, 3:9], check=False)
+        every = torch.arange(len(self.cand)).expand(len(x), -1)
+        d = self.obj_sdf(self._contact_points(self.kin.forward(g[:, 9:]), R, g[:, :3], every)).abs()
+        return torch.argsort(d, dim=1)[:, : self.cfg.num_contacts]
 
     def _place_hand_points(self, q, X_HL, R, t, b=None, p=None) -> torch.Tensor:
         """The hand-surface points in M, (B, P, 3); or only the pairs (grasp b[k], point p[k]), (K, 3)."""
@@ -219,15 +232,44 @@ def synthesize(obj: ObjectModel, num_grasps: int, seed: int, config: SynthesisCo
         parts.append(make_grasps(g[:, :3], R, g[:, 9:]))
         for k in ENERGY_NAMES:
             energies[k].append(e[k].double().numpy())
-    grasps = np.concatenate(parts)
-    energies = {k: np.concatenate(v) for k, v in energies.items()}
-    passed = (energies["fc"] < cfg.filter_fc) & (energies["dis"] < cfg.filter_dis) & (energies["pen"] < cfg.filter_pen)
-    return SynthesisResult(grasps, energies, passed)
+    return _filtered(cfg, parts, energies)
 
 
-def _optimise(energy: GraspEnergy, x: torch.Tensor, cfg: SynthesisConfig, gen: torch.Generator, progress: bool):
+def refine(obj: ObjectModel, grasps_M: np.ndarray, seed: int, config: SynthesisConfig,
+           progress: bool = False) -> SynthesisResult:
+    """The same annealed optimisation, started from given grasps (N, 25) in M instead of random poses near the
+    surface, with each grasp's contacts on the candidates nearest the surface. ``config`` carries the
+    (shorter, colder) schedule; the energy and the filters are the synthesis's own. For grasps that start
+    close, such as a sampler's, this needs a fraction of the from-scratch iterations."""
+    grasps_M = np.asarray(grasps_M, np.float64)
+    if grasps_M.ndim != 2 or grasps_M.shape[1] != 25 or not len(grasps_M) or not np.isfinite(grasps_M).all():
+        raise ValueError(f"refine: grasps_M must be a finite (N, 25) array with N >= 1, got shape {grasps_M.shape}")
+    cfg = config
+    gen = torch.Generator().manual_seed(seed)
+    energy = GraspEnergy(obj, cfg, seed=seed)
+    parts, energies = [], {k: [] for k in ENERGY_NAMES}
+    for start in range(0, len(grasps_M), cfg.batch_size):
+        x0 = energy.norm.normalize(torch.as_tensor(grasps_M[start:start + cfg.batch_size], dtype=torch.float32))
+        x, e = _optimise(energy, x0, cfg, gen, progress, contacts=energy.nearest_contacts(x0))
+        g = energy.norm.denormalize(x).double().numpy()
+        parts.append(make_grasps(g[:, :3], rot6d_to_matrix(g[:, 3:9]), g[:, 9:]))
+        for k in ENERGY_NAMES:
+            energies[k].append(e[k].double().numpy())
+    return _filtered(cfg, parts, energies)
+
+
+def _filtered(cfg: SynthesisConfig, parts: list[np.ndarray], energies: dict[str, list]) -> SynthesisResult:
+    """The batches joined, with the FACTS §6 filters on their final energies."""
+    e = {k: np.concatenate(v) for k, v in energies.items()}
+    passed = (e["fc"] < cfg.filter_fc) & (e["dis"] < cfg.filter_dis) & (e["pen"] < cfg.filter_pen)
+    return SynthesisResult(np.concatenate(parts), e, passed)
+
+
+def _optimise(energy: GraspEnergy, x: torch.Tensor, cfg: SynthesisConfig, gen: torch.Generator, progress: bool,
+              contacts: torch.Tensor | None = None):
     B, C = x.shape[0], len(energy.cand)
-    contacts = torch.randint(C, (B, cfg.num_contacts), generator=gen)
+    if contacts is None:
+        contacts = torch.randint(C, (B, cfg.num_contacts), generator=gen)
 
     def evaluate(x_, c_):
         x_ = x_.detach().requires_grad_(True)

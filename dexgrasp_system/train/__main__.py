@@ -64,6 +64,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--evaluator-sources", default=",".join(TrainConfig.classifier_sources),
                    help="comma-separated grasp sources the evaluators learn (default: %(default)s; 'sampled' is the "
                         "planner's own labelled grasps, python -m dexgrasp_system.data.sampled)")
+    p.add_argument("--generator-sources", default=",".join(TrainConfig.generator_sources),
+                   help="comma-separated grasp sources whose positives the generators learn (default: %(default)s; "
+                        "add 'sampled' and 'refined' for the planner's own held grasps and the data flywheel's, "
+                        "python -m dexgrasp_system.data.flywheel)")
+    p.add_argument("--init-from", type=Path, default=None,
+                   help="start from this checkpoint's weights (NAME.safetensors) at step 0 with a fresh optimiser: "
+                        "a fine-tune")
     p.add_argument("--class-balance", action=argparse.BooleanOptionalAction, default=None,
                    help="classifiers: weigh positives by negatives/positives in the BCE (default: recipe.yaml)")
     p.add_argument("--threads", type=int, default=1,
@@ -118,6 +125,8 @@ def _config(args: argparse.Namespace, k: str, r: dict) -> TrainConfig:
                        class_balance=r["class_balance"] if args.class_balance is None else args.class_balance,
                        seed=args.seed,
                        classifier_sources=tuple(s for s in args.evaluator_sources.split(",") if s),
+                       generator_sources=tuple(s for s in args.generator_sources.split(",") if s),
+                       init_from=args.init_from,
                        val_fraction=args.val_fraction, val_every=args.val_every, save_every=args.save_every,
                        resume=args.resume, device=args.device, paper_size=args.paper_size,
                        width=args.width if k in SAMPLER_KINDS else None,

@@ -61,6 +61,9 @@ class TrainConfig:
     save_every: int = 1000  # steps between checkpoints (and one at the end)
     plateau_patience: int = 5  # validations without improvement before the LR is halved
     resume: bool = False  # continue from the checkpoint in `out` and the state under `runs`
+    # Start from this checkpoint's weights (its architecture, normaliser and BPS basis) at step 0 with a fresh
+    # optimiser: a fine-tune, e.g. one turn of the data flywheel. None: fresh weights.
+    init_from: Path | None = None
     device: Literal["cpu", "cuda"] = "cpu"
     bps_points: int = 4096  # K (DESIGN "Learning"): basis points in a 0.2 m ball from seed 0
     bps_radius: float = 0.2  # metres
@@ -86,10 +89,20 @@ class TrainConfig:
             raise ValueError(f"{self.views_per_batch=} must be in [1, batch_size={self.batch_size}] or None")
         from dexgrasp_system.data.loader import LOADER_SOURCES
 
-        unknown = sorted(set(self.classifier_sources) - set(LOADER_SOURCES))
-        if unknown or not self.classifier_sources:
-            raise ValueError(f"classifier_sources={self.classifier_sources}: unknown {unknown}; pick from "
-                             f"{list(LOADER_SOURCES)}")
+        for name in ("classifier_sources", "generator_sources"):
+            given = getattr(self, name)
+            unknown = sorted(set(given) - set(LOADER_SOURCES))
+            if unknown or not given:
+                raise ValueError(f"{name}={given}: unknown {unknown}; pick from {list(LOADER_SOURCES)}")
+        if "random" in self.generator_sources:
+            raise ValueError("generator_sources: the generators never learn the 'random' baseline poses (two in "
+                             "three pass the lenient protocol, so they would learn random grasps)")
+        if self.init_from is not None:
+            if self.resume:
+                raise ValueError("init_from and resume exclude each other: --resume continues the run in --out")
+            if self.paper_size or self.width is not None or self.num_blocks is not None:
+                raise ValueError("init_from takes the architecture of its checkpoint; drop --paper-size, --width "
+                                 "and --blocks")
         if self.protocol not in LABEL_PROTOCOLS:
             raise ValueError(f"{self.protocol=} must be one of {list(LABEL_PROTOCOLS)}")
         for name in ("steps", "batch_size", "val_every", "save_every", "bps_points", "plateau_patience"):

@@ -16,6 +16,7 @@ an uninterrupted run.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import logging
 import os
 import subprocess
@@ -282,6 +283,27 @@ def load_resume(ckpt_path: Path, state_path: Path, family: str | None = None):
     return ck, start_step, state
 
 
+def load_init(config: TrainConfig):
+    """(model, normaliser, BPS basis, provenance note) of ``init_from``: a fine-tune starts from these weights.
+    The checkpoint must be of the run's model family and, for the samplers, trained under the same noise
+    schedule and target."""
+    path = Path(config.init_from)
+    ck = load_checkpoint(path, family=config.kind.family)
+    if ck.normalizer is None or ck.bps is None:
+        raise ValueError(f"--init-from: checkpoint '{path}' lacks its normaliser or BPS basis")
+    if config.kind.role == "diffusion":
+        theirs = ck.provenance.get("diffusion")
+        ours = dataclasses.asdict(config.diffusion)
+        if theirs != ours:
+            raise ValueError(f"--init-from: checkpoint '{path}' was trained under the diffusion {theirs}, this run "
+                             f"uses {ours}; pass the matching --prediction")
+    weights = path.with_suffix(".safetensors")
+    note = {"path": paths.repo_relative(weights), "weights_sha256": hashlib.sha256(weights.read_bytes()).hexdigest(),
+            "steps": ck.provenance.get("steps"), "dataset_hash": ck.provenance.get("dataset_hash"),
+            "git_commit": ck.provenance.get("git_commit")}
+    return ck.model.train(), ck.normalizer, ck.bps, note
+
+
 def save_state(path: Path, state: dict) -> None:
     """torch.save to a temporary file, then os.replace: a killed run leaves the old state or the new."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -338,12 +360,14 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
     state_path = Path(config.runs) / config.name / STATE_NAME
     torch.manual_seed(config.seed)  # the same initial weights on every rank (DDP also broadcasts rank 0's)
 
-    start_step, state = 0, None
+    start_step, state, init_prov = 0, None, None
     if config.resume:
         ck, start_step, state = load_resume(ckpt_path, state_path, family=config.kind.family)
         model, normalizer, bps = ck.model.train(), ck.normalizer, ck.bps
         if normalizer is None or bps is None:
             raise ValueError(f"--resume: checkpoint '{ckpt_path}' lacks its normaliser or BPS basis")
+    elif config.init_from is not None:
+        model, normalizer, bps, init_prov = load_init(config)
     else:
         from dexgrasp_system.hand.kinematics import allegro_kinematics
 
@@ -407,6 +431,8 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
                 "world_size": info.world_size, "lr": config.lr, "lr_schedule": config.effective_lr_schedule,
                 "weight_decay": config.effective_weight_decay,
                 "wall_s": round(time.time() - started, 1), "metrics": dict(metrics)}
+        if init_prov is not None:
+            prov["init_from"] = init_prov
         if pos_weight is not None:
             prov["class_balance"] = {"pos_weight": pos_weight}
         if config.kind.role == "diffusion":  # the noise schedule it was trained under
