@@ -154,3 +154,22 @@ def test_bad_arguments_and_missing_inputs_are_named(small_root, tmp_path, capsys
     with pytest.raises(ValueError, match="step_size"):
         flywheel.load_schedule(bad)
     assert flywheel.load_schedule()["iterations"] >= 1
+
+
+def test_bench_datagen_measures_the_flywheel_beside_synthesis_on_the_same_objects():
+    from dexgrasp_system.bench.datagen import _flywheel_rows, _pick_objects
+
+    torch.set_num_threads(1)
+    spec = _pick_objects(1)[0]
+    rows = _flywheel_rows([spec], {"held": 3, "core_s": 60.0}, None, views=1, grasps=2)
+    by = {(r["stage"], r["source"]): r for r in rows}
+    for key in ("planned", "refined"):
+        r = by[("flywheel", f"dexs-bps, {key}")]
+        assert r["num_grasps"] == 2 and 0 <= r["success_rate"] <= 1 and r["max_penetration_cm"] >= 0
+    base = by[("strict-held per core-minute", "synthesis from random poses")]
+    fly = by[("strict-held per core-minute", "flywheel (plan, refine, label)")]
+    assert base["grasps_per_core_min"] == pytest.approx(3.0)
+    assert fly["speedup"] == pytest.approx(fly["grasps_per_core_min"] / 3.0)
+    held = round(by[("flywheel", "dexs-bps, refined")]["success_rate"] * 2)
+    assert (fly["grasps_per_core_min"] > 0) == (held > 0)
+    assert _flywheel_rows([], {"held": 0, "core_s": 0.0}, None) == []  # nothing to measure: no rows

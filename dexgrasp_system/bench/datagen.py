@@ -43,13 +43,20 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, objects_per_set: int
     num_objects = num_objects if objects_per_set is None else objects_per_set
     if num_objects < 0:
         raise ValueError(f"objects={num_objects} must be >= 0")
-    rows = (_energy_rows() + _measured_rows(num_objects, K)) if num_objects else []
+    rows = []
+    if num_objects:
+        measured, scratch = _measured_rows(num_objects, K)
+        rows = _energy_rows() + measured + _flywheel_rows(_pick_objects(num_objects), scratch, data_root)
     rows += _dataset_rows(data_root)
     notes = (f"Measured rows: {num_objects} `test` objects, {K} synthesised (filtered) and {K} random grasps each, one "
              "process on one thread. Penetration is the mean over grasps of the deepest hand-surface point inside the "
              "object; diversity is the joint-angle entropy (bits, 100 bins) over the successful synthesised grasps. "
              "`dataset` rows: every grasp of the committed dataset (`python -m dexgrasp_system.data.stats`); "
-             "jittered grasps are perturbations of successful synthesised ones.")
+             "jittered grasps are perturbations of successful synthesised ones. `flywheel` rows: on the same objects "
+             "(those with shards), the shipped dexs-bps plans 2 views x 20 grasps, data.synthesis.refine refines them "
+             "on the full mesh (data/flywheel.yaml), and both are labelled under strict; `strict-held per core-minute` "
+             "counts planning, refining and labelling the refined grasps against synthesis plus labelling its "
+             "filtered grasps, in this run.")
     return write_report("datagen", rows, json_path, notes)
 
 
@@ -107,11 +114,13 @@ def _measured_rows(num_objects: int, K: int) -> list[dict]:
     by = {(src, p): [] for src in ("synthesised", "random") for p in PROTOCOLS}
     pen = {src: [] for src in ("synthesised", "random")}
     q_ok = {p: [] for p in PROTOCOLS}
+    scratch = {"held": 0, "core_s": 0.0}  # strict-held synthesised grasps, and synthesis + their strict labels
     for k, spec in enumerate(tqdm(_pick_objects(num_objects), desc="bench datagen", unit="object")):
         obj = build_object(spec)
         t0 = time.perf_counter()
         res = synthesize(obj, K, seed=k)
         synth_s += time.perf_counter() - t0
+        scratch["core_s"] += time.perf_counter() - t0
         n_synth += K
         n_passed += int(res.passed.sum())
         sets = {"synthesised": res.grasps_M[res.passed], "random": random_grasps(obj.mesh, K, np.random.default_rng(k))}
@@ -124,6 +133,9 @@ def _measured_rows(num_objects: int, K: int) -> list[dict]:
                 r = sim.run(g)
                 label_s += time.perf_counter() - t0
                 n_labelled += len(g)
+                if (src, p) == ("synthesised", "strict"):
+                    scratch["held"] += int(r.success.sum())
+                    scratch["core_s"] += time.perf_counter() - t0
                 by[(src, p)].append(r.success)
                 if p == PROTOCOLS[0]:
                     pen[src].append(r.initial_penetration_m)
@@ -146,4 +158,62 @@ def _measured_rows(num_objects: int, K: int) -> list[dict]:
             q = np.concatenate(q_ok[p])
             row["diversity_H_mean"], row["diversity_H_std"] = metrics.diversity(q, lo, hi)
         rows.append(row)
+    return rows, scratch
+
+
+def _flywheel_rows(specs, scratch: dict, data_root, views: int = 2, grasps: int = 20) -> list[dict]:
+    """The data flywheel on the same objects, side by side with synthesis from scratch (see run's notes)."""
+    from dexgrasp_system.data.flywheel import SCHEDULE_KEYS, load_schedule
+    from dexgrasp_system.data.loader import GraspDataset
+    from dexgrasp_system.data.synthesis import load_synthesis_config, refine
+    from dexgrasp_system.grasp.frames import transform_grasps
+    from dexgrasp_system.planning.planner import GraspPlanner
+
+    try:
+        ds = GraspDataset(data_root, ("test",), "strict")
+    except ValueError:
+        return []
+    names = set(ds.object_names)
+    specs = [s for s in specs if s.name in names]
+    if not specs:
+        return []
+    planner = GraspPlanner.from_pretrained()
+    schedule = load_schedule()
+    cfg = load_synthesis_config(**{k: schedule[k] for k in SCHEDULE_KEYS})
+    core_s, held = 0.0, 0
+    out = {"planned": ([], []), "refined": ([], [])}  # (success, penetration) parts
+    passed = []
+    for k, spec in enumerate(tqdm(specs, desc="bench datagen flywheel", unit="object")):
+        obj = build_object(spec)
+        sim = GraspTrialSimulator(obj, "strict")
+        t0 = time.perf_counter()
+        g = []
+        for v in range(views):
+            p_OP, X_MO = ds.cloud(spec.name, v)
+            g.append(transform_grasps(X_MO, planner.plan(p_OP, grasps, "dexs-bps", seed=v).grasps_O))
+        g = np.concatenate(g)
+        core_s += time.perf_counter() - t0
+        r0 = sim.run(g)  # the unrefined grasps' labels: for the comparison, not part of the flywheel's cost
+        t0 = time.perf_counter()
+        res = refine(obj, g, k, cfg)
+        r1 = sim.run(res.grasps_M)
+        core_s += time.perf_counter() - t0
+        held += int(r1.success.sum())
+        passed.append(res.passed)
+        for key, r in (("planned", r0), ("refined", r1)):
+            out[key][0].append(r.success)
+            out[key][1].append(r.initial_penetration_m)
+    rows = []
+    for key, (ok, pen) in out.items():
+        ok = np.concatenate(ok)
+        rows.append({"stage": "flywheel", "source": f"dexs-bps, {key}", "protocol": "strict",
+                     "success_rate": metrics.success_rate(ok), "num_grasps": int(len(ok)),
+                     "max_penetration_cm": metrics.mean_max_penetration_cm(np.concatenate(pen))})
+    rows[-1]["filter_pass_rate"] = float(np.concatenate(passed).mean())
+    rate = 60 * held / core_s
+    base = 60 * scratch["held"] / scratch["core_s"] if scratch["core_s"] else float("nan")
+    rows += [{"stage": "strict-held per core-minute", "source": "synthesis from random poses",
+              "grasps_per_core_min": base, "speedup": 1.0},
+             {"stage": "strict-held per core-minute", "source": "flywheel (plan, refine, label)",
+              "grasps_per_core_min": rate, "speedup": rate / base}]
     return rows
