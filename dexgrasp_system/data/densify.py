@@ -16,7 +16,6 @@ Files are written atomically. Objects run as Ray tasks, one per object.
 
 from __future__ import annotations
 
-import argparse
 import io
 import json
 import logging
@@ -29,7 +28,7 @@ import numpy as np
 import yaml
 
 from dexgrasp_system.atomic import atomic_write_bytes
-from dexgrasp_system.data.jobs import run_objects
+from dexgrasp_system.data.jobs import job_main, read_job_file, run_objects, up_to_date
 from dexgrasp_system.data.manifest import default_root
 from dexgrasp_system.data.negatives import jitter_grasps
 from dexgrasp_system.data.shards import SOURCE_SYNTHESISED, expected_sha256, find_shards, read_shard
@@ -75,20 +74,7 @@ def dense_path(root: str | Path, set_name: str, object_name: str) -> Path:
 
 def read_dense(path: str | Path) -> dict | None:
     """{grasps_M, parent, pen_m, meta} of a dense file, or None if absent; ValueError naming it if corrupt."""
-    path = Path(path)
-    if not path.is_file():
-        return None
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            out = {k: z[k] for k in ("grasps_M", "parent", "pen_m")}
-            out["meta"] = json.loads(str(z["meta_json"]))
-    except (OSError, KeyError, ValueError) as e:
-        raise ValueError(f"dense file '{path}' is unreadable ({e}); delete it and rerun "
-                         "python -m dexgrasp_system.data.densify") from e
-    n = len(out["grasps_M"])
-    if out["grasps_M"].shape != (n, 25) or out["parent"].shape != (n,) or out["pen_m"].shape != (n,):
-        raise ValueError(f"dense file '{path}' has inconsistent shapes")
-    return out
+    return read_job_file(path, ("grasps_M", "parent", "pen_m"), "dense", "densify")
 
 
 def densify_object(shard_path: str, config: DensifyConfig, seed: int = 0) -> tuple[dict, dict]:
@@ -126,16 +112,6 @@ def write_dense(path: Path, arrays: dict) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def up_to_date(path: Path, shard_path: Path, config: DensifyConfig) -> bool:
-    try:
-        d = read_dense(path)
-    except ValueError as e:
-        log.warning("%s; redoing it", e)
-        return False
-    return (d is not None and d["meta"].get("version") == DENSIFY_VERSION and d["meta"].get("config") == asdict(config)
-            and d["meta"].get("shard_sha256") == expected_sha256(shard_path))
-
-
 def interleave_by_family(shards: list[tuple[str, Path]]) -> list[tuple[str, Path]]:
     """Round-robin over families (<set>_<family>_<index> file names), so a partial run covers each family."""
     groups: dict[str, list] = {}
@@ -156,7 +132,10 @@ def run_densify(root: str | Path | None = None, sets=("train",), config: Densify
     if not shards:
         raise ValueError(f"no shards for sets {list(sets)} under '{root / 'shards'}'; make them with `make data`")
     order = interleave_by_family(shards)[:max_objects]
-    todo = [(s, p) for s, p in order if not up_to_date(dense_path(root, s, p.stem), p, config)]
+    expected = {"version": DENSIFY_VERSION, "config": asdict(config)}
+    todo = [(s, p) for s, p in order
+            if not up_to_date(read_dense, dense_path(root, s, p.stem),
+                              {**expected, "shard_sha256": expected_sha256(p)})]
     summary = {"objects": len(order), "skipped": len(order) - len(todo), "done": 0, "tried": 0, "held": 0,
                "failed": {}}
     t0 = time.perf_counter()
@@ -176,27 +155,7 @@ def run_densify(root: str | Path | None = None, sets=("train",), config: Densify
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m dexgrasp_system.data.densify", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--data", type=Path, default=None, help="dataset root (default: the committed data/grasps)")
-    p.add_argument("--sets", default="train", help="comma-separated object sets (default: train)")
-    p.add_argument("--num-workers", type=int, default=1, help="Ray workers, one object each (default: 1)")
-    p.add_argument("--max-objects", type=int, default=None, help="only the first N objects (families interleaved)")
-    p.add_argument("--no-progress", action="store_true")
-    args = p.parse_args(argv)
-    if args.num_workers < 1:
-        p.error(f"--num-workers {args.num_workers} must be >= 1")
-    if args.max_objects is not None and args.max_objects < 1:
-        p.error(f"--max-objects {args.max_objects} must be >= 1")
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        summary = run_densify(args.data, tuple(args.sets.split(",")), num_workers=args.num_workers,
-                              max_objects=args.max_objects, progress=not args.no_progress)
-    except (FileNotFoundError, ValueError) as e:
-        print(f"densify: error: {e}", file=sys.stderr)
-        return 1
-    print(json.dumps(summary, indent=1))
-    return 1 if summary["failed"] else 0
+    return job_main("python -m dexgrasp_system.data.densify", __doc__, run_densify, argv)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,6 @@ without a sampled file are skipped (make them first with ``python -m dexgrasp_sy
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import logging
@@ -32,7 +31,7 @@ import numpy as np
 import yaml
 
 from dexgrasp_system.data.densify import interleave_by_family, write_dense
-from dexgrasp_system.data.jobs import run_objects
+from dexgrasp_system.data.jobs import job_main, read_job_file, run_objects, up_to_date
 from dexgrasp_system.data.manifest import default_root
 from dexgrasp_system.data.sampled import read_sampled, sampled_path
 from dexgrasp_system.data.shards import expected_sha256, find_shards
@@ -62,21 +61,7 @@ def refined_path(root: str | Path, set_name: str, object_name: str) -> Path:
 
 def read_refined(path: str | Path) -> dict | None:
     """{grasps_M, strict, pen_m, parent, passed, meta} of a refined file, None if absent; ValueError if corrupt."""
-    path = Path(path)
-    if not path.is_file():
-        return None
-    keys = ("grasps_M", "strict", "pen_m", "parent", "passed")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            out = {k: z[k] for k in keys}
-            out["meta"] = json.loads(str(z["meta_json"]))
-    except (OSError, KeyError, ValueError) as e:
-        raise ValueError(f"refined file '{path}' is unreadable ({e}); delete it and rerun "
-                         "python -m dexgrasp_system.data.flywheel") from e
-    n = len(out["grasps_M"])
-    if out["grasps_M"].shape != (n, 25) or any(out[k].shape != (n,) for k in keys[1:]):
-        raise ValueError(f"refined file '{path}' has inconsistent shapes")
-    return out
+    return read_job_file(path, ("grasps_M", "strict", "pen_m", "parent", "passed"), "refined", "flywheel")
 
 
 def _sha256(path: Path) -> str:
@@ -113,17 +98,6 @@ def _settings(schedule: dict, seed: int) -> dict:
     return {"version": FLYWHEEL_VERSION, "schedule": schedule, "seed": seed, "protocol": "strict"}
 
 
-def up_to_date(path: Path, shard_path: Path, sampled_file: Path, settings: dict) -> bool:
-    try:
-        d = read_refined(path)
-    except ValueError as e:
-        log.warning("%s; redoing it", e)
-        return False
-    return (d is not None and d["meta"].get("shard_sha256") == expected_sha256(shard_path)
-            and d["meta"].get("sampled_sha256") == _sha256(sampled_file)
-            and {k: d["meta"].get(k) for k in settings} == settings)
-
-
 def run_flywheel(root=None, sets=("train",), num_workers: int = 1, max_objects: int | None = None,
                  schedule: dict | None = None, seed: int = 0, progress: bool = True) -> dict:
     """Makes every missing or stale refined file of the sets' objects that have a sampled file; a summary."""
@@ -139,7 +113,9 @@ def run_flywheel(root=None, sets=("train",), num_workers: int = 1, max_objects: 
         raise ValueError(f"none of the {len(order)} objects of sets {list(sets)} has a sampled file; make them "
                          "with python -m dexgrasp_system.data.sampled")
     todo = [(s, p) for s, p in have
-            if not up_to_date(refined_path(root, s, p.stem), p, sampled_path(root, s, p.stem), settings)]
+            if not up_to_date(read_refined, refined_path(root, s, p.stem),
+                              {**settings, "shard_sha256": expected_sha256(p),
+                               "sampled_sha256": _sha256(sampled_path(root, s, p.stem))})]
     summary = {"objects": len(have), "without_sampled": len(order) - len(have), "skipped": len(have) - len(todo),
                "done": 0, "grasps": 0, "held": 0, "sampled_held": 0, "refine_s": 0.0, "label_s": 0.0}
     t0 = time.perf_counter()
@@ -168,27 +144,7 @@ def _refine_task(shard_path: str, root: str, schedule: dict, seed: int) -> tuple
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m dexgrasp_system.data.flywheel", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", type=Path, default=None, help="dataset root (default: the committed data/grasps)")
-    ap.add_argument("--sets", default="train", help="comma-separated object sets (default: train)")
-    ap.add_argument("--num-workers", type=int, default=1, help="Ray workers, one object each (default: 1)")
-    ap.add_argument("--max-objects", type=int, default=None, help="only the first N objects (families interleaved)")
-    ap.add_argument("--no-progress", action="store_true")
-    args = ap.parse_args(argv)
-    if args.num_workers < 1:
-        ap.error(f"--num-workers {args.num_workers} must be >= 1")
-    if args.max_objects is not None and args.max_objects < 1:
-        ap.error(f"--max-objects {args.max_objects} must be >= 1")
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        summary = run_flywheel(args.data, tuple(s for s in args.sets.split(",") if s), args.num_workers,
-                               args.max_objects, progress=not args.no_progress)
-    except (FileNotFoundError, ValueError) as e:
-        print(f"flywheel: error: {e}", file=sys.stderr)
-        return 2
-    print(json.dumps(summary, indent=1))
-    return 1 if summary["failed"] else 0
+    return job_main("python -m dexgrasp_system.data.flywheel", __doc__, run_flywheel, argv)
 
 
 if __name__ == "__main__":

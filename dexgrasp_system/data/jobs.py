@@ -8,11 +8,46 @@ does not stop the others. Returns {object: "Error: message"} of the failures.
 
 from __future__ import annotations
 
+import argparse
+import json
 import logging
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
 log = logging.getLogger(__name__)
+
+
+def read_job_file(path: str | Path, keys: tuple[str, ...], kind: str, job: str) -> dict | None:
+    """{key: array for keys, "meta": dict} of a job's per-object .npz (keys[0] the (N, 25) grasps, the rest (N,)
+    arrays), None if absent; a ValueError naming the file and the job that remakes it if corrupt."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            out = {k: z[k] for k in keys}
+            out["meta"] = json.loads(str(z["meta_json"]))
+    except (OSError, KeyError, ValueError) as e:
+        raise ValueError(f"{kind} file '{path}' is unreadable ({e}); delete it and rerun "
+                         f"python -m dexgrasp_system.data.{job}") from e
+    n = len(out[keys[0]])
+    if out[keys[0]].shape != (n, 25) or any(out[k].shape != (n,) for k in keys[1:]):
+        raise ValueError(f"{kind} file '{path}' has inconsistent shapes")
+    return out
+
+
+def up_to_date(read: Callable[[Path], dict | None], path: Path, expected: dict) -> bool:
+    """Whether the job file at ``path`` exists, reads, and its meta holds every value of ``expected`` (settings,
+    and the checksums of the files it was made from); a corrupt file is warned about and redone."""
+    try:
+        d = read(path)
+    except ValueError as e:
+        log.warning("%s; redoing it", e)
+        return False
+    return d is not None and all(d["meta"].get(k) == v for k, v in expected.items())
 
 
 Finish = Callable[[str, Path, dict, dict], dict | None]
@@ -56,3 +91,29 @@ def run_objects(todo: list[tuple[str, Path]], work: Callable, args: tuple, num_w
     finally:
         bar.close()
     return failed
+
+
+def job_main(prog: str, doc: str, run: Callable[..., dict], argv: list[str] | None = None) -> int:
+    """The shared command line of a per-object data job: --data, --sets, --num-workers, --max-objects,
+    --no-progress. ``run(root, sets, num_workers=, max_objects=, progress=)`` returns the summary printed as JSON.
+    Exit 2 for bad input (named on stderr), 1 if an object failed, else 0."""
+    ap = argparse.ArgumentParser(prog=prog, description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", type=Path, default=None, help="dataset root (default: the committed data/grasps)")
+    ap.add_argument("--sets", default="train", help="comma-separated object sets (default: train)")
+    ap.add_argument("--num-workers", type=int, default=1, help="Ray workers, one object each (default: 1)")
+    ap.add_argument("--max-objects", type=int, default=None, help="only the first N objects (families interleaved)")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    if args.num_workers < 1:
+        ap.error(f"--num-workers {args.num_workers} must be >= 1")
+    if args.max_objects is not None and args.max_objects < 1:
+        ap.error(f"--max-objects {args.max_objects} must be >= 1")
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        summary = run(args.data, tuple(s for s in args.sets.split(",") if s), num_workers=args.num_workers,
+                      max_objects=args.max_objects, progress=not args.no_progress)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"{prog.rsplit('.', 1)[-1]}: error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(summary, indent=1))
+    return 1 if summary["failed"] else 0

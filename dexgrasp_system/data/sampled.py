@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from dexgrasp_system.data.densify import interleave_by_family, write_dense
+from dexgrasp_system.data.jobs import read_job_file, up_to_date
 from dexgrasp_system.data.manifest import default_root
 from dexgrasp_system.data.shards import expected_sha256, find_shards
 
@@ -45,20 +46,7 @@ def sampled_path(root: str | Path, set_name: str, object_name: str) -> Path:
 
 def read_sampled(path: str | Path) -> dict | None:
     """{grasps_M, strict, pen_m, view, meta} of a sampled file, or None if absent; ValueError if corrupt."""
-    path = Path(path)
-    if not path.is_file():
-        return None
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            out = {k: z[k] for k in ("grasps_M", "strict", "pen_m", "view")}
-            out["meta"] = json.loads(str(z["meta_json"]))
-    except (OSError, KeyError, ValueError) as e:
-        raise ValueError(f"sampled file '{path}' is unreadable ({e}); delete it and rerun "
-                         "python -m dexgrasp_system.data.sampled") from e
-    n = len(out["grasps_M"])
-    if out["grasps_M"].shape != (n, 25) or any(out[k].shape != (n,) for k in ("strict", "pen_m", "view")):
-        raise ValueError(f"sampled file '{path}' has inconsistent shapes")
-    return out
+    return read_job_file(path, ("grasps_M", "strict", "pen_m", "view"), "sampled", "sampled")
 
 
 def weights_sha256(weights_dir: str | Path, method: str) -> str:
@@ -95,16 +83,6 @@ def _settings(method: str, weights_sha: str, views: int, grasps: int) -> dict:
             "grasps_per_view": grasps, "protocol": PROTOCOL}
 
 
-def up_to_date(path: Path, shard_path: Path, settings: dict) -> bool:
-    try:
-        d = read_sampled(path)
-    except ValueError as e:
-        log.warning("%s; redoing it", e)
-        return False
-    return (d is not None and d["meta"].get("shard_sha256") == expected_sha256(shard_path)
-            and {k: d["meta"].get(k) for k in settings} == settings)
-
-
 def run_sampled(root=None, sets=("train",), method: str = "dexs-bps", weights=None, views: int = 2,
                 grasps: int = 20, max_objects: int | None = None, progress: bool = True) -> dict:
     """Makes every missing or stale sampled file of the sets' shards; returns a summary."""
@@ -128,7 +106,9 @@ def run_sampled(root=None, sets=("train",), method: str = "dexs-bps", weights=No
     if not shards:
         raise ValueError(f"no shards for sets {list(sets)} under '{root / 'shards'}'; make them with `make data`")
     order = interleave_by_family(shards)[:max_objects]
-    todo = [(s, p) for s, p in order if not up_to_date(sampled_path(root, s, p.stem), p, settings)]
+    todo = [(s, p) for s, p in order
+            if not up_to_date(read_sampled, sampled_path(root, s, p.stem),
+                              {**settings, "shard_sha256": expected_sha256(p)})]
     summary = {"objects": len(order), "skipped": len(order) - len(todo), "done": 0, "grasps": 0, "held": 0,
                "failed": {}}
     dataset = GraspDataset(root, tuple(sets), PROTOCOL) if todo else None
