@@ -106,3 +106,31 @@ def test_goal_notes_take_the_best_dexdiffuser_method_on_the_unseen_sets():
     assert "dexs-bps - ffhnet = +10.0 points (goal >= +9)" in notes
     assert "dexs-bps-esr2 - dexs-bps = +1.0 points (goal >= +5)" in notes
     assert "no DexDiffuser method" in bench_grasps.goal_notes(rows("ffhnet", 0.1, 0.5, 2.0))
+
+
+def test_a_cut_off_run_resumes_with_only_the_objects_not_done_and_the_same_rows(tiny_weights, tmp_path, monkeypatch):
+    kw = dict(methods=("dexs-bps",), objects_per_set=1, views=1, grasps_per_view=2, weights=tiny_weights, workers=1)
+    full = bench_grasps.run(json_path=tmp_path / "full.json", **kw)["rows"]
+    assert not (tmp_path / "full.partial.jsonl").exists()  # gone once the report is written
+    real, calls = bench_grasps.evaluate_object, []
+
+    def cut_after_one(obj, *a):
+        if calls:
+            raise KeyboardInterrupt  # the machine stops after the first object
+        calls.append(obj.spec.name)
+        return real(obj, *a)
+
+    monkeypatch.setattr(bench_grasps, "evaluate_object", cut_after_one)
+    with pytest.raises(KeyboardInterrupt):
+        bench_grasps.run(json_path=tmp_path / "cut.json", **kw)
+    partial = tmp_path / "cut.partial.jsonl"
+    assert len(partial.read_text().splitlines()) == 2  # the config line and the one finished object
+    resumed = []
+    monkeypatch.setattr(bench_grasps, "evaluate_object", lambda obj, *a: resumed.append(obj.spec.name) or real(obj, *a))
+    rows = bench_grasps.run(json_path=tmp_path / "cut.json", **kw)["rows"]
+    assert calls[0] not in resumed and len(resumed) == len(bench_grasps.SETS) - 1
+    strip = [{k: v for k, v in r.items() if k != "plan_ms"} for r in rows]
+    assert strip == [{k: v for k, v in r.items() if k != "plan_ms"} for r in full]
+    bench_grasps.BatchCheckpoint(tmp_path / "x.partial.jsonl", {"methods": ["ffhnet"]})  # another run's
+    with pytest.raises(ValueError, match="other settings"):  # ... is never mixed in
+        bench_grasps.run(json_path=tmp_path / "x.json", **kw)

@@ -13,7 +13,9 @@ median planning milliseconds per view.
 The published protocol is 10 views x 20 grasps on every object (the default). ``--quick`` takes 2
 objects per set and 2 views. A method name may carry planner overrides after ``@``, joined by ``+``:
 ``dexs-bps-egd@egd_lambda=10`` or ``dexs-bps-esr2@esr_steps=25+esr_delta=0.002`` (the EGD / ESR sweeps).
-Objects run as Ray tasks, one per object, on ``--workers`` local CPUs (default all).
+Objects run as Ray tasks, one per object, on ``--workers`` local CPUs (default all). Each finished object
+is kept in ``<stem>.partial.jsonl`` until the report is written, so the same command run again after a
+cut-off goes on where it stopped.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from dexgrasp_system.bench.checkpoint import BatchCheckpoint
 from dexgrasp_system.bench.common import RESULTS_DIR, write_report
 from dexgrasp_system.bench.plots import plot_grasps
 from dexgrasp_system.grasp.frames import transform_grasps
@@ -219,24 +222,39 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
     weights_dir = Path(weights) if weights else DEFAULT_WEIGHTS_DIR
     GraspPlanner.from_pretrained(weights_dir)  # a clear error now if the weights are missing
     objs = _objects(quick, objects_per_set, mesh_dir)
-    per_object: list[tuple[str, dict]] = []
-    bar = tqdm(total=len(objs), desc="bench grasps", unit="object")
+    jp = Path(json_path) if json_path else RESULTS_DIR / "grasps.json"
+    # Each finished object goes to <stem>.partial.jsonl at once: the same command run again after a cut-off
+    # plans only the objects not there yet (bench/checkpoint.py); the file goes once the report is written.
+    ckpt = BatchCheckpoint(jp.with_name(f"{jp.stem}.partial.jsonl"), {
+        "methods": methods, "objects": [[s, obj.spec.name] for s, obj in objs], "views": num_views,
+        "grasps_per_view": grasps_per_view, "weights": str(weights_dir)})
+    done = ckpt.done()
+    results = {k: v[0] for k, v in done.items()}  # by checkpoint key: set|object
+    todo = [(s, obj) for s, obj in objs if ckpt.key((s, obj.spec.name)) not in results]
+    if done:
+        print(f"resuming from {ckpt.path}: {len(objs) - len(todo)} of {len(objs)} objects already done")
+    bar = tqdm(total=len(objs), initial=len(objs) - len(todo), desc="bench grasps", unit="object")
+
+    def finished(s, obj, result):
+        ckpt.add((s, obj.spec.name), [result])
+        results[ckpt.key((s, obj.spec.name))] = result
+        bar.update()
+
     if workers == 1:
-        for s, obj in objs:
-            per_object.append((s, evaluate_object(obj, methods, num_views, grasps_per_view, weights_dir)))
-            bar.update()
-    else:
+        for s, obj in todo:
+            finished(s, obj, evaluate_object(obj, methods, num_views, grasps_per_view, weights_dir))
+    elif todo:
         from dexgrasp_system.sim.parallel import ensure_ray
 
         ray = ensure_ray(workers)
         task = ray.remote(num_cpus=1)(evaluate_object)
-        futures = {task.remote(obj, methods, num_views, grasps_per_view, weights_dir): s for s, obj in objs}
+        futures = {task.remote(obj, methods, num_views, grasps_per_view, weights_dir): (s, obj) for s, obj in todo}
         pending = list(futures)
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
-            per_object.append((futures[ready[0]], ray.get(ready[0])))
-            bar.update()
+            finished(*futures[ready[0]], ray.get(ready[0]))
     bar.close()
+    per_object = [(s, results[ckpt.key((s, obj.spec.name))]) for s, obj in objs]  # in the objects' order
     rows = summarize(per_object, methods)
     counts = {s: sum(1 for ss, _ in objs if ss == s) for s in dict.fromkeys(s for s, _ in objs)}
     notes = (f"Objects per set: {counts}; {num_views} views x {grasps_per_view} grasps per object and method; "
@@ -246,6 +264,7 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
              f"median planning time per view (all stages, one thread, {grasps_per_view} grasps).\n\n"
              f"Pivoted (success %):\n\n{wide_table(rows)}\n\nGoals (test + egad_like):\n{goal_notes(rows)}")
     report = write_report("grasps", rows, json_path, notes)
-    plot_grasps(rows, (Path(json_path) if json_path else RESULTS_DIR / "grasps.json").with_suffix(".png"))
+    plot_grasps(rows, jp.with_suffix(".png"))
+    ckpt.finish()
     return report
 
