@@ -309,6 +309,8 @@ def test_init_from_starts_at_step_0_from_the_checkpoints_weights_and_records_it(
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
     note = out.provenance["init_from"]
     assert note["steps"] == 3
+    resumed = train(cfg(tmp_path / "b", prediction="sample", steps=2, lr=1e-30, resume=True), source=source)
+    assert load_checkpoint(resumed.checkpoint).provenance["init_from"] == note  # kept across --resume
     assert note["weights_sha256"] == hashlib.sha256(first.checkpoint.read_bytes()).hexdigest()
     # a different noise target, an architecture override or --resume with it: refused before any work
     with pytest.raises(ValueError, match="diffusion"):

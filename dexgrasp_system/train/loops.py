@@ -366,6 +366,7 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
         model, normalizer, bps = ck.model.train(), ck.normalizer, ck.bps
         if normalizer is None or bps is None:
             raise ValueError(f"--resume: checkpoint '{ckpt_path}' lacks its normaliser or BPS basis")
+        init_prov = ck.provenance.get("init_from")  # a resumed fine-tune still names where it started
     elif config.init_from is not None:
         model, normalizer, bps, init_prov = load_init(config)
     else:
