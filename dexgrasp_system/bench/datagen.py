@@ -119,8 +119,9 @@ def _measured_rows(num_objects: int, K: int) -> list[dict]:
         obj = build_object(spec)
         t0 = time.perf_counter()
         res = synthesize(obj, K, seed=k)
-        synth_s += time.perf_counter() - t0
-        scratch["core_s"] += time.perf_counter() - t0
+        dt = time.perf_counter() - t0
+        synth_s += dt
+        scratch["core_s"] += dt
         n_synth += K
         n_passed += int(res.passed.sum())
         sets = {"synthesised": res.grasps_M[res.passed], "random": random_grasps(obj.mesh, K, np.random.default_rng(k))}
@@ -131,11 +132,12 @@ def _measured_rows(num_objects: int, K: int) -> list[dict]:
                     continue
                 t0 = time.perf_counter()
                 r = sim.run(g)
-                label_s += time.perf_counter() - t0
+                dt = time.perf_counter() - t0
+                label_s += dt
                 n_labelled += len(g)
                 if (src, p) == ("synthesised", "strict"):
                     scratch["held"] += int(r.success.sum())
-                    scratch["core_s"] += time.perf_counter() - t0
+                    scratch["core_s"] += dt
                 by[(src, p)].append(r.success)
                 if p == PROTOCOLS[0]:
                     pen[src].append(r.initial_penetration_m)

@@ -222,17 +222,14 @@ def synthesize(obj: ObjectModel, num_grasps: int, seed: int, config: SynthesisCo
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(seed)
     energy = GraspEnergy(obj, cfg, seed=seed, table_z_M=table_z_M)
-    parts, energies = [], {k: [] for k in ENERGY_NAMES}
-    for start in range(0, num_grasps, cfg.batch_size):
-        B = min(cfg.batch_size, num_grasps - start)
-        g0 = torch.as_tensor(initial_grasps(obj, B, cfg, rng, min_normal_z), dtype=torch.float32)
-        x, e = _optimise(energy, energy.norm.normalize(g0), cfg, gen, progress)
-        g = energy.norm.denormalize(x).double().numpy()
-        R = rot6d_to_matrix(g[:, 3:9])
-        parts.append(make_grasps(g[:, :3], R, g[:, 9:]))
-        for k in ENERGY_NAMES:
-            energies[k].append(e[k].double().numpy())
-    return _filtered(cfg, parts, energies)
+
+    def starts():  # drawn batch by batch, as each is optimised
+        for start in range(0, num_grasps, cfg.batch_size):
+            B = min(cfg.batch_size, num_grasps - start)
+            g0 = torch.as_tensor(initial_grasps(obj, B, cfg, rng, min_normal_z), dtype=torch.float32)
+            yield energy.norm.normalize(g0), None
+
+    return _optimise_batches(energy, cfg, gen, progress, starts())
 
 
 def refine(obj: ObjectModel, grasps_M: np.ndarray, seed: int, config: SynthesisConfig,
@@ -244,22 +241,27 @@ def refine(obj: ObjectModel, grasps_M: np.ndarray, seed: int, config: SynthesisC
     grasps_M = np.asarray(grasps_M, np.float64)
     if grasps_M.ndim != 2 or grasps_M.shape[1] != 25 or not len(grasps_M) or not np.isfinite(grasps_M).all():
         raise ValueError(f"refine: grasps_M must be a finite (N, 25) array with N >= 1, got shape {grasps_M.shape}")
-    cfg = config
-    gen = torch.Generator().manual_seed(seed)
-    energy = GraspEnergy(obj, cfg, seed=seed)
+    energy = GraspEnergy(obj, config, seed=seed)
+
+    def starts():
+        for start in range(0, len(grasps_M), config.batch_size):
+            x0 = energy.norm.normalize(torch.as_tensor(grasps_M[start:start + config.batch_size], dtype=torch.float32))
+            yield x0, energy.nearest_contacts(x0)
+
+    return _optimise_batches(energy, config, torch.Generator().manual_seed(seed), progress, starts())
+
+
+def _optimise_batches(energy: GraspEnergy, cfg: SynthesisConfig, gen: torch.Generator, progress: bool,
+                      batches) -> SynthesisResult:
+    """Optimises each (normalised start (B, 25), contacts (B, n) or None: random) batch in turn; the results
+    joined, back in M, with the FACTS §6 filters on their final energies."""
     parts, energies = [], {k: [] for k in ENERGY_NAMES}
-    for start in range(0, len(grasps_M), cfg.batch_size):
-        x0 = energy.norm.normalize(torch.as_tensor(grasps_M[start:start + cfg.batch_size], dtype=torch.float32))
-        x, e = _optimise(energy, x0, cfg, gen, progress, contacts=energy.nearest_contacts(x0))
+    for x0, contacts in batches:
+        x, e = _optimise(energy, x0, cfg, gen, progress, contacts=contacts)
         g = energy.norm.denormalize(x).double().numpy()
         parts.append(make_grasps(g[:, :3], rot6d_to_matrix(g[:, 3:9]), g[:, 9:]))
         for k in ENERGY_NAMES:
             energies[k].append(e[k].double().numpy())
-    return _filtered(cfg, parts, energies)
-
-
-def _filtered(cfg: SynthesisConfig, parts: list[np.ndarray], energies: dict[str, list]) -> SynthesisResult:
-    """The batches joined, with the FACTS §6 filters on their final energies."""
     e = {k: np.concatenate(v) for k, v in energies.items()}
     passed = (e["fc"] < cfg.filter_fc) & (e["dis"] < cfg.filter_dis) & (e["pen"] < cfg.filter_pen)
     return SynthesisResult(np.concatenate(parts), e, passed)

@@ -93,27 +93,24 @@ class TrialProbe(ReleasableLeafSystem):
                 {"phase": r.first_touch[0], "t_s": round(r.first_touch[1], 2), "bodies": list(r.first_touch[2])},
                 "object_rise_cm": [[round(t, 2), round(z, 2)] for t, z in r.rise_cm]}
 
+    def _object_contacts(self, context):
+        """(the other body's index, PointPairContactInfo) of every contact point on the object now."""
+        results = self._contacts.Eval(context)
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            a, b = int(info.bodyA_index()), int(info.bodyB_index())
+            if self._body in (a, b):
+                yield (b if a == self._body else a), info
+
     def _robot_touching(self, context) -> tuple[str, ...]:
         """Names of the robot bodies in contact with the object now (sorted)."""
-        results = self._contacts.Eval(context)
-        names = set()
-        for i in range(results.num_point_pair_contacts()):
-            info = results.point_pair_contact_info(i)
-            a, b = int(info.bodyA_index()), int(info.bodyB_index())
-            other = b if a == self._body else a if b == self._body else None
-            if other in self._robot:
-                names.add(self._robot[other])
-        return tuple(sorted(names))
+        return tuple(sorted({self._robot[o] for o, _ in self._object_contacts(context) if o in self._robot}))
 
     def _touching(self, context) -> tuple[tuple[tuple[str, int], ...], float]:
-        results = self._contacts.Eval(context)
         count: dict[str, int] = {}
         force = 0.0
-        for i in range(results.num_point_pair_contacts()):
-            info = results.point_pair_contact_info(i)
-            a, b = int(info.bodyA_index()), int(info.bodyB_index())
-            other = b if a == self._body else a if b == self._body else None
-            if other is None or other not in self._hand:
+        for other, info in self._object_contacts(context):
+            if other not in self._hand:
                 continue
             count[self._hand[other]] = count.get(self._hand[other], 0) + 1
             n = np.asarray(info.point_pair().nhat_BA_W)
