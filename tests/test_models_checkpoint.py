@@ -51,6 +51,7 @@ def _run(model, seed=0):
 MAKERS = {
     "dexsampler-bps": lambda: DexSampler(DexSamplerConfig(**SAMPLER)),
     "dexsampler-pn2": lambda: DexSampler(DexSamplerConfig(**SAMPLER, encoder="pn2", pn2=PN2)),
+    "dexsampler-bps-film": lambda: _film_on(DexSampler(DexSamplerConfig(**SAMPLER, film=True))),
     "dexevaluator": lambda: DexEvaluator(DexEvaluatorConfig(width=32, num_bps=K)),
     "ffhnet": lambda: FFHNet(FFHNetConfig(width=32, num_bps=K)),
     "ffhnet_evaluator": lambda: FFHNetEvaluator(FFHNetEvaluatorConfig(width=32, num_bps=K)),
@@ -59,8 +60,15 @@ MAKERS = {
     "completion": lambda: ShapeCompleter(ShapeCompleterConfig(num_bps=K, hidden=16, latent=8, decoder_hidden=16,
                                                               num_points=10)),
 }
-SHAPES = {"dexsampler-bps": (4, 25), "dexsampler-pn2": (4, 25), "dexevaluator": (4,), "ffhnet": (4, 25),
+SHAPES = {"dexsampler-bps": (4, 25), "dexsampler-pn2": (4, 25), "dexsampler-bps-film": (4, 25), "dexevaluator": (4,), "ffhnet": (4, 25),
           "ffhnet_evaluator": (4,), "unidexgrasp": (4, 25), "completion": (4, 10, 3)}
+
+
+def _film_on(m: DexSampler) -> DexSampler:
+    """FiLM starts as the identity (zero projections); give it weights, so that they must round-trip."""
+    for blk in m.res_blocks:
+        torch.nn.init.normal_(blk.film_proj[1].weight, std=0.1)
+    return m
 
 
 def _make(name, seed=0):

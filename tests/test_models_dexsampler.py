@@ -16,9 +16,12 @@ TINY_PN2 = PointNet2Config(num_centroids=(16, 8), radii=(0.05, 0.1), group_size=
                            mlp1=(8,), mlp2=(16,), mlp_global=(32,))
 
 
-def tiny_sampler(encoder="bps", seed=0) -> DexSampler:
+def tiny_sampler(encoder="bps", seed=0, film=False) -> DexSampler:
     torch.manual_seed(seed)
-    return DexSampler(DexSamplerConfig(**TINY, encoder=encoder, pn2=TINY_PN2)).eval()
+    m = DexSampler(DexSamplerConfig(**TINY, encoder=encoder, pn2=TINY_PN2, film=film)).eval()
+    for blk in m.res_blocks if film else ():  # FiLM starts as the identity; give it weights to test
+        torch.nn.init.normal_(blk.film_proj[1].weight, std=0.3)
+    return m
 
 
 def test_config_validation_names_the_value():
@@ -42,10 +45,11 @@ def test_shapes_and_cache_shapes():
     assert eps.shape == (5, 25)
 
 
-def test_cached_path_equals_uncached_and_forward():
-    m = tiny_sampler()
+@pytest.mark.parametrize("encoder,film", [("bps", False), ("bps", True), ("pn2", True)])
+def test_cached_path_equals_uncached_and_forward(encoder, film):
+    m = tiny_sampler(encoder, film=film)
     g = torch.Generator().manual_seed(1)
-    bps = torch.rand(3, K, generator=g)
+    bps = torch.rand(3, K, generator=g) if encoder == "bps" else torch.randn(3, 96, 3, generator=g) * 0.05
     idx = torch.tensor([0, 0, 1, 2, 2, 2, 1])
     x, t = torch.randn(7, 25, generator=g), torch.randint(0, 100, (7,), generator=g)
     with torch.no_grad():
@@ -53,6 +57,34 @@ def test_cached_path_equals_uncached_and_forward():
         assert torch.equal(cached, m(x, t, bps, idx))
         torch.testing.assert_close(cached, m.denoise_uncached(x, t, bps[idx]), rtol=0, atol=1e-6)
         assert torch.equal(m(x, t, bps[idx]), m.denoise_uncached(x, t, bps[idx]))
+
+
+def test_film_starts_as_the_identity_and_then_carries_the_condition():
+    plain = tiny_sampler()
+    film = DexSampler(DexSamplerConfig(**TINY, film=True)).eval()
+    missing, unexpected = film.load_state_dict(plain.state_dict(), strict=False)
+    assert not unexpected and missing and all(k.startswith(("global_condition.", "res_blocks.")) for k in missing)
+    g = torch.Generator().manual_seed(2)
+    bps, x, t = torch.rand(2, K, generator=g), torch.randn(6, 25, generator=g), torch.randint(0, 100, (6,))
+    idx = torch.tensor([0, 1, 0, 1, 1, 0])
+    with torch.no_grad():
+        cache = film.encode_condition(bps)
+        assert len(cache.film) == 2 and cache.film[0].shape == (2, 2 * TINY["width"])
+        assert torch.equal(film.denoise(x, t, cache, idx), plain.denoise(x, t, plain.encode_condition(bps), idx))
+        for blk in film.res_blocks:
+            torch.nn.init.normal_(blk.film_proj[1].weight, std=0.3)
+        moved = film.denoise(x, t, film.encode_condition(bps), idx)
+        assert not torch.allclose(moved, plain.denoise(x, t, plain.encode_condition(bps), idx), atol=1e-3)
+        # the FiLM path alone tells the clouds apart: with the cross-attention values zeroed, the output still
+        # depends on which cloud a grasp belongs to
+        for blk in film.transformers:
+            blk.cross_attn.to_v.weight.zero_()
+        c = film.encode_condition(bps)
+        assert not torch.allclose(film.denoise(x, t, c, idx), film.denoise(x, t, c, 1 - idx), atol=1e-4)
+        for blk in plain.transformers:  # ... where without FiLM it cannot
+            blk.cross_attn.to_v.weight.zero_()
+        pc = plain.encode_condition(bps)
+        assert torch.equal(plain.denoise(x, t, pc, idx), plain.denoise(x, t, pc, 1 - idx))
 
 
 def test_many_grasps_per_cloud_index_the_right_cache():

@@ -248,6 +248,26 @@ def test_width_and_blocks_size_the_sampler_only():
     assert by_kind["sampler"].width == 384 and by_kind["evaluator"].width is None
 
 
+def test_film_conditions_the_samplers_only_from_the_recipe_or_the_command_line(tmp_path):
+    from dexgrasp_system.train.__main__ import configs, parse_args
+    from dexgrasp_system.train.config import default_model_config
+
+    by_kind = {c.model: c for c in configs(parse_args(["--model", "all"]))}
+    assert by_kind["sampler"].film is True  # recipe.yaml's DexS-BPS
+    assert by_kind["sampler-pn2"].film is False and by_kind["evaluator"].film is False
+    assert default_model_config(by_kind["sampler"]).film is True
+    assert default_model_config(TrainConfig(model="sampler")).film is False  # the model config's own default
+    no = {c.model: c for c in configs(parse_args(["--model", "sampler", "--no-film"]))}
+    assert no["sampler"].film is False
+    # a fine-tune takes its checkpoint's architecture: the recipe's film yields, an explicit --film is refused
+    tuned = configs(parse_args(["--model", "sampler", "--init-from", str(tmp_path / "x.safetensors")]))[0]
+    assert tuned.film is False
+    with pytest.raises(ValueError, match="--film"):
+        configs(parse_args(["--model", "sampler", "--film", "--init-from", str(tmp_path / "x.safetensors")]))
+    with pytest.raises(ValueError, match="only the samplers"):
+        TrainConfig(model="evaluator", film=True)
+
+
 def test_recipe_gives_the_sampler_its_schedule_and_rejects_unknown_keys(tmp_path, monkeypatch):
     import dexgrasp_system.train.__main__ as cli
 

@@ -3,7 +3,10 @@
 The grasp x_t is ONE token of width D. The condition (a cloud's BPS distances, or its raw points
 for the PointNet++ variant) becomes T context tokens of width D. Each of num_blocks blocks is a
 time-conditioned residual MLP block followed by a transformer block: self-attention (over the one
-grasp token), cross-attention to the context tokens, and a GEGLU feed-forward.
+grasp token), cross-attention to the context tokens, and a GEGLU feed-forward. With `film` (the trained default,
+train/recipe.yaml), an MLP on the whole condition also gives every residual block a per-cloud scale and
+shift (FiLM): the cross-attention alone reads the BPS only through linear projections of 8 chunks of
+random basis points, and fitted the training objects far worse (bench_results/fidelity_probes.md, item 8).
 
 The condition is encoded ONCE per cloud (`encode_condition`): context tokens and every block's
 cross-attention keys and values go into a ConditionCache. `denoise` runs only the per-sample path,
@@ -24,7 +27,7 @@ from typing import ClassVar, Literal
 import torch
 from torch import nn
 
-from dexgrasp_system.grasp.representation import GRASP_DIM
+from dexgrasp_system.grasp.representation import GRASP_DIM, TRANSLATION_SCALE_M
 from dexgrasp_system.models.layers import check_positive, check_unit_interval
 from dexgrasp_system.models.pointnet2 import PointNet2Config, PointNet2Encoder
 
@@ -45,6 +48,9 @@ class DexSamplerConfig:
     encoder: ConditionEncoder = "bps"
     num_bps: int = 4096  # K, for encoder="bps"
     num_context_tokens: int = 8  # T; BPS distances are reshaped into T tokens of K / T
+    # FiLM: the condition also enters every residual block as a per-cloud scale and shift, from an
+    # MLP on the whole condition (BPS distances over the ball radius; PointNet++: the mean context token).
+    film: bool = False
     grasp_dim: int = GRASP_DIM  # G
     pn2: PointNet2Config = field(default_factory=lambda: PointNet2Config.compact())  # for encoder="pn2"
 
@@ -70,11 +76,13 @@ class DexSamplerConfig:
 
 @dataclass(frozen=True)
 class ConditionCache:
-    """Per-cloud tensors computed once: context (B_c, T, D) and per-block keys/values (B_c, H, T, E)."""
+    """Per-cloud tensors computed once: context (B_c, T, D), per-block keys/values (B_c, H, T, E) and,
+    with FiLM, per-block scale and shift (B_c, 2 D)."""
 
     context: torch.Tensor
     keys: tuple[torch.Tensor, ...]
     values: tuple[torch.Tensor, ...]
+    film: tuple[torch.Tensor, ...] | None = None
 
     @property
     def num_clouds(self) -> int:
@@ -90,18 +98,25 @@ def timestep_embedding(t: torch.Tensor, dim: int, max_period: float = 10000.0) -
 
 
 class TimeResBlock(nn.Module):
-    """x (B, D) + per-t bias (B, D) -> (B, D): the residual MLP block."""
+    """x (B, D) + per-t bias (B, D) [+ per-cloud FiLM scale|shift (B, 2 D)] -> (B, D): the residual MLP block."""
 
-    def __init__(self, width: int, time_width: int, dropout: float):
+    def __init__(self, width: int, time_width: int, dropout: float, film: bool = False):
         super().__init__()
         self.norm1, self.fc1 = nn.LayerNorm(width), nn.Linear(width, width)
         self.time_proj = nn.Sequential(nn.SiLU(), nn.Linear(time_width, width))
         self.norm2, self.fc2 = nn.LayerNorm(width), nn.Linear(width, width)
         self.drop = nn.Dropout(dropout)
+        self.film_proj = nn.Sequential(nn.SiLU(), nn.Linear(width, 2 * width)) if film else None
+        if self.film_proj is not None:  # starts as the identity: scale 0 (1 + 0) and shift 0
+            nn.init.zeros_(self.film_proj[1].weight)
+            nn.init.zeros_(self.film_proj[1].bias)
 
-    def forward(self, x: torch.Tensor, time_bias: torch.Tensor) -> torch.Tensor:
-        h = self.fc1(nn.functional.silu(self.norm1(x))) + time_bias
-        return x + self.fc2(self.drop(nn.functional.silu(self.norm2(h))))
+    def forward(self, x: torch.Tensor, time_bias: torch.Tensor, film: torch.Tensor | None = None) -> torch.Tensor:
+        h = self.norm2(self.fc1(nn.functional.silu(self.norm1(x))) + time_bias)
+        if film is not None:
+            scale, shift = film.chunk(2, dim=-1)
+            h = h * (1 + scale) + shift
+        return x + self.fc2(self.drop(nn.functional.silu(h)))
 
 
 class SelfAttention(nn.Module):
@@ -201,6 +216,21 @@ class BpsTokens(nn.Module):
         return self.proj(bps.reshape(bps.shape[0], self.num_tokens, -1))
 
 
+class GlobalCondition(nn.Module):
+    """The whole condition -> one (B_c, D) embedding for FiLM: BPS distances (B_c, K) over the ball radius
+    through an MLP, or (encoder="pn2") the mean of the context tokens (B_c, T, D) through an MLP."""
+
+    def __init__(self, c: DexSamplerConfig):
+        super().__init__()
+        d_in = c.num_bps if c.encoder == "bps" else c.width
+        self.from_bps = c.encoder == "bps"
+        self.mlp = nn.Sequential(nn.Linear(d_in, 2 * c.width), nn.SiLU(), nn.Linear(2 * c.width, c.width),
+                                 nn.SiLU(), nn.Linear(c.width, c.width))
+
+    def forward(self, condition: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        return self.mlp(condition / TRANSLATION_SCALE_M if self.from_bps else context.mean(dim=1))
+
+
 class DexSampler(nn.Module):
     """eps_theta(x_t (B, G) normalised grasp, t (B,) integer timestep, condition) -> eps (B, G)."""
 
@@ -216,7 +246,9 @@ class DexSampler(nn.Module):
             self.condition_encoder: nn.Module = BpsTokens(c.num_bps, c.num_context_tokens, c.width)
         else:
             self.condition_encoder = PointNet2Encoder(c.pn2, c.num_context_tokens, c.width)
-        self.res_blocks = nn.ModuleList(TimeResBlock(c.width, time_width, c.dropout) for _ in range(c.num_blocks))
+        self.global_condition = GlobalCondition(c) if c.film else None
+        self.res_blocks = nn.ModuleList(TimeResBlock(c.width, time_width, c.dropout, c.film)
+                                        for _ in range(c.num_blocks))
         self.transformers = nn.ModuleList(TransformerBlock(c) for _ in range(c.num_blocks))
         self.out = nn.Sequential(nn.LayerNorm(c.width), nn.SiLU(), nn.Linear(c.width, c.grasp_dim))
 
@@ -224,7 +256,11 @@ class DexSampler(nn.Module):
         """BPS (B_c, K) (encoder="bps") or cloud p_OP (B_c, N, 3) metres in O (encoder="pn2") -> cache."""
         context = self.condition_encoder(condition)
         kv = [blk.cross_attn.keys_values(context) for blk in self.transformers]
-        return ConditionCache(context, tuple(k for k, _ in kv), tuple(v for _, v in kv))
+        film = None
+        if self.global_condition is not None:
+            g = self.global_condition(condition, context)
+            film = tuple(blk.film_proj(g) for blk in self.res_blocks)
+        return ConditionCache(context, tuple(k for k, _ in kv), tuple(v for _, v in kv), film)
 
     def _time_biases(self, t: torch.Tensor) -> list[torch.Tensor]:
         """Per-block (B, D) time biases; computed once when every grasp shares one t (sampling)."""
@@ -249,7 +285,7 @@ class DexSampler(nn.Module):
         h = self.x_in(x_t)
         biases = self._time_biases(t)
         for i, (res, tr) in enumerate(zip(self.res_blocks, self.transformers, strict=True)):
-            h = res(h, biases[i])
+            h = res(h, biases[i], None if cache.film is None else cache.film[i].index_select(0, cloud_index))
             h = tr(h, cache.keys[i].index_select(0, cloud_index), cache.values[i].index_select(0, cloud_index))
         return self.out(h)
 
@@ -265,10 +301,11 @@ class DexSampler(nn.Module):
         """Reference path with no cache: keys/values computed from each grasp's own context inside
         every block, as a plain transformer would. For tests; condition has one row per grasp."""
         context = self.condition_encoder(condition)
+        g = None if self.global_condition is None else self.global_condition(condition, context)
         h = self.x_in(x_t)
         biases = self._time_biases(t)
         for i, (res, tr) in enumerate(zip(self.res_blocks, self.transformers, strict=True)):
-            h = res(h, biases[i])
+            h = res(h, biases[i], None if g is None else res.film_proj(g))
             k, v = tr.cross_attn.keys_values(context)
             h = tr(h, k, v)
         return self.out(h)

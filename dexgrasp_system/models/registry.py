@@ -37,13 +37,14 @@ class RunSize:
     paper_size: bool = False
     width: int | None = None
     num_blocks: int | None = None
+    film: bool = False  # the samplers: the condition also as FiLM in every residual block
 
 
 def _sampler_config(encoder: str) -> Callable[[RunSize], DexSamplerConfig]:
     def make(run: RunSize) -> DexSamplerConfig:
         base = DexSamplerConfig.paper() if run.paper_size else DexSamplerConfig()
         size = {k: v for k, v in (("width", run.width), ("num_blocks", run.num_blocks)) if v is not None}
-        base = replace(base, **size, encoder=encoder)
+        base = replace(base, **size, encoder=encoder, film=run.film)
         return replace(base, num_bps=run.num_bps) if encoder == "bps" else base
     return make
 

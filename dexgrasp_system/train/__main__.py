@@ -80,13 +80,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--paper-size", action="store_true", help="samplers: the published sizes (DexSamplerConfig.paper)")
     p.add_argument("--width", type=int, default=None, help="samplers: denoiser width D (default: the size's own)")
     p.add_argument("--blocks", type=int, default=None, help="samplers: denoiser blocks (default: the size's own)")
+    p.add_argument("--film", action=argparse.BooleanOptionalAction, default=None,
+                   help="samplers: the condition also as FiLM in every residual block (default: recipe.yaml)")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bars")
     p.add_argument("--no-tensorboard", action="store_true")
     return p.parse_args(argv)
 
 
 RECIPE = Path(__file__).with_name("recipe.yaml")
-_RECIPE_KEYS = ("steps", "lr", "lr_schedule", "dropout", "prediction", "class_balance", "batch_size")
+_RECIPE_KEYS = ("steps", "lr", "lr_schedule", "dropout", "prediction", "class_balance", "batch_size", "film")
 
 
 def recipe(kind: str) -> dict:
@@ -104,6 +106,7 @@ def recipe(kind: str) -> dict:
     out["prediction"] = entry.get("prediction", "epsilon")
     out["class_balance"] = bool(entry.get("class_balance", False))
     out["batch_size"] = int(entry.get("batch_size", TrainConfig.batch_size))
+    out["film"] = bool(entry.get("film", False))
     return out
 
 
@@ -131,6 +134,8 @@ def _config(args: argparse.Namespace, k: str, r: dict) -> TrainConfig:
                        resume=args.resume, device=args.device, paper_size=args.paper_size,
                        width=args.width if k in SAMPLER_KINDS else None,
                        num_blocks=args.blocks if k in SAMPLER_KINDS else None,
+                       film=(args.film if args.film is not None else r["film"] and args.init_from is None)
+                       and k in SAMPLER_KINDS,
                        progress=not args.no_progress, tensorboard=not args.no_tensorboard)
 
 

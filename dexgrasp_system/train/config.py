@@ -72,6 +72,7 @@ class TrainConfig:
     # Sampler kinds: the denoiser's width D and block count (None: the size's own, compact or paper).
     width: int | None = None
     num_blocks: int | None = None
+    film: bool = False  # sampler kinds: the condition also as FiLM in every residual block (DexSamplerConfig.film)
     # Batches drawn from this many views (train/loops.ViewGroupedStream); None: grasps drawn uniformly.
     # "auto" picks 4 for the PN2 sampler and 8 for UniDexGrasp (their cloud encoders' and IPDF's costs grow
     # with the distinct clouds in a batch).
@@ -100,9 +101,9 @@ class TrainConfig:
         if self.init_from is not None:
             if self.resume:
                 raise ValueError("init_from and resume exclude each other: --resume continues the run in --out")
-            if self.paper_size or self.width is not None or self.num_blocks is not None:
-                raise ValueError("init_from takes the architecture of its checkpoint; drop --paper-size, --width "
-                                 "and --blocks")
+            if self.paper_size or self.width is not None or self.num_blocks is not None or self.film:
+                raise ValueError("init_from takes the architecture of its checkpoint; drop --paper-size, --width, "
+                                 "--blocks and --film")
         if self.protocol not in LABEL_PROTOCOLS:
             raise ValueError(f"{self.protocol=} must be one of {list(LABEL_PROTOCOLS)}")
         for name in ("steps", "batch_size", "val_every", "save_every", "bps_points", "plateau_patience"):
@@ -114,6 +115,8 @@ class TrainConfig:
                     raise ValueError(f"{name}={getattr(self, name)}: only the samplers take a width or block count")
                 if not getattr(self, name) > 0:
                     raise ValueError(f"{name}={getattr(self, name)} must be > 0")
+        if self.film and self.model not in SAMPLER_KINDS:
+            raise ValueError(f"film: only the samplers take FiLM conditioning, not {self.model}")
         if self.kind.batchnorm:
             if self.batch_size < 2:
                 raise ValueError(f"{self.batch_size=} must be >= 2: {self.model} uses BatchNorm")
@@ -152,7 +155,7 @@ class TrainConfig:
 
     @property
     def run_size(self) -> RunSize:
-        return RunSize(self.bps_points, self.paper_size, self.width, self.num_blocks)
+        return RunSize(self.bps_points, self.paper_size, self.width, self.num_blocks, self.film)
 
     @property
     def diffusion(self) -> DiffusionConfig:

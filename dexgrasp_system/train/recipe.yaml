@@ -12,7 +12,9 @@
 #   objects far better than dropout 0.1 at a constant lr (4 objects, 3000 steps: strict 41 % vs 28 % of
 #   the samples), and predicting x0 instead of eps fits better again (57 % vs 41 % on bottle and sphere);
 #   30000 steps on the whole train set took 53 min on one core (beside other jobs).
-sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample}
+# - FiLM (the BPS through an MLP, as a scale and shift in every residual block, beside the cross-attention
+#   tokens) fits the 4 probe objects far better (tools/fidelity_probes/fit_probe.py --film).
+sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true}
 sampler-pn2: {steps: 2000, lr: 1.0e-3}
 evaluator: {steps: 3000, lr: 1.0e-4, class_balance: true}
 ffhnet: {steps: 6000, lr: 1.0e-4}

@@ -6,7 +6,8 @@ under `strict` on the true mesh: how well does it fit its own data?
 
 Options change one thing at a time: the data (--jitters: strict-held small jitters per positive),
 batches (--balanced: objects equally often), the condition (--bps z: z-scored), the model (--width,
---blocks, --dropout), the target (--pred eps | x0 | v) and the learning rate schedule (--lr-decay).
+--blocks, --dropout, --film), the target (--pred eps | x0 | v), the loss (--loss l1 | l2, --t-weight) and
+the learning rate schedule (--lr-decay).
 Prints strict success and median initial penetration (cm) per object, and one JSON line.
 """
 
@@ -52,6 +53,10 @@ ap.add_argument("--bps", choices=["raw", "z"], default="raw")
 ap.add_argument("--width", type=int, default=256)
 ap.add_argument("--blocks", type=int, default=2)
 ap.add_argument("--dropout", type=float, default=0.1)
+ap.add_argument("--film", action="store_true", help="the condition also as FiLM in every residual block")
+ap.add_argument("--loss", choices=["l1", "l2"], default="l1")
+ap.add_argument("--t-weight", choices=["uniform", "minsnr5"], default="uniform",
+                help="loss weight over timesteps: uniform, or min(SNR_t, 5) / 5 (low noise weighs most)")
 ap.add_argument("--pred", choices=["eps", "x0", "v"], default="eps")
 ap.add_argument("--lr", type=float, default=1e-3)
 ap.add_argument("--lr-decay", choices=["none", "cosine"], default="none")
@@ -94,7 +99,8 @@ print("items", len(X), "args", vars(args), flush=True)
 sched = DDPMScheduler(100, 1e-4, 1e-2, "linear", variance_type="fixed_small", clip_sample=False)
 abar = sched.alphas_cumprod
 torch.manual_seed(0)
-model = DexSampler(DexSamplerConfig(width=args.width, num_blocks=args.blocks, dropout=args.dropout))
+model = DexSampler(DexSamplerConfig(width=args.width, num_blocks=args.blocks, dropout=args.dropout,
+                                         film=args.film))
 opt = torch.optim.Adam(model.parameters(), args.lr)
 lr_sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, args.steps) if args.lr_decay == "cosine" else None
 gen = torch.Generator().manual_seed(0)
@@ -113,7 +119,9 @@ for step in range(args.steps):
     a = abar[t][:, None]
     out = model(a.sqrt() * x0 + (1 - a).sqrt() * eps, t, bpsT, vr)
     target = {"eps": eps, "x0": x0, "v": a.sqrt() * eps - (1 - a).sqrt() * x0}[args.pred]
-    loss = (out - target).abs().mean()
+    err = (out - target).abs() if args.loss == "l1" else (out - target).square()
+    w = (a / (1 - a)).clamp(max=5.0) / 5.0 if args.t_weight == "minsnr5" else torch.ones_like(a)
+    loss = (w * err).mean() / w.mean()
     opt.zero_grad()
     loss.backward()
     opt.step()
