@@ -60,7 +60,8 @@ MAKERS = {
     "completion": lambda: ShapeCompleter(ShapeCompleterConfig(num_bps=K, hidden=16, latent=8, decoder_hidden=16,
                                                               num_points=10)),
 }
-SHAPES = {"dexsampler-bps": (4, 25), "dexsampler-pn2": (4, 25), "dexsampler-bps-film": (4, 25), "dexevaluator": (4,), "ffhnet": (4, 25),
+SHAPES = {"dexsampler-bps": (4, 25), "dexsampler-pn2": (4, 25), "dexsampler-bps-film": (4, 25),
+          "dexevaluator": (4,), "ffhnet": (4, 25),
           "ffhnet_evaluator": (4,), "unidexgrasp": (4, 25), "completion": (4, 10, 3)}
 
 

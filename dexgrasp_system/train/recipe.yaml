@@ -13,7 +13,9 @@
 #   the samples), and predicting x0 instead of eps fits better again (57 % vs 41 % on bottle and sphere);
 #   30000 steps on the whole train set took 53 min on one core (beside other jobs).
 # - FiLM (the BPS through an MLP, as a scale and shift in every residual block, beside the cross-attention
-#   tokens) fits the 4 probe objects far better (tools/fidelity_probes/fit_probe.py --film).
+#   tokens) fits the 4 probe objects far better (73 % vs 60 %, tools/fidelity_probes/fit_probe.py --film) and,
+#   on the whole split at 20000 steps (71 min on one core), +5.4 points strict on unseen objects (bench grasps).
+#   The fit is bound by epochs per item (bench_results/fidelity_probes.md, item 9): more steps keep paying.
 sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true}
 sampler-pn2: {steps: 2000, lr: 1.0e-3}
 evaluator: {steps: 3000, lr: 1.0e-4, class_balance: true}

@@ -46,6 +46,7 @@ ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDe
 ap.add_argument("--objects", default=FOUR)
 ap.add_argument("--views", type=views, default=views("0-9"))
 ap.add_argument("--eval-views", type=views, default=None, help="default: --views")
+ap.add_argument("--eval-objects", default=None, help="comma-separated, a subset of --objects (default: all of them)")
 ap.add_argument("--steps", type=int, default=3000)
 ap.add_argument("--jitters", type=int, default=0)
 ap.add_argument("--balanced", action="store_true")
@@ -64,6 +65,9 @@ ap.add_argument("--batch", type=int, default=256)
 args = ap.parse_args()
 OBJS, VIEWS = args.objects.split(","), args.views
 EVAL = args.eval_views or VIEWS
+EVAL_OBJS = args.eval_objects.split(",") if args.eval_objects else OBJS
+if set(EVAL_OBJS) - set(OBJS):
+    raise SystemExit(f"--eval-objects {sorted(set(EVAL_OBJS) - set(OBJS))} are not among --objects")
 
 ds = GraspDataset(sets=("train",), protocol="strict", sources=("synthesised", "jittered"))
 bps = BpsBasis.make()
@@ -143,7 +147,7 @@ def eps_of(out, x, t):
 
 
 result = {}
-for n in OBJS:
+for n in EVAL_OBJS:
     gs = []
     for v in EVAL:
         cache = model.encode_condition(bpsT[row_of[(n, v)]:row_of[(n, v)] + 1])
