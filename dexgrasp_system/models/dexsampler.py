@@ -49,7 +49,7 @@ class DexSamplerConfig:
     num_bps: int = 4096  # K, for encoder="bps"
     num_context_tokens: int = 8  # T; BPS distances are reshaped into T tokens of K / T
     # FiLM: the condition also enters every residual block as a per-cloud scale and shift, from an
-    # MLP on the whole condition (BPS distances over the ball radius; PointNet++: the mean context token).
+    # MLP on the whole condition (BPS distances over TRANSLATION_SCALE_M; PointNet++: the mean context token).
     film: bool = False
     grasp_dim: int = GRASP_DIM  # G
     pn2: PointNet2Config = field(default_factory=lambda: PointNet2Config.compact())  # for encoder="pn2"
@@ -217,8 +217,9 @@ class BpsTokens(nn.Module):
 
 
 class GlobalCondition(nn.Module):
-    """The whole condition -> one (B_c, D) embedding for FiLM: BPS distances (B_c, K) over the ball radius
-    through an MLP, or (encoder="pn2") the mean of the context tokens (B_c, T, D) through an MLP."""
+    """The whole condition -> one (B_c, D) embedding for FiLM: BPS distances (B_c, K) in units of
+    TRANSLATION_SCALE_M (the grasp's own length scale, 0.2 m, so features of order 1) through an MLP,
+    or (encoder="pn2") the mean of the context tokens (B_c, T, D) through an MLP."""
 
     def __init__(self, c: DexSamplerConfig):
         super().__init__()
