@@ -16,12 +16,17 @@ TINY_PN2 = PointNet2Config(num_centroids=(16, 8), radii=(0.05, 0.1), group_size=
                            mlp1=(8,), mlp2=(16,), mlp_global=(32,))
 
 
+def perturb_film(m: DexSampler) -> DexSampler:
+    """FiLM starts as the identity (zero projections); give it weights to test."""
+    for blk in m.res_blocks:
+        torch.nn.init.normal_(blk.film_proj[1].weight, std=0.3)
+    return m
+
+
 def tiny_sampler(encoder="bps", seed=0, film=False) -> DexSampler:
     torch.manual_seed(seed)
     m = DexSampler(DexSamplerConfig(**TINY, encoder=encoder, pn2=TINY_PN2, film=film)).eval()
-    for blk in m.res_blocks if film else ():  # FiLM starts as the identity; give it weights to test
-        torch.nn.init.normal_(blk.film_proj[1].weight, std=0.3)
-    return m
+    return perturb_film(m) if film else m
 
 
 def test_config_validation_names_the_value():
@@ -71,9 +76,7 @@ def test_film_starts_as_the_identity_and_then_carries_the_condition():
         cache = film.encode_condition(bps)
         assert len(cache.film) == 2 and cache.film[0].shape == (2, 2 * TINY["width"])
         assert torch.equal(film.denoise(x, t, cache, idx), plain.denoise(x, t, plain.encode_condition(bps), idx))
-        for blk in film.res_blocks:
-            torch.nn.init.normal_(blk.film_proj[1].weight, std=0.3)
-        moved = film.denoise(x, t, film.encode_condition(bps), idx)
+        moved = perturb_film(film).denoise(x, t, film.encode_condition(bps), idx)
         assert not torch.allclose(moved, plain.denoise(x, t, plain.encode_condition(bps), idx), atol=1e-3)
         # the FiLM path alone tells the clouds apart: with the cross-attention values zeroed, the output still
         # depends on which cloud a grasp belongs to
