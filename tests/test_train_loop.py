@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 
 import numpy as np
@@ -279,6 +280,44 @@ def test_recipe_gives_the_sampler_its_schedule_and_rejects_unknown_keys(tmp_path
     monkeypatch.setattr(cli, "RECIPE", bad)
     with pytest.raises(ValueError, match="sampler"):
         cli.recipe("sampler")
+
+
+def test_views_per_batch_comes_from_the_recipe_or_the_command_line(tmp_path, monkeypatch):
+    import dexgrasp_system.train.__main__ as cli
+
+    by_kind = {c.model: c for c in cli.configs(cli.parse_args(["--model", "all"]))}
+    assert by_kind["sampler"].views_per_batch == cli.recipe("sampler")["views_per_batch"] == 32
+    assert by_kind["sampler-pn2"].views_per_batch == 4  # no recipe entry: the kind's own (registry)
+    assert by_kind["evaluator"].views_per_batch is None  # uniform grasps
+    assert cli.configs(cli.parse_args(["--model", "sampler", "--views-per-batch", "8"]))[0].views_per_batch == 8
+    # a batch smaller than the recipe's views: one view per grasp; an explicit value is checked, not clipped
+    assert cli.configs(cli.parse_args(["--model", "sampler", "--batch-size", "4"]))[0].views_per_batch == 4
+    with pytest.raises(ValueError, match="views_per_batch"):
+        cli.configs(cli.parse_args(["--model", "sampler", "--batch-size", "4", "--views-per-batch", "5"]))
+    with pytest.raises(ValueError, match="views_per_batch"):
+        cli.configs(cli.parse_args(["--model", "sampler", "--views-per-batch", "0"]))
+    uniform = tmp_path / "recipe.yaml"
+    uniform.write_text("sampler: {steps: 10, lr: 1.0e-3, views_per_batch: null}\n")
+    monkeypatch.setattr(cli, "RECIPE", uniform)
+    assert cli.configs(cli.parse_args(["--model", "sampler"]))[0].views_per_batch is None
+
+
+def test_fused_adam_takes_the_per_tensor_step():
+    """The training loop's fused Adam (one kernel for every parameter) against torch's reference loop."""
+    torch.manual_seed(0)
+    a = torch.nn.Sequential(torch.nn.Linear(7, 5), torch.nn.SiLU(), torch.nn.Linear(5, 3))
+    b, start = copy.deepcopy(a), copy.deepcopy(a)
+    oa = torch.optim.Adam(a.parameters(), lr=1e-2, weight_decay=1e-3, fused=True)
+    ob = torch.optim.Adam(b.parameters(), lr=1e-2, weight_decay=1e-3, foreach=False)
+    for k in range(5):
+        x = torch.randn(11, 7, generator=torch.Generator().manual_seed(k))
+        for net, opt in ((a, oa), (b, ob)):
+            opt.zero_grad()
+            net(x).square().mean().backward()
+            opt.step()
+    for pa, pb in zip(a.parameters(), b.parameters(), strict=True):
+        torch.testing.assert_close(pa, pb, rtol=1e-5, atol=1e-6)
+    assert all(not torch.equal(pa, p0) for pa, p0 in zip(a.parameters(), start.parameters(), strict=True))  # it stepped
 
 
 def test_class_balance_weighs_positives_by_the_class_ratio(tmp_path, source):

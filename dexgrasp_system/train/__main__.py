@@ -82,13 +82,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--blocks", type=int, default=None, help="samplers: denoiser blocks (default: the size's own)")
     p.add_argument("--film", action=argparse.BooleanOptionalAction, default=None,
                    help="samplers: the condition also as FiLM in every residual block (default: recipe.yaml)")
+    p.add_argument("--views-per-batch", type=int, default=None,
+                   help="distinct views per batch; each view's condition is encoded once per batch, so fewer views "
+                        "make a step cheaper (default: per model, recipe.yaml, else the kind's own)")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bars")
     p.add_argument("--no-tensorboard", action="store_true")
     return p.parse_args(argv)
 
 
 RECIPE = Path(__file__).with_name("recipe.yaml")
-_RECIPE_KEYS = ("steps", "lr", "lr_schedule", "dropout", "prediction", "class_balance", "batch_size", "film")
+_RECIPE_KEYS = ("steps", "lr", "lr_schedule", "dropout", "prediction", "class_balance", "batch_size", "film",
+                "views_per_batch")
 
 
 def recipe(kind: str) -> dict:
@@ -107,12 +111,23 @@ def recipe(kind: str) -> dict:
     out["class_balance"] = bool(entry.get("class_balance", False))
     out["batch_size"] = int(entry.get("batch_size", TrainConfig.batch_size))
     out["film"] = bool(entry.get("film", False))
+    vpb = entry.get("views_per_batch", "auto")
+    out["views_per_batch"] = vpb if vpb in ("auto", None) else int(vpb)
     return out
 
 
 def configs(args: argparse.Namespace) -> list[TrainConfig]:
     kinds = ALL_KINDS if args.model == "all" else (args.model,)
     return [_config(args, k, recipe(k)) for k in kinds]
+
+
+def _views_per_batch(args: argparse.Namespace, r: dict):
+    """--views-per-batch as given (checked by TrainConfig), else the recipe's, at most one view per grasp of
+    the batch (a small --batch-size keeps the recipe's grouping meaningful instead of refusing it)."""
+    if args.views_per_batch is not None:
+        return args.views_per_batch
+    vpb = r["views_per_batch"]
+    return min(vpb, args.batch_size or r["batch_size"]) if isinstance(vpb, int) else vpb
 
 
 def _config(args: argparse.Namespace, k: str, r: dict) -> TrainConfig:
@@ -136,6 +151,7 @@ def _config(args: argparse.Namespace, k: str, r: dict) -> TrainConfig:
                        num_blocks=args.blocks if k in SAMPLER_KINDS else None,
                        film=(args.film if args.film is not None else r["film"] and args.init_from is None)
                        and k in SAMPLER_KINDS,
+                       views_per_batch=_views_per_batch(args, r),
                        progress=not args.no_progress, tensorboard=not args.no_tensorboard)
 
 

@@ -381,7 +381,10 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
     train_t, val_t = make_tables(config, source, bps, normalizer, progress)
     train_t, val_t = train_t.to(dev), val_t.to(dev)
 
-    opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.effective_weight_decay)
+    # fused: one kernel over all parameters; on one CPU core it takes Adam from ~30 to ~15 ms a step for the
+    # FiLM sampler's 5.7 M parameters, with the same update (tested against the per-tensor loop)
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.effective_weight_decay,
+                           fused=True)
     sched = (torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=0.5, patience=config.plateau_patience)
              if config.uses_plateau else None)
     gen = torch.Generator(device=dev).manual_seed(config.seed * 1009 + 7919 * info.rank + start_step)
@@ -429,6 +432,7 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
         prov = {"command": command if command is not None else " ".join(sys.argv), "git_commit": git_commit(),
                 "dataset_hash": hash_, "dataset": dataset,
                 "model_kind": config.model, "steps": step, "seed": config.seed, "batch_size": config.batch_size,
+                "views_per_batch": config.views_per_batch,
                 "world_size": info.world_size, "lr": config.lr, "lr_schedule": config.effective_lr_schedule,
                 "weight_decay": config.effective_weight_decay,
                 "wall_s": round(time.time() - started, 1), "metrics": dict(metrics)}

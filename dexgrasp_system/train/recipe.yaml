@@ -16,7 +16,7 @@
 #   tokens) fits the 4 probe objects far better (73 % vs 60 %, tools/fidelity_probes/fit_probe.py --film) and,
 #   on the whole split at 20000 steps (71 min on one core), +5.4 points strict on unseen objects (bench grasps).
 #   The fit is bound by epochs per item (bench_results/fidelity_probes.md, item 9): more steps keep paying.
-sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true}
+sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true, views_per_batch: 32}
 sampler-pn2: {steps: 2000, lr: 1.0e-3}
 evaluator: {steps: 3000, lr: 1.0e-4, class_balance: true}
 ffhnet: {steps: 6000, lr: 1.0e-4}
