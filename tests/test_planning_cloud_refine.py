@@ -3,10 +3,13 @@ answers: a box's surface cloud and hands placed by sim.sanity.palm_facing_pose a
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
 import trimesh
+import yaml
 
 from dexgrasp_system.data.synthesis import Q_OPEN
 from dexgrasp_system.grasp.representation import make_grasps
@@ -99,3 +102,13 @@ def test_bad_inputs_are_refused(refiner, box_cloud, tmp_path):
     (tmp_path / "cr.yaml").write_text("steps: 3\n")
     with pytest.raises(ValueError, match="missing"):
         load_cloud_refine_config(tmp_path / "cr.yaml")
+
+
+def test_the_pregrasp_retreat_is_the_stations_own():
+    """CR's table term guards the pre-grasp the arm passes through: one number, in controllers/ik.yaml."""
+    from dexgrasp_system.planning.ik_config import load_ik_config
+
+    assert load_cloud_refine_config().pregrasp_retreat_m == load_ik_config().pregrasp_retreat_m
+    assert load_cloud_refine_config(pregrasp_retreat_m=0.05).pregrasp_retreat_m == 0.05  # an override still wins
+    own = yaml.safe_load((Path(__file__).parents[1] / "dexgrasp_system/planning/cloud_refine.yaml").read_text())
+    assert "pregrasp_retreat_m" not in own

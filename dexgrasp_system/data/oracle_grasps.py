@@ -41,6 +41,7 @@ def table_ready_grasps(obj, num: int, seed: int) -> dict[str, np.ndarray]:
     Returns the held ones: {"grasps_M" (N, 25), "energy_total" (N,), "pen_m" (N,)} plus counts."""
     from dexgrasp_system.data.synthesis import synthesize
     from dexgrasp_system.planning.grasp_filter import TableFilter
+    from dexgrasp_system.planning.ik_config import load_ik_config
     from dexgrasp_system.sim.protocol import load_protocol
     from dexgrasp_system.sim.trial import GraspTrialSimulator
 
@@ -48,7 +49,8 @@ def table_ready_grasps(obj, num: int, seed: int) -> dict[str, np.ndarray]:
     z_base = float(obj.mesh.bounds[0][2])  # the object stands on its base: the table is z = z_base in M
     res = synthesize(obj, num, seed, min_normal_z=MIN_NORMAL_Z, table_z_M=z_base + TABLE_MARGIN_M)
     g = res.grasps_M[res.passed]
-    table = TableFilter((0.0, 0.0, 1.0, -z_base), 0.08, protocol.closing_targets).check(g) if len(g) else None
+    retreat = load_ik_config().pregrasp_retreat_m  # the station's pre-grasp, as its GraspSelector checks it
+    table = TableFilter((0.0, 0.0, 1.0, -z_base), retreat, protocol.closing_targets).check(g) if len(g) else None
     g_table = g[table.keep] if table is not None else g
     held = np.zeros(0, bool)
     pen = np.zeros(0)

@@ -67,6 +67,12 @@ class CloudRefineConfig:
 
 
 def load_cloud_refine_config(path: str | Path = CONFIG_PATH, **overrides) -> CloudRefineConfig:
+    """The YAML's fields; ``pregrasp_retreat_m`` is the station's own (controllers/ik.yaml), so that the table
+    term guards the pre-grasp the arm will really pass through."""
+    if "pregrasp_retreat_m" not in overrides:
+        from dexgrasp_system.planning.ik_config import load_ik_config
+
+        overrides["pregrasp_retreat_m"] = load_ik_config().pregrasp_retreat_m
     return load_config(CloudRefineConfig, path, "cloud_refine config", **overrides)
 
 

@@ -16,7 +16,7 @@ w_contact: 10.0           # per finger, the distance (m) beyond contact_toleranc
 contact_tolerance_m: 0.004
 w_table: 10.0             # summed depth (m) of hand points closer to the support plane than table_clearance_m
 table_clearance_m: 0.005
-pregrasp_retreat_m: 0.08  # the pre-grasp: the same hand this far back along its approach (+x of H)
+# the pre-grasp's retreat is the station's, controllers/ik.yaml pregrasp_retreat_m
 w_spen: 1.0               # finger-finger keypoints closer than spen_threshold_m (as grasp synthesis)
 spen_threshold_m: 0.02 
 w_joints: 10.0            # joint-limit violation (rad)
