@@ -1,7 +1,8 @@
 """``bench planner``: planning time per method for 200 grasps, stage by stage (the paper's timing table).
 
 Compute time does not depend on the weights, so the models are freshly initialised with the default
-(compact) configs, plus the paper-size DexSampler for ``dexs-bps`` and ``dexs-bps-ddim``. The cloud is
+(compact) configs, plus the compact DexSampler with FiLM (``compact-film``, the architecture that ships,
+recipe.yaml) for the DexS-BPS methods and the paper-size DexSampler for ``dexs-bps`` and ``dexs-bps-ddim``. The cloud is
 a real partial view of `mustard_bottle` (for the unidexgrasp methods, the complete cloud of that view's
 frame, perception/complete.py). Every method runs ``repeats`` times after one warm-up, side
 by side in one process on one torch thread; rows give medians.
@@ -22,15 +23,18 @@ from dexgrasp_system.objects import build_object, find_object
 from dexgrasp_system.perception.complete import complete_cloud_O
 from dexgrasp_system.perception.views import render_views
 from dexgrasp_system.planning import METHODS, GraspPlanner
+from dexgrasp_system.planning.methods import FEW_STEPS
 from dexgrasp_system.planning.planner import UNIDEX_METHODS
 
 STAGES = ("encode", "sample", "refine", "evaluate")
+# timed again on the FiLM sampler: DDPM and the few-step default, each without and with ESR-2
+FILM_METHODS = ("dexs-bps", "dexs-bps-esr2", "dexs-bps-dpm", "dexs-bps-esr2-dpm")
 
 
-def _planner(paper_size: bool) -> GraspPlanner:
+def _planner(paper_size: bool, film: bool = False) -> GraspPlanner:
     """Every registered model kind (models/registry.py), freshly initialised at its default config."""
     torch.manual_seed(0)
-    size = RunSize(paper_size=paper_size)
+    size = RunSize(paper_size=paper_size, film=film)
     return GraspPlanner(**{k.planner_arg: k.build(size) for k in KINDS.values()}, bps=BpsBasis.make(size.num_bps),
                         normalizer=GraspNormalizer.from_kinematics(allegro_kinematics()))
 
@@ -43,8 +47,9 @@ def run(quick: bool = False, json_path=None, mesh_dir=None) -> dict:
     view = render_views(obj.mesh.vertices, obj.mesh.faces, num_views=1, seed=0)[0]
     clouds = {False: view.p_OP, True: complete_cloud_O(obj.mesh, view.X_MO)}
     runs = [("compact", m) for m in (METHODS if not quick else ("ffhnet", "dexs-bps-ddim", "dexs-bps-esr2"))]
+    runs += [("compact-film", m) for m in (FILM_METHODS if not quick else FILM_METHODS[1::2])]
     runs += [("paper", m) for m in (("dexs-bps", "dexs-bps-ddim") if not quick else ("dexs-bps-ddim",))]
-    planners = {"compact": _planner(False), "paper": _planner(True)}
+    planners = {"compact": _planner(False), "compact-film": _planner(False, film=True), "paper": _planner(True)}
     rows = []
     for size, method in tqdm(runs, desc="bench planner", unit="method"):
         planner = planners[size]
@@ -59,6 +64,8 @@ def run(quick: bool = False, json_path=None, mesh_dir=None) -> dict:
         row["repeats"] = repeats
         rows.append(row)
     notes = ("Fresh weights (compute time does not depend on them); one torch thread; medians of "
-             f"{repeats} runs after a warm-up. `compact` = the default DexSampler (256 wide, 2 blocks), `paper` = "
-             "512 wide, 4 blocks, 8 heads of 64. DDPM uses 100 steps, DDIM 20; ESR 25 steps per phase.")
+             f"{repeats} runs after a warm-up. `compact` = the default DexSampler (256 wide, 2 blocks), "
+             "`compact-film` = the same with FiLM (the shipped DexS-BPS), `paper` = 512 wide, 4 blocks, 8 heads "
+             f"of 64. DDPM uses 100 steps, the few-step solvers (-ddim, -dpm, ...) {FEW_STEPS}; ESR 25 steps per "
+             "phase.")
     return write_report("planner", rows, json_path, notes)
