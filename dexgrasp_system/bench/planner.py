@@ -2,9 +2,9 @@
 
 Compute time does not depend on the weights, so the models are freshly initialised with the default
 (compact) configs, plus the compact DexSampler with FiLM (``compact-film``, the architecture that ships,
-recipe.yaml) for the DexS-BPS methods and the paper-size DexSampler for ``dexs-bps`` and ``dexs-bps-ddim``. The cloud is
-a real partial view of `mustard_bottle` (for the unidexgrasp methods, the complete cloud of that view's
-frame, perception/complete.py). Every method runs ``repeats`` times after one warm-up, side
+recipe.yaml) for FILM_METHODS and the paper-size DexSampler for ``dexs-bps`` and ``dexs-bps-ddim``. The
+cloud is a real partial view of `mustard_bottle` (for the unidexgrasp methods, the complete cloud of that
+view's frame, perception/complete.py). Every method runs ``repeats`` times after one warm-up, side
 by side in one process on one torch thread; rows give medians.
 """
 
