@@ -381,8 +381,8 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
     train_t, val_t = make_tables(config, source, bps, normalizer, progress)
     train_t, val_t = train_t.to(dev), val_t.to(dev)
 
-    # fused: one kernel over all parameters; on one CPU core it takes Adam from ~30 to ~15 ms a step for the
-    # FiLM sampler's 5.7 M parameters, with the same update (tested against the per-tensor loop)
+    # fused: one kernel over all parameters, the same update (tested against the per-tensor loop); for the FiLM
+    # sampler's 5.7 M parameters on one CPU core (32 views x 8 grasps) a whole step went from ~0.126 to ~0.096 s
     opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.effective_weight_decay,
                            fused=True)
     sched = (torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=0.5, patience=config.plateau_patience)

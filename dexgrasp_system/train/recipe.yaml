@@ -15,10 +15,11 @@
 # - FiLM (the BPS through an MLP, as a scale and shift in every residual block, beside the cross-attention
 #   tokens) fits the 4 probe objects far better (73 % vs 60 %, tools/fidelity_probes/fit_probe.py --film) and,
 #   on the whole split at 20000 steps (71 min on one core), +5.4 points strict on unseen objects (bench grasps).
-#   The fit is bound by epochs per item (bench_results/fidelity_probes.md, item 9): more steps keep paying.
+#   On 4 and 16 objects the fit is bound by epochs per item (bench_results/fidelity_probes.md, item 9), but on
+#   the whole split 128 more epochs did not move it (item 10: fidelity 25.9 vs 25.3 %, unseen 24.2 vs 26.1 %).
 # - views_per_batch 32: a batch of 256 grasps draws 8 from each of 32 views, so the condition (BPS tokens, FiLM
 #   MLP, cross-attention keys) is encoded 32 times a step, not 256; with fused Adam, a step on one core takes
-#   ~0.09 s instead of 0.196 s, i.e. about twice the epochs per hour, which is what the fit is bound by.
+#   ~0.09 s instead of 0.196 s, i.e. about twice the epochs per hour.
 sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true, views_per_batch: 32}
 sampler-pn2: {steps: 2000, lr: 1.0e-3}
 evaluator: {steps: 3000, lr: 1.0e-4, class_balance: true}
