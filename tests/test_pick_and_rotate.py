@@ -50,7 +50,8 @@ def test_trial_with_no_candidates_or_none_feasible_is_no_feasible_grasp():
     out = run_trial(make_sim_station(sc), sc, plan=lambda p_OP: (far, 1.0))
     assert out["success"] is False and out["outcome"] == "no feasible grasp"
     assert out["failure_reason"].startswith("no feasible grasp: none of 1 grasps is feasible (0 more cut the "
-                                            "table; last: unreachable")
+                                            "table; unreachable 1)")
+    assert out["ik_failures"] == {"unreachable": 1} and out["ik_blocking"] == {}
     assert out["ik_attempts"] > 0 and out["ik_ms"] > 0 and out["chosen_index"] is None
     assert set(out["phases_s"]) == {"observe", "plan", "feasibility"}
     assert out["table_rejected"] == 0 and out["grasps_tried"] == 1 and out["search_budget_exhausted"] is False

@@ -131,6 +131,19 @@ def test_hand_below_the_table_is_infeasible(near):
     assert not result.feasible and result.reason in ("collision", "unreachable")
 
 
+def test_a_collision_names_the_bodies_it_could_not_keep_apart(near):
+    # Horizontal, H 2 cm above the table top: reachable, but the palm (10 cm wide) goes through the table.
+    f = near
+    result = f.check(grasp_M(X_WM_NEAR, R_WH_SIDE, [0.44, 0.09, 0.02], open_q(f)))
+    assert result.reason == "collision" and result.q_panda_grasp is None
+    plant, inst = f.plant, f.scene.instances
+    names = {i: {plant.get_body(b).name() for b in plant.GetBodyIndices(i)} for i in (inst.table, inst.allegro)}
+    a, b = result.blocking
+    assert {a, b} & names[inst.table] and {a, b} & names[inst.allegro], result.blocking
+    ok = f.check(grasp_M(X_WM_NEAR, R_WH_TOP, [0.47, 0.0, 0.17], open_q(f)))
+    assert ok.feasible and ok.blocking is None
+
+
 def test_first_feasible_skips_infeasible_candidates(near):
     q = open_q(near)
     candidates = np.stack([grasp_M(X_WM_NEAR, R_WH_TOP, [0.47, 0.0, -0.05], q),  # below the table

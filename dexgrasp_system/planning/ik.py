@@ -51,6 +51,9 @@ class FeasibilityResult:
     q_allegro_pregrasp: np.ndarray  # (16,) the hand at the pre-grasp (pregrasp_hand's, or the config's open hand), rad
     attempts: int  # SNOPT solves over all stages and seeds
     solve_ms: float  # wall time of the whole check, ms (reported, not a guarantee)
+    # For reason "collision": the names of the two bodies nearest each other (sorted) at stage 1's solution,
+    # which has no distance constraint: what the arm could not keep apart. None otherwise.
+    blocking: tuple[str, str] | None = None
 
 
 class GraspFeasibility:
@@ -153,9 +156,9 @@ class GraspFeasibility:
             for h in self._pregrasp_hands(X_WH, q_hand)]
         q_hand_pre = hands_pre[0] if hands_pre else self._q_open.copy()
 
-        def done(reason, q_grasp=None, q_pre=None):
+        def done(reason, q_grasp=None, q_pre=None, blocking=None):
             return FeasibilityResult(reason == "ok", reason, q_grasp, q_pre, X_WH, X_WHpre, q_hand,
-                                     q_hand_pre, attempts, 1e3 * (time.perf_counter() - t0))
+                                     q_hand_pre, attempts, 1e3 * (time.perf_counter() - t0), blocking)
 
         scene = self.scene
         q_reach, n = self._solve(scene.grasp_context, X_WH, q_hand, None, seeds)
@@ -165,7 +168,7 @@ class GraspFeasibility:
         q_grasp, n = self._solve(scene.grasp_context, X_WH, q_hand, cfg.grasp_min_distance_m, [q_reach, *seeds])
         attempts += n
         if q_grasp is None:
-            return done("collision")
+            return done("collision", blocking=self._closest_bodies(scene.grasp_context, q_reach, q_hand))
         q_pre = None
         for q_hand_pre in hands_pre:
             q_pre, n = self._solve(scene.pregrasp_context, X_WHpre, q_hand_pre, cfg.pregrasp_min_distance_m,
@@ -203,6 +206,24 @@ class GraspFeasibility:
         return None, len(seeds)
 
     # ---- helpers --------------------------------------------------------------------------------
+
+    def _closest_bodies(self, diagram_context, q_panda, q_hand) -> tuple[str, str] | None:
+        """The pair of bodies nearest each other (unfiltered pairs of this context) with the arm at q_panda
+        and the hand at q_hand: what a 'collision' failure could not clear. Leaves the context's arm pose
+        changed (every solve sets its own initial guess)."""
+        plant = self.plant
+        pc = self.scene.plant_context(diagram_context)
+        q = plant.GetPositions(pc)
+        q[self.arm_indices], q[self.hand_indices] = q_panda, q_hand
+        plant.SetPositions(pc, q)
+        query = plant.get_geometry_query_input_port().Eval(pc)
+        pairs = query.ComputeSignedDistancePairwiseClosestPoints(self.config.grasp_min_distance_m)
+        if not pairs:
+            return None
+        inspector = query.inspector()
+        worst = min(pairs, key=lambda p: p.distance)
+        names = [plant.GetBodyFromFrameId(inspector.GetFrameId(g)).name() for g in (worst.id_A, worst.id_B)]
+        return tuple(sorted(names))
 
     def _seeds(self, q_panda_current) -> list[np.ndarray]:
         lo, hi = self._lower[self.arm_indices], self._upper[self.arm_indices]

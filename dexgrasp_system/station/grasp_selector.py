@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses as dc
 import time
+from collections import Counter
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -77,7 +78,9 @@ def select_grasp(g: PlannedGrasps, obs: ObservedCloud, q_arm, q_hand, q_home_pan
                                 min_open_rad=ik.approach_min_open_rad)
     feas = GraspFeasibility(RigidTransform(obs.X_WO), cloud_object(obs.p_OP, obs.X_WO), ik,
                             q_home_panda=np.asarray(q_home_panda, float), pregrasp_hands=preshape)
-    attempts, tried, last, motion, idx, exhausted = 0, 0, "n/a", None, None, False
+    attempts, tried, motion, idx, exhausted = 0, 0, None, None, False
+    failures, blocking = Counter(), Counter()  # why each grasp tried failed; what a 'collision' could not clear
+    motion_error = ""  # the last grasp whose IK held but whose waypoints did not
     for i in order:
         if attempts >= ik.search_budget_solves or time.perf_counter() - t0 >= ik.search_budget_s:
             exhausted = True
@@ -85,25 +88,29 @@ def select_grasp(g: PlannedGrasps, obs: ObservedCloud, q_arm, q_hand, q_home_pan
         res = feas.check(g.grasps_O[i], q_panda_current=q_arm)
         attempts, tried = attempts + res.attempts, tried + 1
         if not res.feasible:
-            last = res.reason
+            failures[res.reason] += 1
+            if res.blocking:
+                blocking["-".join(res.blocking)] += 1
             continue
         motion = plan_motion(feas, res, q_arm, q_hand, cfg)
         if isinstance(motion, TrialMotion):
             idx = i
             break
-        last, motion = f"grasp #{i}: {motion}", None
+        failures["motion"] += 1
+        motion_error, motion = f"grasp #{i}: {motion}", None
     wall_ms = 1000 * (time.perf_counter() - t0)
     report = {"ik_ms": wall_ms, "ik_attempts": attempts, "grasps_tried": tried,
               "table_rejected": int((~table.keep).sum()), "table_filter_ms": filter_ms,
-              "search_budget_exhausted": exhausted}
+              "search_budget_exhausted": exhausted, "ik_failures": dict(failures), "ik_blocking": dict(blocking)}
     if motion is None:
+        tally = _tally(failures, blocking) + (f"; last motion failure: {motion_error}" if motion_error else "")
         if exhausted:
             why = (f"the IK search budget ({ik.search_budget_solves} solves, {ik.search_budget_s:.0f} s) ran "
-                   f"out after {tried} of {len(order)} grasps (last: {last})")
+                   f"out after {tried} of {len(order)} grasps ({tally})")
         elif not order:
             why = f"all {n} grasps cut the table ({table.reasons(ik.table_clearance_m)[0]} for the first)"
         else:
-            why = f"none of {len(order)} grasps is feasible ({n - len(order)} more cut the table; last: {last})"
+            why = f"none of {len(order)} grasps is feasible ({n - len(order)} more cut the table; {tally})"
         return SelectedGrasp(g.request, None, None, f"no feasible grasp: {why}", report, wall_ms)
     report.update(chosen_index=int(idx), chosen_grasp_O=g.grasps_O[idx].tolist(),
                   chosen_grasp_W=g.grasps_W[idx].tolist(), motion_duration_s=motion.duration,
@@ -111,6 +118,16 @@ def select_grasp(g: PlannedGrasps, obs: ObservedCloud, q_arm, q_hand, q_home_pan
     if g.scores is not None:
         report["chosen_score"] = float(g.scores[idx])
     return SelectedGrasp(g.request, motion, int(idx), "", report, wall_ms)
+
+
+def _tally(failures: Counter, blocking: Counter) -> str:
+    """'collision 15 (panda_link6-table 9, ...), unreachable 3': the failures of a search, most common first,
+    with the body pairs the collisions could not clear."""
+    parts = []
+    for reason, k in failures.most_common():
+        pairs = ", ".join(f"{p} {c}" for p, c in blocking.most_common(3)) if reason == "collision" else ""
+        parts.append(f"{reason} {k}" + (f" ({pairs})" if pairs else ""))
+    return ", ".join(parts) or "none tried"
 
 
 class GraspSelector(RequestSystem, ReleasableLeafSystem):

@@ -68,6 +68,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="comma-separated grasp sources whose positives the generators learn (default: %(default)s; "
                         "add 'sampled' and 'refined' for the planner's own held grasps and the data flywheel's, "
                         "python -m dexgrasp_system.data.flywheel)")
+    p.add_argument("--table-clear", action="store_true",
+                   help="generators: learn only the positives whose hand clears a table at the object's base, as the "
+                        "station's table filter checks it (python -m dexgrasp_system.data.table_clear)")
     p.add_argument("--init-from", type=Path, default=None,
                    help="start from this checkpoint's weights (NAME.safetensors) at step 0 with a fresh optimiser: "
                         "a fine-tune")
@@ -144,7 +147,7 @@ def _config(args: argparse.Namespace, k: str, r: dict) -> TrainConfig:
                        seed=args.seed,
                        classifier_sources=tuple(s for s in args.evaluator_sources.split(",") if s),
                        generator_sources=tuple(s for s in args.generator_sources.split(",") if s),
-                       init_from=args.init_from,
+                       init_from=args.init_from, table_clear=args.table_clear and k not in CLASSIFIER_KINDS,
                        val_fraction=args.val_fraction, val_every=args.val_every, save_every=args.save_every,
                        resume=args.resume, device=args.device, paper_size=args.paper_size,
                        width=args.width if k in SAMPLER_KINDS else None,

@@ -41,6 +41,9 @@ class TrainConfig:
     # ... and the classifiers: every shard source, plus the planner's own labelled grasps (data.sampled, where
     # its files exist; `strict` labels only, so under another --evaluator-protocol it is left out)
     classifier_sources: tuple[str, ...] = ("synthesised", "jittered", "random", "sampled")
+    # Generators: learn only the positives whose hand clears a table at the object's base, as the station's
+    # table filter checks it (data/table_clear.py).
+    table_clear: bool = False
     out: Path = DEFAULT_OUT  # checkpoints (safetensors + JSON) go here
     runs: Path = DEFAULT_RUNS  # TensorBoard logs and resume state (torch.save) go under runs/<name>/
     steps: int = 10000  # total optimiser steps (a resumed run continues up to this count)
@@ -104,6 +107,8 @@ class TrainConfig:
             if self.paper_size or self.width is not None or self.num_blocks is not None or self.film:
                 raise ValueError("init_from takes the architecture of its checkpoint; drop --paper-size, --width, "
                                  "--blocks and --film")
+        if self.table_clear and self.is_classifier:
+            raise ValueError(f"table_clear is for the generators; the {self.model} learns every label")
         if self.protocol not in LABEL_PROTOCOLS:
             raise ValueError(f"{self.protocol=} must be one of {list(LABEL_PROTOCOLS)}")
         for name in ("steps", "batch_size", "val_every", "save_every", "bps_points", "plateau_patience"):

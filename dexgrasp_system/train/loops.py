@@ -77,7 +77,12 @@ def load_source(config: TrainConfig):
     sources = config.generator_sources
     if config.is_classifier:
         sources = tuple(s for s in config.classifier_sources if config.protocol == "strict" or s != "sampled")
-    return GraspDataset(root, config.sets, config.protocol, sources=sources)
+    dataset = GraspDataset(root, config.sets, config.protocol, sources=sources)
+    if config.table_clear:
+        from dexgrasp_system.data.table_clear import TableClearSource
+
+        return TableClearSource(dataset)
+    return dataset
 
 
 def dataset_hash(config: TrainConfig, source) -> str | None:
@@ -427,7 +432,7 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
                    "protocol": config.protocol,
                    "train_objects": len(train_t.objects), "val_objects": val_t.objects, "train_grasps": len(train_t),
                    "val_grasps": len(val_t), "positives_only": not config.is_classifier,
-                   "sources": list(getattr(source, "sources", ()) or ()),
+                   "sources": list(getattr(source, "sources", ()) or ()), "table_clear": config.table_clear,
                    "extra_files_sha256": extra_hash}
         prov = {"command": command if command is not None else " ".join(sys.argv), "git_commit": git_commit(),
                 "dataset_hash": hash_, "dataset": dataset,
