@@ -26,6 +26,32 @@ def test_summary_counts_successes_per_object_and_failure_classes():
     assert rows["b"]["planner_ms"] is None
 
 
+def test_the_summary_tells_the_grasps_failures_from_the_executions():
+    trials = [_trial("a", "o1", 0, True, strict_held=True), _trial("a", "o1", 72, False, "dropped", strict_held=True),
+              _trial("a", "o2", 0, True, strict_held=False), _trial("a", "o2", 72, False, "dropped", strict_held=False),
+              _trial("a", "o2", 144, False, "dropped", strict_held=False),
+              _trial("a", "o1", 144, False, "no feasible grasp", strict_held=None)]
+    row = bench_station.summarize(trials, ("a",), ("o1", "o2"), (0, 72, 144))[0]
+    assert row["strict_held"] == "2/5"
+    assert row["success_if_held_%"] == 50.0 and row["success_if_not_held_%"] == pytest.approx(100 / 3)
+    empty = bench_station.summarize([_trial("b", "o1", 0, False, "no feasible grasp")], ("b",), ("o1",), (0,))[0]
+    assert empty["strict_held"] == "0/0" and empty["success_if_held_%"] is None
+
+
+def test_an_executed_grasp_is_replayed_in_the_hand_only_trial():
+    from dexgrasp_system.station.oracle import held_grasps_M
+
+    held = held_grasps_M("sugar_box")[0]  # the dataset's best strict-held grasp: it holds when re-run
+    away = held.copy()
+    away[:3] += [0.0, 0.0, 0.5]  # the same hand half a metre above the box: it closes on nothing
+    trials = [_trial("m", "sugar_box", 0.0, True, chosen_grasp_M=held.tolist()),
+              _trial("m", "sugar_box", 72.0, False, chosen_grasp_M=away.tolist()),
+              _trial("m", "sugar_box", 144.0, False, "no feasible grasp", chosen_grasp_M=None)]
+    bench_station.replay_in_grasp_trial(trials)
+    assert [t["strict_held"] for t in trials] == [True, False, None]
+    assert trials[0]["strict_failure"] == "" and trials[1]["strict_failure"] not in ("", None)
+
+
 def test_bench_station_rejects_a_mesh_dir(tmp_path):
     with pytest.raises(ValueError, match="ycb_like"):
         bench_station.run(mesh_dir=tmp_path)

@@ -7,7 +7,9 @@ grasps) -> collision-aware IK (first feasible) -> approach, close, lift, rotate 
 
 Reports (DESIGN's row format): ``station.json/.md`` with one row per trial, ``station_summary.json/.md``
 with one row per method (per-object success counts out of the yaws, the average, median planner ms,
-IK ms and attempts, trial wall time, sim real-time factor and failure reasons), and ``station.png``
+IK ms and attempts, trial wall time, sim real-time factor, failure reasons and how many executed grasps
+hold when re-run in the hand-only `strict` grasp trial, which tells the grasp's failures from the
+execution's: ``replay_in_grasp_trial``), and ``station.png``
 (success per object and method, bench/plots.py). ``oracle`` (station/oracle.py, the dataset's own
 held grasps) is the execution ceiling, first in every table, with ``oracle-sustained`` (those of them that
 also hold the object under a sustained load). The ``unidexgrasp`` methods, when asked
@@ -100,6 +102,27 @@ def trial_batch(method: str, obj: str, yaws, weights: str | None) -> list[dict]:
     return [one_trial(method, obj, y, weights) for y in yaws]
 
 
+def replay_in_grasp_trial(trials: list[dict], protocol: str = "strict") -> None:
+    """Each executed grasp (``chosen_grasp_M``) re-run in the hand-only grasp trial (sim/trial.py) under
+    ``protocol``; adds ``strict_held`` (bool) and ``strict_failure`` ('' or the trial's failure) to its row,
+    None where no grasp was executed. A station failure whose grasp held there is the execution's; a failure
+    whose grasp did not hold is the grasp's. Simulation only: it reads the true mesh."""
+    from dexgrasp_system.objects import build_object, find_object
+    from dexgrasp_system.sim.protocol import load_protocol
+    from dexgrasp_system.sim.trial import GraspTrialSimulator
+
+    by_object: dict[str, list[dict]] = {}
+    for t in trials:
+        t["strict_held"] = t["strict_failure"] = None
+        if t.get("chosen_grasp_M") is not None:
+            by_object.setdefault(t["object"], []).append(t)
+    for obj, mine in by_object.items():
+        sim = GraspTrialSimulator(build_object(find_object(obj)), load_protocol(protocol))
+        out = sim.run(np.array([t["chosen_grasp_M"] for t in mine], dtype=np.float64))
+        for t, held, why in zip(mine, out.success, out.failure, strict=True):
+            t["strict_held"], t["strict_failure"] = bool(held), why
+
+
 def reason_class(reason: str) -> str:
     """A failure reason's class: the text before the first ':' ('' for a success)."""
     return reason.split(":", 1)[0].strip() if reason else ""
@@ -120,6 +143,15 @@ def summarize(trials: list[dict], methods, objects, yaws) -> list[dict]:
 
         row.update(planner_ms=med("planner_ms"), ik_ms=med("ik_ms"), ik_attempts=med("ik_attempts"),
                    trial_wall_s=med("trial_wall_s"), real_time_factor=med("real_time_factor"))
+        executed = [t for t in mine if t.get("strict_held") is not None]
+        held = [t for t in executed if t["strict_held"]]
+        row["strict_held"] = f"{len(held)}/{len(executed)}"  # executed grasps that hold in the hand-only trial
+
+        def rate(ts):
+            return 100 * float(np.mean([bool(t["success"]) for t in ts])) if ts else None
+
+        row.update({"success_if_held_%": rate(held),
+                    "success_if_not_held_%": rate([t for t in executed if not t["strict_held"]])})
         reasons = Counter(reason_class(t["failure_reason"]) for t in mine if not t["success"])
         row["failures"] = ", ".join(f"{k or '?'} {v}" for k, v in reasons.most_common()) or "none"
         rows.append(row)
@@ -181,6 +213,7 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
             finished(pending.pop(ready[0]), ray.get(ready[0]))
     bar.close()
     trials.sort(key=lambda t: (methods.index(t["method"]), objects.index(t["object"]), t["yaw_deg"]))
+    replay_in_grasp_trial(trials)
     rows = summarize(trials, methods, objects, yaws)
     trials, executed = split_executed(trials)
     atomic_write_text(jp.with_name(f"{jp.stem}_grasps.json"), json.dumps(executed) + "\n")
@@ -191,7 +224,10 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
     notes = (f"Columns per object: successes out of {len(yaws)} yaw(s) ({', '.join(f'{y:.0f}' for y in yaws)} deg); "
              "avg_% over all trials. planner_ms: GraspPlanner.plan for 200 grasps, all stages; ik_ms / ik_attempts: "
              "collision-aware IK until the first feasible grasp; medians over trials. real_time_factor: simulated "
-             "seconds per wall second of the whole trial. Failures are counted by class. Paper (real robot): "
+             "seconds per wall second of the whole trial. strict_held: executed grasps that hold when re-run in the "
+             "hand-only `strict` grasp trial; success_if_held_% / success_if_not_held_%: the station's success "
+             "among those and among the rest (a failure of a held grasp is the execution's). Failures are counted "
+             "by class. Paper (real robot): "
              "FFHNet 42.22%, DexS-BPS 62.22%, DexS-BPS-ESR-2 68.89%, DexS-BPS-EGD-ESR-2 64.44%. oracle: the "
              "dataset's own strict-held grasps (the execution ceiling); oracle-sustained: those of them that also hold "
              "the object under its weight, closed on a table, for the station's lift-to-judge time.")
