@@ -46,9 +46,11 @@ def test_an_executed_grasp_is_replayed_in_the_hand_only_trial():
     away[:3] += [0.0, 0.0, 0.5]  # the same hand half a metre above the box: it closes on nothing
     trials = [_trial("m", "sugar_box", 0.0, True, chosen_grasp_M=held.tolist()),
               _trial("m", "sugar_box", 72.0, False, chosen_grasp_M=away.tolist()),
-              _trial("m", "sugar_box", 144.0, False, "no feasible grasp", chosen_grasp_M=None)]
+              _trial("m", "sugar_box", 144.0, False, "no feasible grasp", chosen_grasp_M=None),
+              _trial("m", "sugar_box", 216.0, False, "dropped", chosen_grasp_M=[0.0] * 25)]  # rot6d all zero
     bench_station.replay_in_grasp_trial(trials)
-    assert [t["strict_held"] for t in trials] == [True, False, None]
+    assert [t["strict_held"] for t in trials] == [True, False, None, None]
+    assert trials[3]["strict_failure"].startswith("not replayed: ") and "rot6d" in trials[3]["strict_failure"]
     assert trials[0]["strict_failure"] == "" and trials[1]["strict_failure"] not in ("", None)
 
 

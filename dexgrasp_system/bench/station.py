@@ -116,10 +116,21 @@ def replay_in_grasp_trial(trials: list[dict], protocol: str = "strict") -> None:
         t["strict_held"] = t["strict_failure"] = None
         if t.get("chosen_grasp_M") is not None:
             by_object.setdefault(t["object"], []).append(t)
+    from dexgrasp_system.grasp.representation import check_grasps
+
     for obj, mine in by_object.items():
+        valid = []
+        for t in mine:  # a row that cannot be replayed says why; the others still are
+            try:
+                check_grasps(np.asarray(t["chosen_grasp_M"], dtype=np.float64)[None], name="executed grasp")
+                valid.append(t)
+            except ValueError as e:
+                t["strict_failure"] = f"not replayed: {e}"
+        if not valid:
+            continue
         sim = GraspTrialSimulator(build_object(find_object(obj)), load_protocol(protocol))
-        out = sim.run(np.array([t["chosen_grasp_M"] for t in mine], dtype=np.float64))
-        for t, held, why in zip(mine, out.success, out.failure, strict=True):
+        out = sim.run(np.array([t["chosen_grasp_M"] for t in valid], dtype=np.float64))
+        for t, held, why in zip(valid, out.success, out.failure, strict=True):
             t["strict_held"], t["strict_failure"] = bool(held), why
 
 
