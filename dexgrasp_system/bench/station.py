@@ -107,6 +107,7 @@ def replay_in_grasp_trial(trials: list[dict], protocol: str = "strict") -> None:
     ``protocol``; adds ``strict_held`` (bool) and ``strict_failure`` ('' or the trial's failure) to its row,
     None where no grasp was executed. A station failure whose grasp held there is the execution's; a failure
     whose grasp did not hold is the grasp's. Simulation only: it reads the true mesh."""
+    from dexgrasp_system.grasp.representation import check_grasps
     from dexgrasp_system.objects import build_object, find_object
     from dexgrasp_system.sim.protocol import load_protocol
     from dexgrasp_system.sim.trial import GraspTrialSimulator
@@ -116,8 +117,6 @@ def replay_in_grasp_trial(trials: list[dict], protocol: str = "strict") -> None:
         t["strict_held"] = t["strict_failure"] = None
         if t.get("chosen_grasp_M") is not None:
             by_object.setdefault(t["object"], []).append(t)
-    from dexgrasp_system.grasp.representation import check_grasps
-
     for obj, mine in by_object.items():
         valid = []
         for t in mine:  # a row that cannot be replayed says why; the others still are
