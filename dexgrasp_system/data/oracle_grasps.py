@@ -40,8 +40,7 @@ def table_ready_grasps(obj, num: int, seed: int) -> dict[str, np.ndarray]:
 
     Returns the held ones: {"grasps_M" (N, 25), "energy_total" (N,), "pen_m" (N,)} plus counts."""
     from dexgrasp_system.data.synthesis import synthesize
-    from dexgrasp_system.planning.grasp_filter import TableFilter
-    from dexgrasp_system.planning.ik_config import load_ik_config
+    from dexgrasp_system.data.table_clear import table_clear_mask
     from dexgrasp_system.sim.protocol import load_protocol
     from dexgrasp_system.sim.trial import GraspTrialSimulator
 
@@ -49,15 +48,14 @@ def table_ready_grasps(obj, num: int, seed: int) -> dict[str, np.ndarray]:
     z_base = float(obj.mesh.bounds[0][2])  # the object stands on its base: the table is z = z_base in M
     res = synthesize(obj, num, seed, min_normal_z=MIN_NORMAL_Z, table_z_M=z_base + TABLE_MARGIN_M)
     g = res.grasps_M[res.passed]
-    retreat = load_ik_config().pregrasp_retreat_m  # the station's pre-grasp, as its GraspSelector checks it
-    table = TableFilter((0.0, 0.0, 1.0, -z_base), retreat, protocol.closing_targets).check(g) if len(g) else None
-    g_table = g[table.keep] if table is not None else g
+    keep = table_clear_mask(obj, g)  # the station's own table filter, with the table at the base
+    g_table = g[keep]
     held = np.zeros(0, bool)
     pen = np.zeros(0)
     if len(g_table):
         out = GraspTrialSimulator(obj, protocol).run(g_table)
         held, pen = out.success, out.initial_penetration_m
-    energy = res.energies["total"][res.passed][table.keep] if table is not None else np.zeros(0)
+    energy = res.energies["total"][res.passed][keep]
     return {"grasps_M": g_table[held].astype(np.float32), "energy_total": energy[held].astype(np.float32),
             "pen_m": pen[held].astype(np.float32),
             "counts": np.array([num, len(g), len(g_table), int(held.sum())], np.int32)}

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses as dc
+import functools
 import json
 import sys
 from collections import defaultdict
@@ -27,16 +28,20 @@ from pathlib import Path
 
 import numpy as np
 
+from dexgrasp_system.grasp.representation import P_SLICE
+
 PROTOCOL = "strict"  # the closing the station executes
 
 
-def _table_filter(z_table: float):
+@functools.lru_cache(maxsize=1)
+def _table_filter():
+    """The station's filter against the plane z = 0 (built once: it poses the hand's surface samples)."""
     from dexgrasp_system.planning.grasp_filter import TableFilter
     from dexgrasp_system.planning.ik_config import load_ik_config
     from dexgrasp_system.sim.protocol import load_protocol
 
     ik = load_ik_config()
-    return TableFilter((0.0, 0.0, 1.0, -z_table), ik.pregrasp_retreat_m, load_protocol(PROTOCOL).closing_targets,
+    return TableFilter((0.0, 0.0, 1.0, 0.0), ik.pregrasp_retreat_m, load_protocol(PROTOCOL).closing_targets,
                        ik.table_clearance_m)
 
 
@@ -48,7 +53,9 @@ def table_clear_mask(obj, grasps_M) -> np.ndarray:
         raise ValueError(f"grasps_M must have shape (N, 25), got {g.shape}")
     if not len(g):
         return np.zeros(0, bool)
-    return _table_filter(float(obj.mesh.bounds[0][2])).check(g).keep
+    g = g.copy()
+    g[:, P_SLICE.start + 2] -= float(obj.mesh.bounds[0][2])  # the base moved to z = 0, the filter's plane
+    return _table_filter().check(g).keep
 
 
 class TableClearSource:
