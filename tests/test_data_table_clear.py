@@ -86,3 +86,5 @@ def test_table_clear_is_for_the_generators_and_bad_data_is_a_clear_error(tmp_pat
     assert not any(c.table_clear for c in configs(parse_args(["--model", "all"])))
     assert main(["--data", str(tmp_path), "--sets", "train"]) == 2
     assert "no valid shards" in capsys.readouterr().err
+    assert main(["--sets", "train", "--sources", "nope"]) == 2
+    assert "unknown grasp sources ['nope']" in capsys.readouterr().err

@@ -9,8 +9,8 @@ which is how every object is built and how the station stands it (M's +z up):
   * ``table_clear_mask(obj, grasps_M)``: (N,) bool, True where the hand clears that table everywhere;
   * ``TableClearSource(source)``: a view source (train/data.py) whose labels are the source's AND table-clear,
     so that a generator learns only the positives a station could execute (``train --table-clear``);
-  * ``python -m dexgrasp_system.data.table_clear [--sets train] [--markdown FILE] [--json FILE]``: how many
-    positives per object family clear the table.
+  * ``python -m dexgrasp_system.data.table_clear [--sets train] [--sources S,...] [--markdown FILE]
+    [--json FILE]``: how many positives per object family clear the table.
 
 The pre-grasp retreat and the table clearance are the station's own (controllers/ik.yaml); the closing
 target is the `strict` protocol's, as the station closes.
@@ -118,13 +118,17 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m dexgrasp_system.data.table_clear", description=__doc__.split("\n")[0])
     p.add_argument("--sets", default="train", help="comma-separated object sets (default: %(default)s)")
     p.add_argument("--data", type=Path, default=None, help="dataset root (default: the committed data/grasps)")
+    p.add_argument("--sources", default=None,
+                   help="comma-separated grasp sources (default: the shards' own; e.g. synthesised,jittered,sampled,"
+                        "refined for what train --generator-sources reads)")
     p.add_argument("--markdown", type=Path, default=None, help="write the table here")
     p.add_argument("--json", type=Path, default=None, help="write the counts here")
     args = p.parse_args(argv)
     from dexgrasp_system.data.loader import GraspDataset
 
     try:
-        source = GraspDataset(args.data, tuple(s for s in args.sets.split(",") if s), PROTOCOL)
+        sources = tuple(s for s in args.sources.split(",") if s) if args.sources else None
+        source = GraspDataset(args.data, tuple(s for s in args.sets.split(",") if s), PROTOCOL, sources=sources)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
