@@ -317,3 +317,47 @@ def test_physics_guidance_steers_the_pg_methods_and_is_unguided_sampling_when_of
     assert parse_method("dexs-bps-egd-pg-esr2-cr").physics and not parse_method("dexs-bps-egd-esr2-cr").physics
     with pytest.raises(ValueError, match="unknown method 'ffhnet-pg'"):
         planner.plan(cloud, 6, "ffhnet-pg")
+
+
+def test_esr_top_k_refines_only_the_best_scored_rows():
+    """GraspPlanner._esr against refine.esr2 run by hand on the rows a score ranks first."""
+    from dexgrasp_system.planning.refine import esr2
+
+    target = torch.linspace(-0.5, 0.5, 25)
+
+    def score(x):
+        return torch.exp(-((x - target) ** 2).sum(dim=1))
+
+    x = target + torch.linspace(0.1, 1.0, 6)[:, None] * torch.ones(25)  # row 0 is the closest: best-scored
+    x = x[torch.tensor([3, 0, 5, 1, 4, 2])]  # shuffled, so the top rows are not the first rows
+    cfg = dict(esr_steps=4, esr_delta=0.05)
+    top2 = GraspPlanner.__new__(GraspPlanner)
+    top2.config = PlannerConfig(esr_top_k=2, **cfg)
+    out = top2._esr(esr2, score, x, torch.Generator().manual_seed(7))
+    rows = torch.tensor([1, 3])  # the two closest to target
+    ref = esr2(score, x[rows], 4, 0.05, torch.Generator().manual_seed(7)).x_best
+    assert torch.equal(out[rows], ref) and not torch.equal(ref, x[rows])
+    others = torch.tensor([0, 2, 4, 5])
+    assert torch.equal(out[others], x[others])
+    for k in (None, 6, 50):  # every row: ESR as the paper runs it
+        allk = GraspPlanner.__new__(GraspPlanner)
+        allk.config = PlannerConfig(esr_top_k=k, **cfg)
+        assert torch.equal(allk._esr(esr2, score, x, torch.Generator().manual_seed(7)),
+                           esr2(score, x, 4, 0.05, torch.Generator().manual_seed(7)).x_best)
+
+
+def test_esr_top_k_in_a_plan(planner, cloud):
+    """With esr_top_k=1, one grasp of the unrefined plan moves and the others are the same grasps."""
+    import dataclasses
+
+    base = planner.plan(cloud, 6, "dexs-bps", seed=4).grasps_O
+
+    def unmoved(top_k):
+        cfg = dataclasses.replace(CONFIG, esr_top_k=top_k, esr_steps=30, esr_delta=0.05)
+        p = GraspPlanner(**planner.models, bps=planner.bps, normalizer=planner.normalizer, config=cfg)
+        return sum(any(np.array_equal(g, b) for b in base) for g in p.plan(cloud, 6, "dexs-bps-esr2", seed=4).grasps_O)
+
+    assert unmoved(1) == 5
+    assert unmoved(None) < 5  # every chain refines: more than one grasp moves
+    with pytest.raises(ValueError, match="esr_top_k"):
+        PlannerConfig(esr_top_k=0)

@@ -24,19 +24,26 @@ from dexgrasp_system.perception.complete import complete_cloud_O
 from dexgrasp_system.perception.views import render_views
 from dexgrasp_system.planning import METHODS, GraspPlanner
 from dexgrasp_system.planning.methods import FEW_STEPS
-from dexgrasp_system.planning.planner import UNIDEX_METHODS
+from dexgrasp_system.planning.planner import UNIDEX_METHODS, PlannerConfig, parse_method
 
 STAGES = ("encode", "sample", "refine", "evaluate")
 # timed again on the FiLM sampler: DDPM and the few-step default, each without and with ESR-2
 FILM_METHODS = ("dexs-bps", "dexs-bps-esr2", "dexs-bps-dpm", "dexs-bps-esr2-dpm")
 
 
-def _planner(paper_size: bool, film: bool = False) -> GraspPlanner:
+def _planner(paper_size: bool, film: bool = False, config: PlannerConfig | None = None) -> GraspPlanner:
     """Every registered model kind (models/registry.py), freshly initialised at its default config."""
     torch.manual_seed(0)
     size = RunSize(paper_size=paper_size, film=film)
     return GraspPlanner(**{k.planner_arg: k.build(size) for k in KINDS.values()}, bps=BpsBasis.make(size.num_bps),
-                        normalizer=GraspNormalizer.from_kinematics(allegro_kinematics()))
+                        normalizer=GraspNormalizer.from_kinematics(allegro_kinematics()), config=config)
+
+
+def esr_chains(method: str, config: PlannerConfig, num_grasps: int) -> int:
+    """How many of the grasps the method's ESR refines (0: no ESR)."""
+    if parse_method(method).refinement == "none":
+        return 0
+    return num_grasps if config.esr_top_k is None else min(config.esr_top_k, num_grasps)
 
 
 def run(quick: bool = False, json_path=None, mesh_dir=None) -> dict:
@@ -48,8 +55,10 @@ def run(quick: bool = False, json_path=None, mesh_dir=None) -> dict:
     clouds = {False: view.p_OP, True: complete_cloud_O(obj.mesh, view.X_MO)}
     runs = [("compact", m) for m in (METHODS if not quick else ("ffhnet", "dexs-bps-ddim", "dexs-bps-esr2"))]
     runs += [("compact-film", m) for m in (FILM_METHODS if not quick else FILM_METHODS[1::2])]
+    runs += [("compact-film-esr-all", m) for m in FILM_METHODS if parse_method(m).refinement != "none"]
     runs += [("paper", m) for m in (("dexs-bps", "dexs-bps-ddim") if not quick else ("dexs-bps-ddim",))]
-    planners = {"compact": _planner(False), "compact-film": _planner(False, film=True), "paper": _planner(True)}
+    planners = {"compact": _planner(False), "compact-film": _planner(False, film=True), "paper": _planner(True),
+                "compact-film-esr-all": _planner(False, film=True, config=PlannerConfig(esr_top_k=None))}
     rows = []
     for size, method in tqdm(runs, desc="bench planner", unit="method"):
         planner = planners[size]
@@ -61,11 +70,14 @@ def run(quick: bool = False, json_path=None, mesh_dir=None) -> dict:
                "median_ms": float(np.median([t["total"] for t in times]))}
         for stage in STAGES:
             row[f"{stage}_ms"] = float(np.median([t[stage] for t in times]))
+        row["esr_chains"] = esr_chains(method, planner.config, num_grasps)
         row["repeats"] = repeats
         rows.append(row)
     notes = ("Fresh weights (compute time does not depend on them); one torch thread; medians of "
              f"{repeats} runs after a warm-up. `compact` = the default DexSampler (256 wide, 2 blocks), "
              "`compact-film` = the same with FiLM (the shipped DexS-BPS), `paper` = 512 wide, 4 blocks, 8 heads "
-             f"of 64. DDPM uses 100 steps, the few-step solvers (-ddim, -dpm, ...) {FEW_STEPS}; ESR 25 steps per "
-             "phase.")
+             f"of 64, `compact-film-esr-all` = `compact-film` with ESR on all the grasps (esr_top_k None, as the "
+             f"paper) instead of the {PlannerConfig().esr_top_k} best-scored. DDPM uses 100 steps, the few-step "
+             f"solvers (-ddim, -dpm, ...) {FEW_STEPS}; ESR {PlannerConfig().esr_steps} steps per phase; "
+             "esr_chains: how many grasps ESR refines.")
     return write_report("planner", rows, json_path, notes)

@@ -81,6 +81,11 @@ class PlannerConfig:
     # quarter of the time. With delta = 0.001 a chain moves little either way.
     esr_steps: int = 25
     esr_delta: float = 0.001  # ESR proposal half-width, normalised grasp units
+    # ESR refines only the esr_top_k best-scored samples (None: all, as the paper does). Its cost is one
+    # evaluator pass per MH step over every chain, so this cuts it by B / esr_top_k; the grasps a robot
+    # uses are the best-ranked ones, and a chain moves its grasp by about a millimetre, so it cannot lift
+    # one from far below the top. 64 >= the 20 grasps per view of `bench grasps`, which is unchanged.
+    esr_top_k: int | None = 64
     cr_top_k: int = 32  # -cr refines this many of the best-scored grasps (the rest follow them, unrefined)
     cr_completion: bool = True  # -cr also keeps the hand out of the ShapeCompleter's unseen surface, when loaded
     # -pg, physics guidance (planning/physics_guidance.py; beyond the paper): CR's energy steers the last
@@ -97,6 +102,8 @@ class PlannerConfig:
             raise ValueError(f"{self.ddim_steps=} must be in [1, {self.diffusion.num_train_timesteps=}]")
         if not math.isfinite(self.egd_lambda) or self.egd_lambda < 0:
             raise ValueError(f"{self.egd_lambda=} must be finite and >= 0")
+        if self.esr_top_k is not None and (isinstance(self.esr_top_k, bool) or self.esr_top_k < 1):
+            raise ValueError(f"{self.esr_top_k=} must be None (all grasps) or >= 1")
         if self.esr_steps < 1:
             raise ValueError(f"{self.esr_steps=} must be >= 1")
         if not self.esr_delta > 0:
@@ -306,15 +313,13 @@ class GraspPlanner:
 
         # DexEvaluator broadcasts one cloud row (its K-wide term is computed once per call); FFHNet's
         # evaluator wants a row per grasp.
-        bps_eval = bps if isinstance(evaluator, DexEvaluator) else bps.expand(x.shape[0], -1)
+        one_row = isinstance(evaluator, DexEvaluator)
 
         def score_fn(xx: torch.Tensor) -> torch.Tensor:
-            return evaluator.predict_proba(xx, bps_eval)
+            return evaluator.predict_proba(xx, bps if one_row else bps.expand(xx.shape[0], -1))
 
-        if spec.refinement == "esr1":
-            x = esr1(score_fn, x, c.esr_steps, c.esr_delta, generator).x_best
-        elif spec.refinement == "esr2":
-            x = esr2(score_fn, x, c.esr_steps, c.esr_delta, generator).x_best
+        if spec.refinement in ("esr1", "esr2"):
+            x = self._esr(esr1 if spec.refinement == "esr1" else esr2, score_fn, x, generator)
         t3 = _now(device)
 
         x = orthonormalize_rot6d(x)
@@ -337,6 +342,17 @@ class GraspPlanner:
                    "cloud_refine": t5 - t4, "total": t5 - t_start}
         return PlanResult(grasps_O.cpu().numpy(), scores.double().cpu().numpy(), spec.name, int(seed),
                           {k: 1000.0 * v for k, v in timings.items()})
+
+    def _esr(self, run, score_fn, x: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        """ESR (``run``: esr1 or esr2) on the ``esr_top_k`` best-scored rows of x (B, G); the others unchanged."""
+        c = self.config
+        k = c.esr_top_k
+        if k is None or k >= len(x):
+            return run(score_fn, x, c.esr_steps, c.esr_delta, generator).x_best
+        top = torch.argsort(score_fn(x), descending=True, stable=True)[:k]
+        out = x.clone()
+        out[top] = run(score_fn, x[top], c.esr_steps, c.esr_delta, generator).x_best
+        return out
 
     def _plan_unidexgrasp(self, p_OP, num_grasps: int, spec: MethodSpec, seed: int, generator: torch.Generator,
                           t_start: float) -> PlanResult:
