@@ -45,6 +45,43 @@ def test_a_hand_2cm_inside_the_box_comes_out(refiner, box_cloud):
     assert float(r.after["total"][0]) < 0.2 * float(r.before["total"][0])
 
 
+def test_a_hand_sunk_deep_into_a_large_box_comes_out_only_with_the_inside_term():
+    """5 cm inside a 24 cm cube, hardly any surface point lies inside the hand, so pen (the default energy's
+    guard; the inside term is off, cloud_refine.yaml says why) does not see it and leaves the hand where it
+    is; the inside term (each hand point against its nearest cloud points' outward normals) pushes it out
+    along the face's normal, by about the 5 cm it is in."""
+    side = 0.24
+    cloud = np.asarray(trimesh.sample.sample_surface(trimesh.creation.box((side,) * 3), 4000, seed=0)[0])
+    X = palm_facing_pose(np.array([side / 2, 0.0, 0.0]), np.array([-1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]), -0.05)
+    g = make_grasps(X[None, :3, 3], X[None, :3, :3], Q_OPEN[None])
+    blind = CloudRefiner().refine(g, cloud)
+    assert float(blind.before["pen"][0]) < 0.05 and abs(float(blind.grasps_O[0, 0] - g[0, 0])) < 1e-3
+    assert float(blind.before["inside"][0]) == 0.0
+    r = CloudRefiner(load_cloud_refine_config(w_inside=10.0)).refine(g, cloud)
+    assert float(r.before["inside"][0]) > 1.0  # summed depth of hand points behind the faces, m
+    assert float(r.after["inside"][0]) < 0.02 * float(r.before["inside"][0])
+    assert 0.03 < float(r.grasps_O[0, 0] - g[0, 0]) < 0.06
+
+
+def test_surface_normals_point_out_of_a_sphere_and_a_box():
+    from dexgrasp_system.planning.cloud_refine import surface_normals
+
+    rng = np.random.default_rng(0)
+    d = rng.standard_normal((800, 3))
+    sphere = torch.as_tensor(0.05 * d / np.linalg.norm(d, axis=1, keepdims=True))
+    n = surface_normals(sphere, 16)
+    assert torch.allclose(torch.linalg.vector_norm(n, dim=1), torch.ones(800, dtype=n.dtype))
+    assert float((n * sphere / 0.05).sum(dim=1).min()) > 0.95  # the radial direction
+    box, faces = trimesh.sample.sample_surface(trimesh.creation.box(BOX), 3000, seed=1)
+    box = np.asarray(box)
+    agree = (surface_normals(torch.as_tensor(box), 16).numpy() * trimesh.creation.box(BOX).face_normals[faces]).sum(1)
+    # a point's distance to its face's nearest edge: the second smallest of |(|p| - half extent)| over the axes
+    to_edge = np.sort(np.abs(np.abs(box) - np.array(BOX) / 2), axis=1)[:, 1]
+    flat = to_edge > 0.01  # its 16 neighbours all on its own face
+    assert flat.sum() > 1000 and agree[flat].min() > 0.95  # the face's normal, outward
+    assert np.mean(agree > 0.5) > 0.95  # near the edges the neighbourhood spans two faces: tilted, still outward
+
+
 def test_a_grasp_already_in_contact_barely_moves(refiner, box_cloud):
     """Once refined (clear of the cloud), refining again moves the hand under 3 mm: against the 1.5-3 cm a
     hand that starts 2 cm inside moves. (Its fingers may still curl on, up to ~0.25 rad, towards contact:

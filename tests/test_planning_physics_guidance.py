@@ -32,8 +32,9 @@ def test_it_pushes_a_hand_inside_the_box_out_by_at_most_its_step(setup):
     assert torch.all(torch.linalg.vector_norm(delta, dim=1) <= 0.02 + 1e-6)
     assert torch.all(delta[:, 0] > 0)  # out along the +x face's normal: the palm faces -x from outside it
     x_step = x.double()
-    points, _ = refiner.prepare(cloud)  # the subsample the guidance uses (the same fixed one as CR)
-    e = [refiner.energies(norm.denormalize(xx), points, None)["total"] for xx in (x_step, x_step + delta.double())]
+    points, _, normals = refiner.prepare(cloud)  # the subsample and normals the guidance uses (as CR's)
+    e = [refiner.energies(norm.denormalize(xx), points, None, None, normals)["total"]
+         for xx in (x_step, x_step + delta.double())]
     assert torch.all(e[1] < e[0])
 
 

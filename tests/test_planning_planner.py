@@ -361,3 +361,21 @@ def test_esr_top_k_in_a_plan(planner, cloud):
     assert unmoved(None) < 5  # every chain refines: more than one grasp moves
     with pytest.raises(ValueError, match="esr_top_k"):
         PlannerConfig(esr_top_k=0)
+
+
+def test_warm_up_runs_once_and_leaves_plans_unchanged(planner, cloud):
+    import dataclasses
+
+    fresh = GraspPlanner(**planner.models, bps=planner.bps, normalizer=planner.normalizer,
+                         config=dataclasses.replace(CONFIG))
+    before = fresh.plan(cloud, 5, "dexs-bps-esr2-dpm", seed=1)
+    warmed = GraspPlanner(**planner.models, bps=planner.bps, normalizer=planner.normalizer,
+                          config=dataclasses.replace(CONFIG))
+    ms = warmed.warm_up("dexs-bps-esr2-dpm")
+    assert ms is not None and ms > 0
+    assert warmed.warm_up("dexs-bps-esr2-dpm") is None  # already warm
+    after = warmed.plan(cloud, 5, "dexs-bps-esr2-dpm", seed=1)
+    assert np.array_equal(before.grasps_O, after.grasps_O) and np.array_equal(before.scores, after.scores)
+    assert warmed.warm_up("dexs-bps-cr") is not None  # each method is warmed on its own
+    with pytest.raises(ValueError, match="unknown method"):
+        warmed.warm_up("dexs-bps-esr3")

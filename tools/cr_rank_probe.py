@@ -34,6 +34,11 @@ def run(a):
     torch.set_num_threads(1)
     planner = GraspPlanner.from_pretrained(a.weights) if a.weights else GraspPlanner.from_pretrained()
     refiner = planner._cloud_refiner()
+    if a.cr:  # cloud_refine.yaml overrides, KEY=VALUE,...
+        from dexgrasp_system.planning.cloud_refine import CloudRefiner, load_cloud_refine_config
+
+        refiner = CloudRefiner(load_cloud_refine_config(**{k: float(v) for k, v in
+                                                           (kv.split("=") for kv in a.cr.split(","))}))
     specs = [s for name in a.sets.split(",") for s in interleave_families(object_set(name))[a.skip:a.skip + a.objects]]
     with open(a.out, "a") as f:
         for spec in specs:
@@ -111,6 +116,7 @@ def main():
     ap.add_argument("--grasps", type=int, default=20)
     ap.add_argument("--method", default="dexs-bps")
     ap.add_argument("--weights", default=None)
+    ap.add_argument("--cr", default="", help="cloud_refine.yaml overrides KEY=VALUE,... (numbers)")
     ap.add_argument("--out")
     ap.add_argument("--report")
     a = ap.parse_args()

@@ -4,6 +4,11 @@ After sampling (and ESR), the planner's grasps are moved by a few tens of batche
 energy that knows only the observed cloud p_OP (in O) and, when given, the support plane. On the
 project's own hand model (hand/: torch FK, the hand SDF, contact candidates), per grasp:
   pen      observed points inside the hand: sum over points of relu(-phi_hand(p))      (m)
+  inside   hand-surface points inside the object: for each, its nearest cloud point p and that point's
+           outward normal n (``surface_normals``: the observed points' turned to the camera, the predicted
+           ones' away from the centroid); depth relu(-(h - p).n - tolerance), summed over the
+           hand points within ``inside_max_m`` of the cloud. ``pen`` alone cannot see a hand sunk deep
+           into a large object: no surface point lies inside the hand there                    (m)
   contact  per finger, its contact candidate nearest to the cloud: its distance beyond a tolerance,
            summed over the four fingers                                               (m)
   table    hand-surface points closer to the support plane than a clearance, at the grasp and at the
@@ -11,7 +16,8 @@ project's own hand model (hand/: torch FK, the hand SDF, contact candidates), pe
   spen     keypoints of different fingers closer than a threshold (as grasp synthesis)  (m)
   joints   joint-limit violation                                                          (rad)
   prox     (|t - t0| / prox_scale)^2: the sample's position is evidence too
-E = w_pen pen + w_contact contact + w_table table + w_spen spen + w_joints joints + w_prox prox, every
+E = w_pen pen + w_inside inside + w_contact contact + w_table table + w_spen spen + w_joints joints
++ w_prox prox, every
 number in ``cloud_refine.yaml``. Adam from the sample, step sizes cosine-decayed to 0, so a grasp moves
 at most ``steps x lr`` and one whose energy terms are all zero (in contact, clear of the cloud and the
 table) does not move at all. Joints are clipped to their limits and rot6d re-orthonormalised after.
@@ -35,7 +41,26 @@ from dexgrasp_system.hand.joint_roles import FINGER_LINKS, FINGERS
 from dexgrasp_system.planning.grasp_descent import check_config_numbers, descend, load_config
 
 CONFIG_PATH = Path(__file__).with_name("cloud_refine.yaml")
-ENERGY_NAMES = ("pen", "contact", "table", "spen", "joints", "prox", "total")
+ENERGY_NAMES = ("pen", "inside", "contact", "table", "spen", "joints", "prox", "total")
+
+
+def surface_normals(p: torch.Tensor, k: int, num_observed: int = 0, grazing: float = 0.0) -> torch.Tensor:
+    """Unit outward normals (N, 3) of surface points p (N, 3) in O, by PCA of each point's k nearest.
+
+    O's axes are the camera's, which looks along +z of O (perception/views.py, perception/segmentation.py), so
+    the first ``num_observed`` points (what the camera saw) are turned to face it (n_z < 0). That holds on
+    concave shapes too (a cup's inside wall seen through its mouth faces the camera), where "away from the
+    centroid" does not. The others (the ShapeCompleter's points, which cover the whole object, seen side
+    included), and observed ones seen edge-on (|n_z| < ``grazing``, where the camera cannot tell the side),
+    are turned away from the centroid of all the points."""
+    k = min(int(k), len(p))
+    idx = torch.cdist(p, p).topk(k, largest=False).indices  # (N, k)
+    nb = p[idx] - p[idx].mean(dim=1, keepdim=True)
+    n = torch.linalg.eigh(nb.transpose(1, 2) @ nb).eigenvectors[:, :, 0]  # the least-variance direction
+    away = torch.sign((n * (p - p.mean(dim=0))).sum(dim=1))
+    by_camera = (torch.arange(len(p)) < int(num_observed)) & (n[:, 2].abs() >= grazing)
+    sign = torch.where(by_camera, -torch.sign(n[:, 2]), away)
+    return n * torch.where(sign == 0, torch.ones_like(sign), sign)[:, None]
 
 
 @dc.dataclass(frozen=True)
@@ -48,6 +73,12 @@ class CloudRefineConfig:
     cloud_points: int
     hand_points: int
     w_pen: float
+    w_inside: float
+    inside_tolerance_m: float
+    inside_max_m: float
+    inside_neighbours: int
+    normal_neighbours: int
+    normal_grazing: float
     w_contact: float
     contact_tolerance_m: float
     w_table: float
@@ -61,7 +92,8 @@ class CloudRefineConfig:
 
     def __post_init__(self):
         check_config_numbers(self, "cloud_refine config")
-        for name in ("cloud_points", "hand_points", "prox_scale_m"):
+        for name in ("cloud_points", "hand_points", "prox_scale_m", "inside_max_m", "inside_neighbours",
+                     "normal_neighbours"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"cloud_refine config: {name}={getattr(self, name)} must be > 0")
 
@@ -106,8 +138,9 @@ class CloudRefiner:
     # ---- the energy -------------------------------------------------------------------------------
 
     def energies(self, g: torch.Tensor, p_OP: torch.Tensor, plane_O: torch.Tensor | None,
-                 t0: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """Energy terms (B,) of metric grasps g (B, 25) against the cloud p_OP (N, 3) and plane_O (4,) or None."""
+                 t0: torch.Tensor | None = None, normals_O: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Energy terms (B,) of metric grasps g (B, 25) against the cloud p_OP (N, 3) and plane_O (4,) or None;
+        ``normals_O`` (N, 3): the cloud's outward normals (``prepare``), for the inside term (0 without them)."""
         c = self.cfg
         t, R, q = g[:, :3], rot6d_to_matrix(g[:, 3:9], check=False), g[:, 9:]
         X_HL = self.kin.forward(q)
@@ -122,27 +155,41 @@ class CloudRefiner:
         for f in range(len(FINGERS)):
             mine = self.cand_finger == f
             contact = contact + torch.relu(d[:, mine].min(dim=1).values - c.contact_tolerance_m)
-        table = torch.zeros(len(g), dtype=g.dtype)
-        if plane_O is not None:
-            n, off = plane_O[:3], plane_O[3]
+        table, inside = torch.zeros(len(g), dtype=g.dtype), torch.zeros(len(g), dtype=g.dtype)
+        use_inside = normals_O is not None and c.w_inside > 0
+        if plane_O is not None or use_inside:
             p_HP = self.kin.transform_points(q, self.hand_link, self.hand_p, X_HL)
             p_OP_hand = torch.einsum("bij,bpj->bpi", R, p_HP) + t[:, None]
+        if use_inside:
+            with torch.no_grad():  # each hand point's nearest cloud points
+                near = torch.cdist(p_OP_hand, p_OP[None].expand(len(g), -1, -1)).topk(
+                    min(int(c.inside_neighbours), len(p_OP)), dim=2, largest=False).indices  # (B, P, k)
+            off_surface = p_OP_hand[:, :, None] - p_OP[near]  # (B, P, k, 3)
+            # behind every one of its k nearest points' tangent planes: one point on the far side of a thin
+            # wall, or a stray normal, is enough to call the hand point outside
+            depth = (-(off_surface * normals_O[near]).sum(dim=-1)).min(dim=2).values
+            close = torch.linalg.vector_norm(off_surface[:, :, 0], dim=-1) < c.inside_max_m
+            inside = (torch.relu(depth - c.inside_tolerance_m) * close).sum(1)
+        if plane_O is not None:
+            n, off = plane_O[:3], plane_O[3]
             for back in (0.0, c.pregrasp_retreat_m):  # the grasp, then the pre-grasp along -x of H
                 h = (p_OP_hand - back * R[:, None, :, 0]) @ n + off
                 table = table + torch.relu(c.table_clearance_m - h).sum(1)
         spen = self.keypoints.self_penetration(q, c.spen_threshold_m, X_HL)
         joints = (torch.relu(q - self.q_hi) + torch.relu(self.q_lo - q)).sum(1)
         prox = torch.zeros(len(g), dtype=g.dtype) if t0 is None else ((t - t0) ** 2).sum(1) / c.prox_scale_m ** 2
-        total = (c.w_pen * pen + c.w_contact * contact + c.w_table * table + c.w_spen * spen
-                 + c.w_joints * joints + c.w_prox * prox)
-        return {"pen": pen, "contact": contact, "table": table, "spen": spen, "joints": joints, "prox": prox,
-                "total": total}
+        total = (c.w_pen * pen + c.w_inside * inside + c.w_contact * contact + c.w_table * table
+                 + c.w_spen * spen + c.w_joints * joints + c.w_prox * prox)
+        return {"pen": pen, "inside": inside, "contact": contact, "table": table, "spen": spen, "joints": joints,
+                "prox": prox, "total": total}
 
     # ---- the refinement ---------------------------------------------------------------------------
 
-    def prepare(self, p_OP, plane_O=None, hidden_O=None) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def prepare(self, p_OP, plane_O=None, hidden_O=None) -> tuple[torch.Tensor, torch.Tensor | None,
+                                                                  torch.Tensor | None]:
         """(the points the energy tests, (N', 3) float64: a fixed subsample of ``cloud_points`` of the observed
-        cloud, then every ``hidden_O`` point; the unit-normal plane (4,) or None). ValueError for non-finite
+        cloud, then every ``hidden_O`` point; the unit-normal plane (4,) or None; the points' outward normals
+        (N', 3), ``surface_normals``, for the inside term, or None when it is off). ValueError for non-finite
         points, an empty cloud or a plane without a normal."""
         n = self.cfg.cloud_points
         cloud = torch.as_tensor(np.asarray(p_OP), dtype=torch.float64).reshape(-1, 3)
@@ -159,7 +206,10 @@ class CloudRefiner:
             if not norm > 0:
                 raise ValueError(f"CloudRefiner.refine: plane_O={plane.tolist()} has no normal")
             plane = plane / norm
-        return torch.cat([cloud, hidden]), plane
+        points = torch.cat([cloud, hidden])
+        c = self.cfg
+        normals = surface_normals(points, c.normal_neighbours, len(cloud), c.normal_grazing) if c.w_inside > 0 else None
+        return points, plane, normals
 
     def refine(self, grasps_O, p_OP, plane_O=None, hidden_O=None) -> CloudRefineResult:
         """Refines metric grasps (B, 25) in O against the cloud (N, 3) in O and the plane [a, b, c, d] in O
@@ -170,12 +220,12 @@ class CloudRefiner:
         g0 = torch.as_tensor(np.asarray(grasps_O), dtype=torch.float64).reshape(-1, 25)
         if not torch.isfinite(g0).all():
             raise ValueError("CloudRefiner.refine: grasps and clouds must be finite, and the cloud non-empty")
-        cloud, plane = self.prepare(p_OP, plane_O, hidden_O)
+        cloud, plane, normals = self.prepare(p_OP, plane_O, hidden_O)
         t0 = g0[:, :3].clone()
         with torch.no_grad():
-            before = self.energies(g0, cloud, plane, t0)
-        g = descend(g0, lambda gg: self.energies(gg, cloud, plane, t0)["total"], c.steps,
+            before = self.energies(g0, cloud, plane, t0, normals)
+        g = descend(g0, lambda gg: self.energies(gg, cloud, plane, t0, normals)["total"], c.steps,
                     (c.lr_translation_m, c.lr_rot6d, c.lr_joints_rad), self.q_lo, self.q_hi)
         with torch.no_grad():
-            after = self.energies(g, cloud, plane, t0)
+            after = self.energies(g, cloud, plane, t0, normals)
         return CloudRefineResult(g, before, after)

@@ -30,13 +30,13 @@ def make_physics_guidance(refiner, normalizer: GraspNormalizer, p_OP, hidden_O=N
         raise ValueError(f"physics guidance t_max={t_max!r} must be an integer >= 0")
     if not (math.isfinite(max_step) and max_step > 0):
         raise ValueError(f"physics guidance max_step={max_step} must be finite and > 0")
-    cloud, plane = refiner.prepare(p_OP, plane_O, hidden_O)  # the points and plane CR's energy tests
+    cloud, plane, normals = refiner.prepare(p_OP, plane_O, hidden_O)  # the points, plane and normals CR's energy tests
 
     def guidance_fn(x_t: torch.Tensor, t: int) -> torch.Tensor:
         if lam == 0 or int(t) >= t_max:
             return torch.zeros_like(x_t)
         x = x_t.detach().double().requires_grad_()
-        e = refiner.energies(normalizer.denormalize(x), cloud, plane)["total"]
+        e = refiner.energies(normalizer.denormalize(x), cloud, plane, None, normals)["total"]
         (grad,) = torch.autograd.grad(e.sum(), x)
         delta = -lam * grad
         norm = torch.linalg.vector_norm(delta, dim=1, keepdim=True)

@@ -183,6 +183,7 @@ class GraspPlanner:
         self.bps, self.normalizer = bps, normalizer
         self.config = config or PlannerConfig()
         self._cr = None  # the CR stage, built on first use (_cloud_refiner)
+        self._warm: set[str] = set()  # the methods warm_up() has run
         self._tta = None  # UniDexGrasp's TTA, built on first use
 
     _shared: dict = {}  # shared(): {(folder, its checkpoint files' (name, size, mtime)): GraspPlanner}
@@ -342,6 +343,21 @@ class GraspPlanner:
                    "cloud_refine": t5 - t4, "total": t5 - t_start}
         return PlanResult(grasps_O.cpu().numpy(), scores.double().cpu().numpy(), spec.name, int(seed),
                           {k: 1000.0 * v for k, v in timings.items()})
+
+    def warm_up(self, method: str, num_grasps: int = 2) -> float | None:
+        """Pays a method's one-time costs now, not in its first real plan: the solver library's import and
+        scheduler set-up, the CR stage's hand model, torch's first kernels (the first DPM-Solver++ plan in a
+        fresh process measured 5.6 s of "sample", against about 0.1 s warm). One small plan of ``method`` on a
+        5 cm sphere. Returns its milliseconds, or None when the method is already warm."""
+        spec = parse_method(method)
+        if spec.name in self._warm:
+            return None
+        d = np.random.default_rng(0).standard_normal((512, 3))
+        t0 = time.perf_counter()
+        self.plan(0.05 * d / np.linalg.norm(d, axis=1, keepdims=True), num_grasps, spec.name, seed=0,
+                  support_plane_O=[0.0, 0.0, 1.0, 0.05] if spec.cloud_refine else None)
+        self._warm.add(spec.name)
+        return 1000.0 * (time.perf_counter() - t0)
 
     def _esr(self, run, score_fn, x: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
         """ESR (``run``: esr1 or esr2) on the ``esr_top_k`` best-scored rows of x (B, G); the others unchanged."""

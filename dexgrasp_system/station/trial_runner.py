@@ -118,6 +118,7 @@ def make_planner(method: str, seed: int, weights: str | None = None, info: dict 
         raise TrialSetupError(f"method '{method}' needs weights that are not in "
                               f"{weights or 'dexgrasp_system/weights'} (loaded methods: "
                               f"{', '.join(planner.available_methods()) or 'none'}); run `make train`")
+    planner.warm_up(method)  # before the trial's clock: the first plan of a process pays imports and set-up
 
     def plan(p_OP, plane_O=None):
         result = planner.plan(np.asarray(p_OP, dtype=np.float32), num_grasps=200, method=method, seed=seed,
