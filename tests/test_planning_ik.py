@@ -287,3 +287,22 @@ def test_the_motion_takes_the_fingers_to_the_grasp_trials_preshape_before_closin
     np.testing.assert_allclose(motion.hand.value(ends["close"]).ravel(), closed)
     np.testing.assert_allclose(motion.arm.value(t_grasp).ravel(), motion.arm.value(ends["close"]).ravel())
     np.testing.assert_allclose(motion.knots["hand_preshape"], shape)
+
+
+def test_pregrasp_hands_are_asked_for_only_after_the_grasp_stages_pass(box):
+    """A lazy pregrasp_hands (ClearingPreshape.iter_hands) is drawn from only in stage 3, and only as far as
+    the IK needs: an unreachable grasp never asks; a feasible one takes the first hand and stops."""
+    drawn = []
+
+    def hands(X_WH, q_grasp):
+        for k in range(3):
+            drawn.append(k)
+            yield np.asarray(load_ik_config().pregrasp_q_allegro)
+
+    far = GraspFeasibility(X_WM_FAR, box, q_home_panda=Q_HOME, pregrasp_hands=hands)
+    res = far.check(grasp_M(X_WM_FAR, R_WH_TOP, [1.42, 0.0, 0.17], open_q(far)))
+    assert res.reason == "unreachable" and drawn == []
+    np.testing.assert_array_equal(res.q_allegro_pregrasp, load_ik_config().pregrasp_q_allegro)
+    near = GraspFeasibility(X_WM_NEAR, box, q_home_panda=Q_HOME, pregrasp_hands=hands)
+    assert near.check(grasp_M(X_WM_NEAR, R_WH_TOP, [0.47, 0.0, 0.17], open_q(near))).feasible
+    assert drawn == [0]

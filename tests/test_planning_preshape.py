@@ -142,3 +142,24 @@ def test_with_a_minimum_opening_a_table_below_still_leaves_the_narrow_hands():
 def test_a_negative_minimum_opening_is_refused():
     with pytest.raises(ValueError, match="min_open_rad >= 0"):
         ClearingPreshape(np.zeros((1, 3)), STRICT, IK.pregrasp_retreat_m, IK.pregrasp_q_allegro, min_open_rad=-0.1)
+
+
+def test_iter_hands_tests_each_hand_only_when_it_is_asked_for():
+    """The lazy order against the batched test of every candidate at once (the reference), and how many
+    cloud tests taking only the first hand costs."""
+    q_start = STRICT.closing_targets(Q_GRASP)[0]
+    rng = np.random.default_rng(0)
+    cloud = np.concatenate([b + rng.normal(0, 0.003, (40, 3)) for b in _tips_W(q_start, 0.5)])
+    for p_WP in (cloud, np.array([[2.0, 2.0, 2.0]])):
+        shape = _preshape(p_WP)
+        cands = shape.candidates(Q_GRASP)
+        clear = shape.depths(X_WH, np.stack([c for _, c in cands])) <= 0
+        reference = [q for (_, q), c in zip(cands, clear, strict=True) if c]
+        assert [h.tolist() for h in shape.iter_hands(X_WH, Q_GRASP)] == [h.tolist() for h in reference]
+        calls = []
+        real = shape.depths
+        shape.depths = lambda X, hands: calls.append(len(hands)) or real(X, hands)
+        first = next(shape.iter_hands(X_WH, Q_GRASP))
+        assert np.array_equal(first, reference[0])
+        assert calls == [1] * (int(np.argmax(clear)) + 1)  # up to the first hand that passes, one at a time
+    assert int(np.argmax(clear)) == 0 and calls == [1]  # nothing in the way: one test, not five

@@ -48,7 +48,9 @@ class FeasibilityResult:
     X_WH_grasp: RigidTransform  # target pose of H at the grasp
     X_WH_pregrasp: RigidTransform  # target pose of H at the pre-grasp
     q_allegro_grasp: np.ndarray  # (16,) joint_0..15 held fixed at the grasp (clipped to the URDF limits), rad
-    q_allegro_pregrasp: np.ndarray  # (16,) the hand at the pre-grasp (pregrasp_hand's, or the config's open hand), rad
+    # (16,) the hand at the pre-grasp, rad: the one stage 3 took (or tried last), from pregrasp_hands or the config's
+    # open hand; the config's open hand when the check failed before stage 3 (no pre-grasp hand was asked for)
+    q_allegro_pregrasp: np.ndarray
     attempts: int  # SNOPT solves over all stages and seeds
     solve_ms: float  # wall time of the whole check, ms (reported, not a guarantee)
     # For reason "collision": the names of the two bodies nearest each other (sorted) at stage 1's solution,
@@ -150,11 +152,7 @@ class GraspFeasibility:
         hand = self.hand_indices
         q_hand = np.clip(np.asarray(q_hand, dtype=float), self._lower[hand], self._upper[hand])
         attempts = 0
-
-        hands_pre = [self._q_open.copy()] if self._pregrasp_hands is None else [
-            np.clip(np.asarray(h, dtype=float), self._lower[hand], self._upper[hand])
-            for h in self._pregrasp_hands(X_WH, q_hand)]
-        q_hand_pre = hands_pre[0] if hands_pre else self._q_open.copy()
+        q_hand_pre = self._q_open.copy()  # until stage 3 tries the pre-grasp hands
 
         def done(reason, q_grasp=None, q_pre=None, blocking=None):
             return FeasibilityResult(reason == "ok", reason, q_grasp, q_pre, X_WH, X_WHpre, q_hand,
@@ -170,6 +168,11 @@ class GraspFeasibility:
         if q_grasp is None:
             return done("collision", blocking=self._closest_bodies(scene.grasp_context, q_reach, q_hand))
         q_pre = None
+        # the pre-grasp hands are asked for only now, and one at a time (pregrasp_hands may be lazy, as
+        # ClearingPreshape.iter_hands is): a grasp that fails stage 1 or 2 never pays for them
+        hands_pre = [self._q_open.copy()] if self._pregrasp_hands is None else (
+            np.clip(np.asarray(h, dtype=float), self._lower[hand], self._upper[hand])
+            for h in self._pregrasp_hands(X_WH, q_hand))
         for q_hand_pre in hands_pre:
             q_pre, n = self._solve(scene.pregrasp_context, X_WHpre, q_hand_pre, cfg.pregrasp_min_distance_m,
                                    [q_grasp, *seeds], q_near=q_grasp)

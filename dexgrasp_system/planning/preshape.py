@@ -17,9 +17,10 @@ grasp_filter.TableFilter) it stays that filter's clearance above the table along
 only knows the observed cloud (the camera's view) and the plane, never the object's mesh.
 
 Used as ``GraspFeasibility(pregrasp_hands=...)``: ``(X_WH, q_grasp) -> [hands that pass]``, in the
-order above. When no hand clears the cloud (a grasp that starts inside what the camera sees, as a
-sloppy sampler's do), the hands that at least clear the table, most open first; an empty list only
-when every hand would cut the table on the way in (the grasp is then "pregrasp_infeasible").
+order above (``iter_hands``: the same hands, each tested only when the IK asks for it). When no hand
+clears the cloud (a grasp that starts inside what the camera sees, as a sloppy sampler's do), the hands
+that at least clear the table, most open first; an empty list only when every hand would cut the table
+on the way in (the grasp is then "pregrasp_infeasible").
 """
 
 from __future__ import annotations
@@ -100,14 +101,26 @@ class ClearingPreshape:
         return self._table.clearance_m - np.min(lows, axis=0)
 
     def __call__(self, X_WH: RigidTransform, q_grasp) -> list[np.ndarray]:
+        return list(self.iter_hands(X_WH, q_grasp))
+
+    def iter_hands(self, X_WH: RigidTransform, q_grasp):
+        """The hands of ``__call__``, in its order, each tested only when the one before it is taken: the
+        cloud test costs about 20 ms per hand (a hand SDF on every observed point at each approach sample), and
+        the IK usually takes the first. ``last_opening_rad`` is set when the first hand is yielded."""
         cands = self.candidates(q_grasp)
         hands = np.stack([q for _, q in cands])
-        clear = self.depths(X_WH, hands) <= 0
-        above = self.table_miss(X_WH, hands) <= 0
-        passing = [(extra, q) for (extra, q), c, a in zip(cands, clear, above, strict=True) if c and a]
-        if not passing:  # nothing clears the cloud (the grasp starts inside it): the widest hands above the table
+        above = self.table_miss(X_WH, hands) <= 0  # cheap: for all at once
+        self.last_opening_rad = None
+        first = True
+        for i, (extra, q) in enumerate(cands):
+            if above[i] and self.depths(X_WH, hands[i:i + 1])[0] <= 0:
+                if first:
+                    self.last_opening_rad, first = extra, False
+                yield q
+        if first:  # nothing clears the cloud (the grasp starts inside it): the widest hands above the table
             width = lambda c: np.inf if c[0][0] is None else c[0][0]  # noqa: E731
-            ranked = sorted(zip(cands, above, strict=True), key=width, reverse=True)
-            passing = [(extra, q) for (extra, q), a in ranked if a]
-        self.last_opening_rad = passing[0][0] if passing else None
-        return [q for _, q in passing]
+            for (extra, q), a in sorted(zip(cands, above, strict=True), key=width, reverse=True):
+                if a:
+                    if first:
+                        self.last_opening_rad, first = extra, False
+                    yield q

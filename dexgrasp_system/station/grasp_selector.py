@@ -77,7 +77,7 @@ def select_grasp(g: PlannedGrasps, obs: ObservedCloud, q_arm, q_hand, q_home_pan
                                 clearance_m=ik.pregrasp_min_distance_m, table=table_filter,
                                 min_open_rad=ik.approach_min_open_rad)
     feas = GraspFeasibility(RigidTransform(obs.X_WO), cloud_object(obs.p_OP, obs.X_WO), ik,
-                            q_home_panda=np.asarray(q_home_panda, float), pregrasp_hands=preshape)
+                            q_home_panda=np.asarray(q_home_panda, float), pregrasp_hands=preshape.iter_hands)
     attempts, tried, motion, idx, exhausted = 0, 0, None, None, False
     failures, blocking = Counter(), Counter()  # why each grasp tried failed; what a 'collision' could not clear
     motion_error = ""  # the last grasp whose IK held but whose waypoints did not
