@@ -55,8 +55,14 @@ class TableFilter:
 
     def lowest(self, X_WH: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Lowest surface point above the plane (B,) for hands q (B, 16) at X_WH (B, 4, 4)."""
+        return self._lowest(X_WH, self._posed(q))
+
+    def _posed(self, q: np.ndarray) -> np.ndarray:
+        """The hand's surface points in H (B, N, 3) for hands q (B, 16): the FK, the costly part."""
         with torch.no_grad():
-            p_HP = self._points.posed(self._kin, torch.as_tensor(q, dtype=torch.float64)).numpy()
+            return self._points.posed(self._kin, torch.as_tensor(q, dtype=torch.float64)).numpy()
+
+    def _lowest(self, X_WH: np.ndarray, p_HP: np.ndarray) -> np.ndarray:
         p_WP = np.einsum("bij,bnj->bni", X_WH[:, :3, :3], p_HP) + X_WH[:, None, :3, 3]
         return (p_WP @ self.plane_W[:3] + self.plane_W[3]).min(axis=1)
 
@@ -67,10 +73,9 @@ class TableFilter:
             return TableCheck(np.zeros(0, bool), np.zeros((0, 3)))
         X = grasp_poses(g)
         q_start, q_goal = self._closing(g[:, Q_SLICE])
-        heights = []
-        for fraction, q in ((0.0, q_goal), (0.5, q_start), (1.0, q_start)):  # TableCheck.PLACES
-            heights.append(self.lowest(retreated(X, fraction * self.retreat_m), np.asarray(q)))
-        h = np.stack(heights, axis=1)
+        at_goal, at_start = self._posed(np.asarray(q_goal)), self._posed(np.asarray(q_start))  # FK once per hand
+        h = np.stack([self._lowest(retreated(X, fraction * self.retreat_m), p_HP)  # TableCheck.PLACES
+                      for fraction, p_HP in ((0.0, at_goal), (0.5, at_start), (1.0, at_start))], axis=1)
         return TableCheck((h >= self.clearance_m).all(axis=1), h)
 
 
