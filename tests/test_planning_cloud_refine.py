@@ -13,7 +13,7 @@ import yaml
 
 from dexgrasp_system.data.synthesis import Q_OPEN
 from dexgrasp_system.grasp.representation import make_grasps
-from dexgrasp_system.planning.cloud_refine import CloudRefiner, load_cloud_refine_config
+from dexgrasp_system.planning.cloud_refine import CloudRefiner, load_cloud_refine_config, nearest_indices
 from dexgrasp_system.sim.sanity import palm_facing_pose
 
 BOX = (0.06, 0.09, 0.16)  # extents (m), centred at the origin of O
@@ -61,6 +61,20 @@ def test_a_hand_sunk_deep_into_a_large_box_comes_out_only_with_the_inside_term()
     assert float(r.before["inside"][0]) > 1.0  # summed depth of hand points behind the faces, m
     assert float(r.after["inside"][0]) < 0.02 * float(r.before["inside"][0])
     assert 0.03 < float(r.grasps_O[0, 0] - g[0, 0]) < 0.06
+
+
+def test_nearest_indices_match_brute_force():
+    """The KD-tree search against numpy's exhaustive one: the nearest point, and the k nearest in order."""
+    rng = np.random.default_rng(3)
+    points, queries = rng.normal(size=(500, 3)), rng.normal(size=(4, 30, 3))
+    d = np.linalg.norm(queries[:, :, None] - points[None, None], axis=-1)  # (4, 30, 500)
+    got = nearest_indices(torch.as_tensor(queries), torch.as_tensor(points))
+    assert got.shape == (4, 30) and np.array_equal(got.numpy(), d.argmin(-1))
+    got_k = nearest_indices(torch.tensor(queries, requires_grad=True), torch.as_tensor(points), k=5)
+    assert got_k.shape == (4, 30, 5) and np.array_equal(got_k.numpy(), np.argsort(d, -1)[..., :5])
+    for k in (0, 501):
+        with pytest.raises(ValueError, match="must be in"):
+            nearest_indices(torch.as_tensor(queries), torch.as_tensor(points), k=k)
 
 
 def test_surface_normals_point_out_of_a_sphere_and_a_box():

@@ -158,7 +158,7 @@ def test_iter_hands_tests_each_hand_only_when_it_is_asked_for():
         assert [h.tolist() for h in shape.iter_hands(X_WH, Q_GRASP)] == [h.tolist() for h in reference]
         calls = []
         real = shape.depths
-        shape.depths = lambda X, hands: calls.append(len(hands)) or real(X, hands)
+        shape.depths = lambda X, hands, calls=calls, real=real: calls.append(len(hands)) or real(X, hands)
         first = next(shape.iter_hands(X_WH, Q_GRASP))
         assert np.array_equal(first, reference[0])
         assert calls == [1] * (int(np.argmax(clear)) + 1)  # up to the first hand that passes, one at a time

@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
 from dexgrasp_system.grasp.rotations import rot6d_to_matrix
 from dexgrasp_system.hand import HandSdf, allegro_kinematics, contact_candidates, sample_surface_points
@@ -61,6 +62,18 @@ def surface_normals(p: torch.Tensor, k: int, num_observed: int = 0, grazing: flo
     by_camera = (torch.arange(len(p)) < int(num_observed)) & (n[:, 2].abs() >= grazing)
     sign = torch.where(by_camera, -torch.sign(n[:, 2]), away)
     return n * torch.where(sign == 0, torch.ones_like(sign), sign)[:, None]
+
+
+def nearest_indices(queries: torch.Tensor, points: torch.Tensor, k: int = 1) -> torch.Tensor:
+    """Indices into points (N, 3) of each query's (..., 3) nearest point, (...), or its k nearest, nearest first,
+    (..., k); exact, by a KD-tree on the points (no autograd). It replaces a brute-force cdist + argmin that
+    was three quarters of CR's time: 32 hands x 106 contact candidates x 2048 points at each of 60 steps."""
+    k = int(k)
+    if not 1 <= k <= len(points):
+        raise ValueError(f"nearest_indices: k={k} must be in [1, {len(points)}] (the number of points)")
+    _, idx = cKDTree(points.detach().cpu().numpy()).query(queries.detach().reshape(-1, 3).cpu().numpy(), k=k)
+    shape = queries.shape[:-1] if k == 1 else (*queries.shape[:-1], k)
+    return torch.as_tensor(np.asarray(idx), dtype=torch.long).reshape(shape)
 
 
 @dc.dataclass(frozen=True)
@@ -148,8 +161,7 @@ class CloudRefiner:
         pen = self.hand_sdf.penetration(q, p_HQ, X_HL)
         p_HC = self.kin.transform_points(q, self.cand_link, self.cand_p, X_HL)
         p_OC = torch.einsum("bij,bcj->bci", R, p_HC) + t[:, None]
-        with torch.no_grad():  # each candidate's nearest cloud point; the distance to it carries the gradient
-            nearest = torch.cdist(p_OC, p_OP[None].expand(len(g), -1, -1)).argmin(dim=2)  # (B, C)
+        nearest = nearest_indices(p_OC, p_OP)  # (B, C): the distance to it carries the gradient
         d = torch.linalg.vector_norm(p_OC - p_OP[nearest], dim=-1)  # (B, C)
         contact = torch.zeros(len(g), dtype=g.dtype)
         for f in range(len(FINGERS)):
@@ -161,9 +173,7 @@ class CloudRefiner:
             p_HP = self.kin.transform_points(q, self.hand_link, self.hand_p, X_HL)
             p_OP_hand = torch.einsum("bij,bpj->bpi", R, p_HP) + t[:, None]
         if use_inside:
-            with torch.no_grad():  # each hand point's nearest cloud points
-                near = torch.cdist(p_OP_hand, p_OP[None].expand(len(g), -1, -1)).topk(
-                    min(int(c.inside_neighbours), len(p_OP)), dim=2, largest=False).indices  # (B, P, k)
+            near = nearest_indices(p_OP_hand, p_OP, min(int(c.inside_neighbours), len(p_OP)))  # (B, P, k)
             off_surface = p_OP_hand[:, :, None] - p_OP[near]  # (B, P, k, 3)
             # behind every one of its k nearest points' tangent planes: one point on the far side of a thin
             # wall, or a stray normal, is enough to call the hand point outside
