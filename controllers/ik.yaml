@@ -20,6 +20,11 @@ pregrasp_q_allegro: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
 approach_min_open_rad: 0.5
 pregrasp_joint_cost_weight: 1.0      # weight of |q_pre - q_grasp|^2 (rad^2), keeps the arm still
 num_random_restarts: 4               # uniform seeds within the Panda joint limits, after current + home
+# Stages 2 and 3 (planning/ik.py) start from the previous stage's solution, then from this many of stage 1's
+# seeds (current, home, restarts, in order). 0: that solution alone. Over 5 station trials (5 objects,
+# dexs-bps-esr2-dpm, 2026-12-22), every stage-2 and stage-3 success (25 of them) came from that first seed,
+# while each of the 18 failures tried all 7 seeds, 40-70 ms a solve: 1.4 s of cracker_box's 1.7 s of IK.
+later_stage_seeds: 0
 random_seed: 0                       # of the restart RNG when none is passed in
 # The solver is asked for constraints this fraction tighter than the tolerances and clearances above
 # (tolerances x (1 - f), clearances x (1 + f)), so SNOPT's feasibility slack stays inside them.

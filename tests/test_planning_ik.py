@@ -144,6 +144,36 @@ def test_a_collision_names_the_bodies_it_could_not_keep_apart(near):
     assert ok.feasible and ok.blocking is None
 
 
+class CountingSolver:
+    """Wraps SNOPT and counts its solves and their initial arm guesses: an independent count of the IK's work."""
+
+    def __init__(self, solver, f):
+        self.solver, self.f, self.guesses = solver, f, []
+
+    def Solve(self, prog, q0, options):  # noqa: N802 (Drake's name)
+        self.guesses.append(np.asarray(q0)[self.f.arm_indices].copy())
+        return self.solver.Solve(prog, q0, options)
+
+
+@pytest.mark.parametrize("later", [0, 3])
+def test_a_failing_grasp_stage_tries_the_reach_solution_then_later_stage_seeds_more(box, later):
+    cfg = dataclasses.replace(load_ik_config(), later_stage_seeds=later)
+    f = GraspFeasibility(X_WM_NEAR, box, cfg, q_home_panda=Q_HOME)
+    f._solver = counter = CountingSolver(f._solver, f)
+    result = f.check(grasp_M(X_WM_NEAR, R_WH_SIDE, [0.44, 0.09, 0.02], open_q(f)))  # the palm through the table
+    assert result.reason == "collision" and result.attempts == len(counter.guesses)
+    n_reach = len(counter.guesses) - 1 - later  # stage 1 stops at its first success
+    assert n_reach >= 1
+    stage2 = counter.guesses[n_reach:]
+    q_home = np.clip(Q_HOME, f._lower[f.arm_indices], f._upper[f.arm_indices])
+    # no current pose was given: stage 1's seeds are home, then the restarts; stage 2 starts from stage 1's
+    # solution (not a seed of stage 1), then takes stage 1's seeds in order
+    assert not any(np.allclose(stage2[0], g) for g in counter.guesses[:n_reach])
+    if later:
+        assert np.allclose(stage2[1], q_home)
+        assert np.allclose(stage2[1:1 + n_reach], counter.guesses[:n_reach])
+
+
 def test_first_feasible_skips_infeasible_candidates(near):
     q = open_q(near)
     candidates = np.stack([grasp_M(X_WM_NEAR, R_WH_TOP, [0.47, 0.0, -0.05], q),  # below the table
@@ -180,6 +210,9 @@ def test_config_validates_itself(tmp_path):
         dataclasses.replace(cfg, position_tolerance_m=0.0)
     with pytest.raises(ValueError, match="pregrasp_q_allegro"):
         dataclasses.replace(cfg, pregrasp_q_allegro=(0.0,) * 15)
+    for bad_seeds in (-1, 1.5):
+        with pytest.raises(ValueError, match="later_stage_seeds"):
+            dataclasses.replace(cfg, later_stage_seeds=bad_seeds)
     bad = tmp_path / "ik.yaml"
     bad.write_text("position_tolerance_m: 0.002\n")
     with pytest.raises(ValueError, match="missing"):

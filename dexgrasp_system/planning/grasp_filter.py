@@ -63,8 +63,10 @@ class TableFilter:
             return self._points.posed(self._kin, torch.as_tensor(q, dtype=torch.float64)).numpy()
 
     def _lowest(self, X_WH: np.ndarray, p_HP: np.ndarray) -> np.ndarray:
-        p_WP = np.einsum("bij,bnj->bni", X_WH[:, :3, :3], p_HP) + X_WH[:, None, :3, 3]
-        return (p_WP @ self.plane_W[:3] + self.plane_W[3]).min(axis=1)
+        # n.(R p + t) + d = (R^T n).p + (n.t + d): the plane's normal in each H, not every point in W
+        n = self.plane_W[:3]
+        n_H = np.einsum("bij,i->bj", X_WH[:, :3, :3], n)
+        return np.einsum("bnj,bj->bn", p_HP, n_H).min(axis=1) + X_WH[:, :3, 3] @ n + self.plane_W[3]
 
     def check(self, grasps_W) -> TableCheck:
         g = check_grasps(grasps_W, name="grasps_W").double().numpy()

@@ -5,8 +5,9 @@ Frames: W world (table top z = 0, Panda base at the origin), M object mesh frame
 X_WH = X_WM . X_MH. The approach runs along +x of H; the pre-grasp H' sits ``pregrasp_retreat_m`` back
 along -x of H: X_WH' = X_WH . [I | (-d, 0, 0)].
 
-Each check is up to three SNOPT stages, each tried from several seeds (current arm pose, home pose,
-random restarts) until one succeeds:
+Each check is up to three SNOPT stages. Stage 1 is tried from several seeds (current arm pose, home pose,
+random restarts) until one succeeds; stages 2 and 3 from the previous stage's solution, then from
+``later_stage_seeds`` of those (controllers/ik.yaml):
   1. reach:    pose of H within tolerance + joint limits, no collision constraint -> else "unreachable"
   2. grasp:    stage 1 + minimum distance with hand-object pairs filtered       -> else "collision"
   3. pregrasp: retreated H, the pre-grasp hand, minimum distance on every pair, a cost |q - q_grasp|^2 so
@@ -163,7 +164,8 @@ class GraspFeasibility:
         attempts += n
         if q_reach is None:
             return done("unreachable")
-        q_grasp, n = self._solve(scene.grasp_context, X_WH, q_hand, cfg.grasp_min_distance_m, [q_reach, *seeds])
+        later = seeds[:int(cfg.later_stage_seeds)]  # after the previous stage's solution (ik.yaml)
+        q_grasp, n = self._solve(scene.grasp_context, X_WH, q_hand, cfg.grasp_min_distance_m, [q_reach, *later])
         attempts += n
         if q_grasp is None:
             return done("collision", blocking=self._closest_bodies(scene.grasp_context, q_reach, q_hand))
@@ -175,7 +177,7 @@ class GraspFeasibility:
             for h in self._pregrasp_hands(X_WH, q_hand))
         for q_hand_pre in hands_pre:
             q_pre, n = self._solve(scene.pregrasp_context, X_WHpre, q_hand_pre, cfg.pregrasp_min_distance_m,
-                                   [q_grasp, *seeds], q_near=q_grasp)
+                                   [q_grasp, *later], q_near=q_grasp)
             attempts += n
             if q_pre is not None:
                 break

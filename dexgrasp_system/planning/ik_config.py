@@ -27,6 +27,7 @@ class IkConfig:
     approach_min_open_rad: float  # the approach hand: the grasp's preshape opened at least this much more, rad
     pregrasp_joint_cost_weight: float  # weight of |q_pre - q_grasp|^2, 1/rad^2
     num_random_restarts: int  # random seeds after the current and home poses
+    later_stage_seeds: int  # stages 2 and 3: how many of stage 1's seeds follow the previous stage's solution
     random_seed: int  # of the restart RNG when none is passed in
     solver_margin_fraction: float  # in [0, 1): constraints are imposed this much tighter than the above
     major_iterations_limit: int  # SNOPT major iterations per solve
@@ -45,7 +46,7 @@ class IkConfig:
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"IkConfig.{name}={getattr(self, name)!r} must be > 0")
         for name in ("grasp_min_distance_m", "pregrasp_min_distance_m", "pregrasp_joint_cost_weight",
-                     "num_random_restarts", "table_clearance_m", "approach_min_open_rad"):
+                     "num_random_restarts", "later_stage_seeds", "table_clearance_m", "approach_min_open_rad"):
             if not float(getattr(self, name)) >= 0:
                 raise ValueError(f"IkConfig.{name}={getattr(self, name)!r} must be >= 0")
         if len(self.pregrasp_q_allegro) != 16 or not np.all(np.isfinite(self.pregrasp_q_allegro)):
@@ -53,8 +54,9 @@ class IkConfig:
                              f"got {self.pregrasp_q_allegro}")
         if not 0 <= self.solver_margin_fraction < 1:
             raise ValueError(f"IkConfig.{self.solver_margin_fraction=} must lie in [0, 1)")
-        if int(self.num_random_restarts) != self.num_random_restarts:
-            raise ValueError(f"IkConfig.{self.num_random_restarts=} must be an integer")
+        for name in ("num_random_restarts", "later_stage_seeds"):
+            if int(getattr(self, name)) != getattr(self, name):
+                raise ValueError(f"IkConfig.{name}={getattr(self, name)!r} must be an integer")
 
 
 def load_ik_config(path: str | Path = DEFAULT_IK_CONFIG) -> IkConfig:

@@ -109,13 +109,16 @@ def joint_path_clearance(feas, q_from, q_to, q_hand, samples: int | None = None,
     return float(lowest)
 
 
-def plan_motion(feas, res, q_arm0, q_hand0, cfg) -> TrialMotion | str:
-    """The trial's trajectories for one feasible grasp ``res`` (a FeasibilityResult), or why there are none."""
+def plan_motion(feas, res, q_arm0, q_hand0, cfg, protocol=None) -> TrialMotion | str:
+    """The trial's trajectories for one feasible grasp ``res`` (a FeasibilityResult), or why there are none.
+    ``protocol``: the closing protocol (sim.protocol), loaded from ``cfg.closing_protocol`` when not given."""
     q_arm0, q_hand0 = np.asarray(q_arm0, float), np.asarray(q_hand0, float)
-    from dexgrasp_system.sim.protocol import load_protocol
+    if protocol is None:
+        from dexgrasp_system.sim.protocol import load_protocol
 
+        protocol = load_protocol(cfg.closing_protocol)
     q_open, q_pre, q_grasp = res.q_allegro_pregrasp, res.q_panda_pregrasp, res.q_panda_grasp
-    q_shape, q_closed = load_protocol(cfg.closing_protocol).closing_targets(res.q_allegro_grasp)
+    q_shape, q_closed = protocol.closing_targets(res.q_allegro_grasp)
     X_pre, X_grasp = res.X_WH_pregrasp, res.X_WH_grasp
     up = lambda X, dz: RigidTransform(X.rotation(), X.translation() + [0, 0, dz])  # noqa: E731
     q_above = waypoint_ik(feas, up(X_pre, cfg.above_clearance_m), q_pre, q_open)

@@ -92,7 +92,7 @@ def select_grasp(g: PlannedGrasps, obs: ObservedCloud, q_arm, q_hand, q_home_pan
             if res.blocking:
                 blocking["-".join(res.blocking)] += 1
             continue
-        motion = plan_motion(feas, res, q_arm, q_hand, cfg)
+        motion = plan_motion(feas, res, q_arm, q_hand, cfg, protocol)
         if isinstance(motion, TrialMotion):
             idx = i
             break
@@ -134,8 +134,13 @@ class GraspSelector(RequestSystem, ReleasableLeafSystem):
     """See the module docstring. ``config``: the TrialConfig; ``q_home_panda`` (7,): the arm's home."""
 
     def __init__(self, config, q_home_panda, period: float = 0.01, background: bool = False):
+        from dexgrasp_system.planning.ik_config import load_ik_config
+        from dexgrasp_system.sim.protocol import load_protocol
+
         ReleasableLeafSystem.__init__(self)
         self._cfg, self._q_home = config, np.array(q_home_panda, float)
+        # read once, not per answer (they are part of the wait between the observation and the motion)
+        self._ik, self._protocol = load_ik_config(), load_protocol(config.closing_protocol)
         self._grasps = self.DeclareAbstractInputPort("grasps", AbstractValue.Make(PlannedGrasps()))
         self._cloud = self.DeclareAbstractInputPort("cloud", AbstractValue.Make(ObservedCloud()))
         self._q_arm = self.DeclareVectorInputPort("q_arm", 7)
@@ -149,7 +154,7 @@ class GraspSelector(RequestSystem, ReleasableLeafSystem):
     def _work(self, context, request):
         g, obs = self._grasps.Eval(context), self._cloud.Eval(context)
         q_arm, q_hand = self._q_arm.Eval(context).copy(), self._q_hand.Eval(context).copy()
-        return lambda: select_grasp(g, obs, q_arm, q_hand, self._q_home, self._cfg)
+        return lambda: select_grasp(g, obs, q_arm, q_hand, self._q_home, self._cfg, self._ik, self._protocol)
 
     def _answer(self, request, payload, error):
         if error:
