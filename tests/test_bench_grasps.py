@@ -77,6 +77,11 @@ def test_tiny_bench_grasps_plans_simulates_and_reports_every_set(tiny_weights, t
     md = out.with_suffix(".md").read_text()
     assert "goal" in md.lower() and "| dexs-bps |" in md  # the pivoted table in the notes
     assert out.with_suffix(".png").stat().st_size > 10_000  # the figure, next to the report
+    # quality against time: every method that ran is timed at 200 grasps, in the same run
+    for r in rows:
+        assert ("ms_200" in r) == (r["method"] != "ffhnet") and r.get("ms_200", 1.0) > 0
+    assert "Quality against time" in md and "| dexs-bps |" in md.split("Quality against time")[1]
+    assert (tmp_path / "grasps_pareto.png").stat().st_size > 10_000
 
 
 def test_unseen_rate_averages_the_unseen_sets_only():
@@ -129,8 +134,9 @@ def test_a_cut_off_run_resumes_with_only_the_objects_not_done_and_the_same_rows(
     monkeypatch.setattr(bench_grasps, "evaluate_object", lambda obj, *a: resumed.append(obj.spec.name) or real(obj, *a))
     rows = bench_grasps.run(json_path=tmp_path / "cut.json", **kw)["rows"]
     assert calls[0] not in resumed and len(resumed) == len(bench_grasps.SETS) - 1
-    strip = [{k: v for k, v in r.items() if k != "plan_ms"} for r in rows]
-    assert strip == [{k: v for k, v in r.items() if k != "plan_ms"} for r in full]
+    timings = ("plan_ms", "ms_200")
+    strip = [{k: v for k, v in r.items() if k not in timings} for r in rows]
+    assert strip == [{k: v for k, v in r.items() if k not in timings} for r in full]
     bench_grasps.BatchCheckpoint(tmp_path / "x.partial.jsonl", {"methods": ["ffhnet"]})  # another run's
     with pytest.raises(ValueError, match="other settings"):  # ... is never mixed in
         bench_grasps.run(json_path=tmp_path / "x.json", **kw)

@@ -8,7 +8,9 @@ go back to the object frame M (g_M = X_MO g_O) and are simulated under both prot
 from the whole mesh, expressed in the view's O), as in UniDexGrasp's paper and DexDiffuser's Table III. Reported per
 method: the success rate per set and protocol, the joint-angle diversity (mean and std over joints of
 the per-joint entropy, bits, 100 bins) and the mean max penetration (cm) over all its grasps, and the
-median planning milliseconds per view.
+median planning milliseconds per view. After the grasps are judged, every method is also timed at 200
+grasps on one cloud (bench/pareto.py), and the report gains the quality-against-time table and plot
+(``<stem>_pareto.png``).
 
 The published protocol is 10 views x 20 grasps on every object (the default). ``--quick`` takes 2
 objects per set and 2 views. A method name may carry planner overrides after ``@``, joined by ``+``:
@@ -27,6 +29,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from dexgrasp_system.bench import pareto
 from dexgrasp_system.bench.checkpoint import BatchCheckpoint
 from dexgrasp_system.bench.common import RESULTS_DIR, write_report
 from dexgrasp_system.bench.plots import plot_grasps
@@ -212,6 +215,33 @@ def goal_notes(rows: list[dict]) -> str:
     return "\n".join(lines) or "- (no DexDiffuser method on test or egad_like in this run)"
 
 
+def _pareto(rows: list[dict], obj, methods: tuple[str, ...], weights_dir) -> list[dict]:
+    """Times every method that ran (200 grasps on one view of obj) and returns pareto.pareto_rows; each
+    grasps row also gets its method's ``ms_200``."""
+    ran = [m for m in methods if any(r["method"] == m and r.get("success_rate") is not None for r in rows)]
+    if not ran:
+        return []
+    view = render_views(obj.mesh.vertices, obj.mesh.faces, num_views=1, seed=object_seed(obj.spec.name))[0]
+    planners: dict[tuple, GraspPlanner] = {}
+
+    def planner_for(name):
+        base, overrides = parse_method_variant(name)
+        key = tuple(sorted(overrides.items()))
+        if key not in planners:
+            planners[key] = GraspPlanner.from_pretrained(weights_dir, PlannerConfig(**overrides))
+        return planners[key], base
+
+    clouds = {m: complete_cloud_O(obj.mesh, view.X_MO, seed=object_seed(obj.spec.name))
+              if parse_method_variant(m)[0] in UNIDEX_METHODS else view.p_OP for m in ran}
+    times = {}
+    for m in tqdm(ran, desc="bench grasps: timing 200 grasps", unit="method"):
+        times |= pareto.time_methods(planner_for, (m,), clouds[m])
+    for r in rows:
+        if r["method"] in times:
+            r["ms_200"] = times[r["method"]]["ms_200"]
+    return pareto.pareto_rows(rows, times)
+
+
 def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, ...] | None = None,
         objects_per_set: int | None = None, views: int | None = None, grasps_per_view: int = 20,
         weights: str | Path | None = None, workers: int | None = None) -> dict:
@@ -256,6 +286,7 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
     bar.close()
     per_object = [(s, results[ckpt.key((s, obj.spec.name))]) for s, obj in objs]  # in the objects' order
     rows = summarize(per_object, methods)
+    prows = _pareto(rows, objs[0][1], methods, weights_dir)
     counts = {s: sum(1 for ss, _ in objs if ss == s) for s in dict.fromkeys(s for s, _ in objs)}
     notes = (f"Objects per set: {counts}; {num_views} views x {grasps_per_view} grasps per object and method; "
              f"weights `{weights_dir}`. One row per (protocol, set, method): success_rate a fraction; "
@@ -263,8 +294,14 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
              "max_penetration_cm the mean over grasps of the deepest hand point inside the object; plan_ms the "
              f"median planning time per view (all stages, one thread, {grasps_per_view} grasps).\n\n"
              f"Pivoted (success %):\n\n{wide_table(rows)}\n\nGoals (test + egad_like):\n{goal_notes(rows)}")
+    if prows:
+        notes += (f"\n\nQuality against time (bench/pareto.py; ms for {pareto.NUM_GRASPS} grasps on "
+                  f"one view of {objs[0][1].spec.name}, a warm planner, one thread, median of 3; plot "
+                  f"`{jp.stem}_pareto.png`):\n\n{pareto.pareto_table(prows)}")
     report = write_report("grasps", rows, json_path, notes)
     plot_grasps(rows, jp.with_suffix(".png"))
+    if prows:
+        pareto.plot_pareto(prows, jp.with_name(f"{jp.stem}_pareto.png"))
     ckpt.finish()
     return report
 

@@ -1,0 +1,115 @@
+"""Quality against time, from one ``bench grasps`` run: the Pareto table and plot of issue 16.
+
+For every method of the run, the grasp success on the unseen sets (``test`` and ``egad_like``, the mean of
+the sets' rates) under each protocol, against the milliseconds the same planner takes for 200 grasps. The
+times are measured in the same run, after the grasps are judged: one fixed cloud (a view of the first
+object), a warm planner (``GraspPlanner.warm_up``), one torch thread, the median of ``repeats`` plans.
+A method is on the front of a protocol when no other method of the run is at least as fast and at least as
+good with one of the two strictly better.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dexgrasp_system.bench.plots import pyplot, save_figure
+
+UNSEEN = ("test", "egad_like")
+NUM_GRASPS = 200
+
+
+def time_methods(planners, methods, p_OP, repeats: int = 3, num_grasps: int = NUM_GRASPS) -> dict[str, dict]:
+    """{method: {"ms_200": median total ms, "stages": {stage: median ms}}} on the cloud p_OP (N, 3) in O.
+    ``planners(method) -> (GraspPlanner, base method name)`` gives each method its planner (its overrides)."""
+    if int(repeats) < 1:
+        raise ValueError(f"repeats={repeats} must be >= 1")
+    torch.set_num_threads(1)
+    out = {}
+    for m in methods:
+        planner, base = planners(m)
+        planner.warm_up(base)
+        runs = []
+        for r in range(int(repeats)):
+            t0 = time.perf_counter()
+            res = planner.plan(p_OP, num_grasps, base, seed=r)
+            runs.append((1e3 * (time.perf_counter() - t0), res.timings_ms))
+        stages = {k: float(np.median([t[k] for _, t in runs])) for k in runs[0][1]}
+        out[m] = {"ms_200": float(np.median([ms for ms, _ in runs])), "stages": stages}
+    return out
+
+
+def unseen_success(rows: list[dict], method: str, protocol: str) -> float | None:
+    """The mean of a method's success rates (fractions) over the UNSEEN sets it has rows for; None if none."""
+    vals = [r["success_rate"] for r in rows if r["method"] == method and r["protocol"] == protocol
+            and r["set"] in UNSEEN and r.get("success_rate") is not None]
+    return float(np.mean(vals)) if vals else None
+
+
+def front(points: dict[str, tuple[float, float]]) -> set[str]:
+    """The names of the non-dominated (ms, success) points: lower ms and higher success are better."""
+    keep = set()
+    for a, (ta, sa) in points.items():
+        dominated = any(tb <= ta and sb >= sa and (tb < ta or sb > sa) for b, (tb, sb) in points.items() if b != a)
+        if not dominated:
+            keep.add(a)
+    return keep
+
+
+def pareto_rows(rows: list[dict], times: dict[str, dict], protocols=("strict", "dexdiffuser")) -> list[dict]:
+    """One row per (method, protocol) with a time and an unseen success: ``success_rate`` (a fraction),
+    ``ms_200`` and ``on_front``."""
+    out = []
+    for p in protocols:
+        pts = {m: (t["ms_200"], s) for m, t in times.items()
+               if (s := unseen_success(rows, m, p)) is not None}
+        best = front(pts)
+        out += [{"protocol": p, "method": m, "set": "+".join(UNSEEN), "success_rate": s, "ms_200": t,
+                 "on_front": m in best} for m, (t, s) in pts.items()]
+    return out
+
+
+def pareto_table(prows: list[dict]) -> str:
+    """Markdown: one line per method, its unseen success per protocol and its ms for 200 grasps, fastest first;
+    a * marks the methods on a protocol's front."""
+    protocols = list(dict.fromkeys(r["protocol"] for r in prows))
+    by = {(r["method"], r["protocol"]): r for r in prows}
+    methods = sorted(dict.fromkeys(r["method"] for r in prows), key=lambda m: next(
+        r["ms_200"] for r in prows if r["method"] == m))
+    head = ["method", "ms for 200 grasps", *(f"{p} % (test + egad_like)" for p in protocols)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for m in methods:
+        cells = []
+        for p in protocols:
+            r = by.get((m, p))
+            cells.append("–" if r is None else f"{100 * r['success_rate']:.1f}{' *' if r['on_front'] else ''}")
+        ms = next(r["ms_200"] for r in prows if r["method"] == m)
+        lines.append("| " + " | ".join([m, f"{ms:.0f}", *cells]) + " |")
+    return "\n".join(lines) + "\n\n\\* on that protocol's Pareto front (no method of the run is as fast and as good)."
+
+
+def plot_pareto(prows: list[dict], path: str | Path) -> Path:
+    """Unseen success (%) against ms for 200 grasps (log scale), one panel per protocol, the front joined."""
+    plt = pyplot()
+    protocols = list(dict.fromkeys(r["protocol"] for r in prows))
+    fig, axes = plt.subplots(1, max(len(protocols), 1), figsize=(6.5 * max(len(protocols), 1), 4.8), squeeze=False)
+    for ax, p in zip(axes[0], protocols, strict=True):
+        mine = [r for r in prows if r["protocol"] == p]
+        for r in mine:
+            ax.scatter(r["ms_200"], 100 * r["success_rate"], color="tab:red" if r["on_front"] else "tab:gray",
+                       zorder=3)
+            ax.annotate(r["method"], (r["ms_200"], 100 * r["success_rate"]), fontsize=7,
+                        xytext=(4, 3), textcoords="offset points")
+        f = sorted((r["ms_200"], 100 * r["success_rate"]) for r in mine if r["on_front"])
+        if f:
+            ax.step([x for x, _ in f], [y for _, y in f], where="post", color="tab:red", alpha=0.6)
+        ax.set_xscale("log")
+        ax.set_xlabel("planner ms for 200 grasps (one thread)")
+        ax.set_ylabel("grasp success on test + egad_like (%)")
+        ax.set_title(f"protocol {p}")
+        ax.grid(alpha=0.3)
+    fig.suptitle("bench grasps: quality against planning time (red: the Pareto front)")
+    return save_figure(fig, path)

@@ -1,0 +1,57 @@
+"""bench/pareto.py: the quality-against-time front, its table and its timing, on hand-made cases."""
+
+from __future__ import annotations
+
+import types
+
+import numpy as np
+import pytest
+
+from dexgrasp_system.bench import pareto
+
+
+def test_the_front_keeps_exactly_the_undominated_points():
+    pts = {"slow_best": (1000.0, 0.30), "fast_worse": (100.0, 0.20), "dominated": (500.0, 0.15),
+           "tie_slower": (200.0, 0.20), "fastest_worst": (50.0, 0.05)}
+    # tie_slower is as good as fast_worse but slower; dominated is slower and worse than fast_worse
+    assert pareto.front(pts) == {"slow_best", "fast_worse", "fastest_worst"}
+    assert pareto.front({"a": (1.0, 0.5), "b": (1.0, 0.5)}) == {"a", "b"}  # equal points dominate neither
+    assert pareto.front({}) == set()
+
+
+def rows(method, test, egad, ycb, protocol="strict"):
+    return [{"protocol": protocol, "set": s, "method": method, "success_rate": v}
+            for s, v in (("test", test), ("egad_like", egad), ("ycb_like", ycb))]
+
+
+def test_rows_use_the_unseen_sets_only_and_mark_the_front():
+    r = rows("a", 0.2, 0.4, 0.9) + rows("b", 0.1, 0.1, 1.0) + rows("c", None, None, 0.5)
+    times = {"a": {"ms_200": 1500.0}, "b": {"ms_200": 80.0}, "c": {"ms_200": 10.0}}
+    pr = pareto.pareto_rows(r, times, protocols=("strict",))
+    by = {x["method"]: x for x in pr}
+    assert set(by) == {"a", "b"}  # c has no unseen rate: no point
+    assert by["a"]["success_rate"] == pytest.approx(0.3) and by["b"]["success_rate"] == pytest.approx(0.1)
+    assert by["a"]["on_front"] and by["b"]["on_front"]
+    table = pareto.pareto_table(pr)
+    lines = [ln for ln in table.splitlines() if ln.startswith("| a") or ln.startswith("| b")]
+    assert lines == ["| b | 80 | 10.0 * |", "| a | 1500 | 30.0 * |"]  # fastest first
+
+
+def test_timing_warms_each_planner_then_takes_the_median_of_the_repeats(monkeypatch):
+    calls = []
+    clock = iter(np.arange(0.0, 100.0, 0.5))  # perf_counter: every plan takes 0.5 s, exactly
+    monkeypatch.setattr(pareto.time, "perf_counter", lambda: next(clock))
+
+    class Planner:
+        def warm_up(self, method):
+            calls.append(("warm", method))
+
+        def plan(self, p, n, method, seed):
+            calls.append(("plan", method, n, seed))
+            return types.SimpleNamespace(timings_ms={"sample": 10.0 * (seed + 1), "total": 100.0})
+
+    t = pareto.time_methods(lambda m: (Planner(), m.split("@")[0]), ("m1@x=1",), np.zeros((8, 3)), repeats=3)
+    assert calls == [("warm", "m1"), ("plan", "m1", 200, 0), ("plan", "m1", 200, 1), ("plan", "m1", 200, 2)]
+    assert t["m1@x=1"]["ms_200"] == pytest.approx(500.0) and t["m1@x=1"]["stages"]["sample"] == pytest.approx(20.0)
+    with pytest.raises(ValueError, match="repeats"):
+        pareto.time_methods(lambda m: (Planner(), m), ("m",), np.zeros((8, 3)), repeats=0)
