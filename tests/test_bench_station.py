@@ -78,6 +78,9 @@ def test_one_station_trial_row_has_the_reported_columns():
     if not row["failure_reason"].startswith("error"):
         assert row["planner_ms"] > 0 and row["trial_wall_s"] > 0 and row["num_candidates"] == 200
         assert row["table_rejected"] >= 0 and {"moved_close_cm", "max_rise_cm"} <= set(row)
+        tried = row["grasps_tried"] or 0  # the failures before the chosen grasp, flat: 'collision 2, ...'
+        counts = [int(part.rsplit(" ", 1)[1]) for part in row["ik_failures"].split(", ") if part]
+        assert sum(counts) == (tried - 1 if row["chosen_index"] is not None else tried)
     g = row.pop("chosen_grasp_M")  # the executed grasp, which run() writes beside the report
     assert g is None or len(g) == 25
     assert all(not isinstance(v, dict | list) for v in row.values())  # flat, as DESIGN's rows are
@@ -100,3 +103,9 @@ def test_probe_columns_read_the_probe_keys():
     assert bench_station.probe_columns({}) == {"moved_approach_cm": None, "moved_close_cm": None,
                                                "hand_error_grasp_cm": None, "hand_error_close_cm": None,
                                                "hand_bodies_touching": None, "max_rise_cm": None}
+
+
+def test_the_ik_failures_column_is_flat_and_most_first():
+    s = {"ik_failures": {"unreachable": 2, "collision": 5, "motion": 2}}
+    assert bench_station.ik_failures_column(s) == "collision 5, motion 2, unreachable 2"
+    assert bench_station.ik_failures_column({}) == bench_station.ik_failures_column({"ik_failures": {}}) == ""

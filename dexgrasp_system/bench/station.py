@@ -62,6 +62,13 @@ def probe_columns(s: dict) -> dict:
             "max_rise_cm": max(rise) if rise else None}
 
 
+def ik_failures_column(s: dict) -> str:
+    """Why the grasps the IK search tried before the chosen one failed, flat: 'collision 5, unreachable 2'
+    (most first; '' when the first one tried worked or no search ran)."""
+    fails = s.get("ik_failures") or {}
+    return ", ".join(f"{k} {v}" for k, v in sorted(fails.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
 def one_trial(method: str, obj: str, yaw: float, weights: str | None, seed: int = 0, meshcat=None) -> dict:
     """One trial through the library entry point run_station uses (station/trial_runner.run_trial); errors
     become a row with failure_reason 'error: ...'. ``meshcat``: draw in this Meshcat (bench soak), else none."""
@@ -79,7 +86,8 @@ def one_trial(method: str, obj: str, yaw: float, weights: str | None, seed: int 
     except (TrialSetupError, ValueError, RuntimeError) as e:
         return {"method": method, "object": obj, "yaw_deg": yaw, "success": False,
                 "failure_reason": f"error: {e}"}
-    row = {k: s.get(k) for k in TRIAL_KEYS} | probe_columns(s) | {"chosen_grasp_M": s.get("chosen_grasp_M")}
+    row = {k: s.get(k) for k in TRIAL_KEYS} | probe_columns(s) | {"ik_failures": ik_failures_column(s),
+                                                                   "chosen_grasp_M": s.get("chosen_grasp_M")}
     if s.get("sim_time_s") and s.get("trial_wall_s"):
         row["real_time_factor"] = s["sim_time_s"] / s["trial_wall_s"]
     return row
