@@ -155,7 +155,7 @@ def test_x0_prediction_targets_the_clean_grasp_and_samples_land_on_it():
         DiffusionConfig(prediction="v")
 
 
-@pytest.mark.parametrize("scheduler", ["dpm", "dpmk", "unipc", "deis", "ddimt"])
+@pytest.mark.parametrize("scheduler", ["dpm", "dpmk", "unipc", "deis", "ddimt", "sde", "ddpms"])
 def test_multistep_solvers_are_deterministic_and_take_their_step_count(model_and_bps, scheduler):
     model, bps = model_and_bps
     calls = []
@@ -188,3 +188,32 @@ def test_egd_at_lambda_zero_is_bit_identical_to_unguided_for_every_solver(model_
     plain = sample(m, bps[:1], 4, scheduler, 6, gen(5))
     guided = sample(m, bps[:1], 4, scheduler, 6, gen(5), guidance_fn=guidance)
     assert torch.equal(plain, guided)
+
+
+def test_the_stochastic_few_step_samplers_draw_fresh_noise_each_step(model_and_bps):
+    """sde and ddpms add noise at every step (as DDPM does); dpm solves the ODE: from the same start x_T, only
+    the stochastic ones change when the generator's later draws change."""
+    model, bps = model_and_bps
+
+    def run(kind, later):  # the first draw (x_T) is seed 3's; every later draw comes from seeds `later` + i
+        g = torch.Generator().manual_seed(3)
+        x_T = torch.randn((3, 25), generator=g)
+        real = torch.randn
+        calls = []
+
+        def randn(*a, generator=None, **k):
+            calls.append(1)
+            if len(calls) == 1:
+                return x_T.clone()
+            return real(*a, generator=torch.Generator().manual_seed(later + len(calls)), **k)
+
+        torch.randn, out = randn, None
+        try:
+            out = sample(model, bps[:1], 3, kind, 5, torch.Generator().manual_seed(0))
+        finally:
+            torch.randn = real
+        return out
+
+    for kind in ("sde", "ddpms"):
+        assert not torch.allclose(run(kind, 10), run(kind, 20))
+    torch.testing.assert_close(run("dpm", 10), run("dpm", 20), atol=0, rtol=0)

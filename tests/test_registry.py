@@ -23,7 +23,7 @@ from dexgrasp_system.planning.methods import (
     suggest_method,
 )
 
-SOLVERS = ("ddim", "ddimt", "dpm", "dpmk", "unipc", "deis")
+SOLVERS = ("ddim", "ddimt", "dpm", "dpmk", "unipc", "deis", "sde", "ddpms")
 
 
 def _by_hand() -> set[str]:

@@ -20,9 +20,11 @@ from dexgrasp_system.models.layers import check_positive
 # ddpm: the published ancestral sampler (T steps); ddim: DDIM, eta 0; ddimt: the same with "trailing"
 # timestep spacing (the last step lands on t = T - 1, the pure-noise end); dpm: DPM-Solver++ (2M,
 # multistep); dpmk: the same on Karras sigmas; unipc: UniPC (multistep predictor-corrector); deis: DEIS
-# (2nd order, multistep). All but ddpm take few steps (config.ddim_steps).
-SchedulerKind = Literal["ddpm", "ddim", "ddimt", "dpm", "dpmk", "unipc", "deis"]
-FEW_STEP_SCHEDULERS = ("ddim", "ddimt", "dpm", "dpmk", "unipc", "deis")
+# (2nd order, multistep); sde: SDE-DPM-Solver++ (2nd order, multistep, fresh noise each step: a stochastic
+# sampler, as DDPM is, while the others solve the deterministic ODE); ddpms: the published ancestral sampler
+# on fewer, evenly strided steps. All but ddpm take few steps (config.ddim_steps).
+SchedulerKind = Literal["ddpm", "ddim", "ddimt", "dpm", "dpmk", "unipc", "deis", "sde", "ddpms"]
+FEW_STEP_SCHEDULERS = ("ddim", "ddimt", "dpm", "dpmk", "unipc", "deis", "sde", "ddpms")
 LossKind = Literal["l1", "l2"]
 # What the network predicts: the noise eps (published) or the clean grasp x0 ("sample"). x0 fits the
 # training objects far better here (tools/fidelity_probes: strict 25-57 % vs 12-39 % per object): at low
@@ -72,14 +74,14 @@ def make_scheduler(kind: SchedulerKind = "ddpm", config: DiffusionConfig | None 
     common = dict(num_train_timesteps=config.num_train_timesteps, beta_start=config.beta_start,
                   beta_end=config.beta_end, beta_schedule="linear", prediction_type=config.prediction,
                   clip_sample=config.clip_sample)
-    if kind == "ddpm":
+    if kind in ("ddpm", "ddpms"):
         return d.DDPMScheduler(variance_type="fixed_small", **common)
     if kind in ("ddim", "ddimt"):
         return d.DDIMScheduler(timestep_spacing="trailing" if kind == "ddimt" else "leading", **common)
     common.pop("clip_sample")  # the multistep solvers have no clipping option (thresholding is off)
-    if kind in ("dpm", "dpmk"):
-        return d.DPMSolverMultistepScheduler(algorithm_type="dpmsolver++", solver_order=2,
-                                             use_karras_sigmas=kind == "dpmk", **common)
+    if kind in ("dpm", "dpmk", "sde"):
+        return d.DPMSolverMultistepScheduler(algorithm_type="sde-dpmsolver++" if kind == "sde" else "dpmsolver++",
+                                             solver_order=2, use_karras_sigmas=kind == "dpmk", **common)
     if kind == "unipc":
         return d.UniPCMultistepScheduler(solver_order=2, **common)
     if kind == "deis":

@@ -1,6 +1,7 @@
 """One place per planning method: the method families, the method-name grammar, and each family's sampling.
 
-A method name is [family][-egd][-pg][-esr1 | -esr2 | -tta][-cr][-ddim | -ddimt | -dpm | -dpmk | -unipc | -deis]:
+A method name is [family][-egd][-pg][-esr1 | -esr2 | -tta][-cr][a solver: -ddim | -ddimt | -dpm | -dpmk | -unipc
+| -deis | -sde | -ddpms]:
 - family: `ffhnet` (CVAE baseline), `dexs-pn2` (DexSampler on PointNet++), `dexs-bps` (DexSampler on BPS),
   `unidexgrasp` (UniDexGrasp's proposal, Table III's baseline: it wants a *complete* cloud);
 - `-egd`: evaluator-guided diffusion; `-pg`: physics guidance, CR's energy guiding the last denoising steps
