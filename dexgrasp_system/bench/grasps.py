@@ -94,17 +94,11 @@ def evaluate_object(obj, methods: tuple[str, ...], num_views: int, grasps_per_vi
     out = {}
     for name in methods:
         base, overrides = parse_method_variant(name)
-        key = tuple(sorted(overrides.items()))
         try:
-            if key not in planners:
-                planners[key] = GraspPlanner.from_pretrained(weights_dir, PlannerConfig(**overrides))
-            planner = planners[key]
+            planner = _planner_for(planners, weights_dir, overrides)
             g_M, plan_ms = [], []
             for v, view in enumerate(views):
-                cloud = view.p_OP
-                if base in UNIDEX_METHODS:  # the whole surface, in the view's O
-                    cloud = complete_cloud_O(obj.mesh, view.X_MO, seed=object_seed(obj.spec.name) + v)
-                res = planner.plan(cloud, grasps_per_view, base, seed=v)
+                res = planner.plan(_view_cloud(obj, view, v, base), grasps_per_view, base, seed=v)
                 g_M.append(transform_grasps(view.X_MO, res.grasps_O))
                 plan_ms.append(res.timings_ms["total"])
         except (FileNotFoundError, ValueError) as e:
@@ -116,6 +110,22 @@ def evaluate_object(obj, methods: tuple[str, ...], num_views: int, grasps_per_vi
                      "penetration_m": results[PROTOCOLS[0]].initial_penetration_m,
                      "q": g[:, 9:], "plan_ms": plan_ms}
     return out
+
+
+def _planner_for(planners: dict, weights_dir, overrides: dict) -> GraspPlanner:
+    """The planner for a method's PlannerConfig ``overrides``, built once per override set into ``planners``."""
+    key = tuple(sorted(overrides.items()))
+    if key not in planners:
+        planners[key] = GraspPlanner.from_pretrained(weights_dir, PlannerConfig(**overrides))
+    return planners[key]
+
+
+def _view_cloud(obj, view, v: int, base: str) -> np.ndarray:
+    """What ``base`` plans on for view number v: its cloud, or for the unidexgrasp methods the whole surface
+    in the view's O."""
+    if base in UNIDEX_METHODS:
+        return complete_cloud_O(obj.mesh, view.X_MO, seed=object_seed(obj.spec.name) + v)
+    return view.p_OP
 
 
 def _objects(quick: bool, objects_per_set: int | None, mesh_dir) -> list[tuple[str, object]]:
@@ -162,14 +172,13 @@ def summarize(per_object: list[tuple[str, dict]], methods: tuple[str, ...]) -> l
     return rows
 
 
-UNSEEN = ("test", "egad_like")
+UNSEEN = pareto.UNSEEN
 
 
 def unseen_rate(rows: list[dict], method: str, protocol: str) -> float:
     """The mean of a method's success rates (%) over the sets in UNSEEN that were run (NaN if none)."""
-    vals = [100 * r["success_rate"] for r in rows if r["method"] == method and r["protocol"] == protocol
-            and r["set"] in UNSEEN and r.get("success_rate") is not None]
-    return float(np.mean(vals)) if vals else float("nan")
+    rate = pareto.unseen_success(rows, method, protocol)
+    return float("nan") if rate is None else 100 * rate
 
 
 def wide_table(rows: list[dict]) -> str:
@@ -223,19 +232,11 @@ def _pareto(rows: list[dict], obj, methods: tuple[str, ...], weights_dir) -> lis
         return []
     view = render_views(obj.mesh.vertices, obj.mesh.faces, num_views=1, seed=object_seed(obj.spec.name))[0]
     planners: dict[tuple, GraspPlanner] = {}
-
-    def planner_for(name):
-        base, overrides = parse_method_variant(name)
-        key = tuple(sorted(overrides.items()))
-        if key not in planners:
-            planners[key] = GraspPlanner.from_pretrained(weights_dir, PlannerConfig(**overrides))
-        return planners[key], base
-
-    clouds = {m: complete_cloud_O(obj.mesh, view.X_MO, seed=object_seed(obj.spec.name))
-              if parse_method_variant(m)[0] in UNIDEX_METHODS else view.p_OP for m in ran}
     times = {}
     for m in tqdm(ran, desc="bench grasps: timing 200 grasps", unit="method"):
-        times |= pareto.time_methods(planner_for, (m,), clouds[m])
+        base, overrides = parse_method_variant(m)
+        planner = _planner_for(planners, weights_dir, overrides)
+        times |= pareto.time_methods(lambda _m, pb=(planner, base): pb, (m,), _view_cloud(obj, view, 0, base))
     for r in rows:
         if r["method"] in times:
             r["ms_200"] = times[r["method"]]["ms_200"]

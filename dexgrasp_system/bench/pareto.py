@@ -77,8 +77,8 @@ def pareto_table(prows: list[dict]) -> str:
     a * marks the methods on a protocol's front."""
     protocols = list(dict.fromkeys(r["protocol"] for r in prows))
     by = {(r["method"], r["protocol"]): r for r in prows}
-    methods = sorted(dict.fromkeys(r["method"] for r in prows), key=lambda m: next(
-        r["ms_200"] for r in prows if r["method"] == m))
+    ms_of = {r["method"]: r["ms_200"] for r in prows}
+    methods = sorted(ms_of, key=ms_of.get)
     head = ["method", "ms for 200 grasps", *(f"{p} % (test + egad_like)" for p in protocols)]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for m in methods:
@@ -86,8 +86,7 @@ def pareto_table(prows: list[dict]) -> str:
         for p in protocols:
             r = by.get((m, p))
             cells.append("–" if r is None else f"{100 * r['success_rate']:.1f}{' *' if r['on_front'] else ''}")
-        ms = next(r["ms_200"] for r in prows if r["method"] == m)
-        lines.append("| " + " | ".join([m, f"{ms:.0f}", *cells]) + " |")
+        lines.append("| " + " | ".join([m, f"{ms_of[m]:.0f}", *cells]) + " |")
     return "\n".join(lines) + "\n\n\\* on that protocol's Pareto front (no method of the run is as fast and as good)."
 
 
