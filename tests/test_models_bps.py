@@ -60,3 +60,41 @@ def test_cdist_path_matches_kdtree_path():
     cloud = torch.randn(2, 80, 3) * 0.05
     torch.testing.assert_close(nearest_distances_cdist(b.b_OB, cloud, chunk=1000),
                                nearest_distances_kdtree(b.b_OB, cloud), rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("rows, grid", [(15, False), (16, False), (27, True), (8, True)])
+def test_distinct_point_check_matches_a_row_wise_reference(rows, grid):
+    """The check counts distinct points through per-coordinate uniques first; on clouds where those cannot
+    decide (a 3 x 3 x 3 grid has 27 distinct points but 3 values per axis) it must still agree with
+    numpy's row-wise unique: at least 16 distinct points pass, fewer are refused."""
+    from dexgrasp_system.models.bps import MIN_DISTINCT_POINTS, check_observation_frame
+
+    rng = np.random.default_rng(rows)
+    if grid:
+        n = round(rows ** (1 / 3))
+        axis = np.linspace(-0.03, 0.03, n)
+        base = np.stack(np.meshgrid(axis, axis, axis), -1).reshape(-1, 3)
+    else:
+        base = rng.uniform(-0.03, 0.03, size=(rows, 3))
+    cloud = torch.from_numpy(base[rng.integers(0, len(base), 2048)].astype(np.float32))
+    cloud[: len(base)] = torch.from_numpy(base.astype(np.float32))  # every base point present
+    expected = len(np.unique(cloud.numpy(), axis=0))
+    assert expected == len(base)
+    if expected >= MIN_DISTINCT_POINTS:
+        check_observation_frame(cloud)
+    else:
+        with pytest.raises(ValueError, match=f"only {expected} distinct points"):
+            check_observation_frame(cloud)
+
+
+def test_kdtree_distances_equal_float64_brute_force_on_a_surface_cloud():
+    """The tuned tree (big unbalanced leaves) must stay exact: a cloud on a sphere's cap, the basis around it."""
+    b = BpsBasis.make(num_points=1000, radius=0.2, seed=2)
+    rng = np.random.default_rng(5)
+    d = rng.normal(size=(2048, 3))
+    d[:, 2] = np.abs(d[:, 2])
+    cloud = (0.04 * d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
+    got = nearest_distances_kdtree(b.b_OB, torch.from_numpy(cloud)[None]).numpy()[0]
+    basis = b.b_OB.numpy().astype(np.float64)
+    ref = np.sqrt(((basis[:, None] - cloud[None].astype(np.float64)) ** 2).sum(-1)).min(1).astype(np.float32)
+    np.testing.assert_array_equal(got, ref)

@@ -45,7 +45,11 @@ def check_observation_frame(p_OP: torch.Tensor, what: str = "cloud") -> None:
     """ValueError unless p_OP (N, 3) is centred at O's origin and spans a real object: the clouds a
     grasp planner cannot understand (all one point, a line, a cloud 0.3 m off O) are refused before
     anyone scores grasps on them."""
-    distinct = int(torch.unique(p_OP, dim=0).shape[0])
+    # A cloud has at least as many distinct points as any one coordinate has distinct values: three 1-D
+    # uniques (~0.1 ms each) settle every real cloud; the row-wise unique (~4 ms for 2048 points) runs
+    # only when they cannot.
+    enough = max(int(torch.unique(p_OP[:, i]).numel()) for i in range(p_OP.shape[1])) >= MIN_DISTINCT_POINTS
+    distinct = MIN_DISTINCT_POINTS if enough else int(torch.unique(p_OP, dim=0).shape[0])
     if distinct < MIN_DISTINCT_POINTS:
         raise ValueError(f"{what}: only {distinct} distinct points (need {MIN_DISTINCT_POINTS}): a degenerate "
                          "cloud, not an object")
@@ -120,8 +124,8 @@ class BpsBasis:
     def encode(self, p_OP) -> torch.Tensor:
         """Cloud(s) p_OP (N, 3) or (B, N, 3), metres in O -> nearest-point distances (B, K), metres.
 
-        On CPU: one scipy cKDTree per cloud, exact in float64 (~4 ms for K = 4096, N = 2048 on one
-        core, 10x faster than cdist). Elsewhere: chunked torch.cdist on the cloud's device.
+        On CPU: one scipy cKDTree per cloud, exact in float64 (~6 ms for K = 4096, N = 2048 on one
+        core, on a camera's cloud). Elsewhere: chunked torch.cdist on the cloud's device.
         """
         p = self.check_cloud(p_OP)
         if p.device.type == "cpu":
@@ -146,7 +150,10 @@ def nearest_distances_kdtree(b_OB: torch.Tensor, p_OP: torch.Tensor) -> torch.Te
     from scipy.spatial import cKDTree
 
     b = b_OB.detach().cpu().numpy().astype(np.float64)
-    d = [cKDTree(c.detach().numpy().astype(np.float64)).query(b, k=1)[0] for c in p_OP]
+    # Exact for any tree shape; on a camera's cloud (points on a surface, basis points around it) big
+    # unbalanced leaves query twice as fast as scipy's default (6 against 12 ms for K = 4096, N = 2048).
+    d = [cKDTree(c.detach().numpy().astype(np.float64), leafsize=64, balanced_tree=False,
+                 compact_nodes=False).query(b, k=1)[0] for c in p_OP]
     return torch.from_numpy(np.stack(d).astype(np.float32))
 
 
