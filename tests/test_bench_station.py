@@ -109,3 +109,22 @@ def test_the_ik_failures_column_is_flat_and_most_first():
     s = {"ik_failures": {"unreachable": 2, "collision": 5, "motion": 2}}
     assert bench_station.ik_failures_column(s) == "collision 5, motion 2, unreachable 2"
     assert bench_station.ik_failures_column({}) == bench_station.ik_failures_column({"ik_failures": {}}) == ""
+
+
+def test_the_trial_seed_reaches_every_trial_and_a_bad_one_is_refused(tmp_path, monkeypatch):
+    """``bench station --seed S`` draws the same objects and yaws again with other camera noise and samples:
+    S must reach each trial's TrialSpec, and an out-of-range seed is refused before any trial."""
+    from dexgrasp_system.station import trial_runner
+
+    seen = []
+
+    def fake_run_trial(spec, meshcat=None):
+        seen.append(spec.seed)
+        raise trial_runner.TrialSetupError("stop here")
+
+    monkeypatch.setattr(trial_runner, "run_trial", fake_run_trial)
+    rows = bench_station.trial_batch("oracle", "sugar_box", (0.0, 72.0), None, 7)
+    assert seen == [7, 7] and all(r["failure_reason"] == "error: stop here" for r in rows)
+    with pytest.raises(ValueError, match="--seed -1"):
+        bench_station.run(methods=("oracle",), json_path=tmp_path / "s.json", workers=1, seed=-1)
+    assert not (tmp_path / "s.json").exists()

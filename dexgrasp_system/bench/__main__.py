@@ -36,13 +36,14 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=None, help="local Ray CPUs (default: all)")
     ap.add_argument("--steps", type=int, default=None, help="training steps per model (evaluator)")
     ap.add_argument("--trials", type=int, default=None, help="consecutive trials in one process (soak)")
+    ap.add_argument("--seed", type=int, default=None, help="every trial's seed (station; default 0)")
     args = ap.parse_args(argv)
     if args.suite not in SUITES:
         ap.error(f"suite '{args.suite}' is not built yet; available: {', '.join(sorted(SUITES))}")
     module = importlib.import_module(SUITES[args.suite])
     extra = {"methods": tuple(args.methods.split(",")) if args.methods else None, "objects_per_set": args.objects,
              "views": args.views, "yaws": args.yaws, "weights": args.weights, "workers": args.workers,
-             "steps": args.steps, "trials": args.trials}
+             "steps": args.steps, "trials": args.trials, "seed": args.seed}
     accepted = inspect.signature(module.run).parameters
     given = {k: v for k, v in extra.items() if v is not None}
     unsupported = sorted(k for k in given if k not in accepted)

@@ -105,9 +105,9 @@ def split_executed(trials: list[dict]) -> tuple[list[dict], list[dict]]:
     return flat, executed
 
 
-def trial_batch(method: str, obj: str, yaws, weights: str | None) -> list[dict]:
+def trial_batch(method: str, obj: str, yaws, weights: str | None, seed: int = 0) -> list[dict]:
     """``one_trial`` for each yaw, in one process."""
-    return [one_trial(method, obj, y, weights) for y in yaws]
+    return [one_trial(method, obj, y, weights, seed) for y in yaws]
 
 
 def replay_in_grasp_trial(trials: list[dict], protocol: str = "strict") -> None:
@@ -178,7 +178,11 @@ def summarize(trials: list[dict], methods, objects, yaws) -> list[dict]:
 
 def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, ...] | None = None,
         objects_per_set: int | None = None, yaws: int | None = None, weights: str | None = None,
-        workers: int | None = None) -> dict:
+        workers: int | None = None, seed: int = 0) -> dict:
+    """``seed``: every trial's seed (the camera's noise, the planner's samples); another seed is another
+    draw of the same 9 objects x yaws."""
+    if not 0 <= int(seed) < 2**32:
+        raise ValueError(f"--seed {seed} must be in [0, 2**32)")
     if mesh_dir is not None:
         raise ValueError("bench station uses the ycb_like objects; --mesh-dir does not apply")
     methods = tuple(methods or METHODS)
@@ -197,7 +201,8 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
     # Each finished (method, object) batch goes to <stem>.partial.jsonl at once: the same command run
     # again after a cut-off skips the batches already there (bench/checkpoint.py).
     ckpt = BatchCheckpoint(jp.with_name(f"{jp.stem}.partial.jsonl"), {
-        "methods": methods, "objects": objects, "yaws": yaws, "weights": str(weights) if weights else None})
+        "methods": methods, "objects": objects, "yaws": yaws, "weights": str(weights) if weights else None,
+        **({"seed": int(seed)} if seed else {})})
     done = ckpt.done()
     trials: list[dict] = [r for m, o, _ in batches for r in done.get(ckpt.key((m, o)), [])]
     todo = [b for b in batches if ckpt.key(b[:2]) not in done]
@@ -219,13 +224,13 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
 
         with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"), max_tasks_per_child=1) as pool:
             for b in todo:
-                finished(b, pool.submit(trial_batch, *b, weights).result())
+                finished(b, pool.submit(trial_batch, *b, weights, int(seed)).result())
     elif todo:
         from dexgrasp_system.sim.parallel import ensure_ray
 
         ray = ensure_ray(workers)
         task = ray.remote(num_cpus=1, max_calls=1)(trial_batch)
-        pending = {task.remote(*b, weights): b for b in todo}
+        pending = {task.remote(*b, weights, int(seed)): b for b in todo}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             finished(pending.pop(ready[0]), ray.get(ready[0]))
@@ -239,7 +244,8 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
                           f"`{jp.stem}_summary.md`; each executed grasp in the object's frame M: "
                           f"`{jp.stem}_grasps.json`).")
     plot_station(trials, jp.with_suffix(".png"))
-    notes = (f"Columns per object: successes out of {len(yaws)} yaw(s) ({', '.join(f'{y:.0f}' for y in yaws)} deg); "
+    notes = (f"Trial seed {int(seed)}. "
+             f"Columns per object: successes out of {len(yaws)} yaw(s) ({', '.join(f'{y:.0f}' for y in yaws)} deg); "
              "avg_% over all trials. planner_ms: GraspPlanner.plan for 200 grasps, all stages; ik_ms / ik_attempts: "
              "collision-aware IK until the first feasible grasp; medians over trials. real_time_factor: simulated "
              "seconds per wall second of the whole trial. strict_held: executed grasps that hold when re-run in the "
