@@ -3,10 +3,16 @@
 # Units: metres and degrees. W: world, +z up, the table top is z = 0.
 
 # Workspace box in W, [x, y, z]: points outside are dropped before anything else. It must contain
-# the table top around the object (the plane fit needs it) and exclude the robot base; the hand at
-# its home pose hangs above z = 0.24 m, so z_max below that keeps it out of the object clusters.
+# the table top around the object (the plane fit needs it) and exclude the robot base. Its top reaches
+# above any object the station takes: the robot's own points (the hand hangs over the table from
+# z = 0.24 m at its home pose) are removed before this by the self-filter (station/self_filter.py).
+# A top at 0.23 m, as before, cut the last 2 cm off the 25 cm pringles and bleach_cleanser.
 crop_min_W: [0.20, -0.35, -0.03]
-crop_max_W: [0.90, 0.35, 0.23]
+crop_max_W: [0.90, 0.35, 0.45]
+
+# The station's self-filter: camera points within this distance of the robot's collision shapes (its
+# URDFs' spheres, boxes and cylinders, at the measured joint state) are the robot's, not the object's.
+robot_margin_m: 0.015
 
 # Table plane (open3d RANSAC segment_plane).
 plane_distance_threshold_m: 0.004  # inlier distance; points nearer than this above the plane are dropped too

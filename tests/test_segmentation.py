@@ -18,6 +18,7 @@ from dexgrasp_system.perception.segmentation import (
 )
 from dexgrasp_system.station.cloud_source import CloudResult, CloudSource
 from dexgrasp_system.station.scenario import load_scenario
+from dexgrasp_system.station.self_filter import RobotSelfFilter, RobotShapes
 from dexgrasp_system.station.sim_station import make_sim_station, object_default_pose
 
 SEED = 7
@@ -35,12 +36,15 @@ def scene(config):
     station = make_sim_station(scenario)
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
+    robot = builder.AddNamedSystem("self_filter", RobotSelfFilter(RobotShapes(config.robot_margin_m)))
     source = builder.AddNamedSystem("cloud_source", CloudSource(config, X_WC=station.X_WC, seed=SEED))
-    builder.Connect(station.diagram.GetOutputPort("camera0.point_cloud"), source.GetInputPort("point_cloud"))
+    for a, b in (("camera0.point_cloud", "point_cloud"), ("panda.state_estimated", "panda.state"),
+                 ("allegro.state_estimated", "allegro.state")):
+        builder.Connect(station.diagram.GetOutputPort(a), robot.GetInputPort(b))
+    builder.Connect(robot.GetOutputPort("point_cloud"), source.GetInputPort("point_cloud"))
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
-    station_context = station.diagram.GetMyContextFromRoot(context)
-    p_WP = station.diagram.GetOutputPort("camera0.point_cloud").Eval(station_context).xyzs().T.copy()
+    p_WP = robot.GetOutputPort("point_cloud").Eval(robot.GetMyContextFromRoot(context)).xyzs().T.copy()
     from_system = source.GetOutputPort("object_cloud").Eval(source.GetMyContextFromRoot(context))
     cloud = segment_object(p_WP, station.X_WC, config, np.random.default_rng(SEED))
     return dict(scenario=scenario, X_WC=station.X_WC, p_WP=p_WP, cloud=cloud, from_system=from_system)

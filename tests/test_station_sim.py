@@ -414,10 +414,19 @@ def test_noisy_station_cloud_uses_the_miscalibrated_camera_pose(clean_and_noisy)
     # In W, the clouds differ by the calibration error (about a centimetre here), far beyond the noise.
     shift_W = np.linalg.norm(p1_W[both] - p0_W[both], axis=1)
     assert np.median(shift_W) > 8e-3
-    # Perception still finds the object, offset in W by about that much.
-    cfg = load_segmentation_config()
-    o0 = segment_object(p0_W, st0.X_WC, cfg, np.random.default_rng(0))
-    o1 = segment_object(p1_W, st1.X_WC, cfg, np.random.default_rng(0))
+    # Perception (the self-filter at the home pose, then segmentation) still finds the object, offset in W
+    # by about that much.
+    from dexgrasp_system.station.self_filter import RobotShapes
+
+    cfg, sc = load_segmentation_config(), load_scenario()
+    shapes = RobotShapes(cfg.robot_margin_m)
+
+    def off_robot(p):
+        p = p[np.isfinite(p).all(axis=1)]
+        return p[~shapes.on_robot(p, sc.q_home_panda, sc.q_home_allegro)]
+
+    o0 = segment_object(off_robot(p0_W), st0.X_WC, cfg, np.random.default_rng(0))
+    o1 = segment_object(off_robot(p1_W), st1.X_WC, cfg, np.random.default_rng(0))
     offset = np.linalg.norm(o1.X_WO[:3, 3] - o0.X_WO[:3, 3])
     assert 3e-3 < offset < 3e-2
     np.testing.assert_allclose(o1.X_WO[:3, :3], st1.X_WC.rotation().matrix(), atol=1e-12)  # O is parallel to C'

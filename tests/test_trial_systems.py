@@ -151,14 +151,20 @@ def box_observation():
 
     from dexgrasp_system.perception.segmentation import load_segmentation_config
     from dexgrasp_system.station.cloud_source import CloudSource
+    from dexgrasp_system.station.self_filter import RobotSelfFilter, RobotShapes
     from dexgrasp_system.station.sim_station import make_sim_station
 
     scenario = load_scenario()
     station = make_sim_station(scenario)
     builder = DiagramBuilder()
     st = builder.AddNamedSystem("station", station.diagram)
-    src = builder.AddNamedSystem("perception", CloudSource(load_segmentation_config(), X_WC=station.X_WC, seed=0))
-    builder.Connect(st.GetOutputPort(f"{scenario.camera.name}.point_cloud"), src.GetInputPort("point_cloud"))
+    cfg = load_segmentation_config()
+    robot = builder.AddNamedSystem("self_filter", RobotSelfFilter(RobotShapes(cfg.robot_margin_m)))
+    src = builder.AddNamedSystem("perception", CloudSource(cfg, X_WC=station.X_WC, seed=0))
+    for a, b in ((f"{scenario.camera.name}.point_cloud", "point_cloud"), ("panda.state_estimated", "panda.state"),
+                 ("allegro.state_estimated", "allegro.state")):
+        builder.Connect(st.GetOutputPort(a), robot.GetInputPort(b))
+    builder.Connect(robot.GetOutputPort("point_cloud"), src.GetInputPort("point_cloud"))
     diagram = builder.Build()
     sim = Simulator(diagram)
     ctx = sim.get_mutable_context()

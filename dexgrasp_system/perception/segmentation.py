@@ -50,6 +50,7 @@ class SegmentationConfig:
     num_points: int  # output cloud size
     sampling_method: SamplingMethod = "fps"
     random_seed: int = 0  # of the RNG when none is passed in
+    robot_margin_m: float = 0.015  # the station's self-filter: points this near the robot's shapes are its own, m
 
     def __post_init__(self):
         for name in ("crop_min_W", "crop_max_W"):
@@ -73,6 +74,8 @@ class SegmentationConfig:
             raise ValueError(f"SegmentationConfig.{self.ambiguity_ratio=} must lie in (0, 1]")
         if self.sampling_method not in ("fps", "random"):
             raise ValueError(f"SegmentationConfig.{self.sampling_method=} must be 'fps' or 'random'")
+        if not (np.isfinite(self.robot_margin_m) and self.robot_margin_m >= 0):
+            raise ValueError(f"SegmentationConfig.{self.robot_margin_m=} must be a finite distance >= 0 (m)")
         if not np.isfinite(self.table_z_W):
             raise ValueError(f"SegmentationConfig.{self.table_z_W=} must be finite (m)")
 

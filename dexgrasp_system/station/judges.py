@@ -24,6 +24,7 @@ Panda position (7,). A judge keeps no trial state of its own: one judge may serv
 
 from __future__ import annotations
 
+import dataclasses as dc
 import sys
 from collections.abc import Callable
 
@@ -78,17 +79,22 @@ class VisionJudge:
     Fails when segmentation still finds an object on the table (it fell), or when fewer than
     ``min_points`` cloud points lie within ``radius_m`` of where the held object should be: its
     observed centre carried along with the hand, by forward kinematics of the measured arm pose.
-    Weaker than ground truth: the hand's own points near the object count too.
+    Weaker than ground truth: the hand's own points near the object count too. It looks for a fallen
+    object below ``table_region_top_m`` in W only (the perception crop reaches higher, for tall objects,
+    and the hand at the carry pose is in it; station/self_filter.py removes it there, the judge has no
+    hand state).
     """
 
     input_port = "camera0.point_cloud"
 
-    def __init__(self, X_WC, min_points: int = 200, radius_m: float = 0.08, seed: int = 0):
+    def __init__(self, X_WC, min_points: int = 200, radius_m: float = 0.08, seed: int = 0,
+                 table_region_top_m: float = 0.23):
         from pydrake.multibody.plant import MultibodyPlant
 
         from dexgrasp_system import robot_models
 
         self._X_WC, self._min_points, self._radius, self._seed = X_WC, int(min_points), float(radius_m), seed
+        self._table_top = float(table_region_top_m)
         self._plant = MultibodyPlant(0.0)
         robot_models.add_robot(self._plant)
         self._plant.Finalize()
@@ -121,8 +127,10 @@ class VisionJudge:
 
         p_WP = value.xyzs().T
         p_WP = p_WP[np.isfinite(p_WP).all(axis=1)]
+        cfg = load_segmentation_config()
+        cfg = dc.replace(cfg, crop_max_W=(*cfg.crop_max_W[:2], min(cfg.crop_max_W[2], self._table_top)))
         try:
-            segment_object(p_WP, self._X_WC, load_segmentation_config(), np.random.default_rng(self._seed))
+            segment_object(p_WP, self._X_WC, cfg, np.random.default_rng(self._seed))
             return "the camera sees an object on the table"
         except SegmentationError:
             pass

@@ -2,7 +2,8 @@
 rotate -> judge.
 
 The trial is a Diagram whose systems show its data flow:
-  station.camera0.point_cloud -> perception (CloudSource: segmentation, the O frame, the table plane)
+  station.camera0.point_cloud -> self_filter (RobotSelfFilter: the robot's own points out, from its shapes
+  at the measured joint state) -> perception (CloudSource: segmentation, the O frame, the table plane)
   -> planner (GraspPlannerSystem: ranked grasps) -> selector (GraspSelector: table filter, IK, motion)
   -> supervisor (TrialSupervisor: the stages, the trajectories, the judge) -> the station's commands.
 The station is the simulated one or the hardware interface (both export the DESIGN port names). The
@@ -46,6 +47,7 @@ from dexgrasp_system.station.cloud_source import CloudSource
 from dexgrasp_system.station.grasp_selector import GraspSelector
 from dexgrasp_system.station.judges import GroundTruthJudge, VisionJudge
 from dexgrasp_system.station.planner_system import GraspPlannerSystem
+from dexgrasp_system.station.self_filter import RobotSelfFilter, RobotShapes
 from dexgrasp_system.station.supervisor import TrialSupervisor, new_report
 from dexgrasp_system.station.trial_motion import TRIAL_CONFIG, TrialConfig, load_trial_config
 
@@ -137,15 +139,20 @@ def build_trial_diagram(station, scenario, plan: Callable | None = None, config:
     builder = DiagramBuilder()
     st = builder.AddNamedSystem("station", station.diagram)
     model = station.diagram.GetOutputPort(judge.input_port).Allocate() if judge.input_port else None
+    seg = load_segmentation_config()
+    self_filter = builder.AddNamedSystem("self_filter", RobotSelfFilter(RobotShapes(seg.robot_margin_m)))
     perception = builder.AddNamedSystem("perception", CloudSource(
-        load_segmentation_config(), X_WC=station.X_WC, seed=seed, period=cfg.tick_s, background=background))
+        seg, X_WC=station.X_WC, seed=seed, period=cfg.tick_s, background=background))
     planner = builder.AddNamedSystem("planner", GraspPlannerSystem(plan, factory, period=cfg.tick_s,
                                                                    background=background))
     selector = builder.AddNamedSystem("selector", GraspSelector(cfg, scenario.q_home_panda, period=cfg.tick_s,
                                                                 background=background))
     sup = builder.AddNamedSystem("supervisor", TrialSupervisor(cfg, judge, model))
     cam = scenario.camera.name
-    for src, dst in ((st.GetOutputPort(f"{cam}.point_cloud"), perception.GetInputPort("point_cloud")),
+    for src, dst in ((st.GetOutputPort(f"{cam}.point_cloud"), self_filter.GetInputPort("point_cloud")),
+                     (st.GetOutputPort("panda.state_estimated"), self_filter.GetInputPort("panda.state")),
+                     (st.GetOutputPort("allegro.state_estimated"), self_filter.GetInputPort("allegro.state")),
+                     (self_filter.GetOutputPort("point_cloud"), perception.GetInputPort("point_cloud")),
                      (sup.GetOutputPort("observe_trigger"), perception.GetInputPort("trigger")),
                      (perception.GetOutputPort("observed"), planner.GetInputPort("cloud")),
                      (sup.GetOutputPort("plan_trigger"), planner.GetInputPort("trigger")),
