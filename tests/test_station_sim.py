@@ -162,7 +162,7 @@ def test_run_station_hold_json_and_replay(tmp_path, capsys):
                 "ik_attempts", "trial_wall_s", "replay_path"):
         assert key in out
     assert out["object"] == run_station.DEFAULT_OBJECT == "mustard_bottle"
-    assert out["method"] == run_station.DEFAULT_METHOD == "dexs-bps-esr2"
+    assert out["method"] == run_station.DEFAULT_METHOD == "dexs-bps-esr2-ddpms"
     assert out["yaw_deg"] == 30 and out["camera_points_on_object"] > 500
     assert out["panda_max_joint_error_rad"] < 1e-3
     assert out["replay_path"] == str(out_dir / "replay.html") and out["result_path"] == str(out_dir / "result.json")

@@ -42,6 +42,7 @@ from dexgrasp_system.models.registry import BY_PLANNER_ARG, KINDS
 from dexgrasp_system.paths import PACKAGE_DIR
 from dexgrasp_system.planning.methods import (  # noqa: F401 (re-exported: the planner's public names)
     COMPLETE_CLOUD_METHODS,
+    DEFAULT_METHOD,
     FAMILIES,
     FEW_STEPS,
     METHODS,
@@ -260,7 +261,7 @@ class GraspPlanner:
             raise ValueError(f"method {spec.name!r} needs the {' and '.join(missing)} model(s), which this "
                              "planner was not given (load trained weights, e.g. GraspPlanner.from_pretrained)")
 
-    def plan(self, p_OP, num_grasps: int = 200, method: str = "dexs-bps-esr2", seed: int = 0,
+    def plan(self, p_OP, num_grasps: int = 200, method: str = DEFAULT_METHOD, seed: int = 0,
              support_plane_O=None) -> PlanResult:
         """Cloud p_OP (N, 3), metres in O (segmented, centred at its centroid) -> num_grasps grasps.
         ``support_plane_O``: the table [a, b, c, d] in O (a x + b y + c z + d = 0, normal up), which the

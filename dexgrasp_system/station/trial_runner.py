@@ -20,10 +20,11 @@ import numpy as np
 
 from dexgrasp_system import paths
 from dexgrasp_system.drake_release import return_freed_memory
+from dexgrasp_system.planning.methods import DEFAULT_METHOD as PLANNER_DEFAULT_METHOD
 from dexgrasp_system.station.oracle import ORACLE_METHODS
 
 DEFAULT_OBJECT = "mustard_bottle"
-DEFAULT_METHOD = "dexs-bps-esr2"
+DEFAULT_METHOD = PLANNER_DEFAULT_METHOD  # planning/methods.py says why
 SCENARIO_OBJECT = "box"  # object="box": the object exactly as the station YAML describes it
 # Planners of the station itself, not of GraspPlanner: the learning-free stand-in, and the execution
 # ceiling (station/oracle.py: the dataset's own held grasps; simulation only).
