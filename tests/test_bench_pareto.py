@@ -55,3 +55,45 @@ def test_timing_warms_each_planner_then_takes_the_median_of_the_repeats(monkeypa
     assert t["m1@x=1"]["ms_200"] == pytest.approx(500.0) and t["m1@x=1"]["stages"]["sample"] == pytest.approx(20.0)
     with pytest.raises(ValueError, match="repeats"):
         pareto.time_methods(lambda m: (Planner(), m), ("m",), np.zeros((8, 3)), repeats=0)
+
+
+def _report(commit, rows):
+    return {"suite": "grasps", "git_commit": commit, "rows": rows}
+
+
+def _row(method, protocol, s, ms, n=480, set_="test"):
+    return {"protocol": protocol, "set": set_, "method": method, "num_grasps": n, "success_rate": s, "ms_200": ms}
+
+
+def test_merged_runs_give_one_front_and_a_disagreeing_anchor_is_refused(tmp_path):
+    """Two runs that share an anchor method with identical rows merge into one table; the fast, good method of
+    the second run dominates the first run's slow one. Runs whose shared rows differ (other objects or
+    weights), or that share nothing, are refused."""
+    from dexgrasp_system.bench import pareto
+
+    a = _report("aaa", [_row("anchor", p, 0.30, 1600, set_=st) for p in ("strict", "dexdiffuser")
+                        for st in ("test", "egad_like")]
+                + [_row("slow_bad", p, 0.20, 2000, set_=st) for p in ("strict", "dexdiffuser")
+                   for st in ("test", "egad_like")])
+    b = _report("bbb", [_row("anchor", p, 0.30, 1610, set_=st) for p in ("strict", "dexdiffuser")
+                        for st in ("test", "egad_like")]
+                + [_row("fast_good", p, 0.40, 100, set_=st) for p in ("strict", "dexdiffuser")
+                   for st in ("test", "egad_like")])
+    rows, times = pareto.merge_runs([a, b])
+    assert times == {"anchor": {"ms_200": 1600.0}, "slow_bad": {"ms_200": 2000.0}, "fast_good": {"ms_200": 100.0}}
+    prows = pareto.pareto_rows(rows, times)
+    on = {(r["protocol"], r["method"]) for r in prows if r["on_front"]}
+    assert on == {("strict", "fast_good"), ("dexdiffuser", "fast_good")}
+    bad = _report("ccc", [_row("anchor", "strict", 0.31, 1600)])
+    with pytest.raises(ValueError, match="disagree on \\('strict', 'test', 'anchor'\\)"):
+        pareto.merge_runs([a, bad])
+    with pytest.raises(ValueError, match="share no method"):
+        pareto.merge_runs([a, _report("ddd", [_row("other", "strict", 0.1, 10)])])
+    import json
+
+    for name, rep in (("a", a), ("b", b)):
+        (tmp_path / f"{name}.json").write_text(json.dumps(rep))
+    assert pareto.main([str(tmp_path / "a.json"), str(tmp_path / "b.json"), "--out", str(tmp_path / "m")]) == 0
+    md = (tmp_path / "m.md").read_text()
+    assert "| fast_good | 100 | 40.0 * | 40.0 * |" in md and (tmp_path / "m.png").stat().st_size > 0
+    assert pareto.main([str(tmp_path / "a.json"), str(tmp_path / "missing.json"), "--out", str(tmp_path / "x")]) == 1

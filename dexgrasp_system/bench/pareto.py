@@ -112,3 +112,69 @@ def plot_pareto(prows: list[dict], path: str | Path) -> Path:
         ax.grid(alpha=0.3)
     fig.suptitle("bench grasps: quality against planning time (red: the Pareto front)")
     return save_figure(fig, path)
+
+
+def merge_runs(reports: list[dict]) -> tuple[list[dict], dict[str, dict]]:
+    """The grasp rows and the ``{method: {"ms_200": ms}}`` times of several ``bench grasps`` reports run on the
+    same objects and views, as one run would give them. Runs are deterministic for a given object list and
+    weights, so every (protocol, set, method) that two runs share must have the same ``num_grasps`` and
+    ``success_rate``: that shared anchor (e.g. ``dexs-bps`` in each) is the check, and a ValueError names the
+    first row that differs, or says that the runs share no method. A method's time is from the first run
+    that has it (its own run's warm planner, one thread)."""
+    if len(reports) < 2:
+        raise ValueError("merge_runs needs at least two bench grasps reports")
+    seen: dict[tuple, tuple] = {}
+    rows, times, shared = [], {}, set()
+    for k, rep in enumerate(reports):
+        for r in rep["rows"]:
+            key = (r["protocol"], r["set"], r["method"])
+            val = (r.get("num_grasps"), r.get("success_rate"))
+            if key in seen:
+                if seen[key][0] != val:
+                    raise ValueError(f"report {k} and report {seen[key][1]} disagree on {key}: {val} against "
+                                     f"{seen[key][0]}: not the same objects, views or weights")
+                shared.add(r["method"])
+                continue
+            seen[key] = (val, k)
+            rows.append(r)
+            if r.get("ms_200") is not None:
+                times.setdefault(r["method"], {"ms_200": float(r["ms_200"])})
+    if not shared:
+        raise ValueError("the reports share no method, so nothing shows they ran on the same objects and views")
+    return rows, times
+
+
+def main(argv=None) -> int:
+    """``python -m dexgrasp_system.bench.pareto A.json B.json ... --out STEM``: one Pareto table and plot of
+    several bench grasps reports on the same objects (merge_runs); writes STEM.md and STEM.png."""
+    import argparse
+    import json
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m dexgrasp_system.bench.pareto", description=main.__doc__)
+    ap.add_argument("reports", nargs="+", help="bench grasps JSON reports")
+    ap.add_argument("--out", required=True, help="output stem (STEM.md, STEM.png)")
+    args = ap.parse_args(argv)
+    try:
+        reports = [json.loads(Path(p).read_text()) for p in args.reports]
+        rows, times = merge_runs(reports)
+    except (OSError, ValueError, KeyError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    prows = pareto_rows(rows, times)
+    out = Path(args.out)
+    runs = "; ".join(f"`{p}` at `{r.get('git_commit')}`" for p, r in zip(args.reports, reports, strict=True))
+    shared = sorted({r["method"] for r in reports[0]["rows"]} & {r["method"] for rep in reports[1:]
+                                                                   for r in rep["rows"]})
+    cmd = " ".join(["python -m dexgrasp_system.bench.pareto", *(sys.argv[1:] if argv is None else argv)])
+    text = (f"### Quality against time, merged\n\n`{cmd}`: {runs}. Shared rows agree exactly "
+            f"({', '.join(shared)}), so the runs drew the same objects and views; each method's ms are from its "
+            f"own run.\n\n{pareto_table(prows)}\n")
+    out.with_suffix(".md").write_text(text)
+    plot_pareto(prows, out.with_suffix(".png"))
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
