@@ -23,6 +23,20 @@ def shapes():
     return RobotShapes(MARGIN)
 
 
+def _robot_at(q_panda, q_hand):
+    """A plant of the robot and a context at (q_panda, q_hand), for placing test points on its bodies."""
+    builder = DiagramBuilder()
+    plant, _ = add_plant_and_scene_graph(builder)
+    robot_models.add_robot(plant)
+    plant.Finalize()
+    ctx = plant.CreateDefaultContext()
+    q = plant.GetPositions(ctx)
+    q[robot_models.position_indices(plant, robot_models.PANDA_JOINT_NAMES)] = q_panda
+    q[robot_models.position_indices(plant, ALLEGRO_JOINT_NAMES)] = q_hand
+    plant.SetPositions(ctx, q)
+    return plant, ctx
+
+
 def _drake_distances(q_panda, q_hand, p_WP):
     """Each point's smallest signed distance to the robot's collision geometry (Panda, mount, Allegro), by
     SceneGraph's own ComputeSignedDistanceToPoint: the independent reference."""
@@ -55,15 +69,7 @@ def test_points_on_the_robot_match_drakes_signed_distances(shapes):
     q_panda = np.array(sc.q_home_panda) + rng.uniform(-0.3, 0.3, 7)
     q_hand = np.array(sc.q_home_allegro) + rng.uniform(0.0, 0.4, 16)
     # Points around the hand and the arm, many within a few cm of a surface.
-    builder = DiagramBuilder()
-    plant, _ = add_plant_and_scene_graph(builder)
-    robot_models.add_robot(plant)
-    plant.Finalize()
-    ctx = plant.CreateDefaultContext()
-    q = plant.GetPositions(ctx)
-    q[robot_models.position_indices(plant, robot_models.PANDA_JOINT_NAMES)] = q_panda
-    q[robot_models.position_indices(plant, ALLEGRO_JOINT_NAMES)] = q_hand
-    plant.SetPositions(ctx, q)
+    plant, ctx = _robot_at(q_panda, q_hand)
     centres = [plant.EvalBodyPoseInWorld(ctx, plant.GetBodyByName(n)).translation()
                for n in ("palm_link", "link_3_tip", "link_15_tip", "panda_link5", "panda_link7")]
     p = np.concatenate([c + rng.normal(scale=0.04, size=(300, 3)) for c in centres])
@@ -78,15 +84,7 @@ def test_the_filter_drops_the_hand_and_keeps_a_tall_object_whole(shapes):
     """At the observe (home) pose: points on the hand go, every point of a 25 cm can beside it stays."""
     sc = load_scenario()
     rng = np.random.default_rng(1)
-    builder = DiagramBuilder()
-    plant, _ = add_plant_and_scene_graph(builder)
-    robot_models.add_robot(plant)
-    plant.Finalize()
-    ctx = plant.CreateDefaultContext()
-    q = plant.GetPositions(ctx)
-    q[robot_models.position_indices(plant, robot_models.PANDA_JOINT_NAMES)] = sc.q_home_panda
-    q[robot_models.position_indices(plant, ALLEGRO_JOINT_NAMES)] = sc.q_home_allegro
-    plant.SetPositions(ctx, q)
+    plant, ctx = _robot_at(sc.q_home_panda, sc.q_home_allegro)
     X_WP: RigidTransform = plant.EvalBodyPoseInWorld(ctx, plant.GetBodyByName("palm_link"))
     palm = X_WP.multiply(rng.uniform([-0.02, -0.05, -0.09], [0.0, 0.05, 0.0], size=(200, 3)).T).T
     theta, z = rng.uniform(0, 2 * np.pi, 500), rng.uniform(0.0, 0.25, 500)
