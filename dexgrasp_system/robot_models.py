@@ -123,15 +123,11 @@ def instance_state_selector(plant: MultibodyPlant, instance: ModelInstanceIndex,
     return S
 
 
-def desired_state_selector(plant: MultibodyPlant, instance: ModelInstanceIndex, names,
-                           with_velocity: bool = False) -> np.ndarray:
-    """D with x_desired (actuator order, [q; v]) = D @ x_named: D (2n, n) from q_named with zero desired
-    velocity, or with ``with_velocity`` D (2n, 2n) from [q_named; v_named]."""
+def desired_state_selector(plant: MultibodyPlant, instance: ModelInstanceIndex, names) -> np.ndarray:
+    """D (2n, n) with x_desired (actuator order, [q; v]) = D @ q_named, zero desired velocity."""
     order = [plant.get_joint_actuator(a).joint().name() for a in _actuators(plant, instance)]
     n = len(names)
-    D = np.zeros((2 * n, 2 * n if with_velocity else n))
+    D = np.zeros((2 * n, n))
     for k, name in enumerate(order):
         D[k, list(names).index(name)] = 1
-        if with_velocity:
-            D[n + k, n + list(names).index(name)] = 1
     return D

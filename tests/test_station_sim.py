@@ -74,40 +74,6 @@ def test_controller_pulls_a_displaced_arm_back_and_names_map_correctly(station):
     assert np.abs(others).max() < 0.02
 
 
-def test_the_arm_tracks_a_moving_command_without_the_pd_lag():
-    """A joint-space ramp at 0.3 rad/s on every Panda joint. A joint PD with zero desired velocity trails
-    such a ramp by kd / kp x v (the analytic steady-state lag: 0.06 rad on panda_joint7 with its gains in
-    controllers/sim_gains.yaml); the station feeds the command's derivative as the desired velocity, so it
-    must trail by far less, and end on the command."""
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
-    from pydrake.trajectories import PiecewisePolynomial
-
-    sc = load_scenario()
-    st = make_sim_station(sc)
-    q0, v = np.array(sc.q_home_panda), 0.3
-    ramp = PiecewisePolynomial.FirstOrderHold([0.0, 0.2, 1.2, 2.0], np.stack([q0, q0, q0 + v, q0 + v], axis=1))
-    builder = DiagramBuilder()
-    station = builder.AddSystem(st.diagram)
-    src = builder.AddSystem(TrajectorySource(ramp))
-    builder.Connect(src.get_output_port(), station.GetInputPort("panda.position_commanded"))
-    hand = builder.AddSystem(ConstantVectorSource(np.array(sc.q_home_allegro)))
-    builder.Connect(hand.get_output_port(), station.GetInputPort("allegro.position_commanded"))
-    diagram = builder.Build()
-    sim = Simulator(diagram)
-    ctx = sim.get_mutable_context()
-    sim.AdvanceTo(1.0)  # mid-ramp, 0.8 s after it started
-    q = station.GetOutputPort("panda.state_estimated").Eval(station.GetMyContextFromRoot(ctx))[:7]
-    lag = ramp.value(1.0)[:, 0] - q
-    gains = robot_models.load_gains(sc.resolve(sc.gains))["panda"]
-    pd_lag = np.array([gains[n][1] / gains[n][0] * v for n in robot_models.PANDA_JOINT_NAMES])
-    assert pd_lag[6] == pytest.approx(0.06)
-    assert np.all(np.abs(lag) < 0.2 * pd_lag), (lag, pd_lag)
-    sim.AdvanceTo(2.0)
-    q = station.GetOutputPort("panda.state_estimated").Eval(station.GetMyContextFromRoot(ctx))[:7]
-    assert np.abs(q - (q0 + v)).max() < 2e-3
-
-
 def test_camera_sees_the_object_in_world_frame(station):
     sim = Simulator(station.diagram)
     ctx = sim.get_mutable_context()

@@ -36,7 +36,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.perception import DepthImageToPointCloud
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantValueSource, MatrixGain, StateInterpolatorWithDiscreteDerivative
+from pydrake.systems.primitives import ConstantValueSource, MatrixGain
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, PixelType, RgbdSensor
 
 from dexgrasp_system import robot_models, robot_visuals
@@ -202,24 +202,12 @@ def make_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
     gravity = builder.AddNamedSystem("gravity_compensation", GravityCompensation(plant))
     builder.Connect(plant.get_state_output_port(), gravity.get_input_port(0))
     builder.Connect(gravity.get_output_port(0), plant.get_actuation_input_port())
-    # The arm tracks its position stream as Franka's own controller does: the desired velocity is the
-    # stream's discrete derivative (as Drake's manipulation station does for its arm). With zero desired
-    # velocity the joint PD lags by kd / kp x velocity (0.2 s x 1 rad/s on panda_joint7), and the hand
-    # sweeps centimetres off the path that was checked for collisions. The hand keeps the grasp trial's
-    # zero desired velocity (sim/trial.py), so that it closes as there.
     for prefix, instance, names in (("panda", instances.panda, robot_models.PANDA_JOINT_NAMES),
                                     ("allegro", instances.allegro, ALLEGRO_JOINT_NAMES)):
-        with_velocity = prefix == "panda"
-        D = builder.AddNamedSystem(f"{prefix}.desired_state", MatrixGain(
-            robot_models.desired_state_selector(plant, instance, names, with_velocity=with_velocity)))
+        D = builder.AddNamedSystem(f"{prefix}.desired_state",
+                                   MatrixGain(robot_models.desired_state_selector(plant, instance, names)))
         builder.Connect(D.get_output_port(), plant.get_desired_state_input_port(instance))
-        if with_velocity:
-            diff = builder.AddNamedSystem(f"{prefix}.command_derivative", StateInterpolatorWithDiscreteDerivative(
-                len(names), scenario.time_step, suppress_initial_transient=True))
-            builder.Connect(diff.get_output_port(), D.get_input_port())
-            builder.ExportInput(diff.get_input_port(), f"{prefix}.position_commanded")
-        else:
-            builder.ExportInput(D.get_input_port(), f"{prefix}.position_commanded")
+        builder.ExportInput(D.get_input_port(), f"{prefix}.position_commanded")
         S = builder.AddNamedSystem(f"{prefix}.state_by_name",
                                    MatrixGain(robot_models.instance_state_selector(plant, instance, names)))
         builder.Connect(plant.get_state_output_port(instance), S.get_input_port())
