@@ -101,7 +101,18 @@ def test_the_filter_drops_the_hand_and_keeps_a_tall_object_whole(shapes):
     assert len(kept) == 500
     np.testing.assert_allclose(np.sort(kept[:, 2]), np.sort(can[:, 2]), atol=1e-6)
     # The workspace crop keeps the can's top now that the hand is removed by shape, not by height.
-    assert load_segmentation_config().crop_max_W[2] > can[:, 2].max()
+    cfg = load_segmentation_config()
+    assert cfg.crop_max_W[2] > can[:, 2].max()
+    # With the workspace box applied first, a point outside it goes too, and the can stays whole.
+    far = np.array([[0.0, 0.0, 1.5]])
+    cloud2 = PointCloud(len(can) + 1, Fields(BaseField.kXYZs))
+    cloud2.mutable_xyzs()[:] = np.concatenate([can, far]).T
+    f2 = RobotSelfFilter(shapes, (cfg.crop_min_W, cfg.crop_max_W))
+    ctx2 = f2.CreateDefaultContext()
+    f2.GetInputPort("point_cloud").FixValue(ctx2, cloud2)
+    f2.GetInputPort("panda.state").FixValue(ctx2, np.concatenate([sc.q_home_panda, np.zeros(7)]))
+    f2.GetInputPort("allegro.state").FixValue(ctx2, np.concatenate([sc.q_home_allegro, np.zeros(16)]))
+    assert len(f2.GetOutputPort("point_cloud").Eval(ctx2).xyzs().T) == len(can)
 
 
 def test_bad_margins_are_refused():

@@ -11,7 +11,8 @@ Ports
   inputs   point_cloud   (abstract pydrake.perception.PointCloud, in W), e.g. ``camera0.point_cloud``
            panda.state   (14) the arm's estimated [q; v]
            allegro.state (32) the hand's estimated [q; v], by joint name
-  output   point_cloud   (abstract PointCloud, in W) the finite points that are not on the robot
+  output   point_cloud   (abstract PointCloud, in W) the finite points in the workspace that are not on the
+                         robot
 """
 
 from __future__ import annotations
@@ -101,11 +102,15 @@ class RobotShapes:
 
 
 class RobotSelfFilter(ReleasableLeafSystem):
-    """See the module docstring. ``shapes``: a RobotShapes (its margin is the filter's)."""
+    """See the module docstring. ``shapes``: a RobotShapes (its margin is the filter's). ``workspace``: the
+    perception crop box ``(min_W, max_W)``, applied first (segmentation drops the points outside it anyway):
+    it cuts the points the shapes are tested against from about 130 000 to 52 000 at the home pose, and the
+    filter's time from 277 to 40 ms. On the hardware the filter runs when perception takes its observation."""
 
-    def __init__(self, shapes: RobotShapes):
+    def __init__(self, shapes: RobotShapes, workspace=None):
         super().__init__()
         self._shapes = shapes
+        self._box = None if workspace is None else (np.asarray(workspace[0], float), np.asarray(workspace[1], float))
         self._cloud = self.DeclareAbstractInputPort("point_cloud", AbstractValue.Make(PointCloud(0)))
         self._panda = self.DeclareVectorInputPort("panda.state", 14)
         self._hand = self.DeclareVectorInputPort("allegro.state", 32)
@@ -114,6 +119,8 @@ class RobotSelfFilter(ReleasableLeafSystem):
     def _calc(self, context, output):
         p = self._cloud.Eval(context).xyzs().T
         p = p[np.isfinite(p).all(axis=1)]
+        if self._box is not None:
+            p = p[np.all((p >= self._box[0]) & (p <= self._box[1]), axis=1)]
         keep = p[~self._shapes.on_robot(p, self._panda.Eval(context)[:7], self._hand.Eval(context)[:16])]
         cloud = PointCloud(len(keep), Fields(BaseField.kXYZs))
         cloud.mutable_xyzs()[:] = keep.T.astype(np.float32)
