@@ -107,7 +107,7 @@ def test_the_filter_drops_the_hand_and_keeps_a_tall_object_whole(shapes):
     far = np.array([[0.0, 0.0, 1.5]])
     cloud2 = PointCloud(len(can) + 1, Fields(BaseField.kXYZs))
     cloud2.mutable_xyzs()[:] = np.concatenate([can, far]).T
-    f2 = RobotSelfFilter(shapes, (cfg.crop_min_W, cfg.crop_max_W))
+    f2 = RobotSelfFilter(shapes, cfg)
     ctx2 = f2.CreateDefaultContext()
     f2.GetInputPort("point_cloud").FixValue(ctx2, cloud2)
     f2.GetInputPort("panda.state").FixValue(ctx2, np.concatenate([sc.q_home_panda, np.zeros(7)]))

@@ -35,8 +35,8 @@ SOLVER_SUFFIXES = tuple(f"-{k}" for k in FEW_STEP_SCHEDULERS)
 # The planner's and the station's default: DexS-BPS-ESR-2 on 5 strided ancestral (DDPM) steps. Side by side
 # with the paper's 100 steps (bench grasps, 24 test + 24 egad_like objects, 2 views x 20 grasps): 34.8 %
 # under strict against 26.1 %, 99.5 % under dexdiffuser against 99.4 %, in 96 ms for 200 grasps against
-# 1387. In the station (9 objects x 5 yaws x 2 seeds) it holds a few trials of 90 fewer than DDPM-100,
-# within the noise. README "Planning time" and "bench station" give the runs.
+# 1387. In the station (9 objects x 5 yaws x 2 seeds) it is level with DDPM-100 within the noise (68
+# against 66 of 90 trials on the code that made it the default). README "Planning time" and "bench station".
 DEFAULT_METHOD = "dexs-bps-esr2-ddpms"
 
 

@@ -140,8 +140,7 @@ def build_trial_diagram(station, scenario, plan: Callable | None = None, config:
     st = builder.AddNamedSystem("station", station.diagram)
     model = station.diagram.GetOutputPort(judge.input_port).Allocate() if judge.input_port else None
     seg = load_segmentation_config()
-    self_filter = builder.AddNamedSystem("self_filter", RobotSelfFilter(RobotShapes(seg.robot_margin_m),
-                                                                         (seg.crop_min_W, seg.crop_max_W)))
+    self_filter = builder.AddNamedSystem("self_filter", RobotSelfFilter(RobotShapes(seg.robot_margin_m), seg))
     perception = builder.AddNamedSystem("perception", CloudSource(
         seg, X_WC=station.X_WC, seed=seed, period=cfg.tick_s, background=background))
     planner = builder.AddNamedSystem("planner", GraspPlannerSystem(plan, factory, period=cfg.tick_s,

@@ -26,6 +26,7 @@ from pydrake.perception import BaseField, Fields, PointCloud
 from dexgrasp_system import paths, robot_models
 from dexgrasp_system.drake_release import ReleasableLeafSystem, add_plant_and_scene_graph
 from dexgrasp_system.hand.kinematics import ALLEGRO_JOINT_NAMES
+from dexgrasp_system.perception.segmentation import SegmentationConfig, crop_to_workspace
 
 
 class RobotShapes:
@@ -95,22 +96,24 @@ class RobotShapes:
                 axial = np.maximum(np.abs(p_G[:, 2]) - size[1], 0.0)
                 inside = np.hypot(radial, axial) <= m
             else:  # capsule: distance to its axis segment
-                seg = p_G - np.stack([0 * p_G[:, 0], 0 * p_G[:, 0], np.clip(p_G[:, 2], -size[1], size[1])], 1)
-                inside = np.linalg.norm(seg, axis=1) <= size[0] + m
+                off_axis = p_G.copy()
+                off_axis[:, 2] -= np.clip(p_G[:, 2], -size[1], size[1])
+                inside = np.linalg.norm(off_axis, axis=1) <= size[0] + m
             hit[np.flatnonzero(near)[inside]] = True
         return hit
 
 
 class RobotSelfFilter(ReleasableLeafSystem):
     """See the module docstring. ``shapes``: a RobotShapes (its margin is the filter's). ``workspace``: the
-    perception crop box ``(min_W, max_W)``, applied first (segmentation drops the points outside it anyway):
+    perception config whose crop box is applied first (perception/segmentation.crop_to_workspace, which
+    segmentation applies anyway):
     it cuts the points the shapes are tested against from about 130 000 to 52 000 at the home pose, and the
     filter's time from 277 to 40 ms. On the hardware the filter runs when perception takes its observation."""
 
-    def __init__(self, shapes: RobotShapes, workspace=None):
+    def __init__(self, shapes: RobotShapes, workspace: SegmentationConfig | None = None):
         super().__init__()
         self._shapes = shapes
-        self._box = None if workspace is None else (np.asarray(workspace[0], float), np.asarray(workspace[1], float))
+        self._workspace = workspace
         self._cloud = self.DeclareAbstractInputPort("point_cloud", AbstractValue.Make(PointCloud(0)))
         self._panda = self.DeclareVectorInputPort("panda.state", 14)
         self._hand = self.DeclareVectorInputPort("allegro.state", 32)
@@ -118,9 +121,7 @@ class RobotSelfFilter(ReleasableLeafSystem):
 
     def _calc(self, context, output):
         p = self._cloud.Eval(context).xyzs().T
-        p = p[np.isfinite(p).all(axis=1)]
-        if self._box is not None:
-            p = p[np.all((p >= self._box[0]) & (p <= self._box[1]), axis=1)]
+        p = p[np.isfinite(p).all(axis=1)] if self._workspace is None else crop_to_workspace(p, self._workspace)
         keep = p[~self._shapes.on_robot(p, self._panda.Eval(context)[:7], self._hand.Eval(context)[:16])]
         cloud = PointCloud(len(keep), Fields(BaseField.kXYZs))
         cloud.mutable_xyzs()[:] = keep.T.astype(np.float32)
