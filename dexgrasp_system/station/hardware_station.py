@@ -35,7 +35,9 @@ command senders publish from the first step: start the Simulator only once a sta
 (``wait_for_status``), so that nothing commands zeros.
 
 The LCM instance is a collaborator. If it is an ``LcmInterfaceSystem`` (already in a parent
-diagram), this diagram uses it as is; otherwise an ``LcmInterfaceSystem`` is added here to pump it.
+diagram), this diagram uses it as is; otherwise an ``LcmPump`` is added here to pump it
+(station/lcm_pump.py: Python handlers on the bus, such as a message counter, are then safe beside the
+planner's worker thread; under Drake's own ``LcmInterfaceSystem`` they crash the process).
 """
 
 from __future__ import annotations
@@ -135,9 +137,12 @@ def link_report(station: HardwareStation, context) -> dict:
 
 def pumped_lcm(builder: DiagramBuilder, lcm):
     """The LCM interface for this diagram's publishers and subscribers (see the module docstring)."""
+    from dexgrasp_system.station.lcm_pump import LcmPump
+
     if isinstance(lcm, LcmInterfaceSystem):
         return lcm
-    return builder.AddNamedSystem("lcm", LcmInterfaceSystem(lcm))
+    builder.AddNamedSystem("lcm", LcmPump(lcm))
+    return lcm
 
 
 def make_hardware_station(scenario: Scenario, lcm) -> HardwareStation:

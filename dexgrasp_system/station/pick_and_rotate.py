@@ -24,8 +24,9 @@ How it runs on each station
                    behind the same LCM messages) is a second Diagram with its own Simulator on the same
                    in-process ``memq://`` DrakeLcm. The two are advanced alternately in steps of
                    ``hardware.command_period`` (emulator first), each pumping the shared LCM through its
-                   own LcmInterfaceSystem, so every status is at most one step old when the trial sees
-                   it and every command reaches the emulator one step later. The judge reads the
+                   own LcmPump (station/lcm_pump.py; the loop also pumps it before each piece), so every
+                   status is at most one step old when the trial sees it and every command reaches the
+                   emulator one step later. The judge reads the
                    emulator's ground truth. ``stall_emulator_at`` (trial seconds) stops advancing the
                    emulator from then on: its robot freezes and its status stops (the watchdog test).
     (no emulator)  on the robot: the Simulator runs at real time (target_realtime_rate 1).
@@ -329,6 +330,8 @@ def _run(td: TrialDiagram, station, scenario, cfg: TrialConfig, meshcat, emulato
             emu_sim.AdvanceTo(t_next + emu_offset)
         if link is not None:
             link.deliver()
+        if hardware:  # what arrived since the last piece is seen from this piece's first step (lcm_pump)
+            station.lcm.HandleSubscriptions(0)
         sim.AdvanceTo(t_next)
         if link is not None:
             link.forward_commands()
