@@ -98,3 +98,48 @@ def test_bad_arguments_and_corrupt_files_are_named(small_root, tiny_weights, cap
         s = sampled.run_sampled(small_root, ("train",), "dexs-bps-ddim", tiny_weights, views=1, grasps=2,
                                 progress=False)
     assert s["done"] == 1  # the corrupt file was redone
+
+
+class _TwoSourceViews:
+    """A view source with one object, 2 views, 3 shard grasps and 2 sampled ones (no rendering)."""
+
+    def __init__(self):
+        from types import SimpleNamespace
+
+        rng = np.random.default_rng(0)
+        self.g = rng.normal(size=(5, 25)).astype(np.float32)
+        self.g[:, 3:9] = [1, 0, 0, 0, 1, 0]  # a valid 6D rotation
+        self.obj = SimpleNamespace(labels=np.array([1, 0, 0, 1, 0], bool), source=np.array([0, 0, 1, SAMPLED_CODE,
+                                   SAMPLED_CODE], np.uint8), X_MC=[None, None])
+        self.clouds = {v: rng.normal(scale=0.05, size=(256, 3)).astype(np.float32) for v in range(2)}
+
+    def object_grasps(self, o):
+        return self.obj
+
+    def cloud(self, o, v):
+        return self.clouds[v], None
+
+    def grasps_in_O(self, o, v):
+        return self.g
+
+
+def test_sampled_repeat_lists_the_planners_grasps_k_times_in_the_training_table_only():
+    from dexgrasp_system.train.config import TrainConfig
+    from dexgrasp_system.train.data import build_table
+
+    src, bps = _TwoSourceViews(), BpsBasis.make(K, 0.2, 0)
+    normalizer = GraspNormalizer.from_kinematics(allegro_kinematics())
+    once = build_table(src, ["o"], bps, normalizer, positives_only=False)
+    thrice = build_table(src, ["o"], bps, normalizer, positives_only=False, sampled_repeat=3)
+    assert len(once) == 2 * 5 and len(thrice) == 2 * (3 + 3 * 2)
+    # per view: the shard's three grasps once, then each sampled grasp three times, with its own label
+    x1, x3 = once.x[:5], thrice.x[:9]
+    assert torch.equal(x3[:3], x1[:3])
+    assert torch.equal(x3[3:6], x1[3:4].expand(3, -1)) and torch.equal(x3[6:9], x1[4:5].expand(3, -1))
+    assert thrice.label[:9].tolist() == [1, 0, 0, 1, 1, 1, 0, 0, 0]
+    assert (thrice.view_row[:9] == 0).all() and (thrice.view_row[9:] == 1).all()
+    with pytest.raises(ValueError, match="sampled_repeat"):
+        build_table(src, ["o"], bps, normalizer, positives_only=False, sampled_repeat=0)
+    with pytest.raises(ValueError, match="for the evaluators"):
+        TrainConfig(model="sampler", sampled_repeat=4)
+    assert TrainConfig(model="evaluator", sampled_repeat=4).sampled_repeat == 4

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dexgrasp_system.data.manifest import default_root
-from dexgrasp_system.data.oracle_grasps import read_oracle_grasps, write_oracle_grasps
+from dexgrasp_system.data.oracle_grasps import merge_oracle_grasps, read_oracle_grasps, write_oracle_grasps
 from dexgrasp_system.data.shards import find_shards, read_shard
 from dexgrasp_system.grasp.frames import grasp_poses
 from dexgrasp_system.station.oracle import OracleError, held_grasps_M, oracle_plan_factory
@@ -41,6 +41,28 @@ def test_held_grasps_are_the_shards_strict_positives_best_energy_first(tmp_path)
     assert read_oracle_grasps("cracker_box", root)["grasps_M"].shape == (1, 25)
     g2 = held_grasps_M("cracker_box", root)
     assert len(g2) == len(held) + 1 and np.allclose(g2[0], held[0] + 0.001, atol=1e-6)
+
+
+def _supplement(g, energy):
+    return {"grasps_M": np.asarray(g, np.float32), "energy_total": np.asarray(energy, np.float32),
+            "pen_m": np.zeros(len(g), np.float32), "counts": np.array([8, 4, 2, len(g)], np.int32)}
+
+
+def test_an_appended_synthesis_run_adds_to_the_supplement_and_loses_nothing(tmp_path):
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(3, 25)), rng.normal(size=(2, 25))
+    old, new = _supplement(a, [1.0, 2.0, 3.0]), _supplement(np.concatenate([b, a[:1]]), [0.5, 0.7, 1.0])
+    merged = merge_oracle_grasps(old, new)
+    # the old grasps first, in their order; the new ones after; the repeated one once
+    np.testing.assert_array_equal(merged["grasps_M"], np.concatenate([a, b]).astype(np.float32))
+    np.testing.assert_array_equal(merged["energy_total"], np.float32([1.0, 2.0, 3.0, 0.5, 0.7]))
+    np.testing.assert_array_equal(merged["counts"], [16, 8, 4, 6])
+    assert merge_oracle_grasps(None, new) == new
+    with pytest.raises(ValueError, match="fields"):
+        merge_oracle_grasps(old, {k: v for k, v in new.items() if k != "pen_m"})
+    write_oracle_grasps("cracker_box", merged, tmp_path)
+    back = read_oracle_grasps("cracker_box", tmp_path)
+    assert all(np.array_equal(back[k], merged[k]) for k in merged)
 
 
 def test_the_oracle_names_what_it_cannot_do(tmp_path):

@@ -11,6 +11,11 @@ simulated under ``strict``; the held ones are written to ``data/grasps/oracle/<o
 (grasps_M, energy_total, pen_m), which the oracle reads after the object's shard. Committed, small.
 
     python -m dexgrasp_system.data.oracle_grasps --objects metal_mug,toy_plane --num 64
+    python -m dexgrasp_system.data.oracle_grasps --objects toy_plane --num 1536 --seed 2 --append
+
+``--append`` adds a run (use a new ``--seed``) to the object's supplement instead of replacing it; its
+``counts`` are then the sums over the runs. Rerun ``station.oracle_sustained`` for the object afterwards
+(its check is tied to the grasps by sha256, and the oracle refuses a stale one).
 """
 
 from __future__ import annotations
@@ -69,6 +74,20 @@ def write_oracle_grasps(name: str, arrays: dict, root=None) -> Path:
     return path
 
 
+def merge_oracle_grasps(old: dict[str, np.ndarray] | None, new: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The supplement ``old`` (or None) with the run ``new`` after it: old grasps keep their order and come
+    first, counts add up. Grasps of ``new`` equal to one already there are not added twice."""
+    if old is None:
+        return dict(new)
+    if set(old) != set(new):
+        raise ValueError(f"cannot merge oracle supplements with fields {sorted(old)} and {sorted(new)}")
+    seen = {g.tobytes() for g in old["grasps_M"]}
+    fresh = np.array([g.tobytes() not in seen for g in new["grasps_M"]], bool)
+    out = {k: np.concatenate([old[k], new[k][fresh]]) for k in ("grasps_M", "energy_total", "pen_m")}
+    out["counts"] = (old["counts"] + new["counts"]).astype(np.int32)
+    return out
+
+
 def read_oracle_grasps(name: str, root=None) -> dict[str, np.ndarray] | None:
     """The object's supplement (see the module docstring), or None when it has none."""
     path = oracle_dir(root) / f"{name}.npz"
@@ -86,6 +105,8 @@ def main(argv=None) -> int:
     ap.add_argument("--objects", default=None, help="comma-separated object names (default: every ycb_like object)")
     ap.add_argument("--num", type=int, default=64, help="grasps synthesised per object (default 64)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--append", action="store_true",
+                    help="add to the object's supplement instead of replacing it (give a new --seed)")
     args = ap.parse_args(argv)
     if args.num < 1:
         ap.error(f"--num must be >= 1, got {args.num}")
@@ -98,10 +119,13 @@ def main(argv=None) -> int:
             return 1
         t0 = time.perf_counter()
         arrays = table_ready_grasps(obj, args.num, args.seed)
-        path = write_oracle_grasps(name, arrays)
         n, passed, clear, held = arrays["counts"].tolist()
+        if args.append:
+            arrays = merge_oracle_grasps(read_oracle_grasps(name), arrays)
+        path = write_oracle_grasps(name, arrays)
         print(f"{name}: {n} synthesised, {passed} pass the energy filters, {clear} clear the table, {held} held "
-              f"under {PROTOCOL} -> {path} ({time.perf_counter() - t0:.0f} s)", flush=True)
+              f"under {PROTOCOL}; the supplement has {len(arrays['grasps_M'])} -> {path} "
+              f"({time.perf_counter() - t0:.0f} s)", flush=True)
     return 0
 
 

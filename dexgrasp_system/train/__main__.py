@@ -74,6 +74,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--init-from", type=Path, default=None,
                    help="start from this checkpoint's weights (NAME.safetensors) at step 0 with a fresh optimiser: "
                         "a fine-tune")
+    p.add_argument("--sampled-repeat", type=int, default=1,
+                   help="evaluators: list each of the planner's own labelled grasps (source 'sampled') this many "
+                        "times in the training table (default 1)")
     p.add_argument("--class-balance", action=argparse.BooleanOptionalAction, default=None,
                    help="classifiers: weigh positives by negatives/positives in the BCE (default: recipe.yaml)")
     p.add_argument("--threads", type=int, default=1,
@@ -144,7 +147,7 @@ def _config(args: argparse.Namespace, k: str, r: dict) -> TrainConfig:
                        dropout=args.dropout if args.dropout is not None else r["dropout"],
                        prediction=args.prediction or r["prediction"],
                        class_balance=r["class_balance"] if args.class_balance is None else args.class_balance,
-                       seed=args.seed,
+                       sampled_repeat=args.sampled_repeat if k in CLASSIFIER_KINDS else 1, seed=args.seed,
                        classifier_sources=tuple(s for s in args.evaluator_sources.split(",") if s),
                        generator_sources=tuple(s for s in args.generator_sources.split(",") if s),
                        init_from=args.init_from, table_clear=args.table_clear and k not in CLASSIFIER_KINDS,

@@ -58,6 +58,10 @@ class TrainConfig:
     # Classifiers: weigh the positives' BCE by (negatives / positives) of the training table, so that a
     # model that always says "fails" no longer scores well (the dataset is about 3 negatives to 1).
     class_balance: bool = False
+    # Classifiers: each grasp of the source 'sampled' (the planner's own, labelled) is listed this many times in
+    # the training table (validation lists each once): the grasps ESR and EGD must rank are then a larger share
+    # of every batch. 1: as often as any other grasp.
+    sampled_repeat: int = 1
     seed: int = 0  # model init, object split, batch order, diffusion noise
     val_fraction: float = 0.1  # fraction of OBJECTS held out for validation
     val_every: int = 500  # steps between validations (plateau scheduler steps on val loss)
@@ -111,7 +115,11 @@ class TrainConfig:
             raise ValueError(f"table_clear is for the generators; the {self.model} learns every label")
         if self.protocol not in LABEL_PROTOCOLS:
             raise ValueError(f"{self.protocol=} must be one of {list(LABEL_PROTOCOLS)}")
-        for name in ("steps", "batch_size", "val_every", "save_every", "bps_points", "plateau_patience"):
+        if self.sampled_repeat != 1 and not self.is_classifier:
+            raise ValueError(f"sampled_repeat={self.sampled_repeat} is for the evaluators; the {self.model} learns "
+                             "positives only")
+        for name in ("steps", "batch_size", "val_every", "save_every", "bps_points", "plateau_patience",
+                     "sampled_repeat"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}={getattr(self, name)} must be > 0")
         for name in ("width", "num_blocks"):

@@ -61,22 +61,35 @@ class FeatureTable:
 
 def build_table(source, objects: list[str], bps: BpsBasis, normalizer: GraspNormalizer, positives_only: bool,
                 keep_clouds: bool = False, progress: bool = False, desc: str = "features",
-                complete: bool = False) -> FeatureTable:
+                complete: bool = False, sampled_repeat: int = 1) -> FeatureTable:
     """Encodes every view of `objects` once and lists its grasps (positives only, if asked).
+
+    ``sampled_repeat``: each grasp of the source ``sampled`` (the planner's own, data.sampled) is listed this
+    many times, so that a batch draws it that much more often (an evaluator that must rank the sampler's
+    grasps; 1: as often as any other).
 
     ``complete``: the kept clouds are the source's complete clouds (``complete_cloud(o, v)``) in frame U,
     the view's O moved to the complete cloud's centroid, and the grasps are expressed in U too (UniDexGrasp).
     The BPS rows stay the partial view's."""
     keep_clouds = keep_clouds or complete
+    if int(sampled_repeat) != sampled_repeat or sampled_repeat < 1:
+        raise ValueError(f"sampled_repeat must be a whole number >= 1, got {sampled_repeat}")
     rows_bps, rows_cloud, xs, rows, labels = [], [], [], [], []
     views = [(o, v) for o in objects for v in range(len(source.object_grasps(o).X_MC))]
     for o, v in tqdm(views, desc=desc, disable=not progress, leave=False):
-        y = np.asarray(source.object_grasps(o).labels, bool)
+        og = source.object_grasps(o)
+        y = np.asarray(og.labels, bool)
         keep = y if positives_only else np.ones_like(y)
         if not keep.any():
             continue
         p_OP, _ = source.cloud(o, v)
         g_O = np.asarray(source.grasps_in_O(o, v), np.float32)[keep]
+        y_kept = y[keep]
+        if sampled_repeat > 1:
+            from dexgrasp_system.data.loader import SAMPLED_CODE
+
+            rep = np.where(np.asarray(og.source)[keep] == SAMPLED_CODE, int(sampled_repeat), 1)
+            g_O, y_kept = np.repeat(g_O, rep, axis=0), np.repeat(y_kept, rep)
         r = len(rows_bps)
         rows_bps.append(bps.encode(np.asarray(p_OP, np.float32))[0])
         if complete:
@@ -88,7 +101,7 @@ def build_table(source, objects: list[str], bps: BpsBasis, normalizer: GraspNorm
             rows_cloud.append(torch.from_numpy(np.asarray(p_OP, np.float32)))
         xs.append(normalizer.normalize(torch.from_numpy(g_O).to(torch.float64)).to(torch.float32))
         rows.append(torch.full((len(g_O),), r, dtype=torch.long))
-        labels.append(torch.from_numpy(y[keep].astype(np.float32)))
+        labels.append(torch.from_numpy(y_kept.astype(np.float32)))
     if not rows_bps:
         return FeatureTable(torch.zeros(0, bps.num_points), torch.zeros(0, 1, 3) if keep_clouds else None,
                             torch.zeros(0, GRASP_DIM), torch.zeros(0, dtype=torch.long), torch.zeros(0), objects)

@@ -117,7 +117,8 @@ def make_tables(config: TrainConfig, source, bps: BpsBasis, normalizer: GraspNor
     condition = config.kind.condition
     kw = dict(positives_only=positives_only, keep_clouds=condition == "cloud", progress=progress,
               complete=condition == "complete_cloud")
-    train_t = build_table(source, train_names, bps, normalizer, desc="train BPS", **kw)
+    train_t = build_table(source, train_names, bps, normalizer, desc="train BPS", sampled_repeat=config.sampled_repeat,
+                          **kw)
     val_t = build_table(source, val_names, bps, normalizer, desc="val BPS", **kw)
     if config.is_classifier and train_t.num_positive in (0, len(train_t)):
         warnings.warn(f"the evaluator's training split has {train_t.num_positive} positives of {len(train_t)} "
@@ -445,6 +446,8 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
             prov["init_from"] = init_prov
         if pos_weight is not None:
             prov["class_balance"] = {"pos_weight": pos_weight}
+        if config.sampled_repeat != 1:
+            prov["sampled_repeat"] = config.sampled_repeat
         if config.kind.role == "diffusion":  # the noise schedule it was trained under
             prov["diffusion"] = dataclasses.asdict(config.diffusion)
         save_checkpoint(ckpt_path, model, normalizer, bps, prov, weights_dtype=config.save_dtype)
