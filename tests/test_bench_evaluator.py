@@ -73,3 +73,8 @@ def test_top1_success_is_whether_the_best_scored_grasp_of_each_view_holds():
     s = bench_evaluator.scores(prob, table)
     assert s["top1_success"] == pytest.approx(0.5) and s["mean_success"] == pytest.approx(2 / 6)
     assert s["auroc"] == pytest.approx(7 / 8)  # 8 (positive, negative) pairs, 7 ranked right
+    # within a view: view 0 ranks its positive above both negatives (1), view 1 above one of two (1/2)
+    assert s["auroc_in_view"] == pytest.approx((1 + 0.5) / 2)
+    one_class = FeatureTable(torch.zeros(1, 4), None, torch.zeros(2, 25), torch.zeros(2, dtype=torch.long),
+                             torch.zeros(2), ["a"])
+    assert bench_evaluator.scores(np.array([0.2, 0.7]), one_class)["auroc_in_view"] is None

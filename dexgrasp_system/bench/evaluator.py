@@ -116,7 +116,8 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = 
         t, sn = tables["sampled"]
         sampled_note = (f" Rows `scored_on` sampled: {len(t)} (view, grasp) pairs ({int(t.label.sum())} positive) of "
                         f"the planner's own grasps on {len(sn)} `test` objects (data.sampled); top1_success is the "
-                        "mean over (object, view) of whether the top-scored grasp holds, mean_success a random pick's.")
+                        "mean over (object, view) of whether the top-scored grasp holds, mean_success a random pick's, "
+                        "auroc_in_view the mean AUROC within one view (over the views that hold both classes).")
     notes = (f"Labels: `{protocol}` protocol. The shipped row: the dexevaluator of "
              f"`{weights or 'dexgrasp_system/weights'}`. Trained {n_steps} steps each (batch {base.batch_size}, seed "
              f"{base.seed}) on the `train` objects; scored on {len(table)} (view, grasp) pairs ({n_pos} positive, "
@@ -132,14 +133,26 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = 
 
 
 def scores(prob, table) -> dict:
-    """classifier_metrics, plus top1_success and mean_success over the table's views (rows of bps)."""
+    """classifier_metrics, plus over the table's views (rows of bps): top1_success, mean_success and
+    auroc_in_view, the mean AUROC within one view over the views that hold both classes (what ranking the
+    grasps of one cloud needs, as ESR and the grasp selector do; the pooled AUROC also rewards telling
+    objects apart)."""
     import numpy as np
+
+    from dexgrasp_system.bench.calibration import auroc
 
     y = table.label.numpy() > 0.5
     out = classifier_metrics(prob, y)
     rows = table.view_row.numpy()
-    top = [y[rows == r][np.argmax(prob[rows == r])] for r in np.unique(rows)]
-    return out | {"top1_success": float(np.mean(top)) if top else None, "mean_success": float(y.mean())}
+    top, within = [], []
+    for r in np.unique(rows):
+        m = rows == r
+        top.append(y[m][np.argmax(prob[m])])
+        a = auroc(prob[m], y[m])
+        if a is not None:
+            within.append(a)
+    return out | {"auroc_in_view": float(np.mean(within)) if within else None,
+                  "top1_success": float(np.mean(top)) if top else None, "mean_success": float(y.mean())}
 
 
 def shipped_row(protocol: str, table, bps, data=None, weights=None, scored_on: str = "dataset"):
