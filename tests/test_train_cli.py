@@ -139,3 +139,17 @@ def test_the_completer_trains_from_the_cli_on_real_views_and_the_planner_loads_i
     assert planner.plan(cloud, num_grasps=3, method="dexs-bps-cr-ddim", seed=0).grasps_O.shape == (3, 25)
     assert main(["--model", "completion", *common[:-1], "--resume", "--steps", "3"]) == 0
     assert json.loads((root / "w" / "shape_completer.json").read_text())["provenance"]["steps"] == 3
+
+
+def test_the_evaluator_recipe_oversamples_the_planners_grasps_and_the_command_line_overrides_it(capsys):
+    import yaml
+
+    from dexgrasp_system.train.__main__ import RECIPE, configs, parse_args
+
+    want = yaml.safe_load(RECIPE.read_text())["evaluator"].get("sampled_repeat", 1)
+    by_kind = {c.model: c for c in configs(parse_args(["--model", "all"]))}
+    assert by_kind["evaluator"].sampled_repeat == want
+    assert all(c.sampled_repeat == 1 for k, c in by_kind.items() if k not in ("evaluator", "ffhnet-evaluator"))
+    assert configs(parse_args(["--model", "evaluator", "--sampled-repeat", "1"]))[0].sampled_repeat == 1
+    assert main(["--model", "evaluator", "--sampled-repeat", "0"]) == 2
+    assert "sampled_repeat=0" in capsys.readouterr().err

@@ -74,9 +74,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--init-from", type=Path, default=None,
                    help="start from this checkpoint's weights (NAME.safetensors) at step 0 with a fresh optimiser: "
                         "a fine-tune")
-    p.add_argument("--sampled-repeat", type=int, default=1,
+    p.add_argument("--sampled-repeat", type=int, default=None,
                    help="evaluators: list each of the planner's own labelled grasps (source 'sampled') this many "
-                        "times in the training table (default 1)")
+                        "times in the training table (default: per model, recipe.yaml, else 1)")
     p.add_argument("--class-balance", action=argparse.BooleanOptionalAction, default=None,
                    help="classifiers: weigh positives by negatives/positives in the BCE (default: recipe.yaml)")
     p.add_argument("--threads", type=int, default=1,
@@ -98,7 +98,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 RECIPE = Path(__file__).with_name("recipe.yaml")
 _RECIPE_KEYS = ("steps", "lr", "lr_schedule", "dropout", "prediction", "class_balance", "batch_size", "film",
-                "views_per_batch")
+                "views_per_batch", "sampled_repeat")
 
 
 def recipe(kind: str) -> dict:
@@ -115,6 +115,7 @@ def recipe(kind: str) -> dict:
     out["dropout"] = None if entry.get("dropout") is None else float(entry["dropout"])
     out["prediction"] = entry.get("prediction", "epsilon")
     out["class_balance"] = bool(entry.get("class_balance", False))
+    out["sampled_repeat"] = int(entry.get("sampled_repeat", 1))
     out["batch_size"] = int(entry.get("batch_size", TrainConfig.batch_size))
     out["film"] = bool(entry.get("film", False))
     vpb = entry.get("views_per_batch", "auto")
@@ -147,7 +148,9 @@ def _config(args: argparse.Namespace, k: str, r: dict) -> TrainConfig:
                        dropout=args.dropout if args.dropout is not None else r["dropout"],
                        prediction=args.prediction or r["prediction"],
                        class_balance=r["class_balance"] if args.class_balance is None else args.class_balance,
-                       sampled_repeat=args.sampled_repeat if k in CLASSIFIER_KINDS else 1, seed=args.seed,
+                       sampled_repeat=(r["sampled_repeat"] if args.sampled_repeat is None else args.sampled_repeat)
+                       if k in CLASSIFIER_KINDS else 1,
+                       seed=args.seed,
                        classifier_sources=tuple(s for s in args.evaluator_sources.split(",") if s),
                        generator_sources=tuple(s for s in args.generator_sources.split(",") if s),
                        init_from=args.init_from, table_clear=args.table_clear and k not in CLASSIFIER_KINDS,

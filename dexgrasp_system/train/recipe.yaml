@@ -6,7 +6,11 @@
 # - sampler-pn2: ~0.3 s per step (4 clouds per batch through PointNet++, ~0.5 s beside other jobs), so fewer steps.
 # - evaluators overfit the small dataset (val loss rising after ~1000 steps at lr 1e-4).
 # - evaluator: on the whole dataset plus the sampler's own labelled grasps (data.sampled), class-balanced BCE
-#   scores the test objects' sampled grasps with AUROC 0.69 and ECE 0.07 (unbalanced: 0.70, ECE 0.17).
+#   scores the test objects' sampled grasps with AUROC 0.69 and ECE 0.07 (unbalanced: 0.70, ECE 0.17) at 3000
+#   steps (less than one epoch). With the shipped default sampler's own grasps relabelled (data.sampled
+#   --method dexs-bps-ddpms), 20000 steps: AUROC 0.86 on those of the test objects; each sampled grasp listed 8
+#   times in the table (sampled_repeat): 0.896, within one view 0.81, top-1 holds 73.9 % (random 36.7 %),
+#   ECE 0.14 (bench evaluator; 28 min on one core beside two jobs).
 # - sampler at lr 1e-3 overfits too: val eps-loss 0.529 at 1500 steps, 0.543 at 2000, 0.587 at 8000.
 # - sampler fit (bench fidelity, tools/fidelity_probes): dropout 0 and a cosine-decayed lr fit the training
 #   objects far better than dropout 0.1 at a constant lr (4 objects, 3000 steps: strict 41 % vs 28 % of
@@ -22,7 +26,7 @@
 #   ~0.09 s instead of 0.196 s, i.e. about twice the epochs per hour.
 sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true, views_per_batch: 32}
 sampler-pn2: {steps: 2000, lr: 1.0e-3}
-evaluator: {steps: 3000, lr: 1.0e-4, class_balance: true}
+evaluator: {steps: 20000, lr: 1.0e-4, class_balance: true, sampled_repeat: 8}
 ffhnet: {steps: 6000, lr: 1.0e-4}
 ffhnet-evaluator: {steps: 3000, lr: 1.0e-4}
 # unidexgrasp: IPDF + flow + ContactNet on complete clouds, batches of 8 views x 16 grasps; ~0.55 s per step
