@@ -10,7 +10,7 @@
 #   steps (less than one epoch). With the shipped default sampler's own grasps relabelled (data.sampled
 #   --method dexs-bps-ddpms), 20000 steps: AUROC 0.86 on those of the test objects; each sampled grasp listed 8
 #   times in the table (sampled_repeat): 0.896, within one view 0.81, top-1 holds 73.9 % (random 36.7 %),
-#   ECE 0.14 (bench evaluator; 28 min on one core beside two jobs).
+#   ECE 0.14 (bench evaluator; 25 min on one core beside two jobs).
 # - sampler at lr 1e-3 overfits too: val eps-loss 0.529 at 1500 steps, 0.543 at 2000, 0.587 at 8000.
 # - sampler fit (bench fidelity, tools/fidelity_probes): dropout 0 and a cosine-decayed lr fit the training
 #   objects far better than dropout 0.1 at a constant lr (4 objects, 3000 steps: strict 41 % vs 28 % of
