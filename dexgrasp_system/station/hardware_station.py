@@ -66,6 +66,7 @@ from dexgrasp_system.station.lcm_allegro import (
     AllegroCommandSender,
     AllegroStatusReceiver,
 )
+from dexgrasp_system.station.lcm_pump import LcmPump
 from dexgrasp_system.station.link_guard import (
     ALLEGRO_ARRAYS,
     PANDA_ARRAYS,
@@ -137,8 +138,6 @@ def link_report(station: HardwareStation, context) -> dict:
 
 def pumped_lcm(builder: DiagramBuilder, lcm):
     """The LCM interface for this diagram's publishers and subscribers (see the module docstring)."""
-    from dexgrasp_system.station.lcm_pump import LcmPump
-
     if isinstance(lcm, LcmInterfaceSystem):
         return lcm
     builder.AddNamedSystem("lcm", LcmPump(lcm))
