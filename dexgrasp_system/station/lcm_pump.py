@@ -19,10 +19,12 @@ between pieces is seen from the piece's first step.
 
 from __future__ import annotations
 
-from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus
+
+from dexgrasp_system.drake_release import ReleasableLeafSystem
 
 
-class LcmPump(LeafSystem):
+class LcmPump(ReleasableLeafSystem):
     """Calls ``lcm.HandleSubscriptions(0)`` at the end of every simulator step (see the module docstring).
 
     ``lcm``: a DrakeLcmInterface (DrakeLcm). The diagram's LcmPublisherSystems and LcmSubscriberSystems
