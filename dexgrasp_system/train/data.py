@@ -85,10 +85,11 @@ def build_table(source, objects: list[str], bps: BpsBasis, normalizer: GraspNorm
         p_OP, _ = source.cloud(o, v)
         g_O = np.asarray(source.grasps_in_O(o, v), np.float32)[keep]
         y_kept = y[keep]
-        if sampled_repeat > 1:
+        codes = getattr(og, "source", None)  # a source without source codes holds no sampled grasps
+        if sampled_repeat > 1 and codes is not None:
             from dexgrasp_system.data.loader import SAMPLED_CODE
 
-            rep = np.where(np.asarray(og.source)[keep] == SAMPLED_CODE, int(sampled_repeat), 1)
+            rep = np.where(np.asarray(codes)[keep] == SAMPLED_CODE, int(sampled_repeat), 1)
             g_O, y_kept = np.repeat(g_O, rep, axis=0), np.repeat(y_kept, rep)
         r = len(rows_bps)
         rows_bps.append(bps.encode(np.asarray(p_OP, np.float32))[0])
