@@ -23,10 +23,10 @@ def test_python_handlers_beside_a_worker_thread_run_clean_and_miss_nothing():
     # Under Drake's LcmInterfaceSystem the same script dies with SIGSEGV within about 2 s (station/lcm_pump.py);
     # it runs in a child process so that a crash fails this test instead of ending the session.
     out = subprocess.run([sys.executable, str(paths.REPO_DIR / "tools" / "lcm_gil_race.py"), "--pump", "python",
-                          "--seconds", "6"], capture_output=True, text=True, timeout=120)
+                          "--sim-seconds", "3"], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     res = json.loads(out.stdout.strip().splitlines()[-1])
-    assert res["received"] == res["published"] > 1000
+    assert res["sim_time_s"] == 3.0 and res["received"] == res["published"] == 3001
 
 
 def _first_seen(pump_kind: str) -> np.ndarray:

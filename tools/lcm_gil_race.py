@@ -4,8 +4,10 @@
     python tools/lcm_gil_race.py --pump python      # station.lcm_pump.LcmPump: runs clean
 
 A diagram publishes an lcmt_panda_command every millisecond on a memq:// DrakeLcm that a Python handler
-(DrakeLcm.Subscribe) records, while a second Python thread allocates, as the trial's planner does on its
-worker thread. Prints one JSON line: {"pump", "wall_s", "sim_time_s", "received", "published"}; exits 1
+(DrakeLcm.Subscribe) records, while a second Python thread allocates and resolves paths, as the trial's
+grasp selector does on its worker thread. With the Python pump each step waits for the GIL, so a worker
+that seldom releases it slows the simulation; this one releases it at every system call. Prints one JSON
+line: {"pump", "wall_s", "sim_time_s", "received", "published"}; exits 1
 if a message went missing.
 """
 
@@ -16,9 +18,10 @@ import json
 import sys
 import threading
 import time
+from pathlib import Path
 
 
-def run(pump: str, seconds: float) -> dict:
+def run(pump: str, sim_seconds: float) -> dict:
     from drake import lcmt_panda_command
     from pydrake.common.value import AbstractValue
     from pydrake.lcm import DrakeLcm
@@ -43,16 +46,19 @@ def run(pump: str, seconds: float) -> dict:
     sim = Simulator(builder.Build())
     stop = threading.Event()
 
-    def worker():  # pure Python allocation, as a planner's bookkeeping does
+    here = Path(__file__)
+
+    def worker():  # allocation and path resolution, as the grasp selector's worker does (the crash's frame)
         while not stop.is_set():
+            (here.parent / ".." / here.parent.name / here.name).resolve()
             [{"a": i, "b": str(i)} for i in range(200)]
 
     thread = threading.Thread(target=worker, daemon=True)
     thread.start()
     t0 = time.perf_counter()
     try:
-        while time.perf_counter() - t0 < seconds:
-            sim.AdvanceTo(sim.get_context().get_time() + 0.5)
+        while sim.get_context().get_time() < sim_seconds - 1e-9:  # in pieces, as the trial loop runs
+            sim.AdvanceTo(min(sim.get_context().get_time() + 0.5, sim_seconds))
     finally:
         stop.set()
         thread.join()
@@ -65,9 +71,11 @@ def run(pump: str, seconds: float) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--pump", choices=["interface", "python"], default="python")
-    ap.add_argument("--seconds", type=float, default=10.0, help="wall-clock seconds to run (default 10)")
+    ap.add_argument("--sim-seconds", type=float, default=100.0, help="simulated seconds to run (default 100)")
     args = ap.parse_args(argv)
-    out = run(args.pump, args.seconds)
+    if not args.sim_seconds > 0:
+        ap.error(f"--sim-seconds must be > 0, got {args.sim_seconds}")
+    out = run(args.pump, args.sim_seconds)
     print(json.dumps(out))
     return 0 if out["received"] == out["published"] else 1
 
