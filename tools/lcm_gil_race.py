@@ -7,8 +7,7 @@ A diagram publishes an lcmt_panda_command every millisecond on a memq:// DrakeLc
 (DrakeLcm.Subscribe) records, while a second Python thread allocates and resolves paths, as the trial's
 grasp selector does on its worker thread. With the Python pump each step waits for the GIL, so a worker
 that seldom releases it slows the simulation; this one releases it at every system call. Prints one JSON
-line: {"pump", "wall_s", "sim_time_s", "received", "published"}; exits 1
-if a message went missing.
+line: {"pump", "wall_s", "sim_time_s", "received", "published"}; exits 1 if a message went missing.
 """
 
 from __future__ import annotations

@@ -13,8 +13,8 @@ segmentation fault within a few seconds, every time); ``--pump python`` (this mo
 handlers run with the GIL held. Drake dispatches per-step publishes at the end of every step, before
 the next step's event times are computed, so an ``LcmSubscriberSystem`` sees a message in the step
 after the one in which it was handled, as it does with ``LcmInterfaceSystem``. A loop that runs the
-Simulator in pieces (``AdvanceTo``) also calls ``handle()`` before each piece, so that what arrived
-between pieces is seen from the piece's first step.
+Simulator in pieces (``AdvanceTo``) also calls ``lcm.HandleSubscriptions(0)`` itself before each piece
+(station/pick_and_rotate.py), so that what arrived between pieces is seen from the piece's first step.
 """
 
 from __future__ import annotations
