@@ -48,6 +48,7 @@ def test_method_variants_parse_and_bad_ones_are_named():
         "dexs-bps-cr", {"pg_lambda": 0.5, "pg_t_max": 10})
     with pytest.raises(ValueError, match="bad planner override 'pg_t_max=1.5'"):
         bench_grasps.parse_method_variant("dexs-bps@pg_t_max=1.5")
+    assert bench_grasps.parse_method_variant("dexs-bps-cr-ddpms@pool=5") == ("dexs-bps-cr-ddpms", {"pool": 5})
     import dataclasses
 
     from dexgrasp_system.planning.planner import PlannerConfig

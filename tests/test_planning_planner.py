@@ -379,3 +379,29 @@ def test_warm_up_runs_once_and_leaves_plans_unchanged(planner, cloud):
     assert warmed.warm_up("dexs-bps-cr") is not None  # each method is warmed on its own
     with pytest.raises(ValueError, match="unknown method"):
         warmed.warm_up("dexs-bps-esr3")
+
+
+def test_a_pool_returns_the_evaluators_best_of_pool_times_as_many_samples(planner, cloud):
+    """pool=3 with 4 grasps is the best 4 of the 12-grasp plan with the same seed (the same 12 samples), in
+    its order; ranked before -cr, so CR refines those 4."""
+    import dataclasses
+
+    def pooled(pool):
+        return GraspPlanner(**planner.models, bps=planner.bps, normalizer=planner.normalizer,
+                            config=dataclasses.replace(CONFIG, pool=pool))
+
+    whole = planner.plan(cloud, 12, "dexs-bps", seed=6)
+    best = pooled(3).plan(cloud, 4, "dexs-bps", seed=6)
+    assert best.grasps_O.shape == (4, 25)
+    np.testing.assert_array_equal(best.grasps_O, whole.grasps_O[:4])
+    np.testing.assert_array_equal(best.scores, whole.scores[:4])
+    assert best.scores.min() >= np.median(whole.scores)  # the best third of the pool
+    cr_pool = pooled(3).plan(cloud, 4, "dexs-bps-cr", seed=6)  # CR on all 4 (cr_top_k 32)
+    cr_top4 = GraspPlanner(**planner.models, bps=planner.bps, normalizer=planner.normalizer,
+                           config=dataclasses.replace(CONFIG, cr_top_k=4)).plan(cloud, 12, "dexs-bps-cr", seed=6)
+    np.testing.assert_allclose(cr_pool.grasps_O, cr_top4.grasps_O[:4], atol=1e-9)  # CR on the same best 4
+    for bad in (0, -2, 1.5, True):
+        with pytest.raises(ValueError, match="pool"):
+            PlannerConfig(pool=bad)
+    with pytest.raises(ValueError, match="pool=2 needs an evaluator"):
+        pooled(2).plan(cloud, 4, "unidexgrasp", seed=0)

@@ -56,7 +56,7 @@ PROTOCOLS = ("strict", "dexdiffuser")
 DEFAULT_METHODS = bench_methods("grasps")
 # The PlannerConfig numbers a method name may override after "@", and how each is read.
 _OVERRIDES = {"egd_lambda": float, "esr_steps": int, "esr_delta": float, "esr_top_k": int, "ddim_steps": int,
-              "cr_top_k": int, "pg_lambda": float, "pg_t_max": int, "pg_max_step": float}
+              "cr_top_k": int, "pg_lambda": float, "pg_t_max": int, "pg_max_step": float, "pool": int}
 
 
 def parse_method_variant(name: str) -> tuple[str, dict]:

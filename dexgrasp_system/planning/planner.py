@@ -87,6 +87,11 @@ class PlannerConfig:
     # uses are the best-ranked ones, and a chain moves its grasp by about a millimetre, so it cannot lift
     # one from far below the top. 64 >= the 20 grasps per view of `bench grasps`, which is unchanged.
     esr_top_k: int | None = 64
+    # plan() draws pool x num_grasps samples and returns the num_grasps the evaluator scores best (before
+    # -cr, which refines the best of those). 1: every sample is returned, as the paper's sampler benches do.
+    # The station's selector ranks its candidates the same way; `bench grasps` with `METHOD@pool=5` measures
+    # what that ranking buys on the grasps themselves.
+    pool: int = 1
     cr_top_k: int = 32  # -cr refines this many of the best-scored grasps (the rest follow them, unrefined)
     cr_completion: bool = True  # -cr also keeps the hand out of the ShapeCompleter's unseen surface, when loaded
     # -pg, physics guidance (planning/physics_guidance.py; beyond the paper): CR's energy steers the last
@@ -109,6 +114,8 @@ class PlannerConfig:
             raise ValueError(f"{self.esr_steps=} must be >= 1")
         if not self.esr_delta > 0:
             raise ValueError(f"{self.esr_delta=} must be > 0")
+        if isinstance(self.pool, bool) or not isinstance(self.pool, int) or self.pool < 1:
+            raise ValueError(f"{self.pool=} must be an integer >= 1")
         if self.cr_top_k < 1:
             raise ValueError(f"{self.cr_top_k=} must be >= 1")
         if not math.isfinite(self.pg_lambda) or self.pg_lambda < 0:
@@ -281,6 +288,8 @@ class GraspPlanner:
         device = next(gen_model.parameters()).device
         generator = torch.Generator(device=device).manual_seed(int(seed))
         if fam.sample is None:  # a pipeline of its own: UniDexGrasp on a complete cloud
+            if c.pool != 1:
+                raise ValueError(f"PlannerConfig.pool={c.pool} needs an evaluator to rank by; {spec.name} has none")
             return self._plan_unidexgrasp(p_OP, int(num_grasps), spec, int(seed), generator, t_start)
         evaluator = self.models["evaluator"]  # ESR and ranking; the family's own only as a fallback
         if evaluator is None and fam.own_evaluator is not None:
@@ -310,7 +319,7 @@ class GraspPlanner:
         if len(guides) == 2:
             def guidance(x_t, t):
                 return guides[0](x_t, t) + guides[1](x_t, t)
-        x = fam.sample(gen_model, bps, cloud.to(device), int(num_grasps), spec, generator, guidance, c)
+        x = fam.sample(gen_model, bps, cloud.to(device), int(num_grasps) * c.pool, spec, generator, guidance, c)
         t2 = _now(device)
 
         # DexEvaluator broadcasts one cloud row (its K-wide term is computed once per call); FFHNet's
@@ -326,7 +335,7 @@ class GraspPlanner:
 
         x = orthonormalize_rot6d(x)
         scores = score_fn(x)
-        order = torch.argsort(scores, descending=True, stable=True)
+        order = torch.argsort(scores, descending=True, stable=True)[:int(num_grasps)]  # the pool's best
         grasps_O = self.normalizer.denormalize(x[order].double())
         scores = scores[order]
         t4 = _now(device)
