@@ -78,3 +78,63 @@ def test_top1_success_is_whether_the_best_scored_grasp_of_each_view_holds():
     one_class = FeatureTable(torch.zeros(1, 4), None, torch.zeros(2, 25), torch.zeros(2, dtype=torch.long),
                              torch.zeros(2), ["a"])
     assert bench_evaluator.scores(np.array([0.2, 0.7]), one_class)["auroc_in_view"] is None
+
+
+def test_top_fifth_success_is_what_the_best_scored_fifth_of_each_view_holds():
+    import numpy as np
+    import torch
+
+    from dexgrasp_system.train.data import FeatureTable
+
+    # view 0: 10 grasps, its best 2 by score are a positive and a negative (1/2); view 1: 3 grasps, ceil(3/5) = 1,
+    # its best is a positive (1); view 2: 6 grasps, the best 2 are both negatives (0)
+    label = torch.tensor([1, 0, 1, 1, 0, 0, 0, 0, 0, 1] + [0, 1, 0] + [1, 0, 0, 1, 0, 1], dtype=torch.float32)
+    prob = np.array([0.9, 0.8, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.05] + [0.1, 0.6, 0.5] + [0.1, 0.9, 0.8, 0.2,
+                                                                                                0.3, 0.4])
+    view_row = torch.tensor([0] * 10 + [1] * 3 + [2] * 6)
+    table = FeatureTable(torch.zeros(3, 4), None, torch.zeros(19, 25), view_row, label, ["a"])
+    s = bench_evaluator.scores(prob, table)
+    assert s["top_fifth_success"] == pytest.approx((0.5 + 1 + 0) / 3)
+    assert s["top1_success"] == pytest.approx(2 / 3)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_the_planners_own_grasps_are_scored_and_get_their_reliability_diagram(tmp_path, monkeypatch):
+    """A `test` object with a sampled file: the shipped row is scored on its grasps too; with 3 grasps a view
+    the best fifth is the best one, and a random pick holds what the file's labels hold."""
+    import shutil
+
+    import numpy as np
+    import torch
+
+    from dexgrasp_system.data import sampled
+    from dexgrasp_system.data.manifest import default_root
+    from dexgrasp_system.grasp.representation import GraspNormalizer
+    from dexgrasp_system.hand import allegro_kinematics
+    from dexgrasp_system.models.bps import BpsBasis
+    from dexgrasp_system.models.checkpoint import save_checkpoint
+    from dexgrasp_system.models.dexevaluator import DexEvaluator, DexEvaluatorConfig
+    from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig
+
+    monkeypatch.setenv("DEXGRASP_CACHE", str(tmp_path / "cache"))
+    root, name = tmp_path / "data", "test_box_0000"
+    (root / "shards" / "test").mkdir(parents=True)
+    for suffix in (".npz", ".npz.sha256"):
+        shutil.copy(default_root() / "shards" / "test" / f"{name}{suffix}", root / "shards" / "test")
+    torch.manual_seed(0)
+    w, k = tmp_path / "weights", 64
+    normalizer, bps = GraspNormalizer.from_kinematics(allegro_kinematics()), BpsBasis.make(k, 0.2, 0)
+    save_checkpoint(w / "dexs_bps", DexSampler(DexSamplerConfig(width=16, num_blocks=1, num_heads=2, head_dim=8,
+                                                                ff_mult=1, num_bps=k, num_context_tokens=4)),
+                    normalizer, bps)
+    save_checkpoint(w / "dexevaluator", DexEvaluator(DexEvaluatorConfig(width=16, num_blocks=1, num_bps=k)),
+                    normalizer, bps)
+    sampled.run_sampled(root, ("test",), "dexs-bps-ddim", w, views=2, grasps=3, progress=False)
+    labels = sampled.read_sampled(sampled.sampled_path(root, "test", name))["strict"]
+    out = tmp_path / "e.json"
+    rows = bench_evaluator.run(json_path=out, data=root, weights=w, methods=("shipped",))["rows"]
+    on = {r["scored_on"]: r for r in rows}
+    assert set(on) == {"dataset", "sampled"}
+    s = on["sampled"]
+    assert s["top_fifth_success"] == s["top1_success"] and s["mean_success"] == pytest.approx(np.mean(labels))
+    assert (tmp_path / "e_reliability_sampled.png").stat().st_size > 0

@@ -76,7 +76,8 @@ def classifier_metrics(p, y, threshold: float = 0.5) -> dict:
             "auroc": auroc(p, y), "ece": ece(p, y), "majority_rate": float(max(y.mean(), 1 - y.mean()))}
 
 
-def plot_reliability(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: str | Path) -> Path:
+def plot_reliability(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: str | Path,
+                     title: str = "bench evaluator: reliability on held-out test objects") -> Path:
     """Reliability diagram: observed success rate against mean predicted probability per bin, one line
     per classifier ({name: (p, y)}), with the diagonal of perfect calibration and the bins' counts."""
     plt = pyplot()
@@ -92,7 +93,7 @@ def plot_reliability(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: str
     ax.set_ylim(0, 1)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper left")
-    ax.set_title("bench evaluator: reliability on held-out test objects")
+    ax.set_title(title)
     axc.set_yscale("log")
     axc.set_xlabel("predicted success probability")
     axc.set_ylabel("grasps per bin")

@@ -13,7 +13,9 @@ each for 300 steps instead of the default 3000 (``--steps N`` overrides both).
 Where the `test` objects have sampled files (data.sampled: the planner's own grasps, labelled under
 `strict`), every evaluator is also scored on those (rows with ``scored_on`` = ``sampled``): they are
 what the planner must rank. Those rows add ``top1_success`` (per (object, view), does the grasp it
-scores highest hold?) beside ``mean_success`` (what a random pick holds).
+scores highest hold?) and ``top_fifth_success`` (what the best-scored fifth of each view holds: what a planner
+that keeps the best fifth of its samples returns, as `bench grasps`' METHOD@pool=5 does) beside
+``mean_success`` (what a random pick holds); their reliability diagram is ``<json stem>_reliability_sampled.png``.
 """
 
 from __future__ import annotations
@@ -78,7 +80,7 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = 
     from dexgrasp_system.hand import allegro_kinematics
     from dexgrasp_system.models.bps import BpsBasis
 
-    rows, curves = [], {}
+    rows, curves = [], {k: {} for k in SCORED_ON}
     with tempfile.TemporaryDirectory(prefix="bench_evaluator_") as tmp:
         base = TrainConfig(model="evaluator", data=data, protocol=protocol, out=Path(tmp), runs=Path(tmp),
                            steps=n_steps, val_every=max(n_steps // 5, 1), save_every=n_steps, progress=False,
@@ -96,8 +98,7 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = 
             name = "none" if enc == (0, 0, 0) else ",".join(map(str, enc))
             for on, (t, _) in tables.items():
                 prob = predict(result.model, t)
-                if on == "dataset":
-                    curves[name] = (prob, t.label.numpy())
+                curves[on][name] = (prob, t.label.numpy())
                 rows.append({"encoding": name, "scored_on": on, **scores(prob, t),
                              "val_accuracy": result.metrics["val_accuracy"], "steps": result.steps})
         found = False
@@ -106,8 +107,7 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = 
             if shipped is not None:
                 found = True
                 rows.append(shipped[0])
-                if on == "dataset":
-                    curves[shipped[0]["encoding"]] = shipped[1]
+                curves[on][shipped[0]["encoding"]] = shipped[1]
         if not found and methods:
             raise FileNotFoundError(f"no dexevaluator checkpoint in {weights or 'the shipped weights'}")
     n_pos = int(table.label.sum())
@@ -116,7 +116,8 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = 
         t, sn = tables["sampled"]
         sampled_note = (f" Rows `scored_on` sampled: {len(t)} (view, grasp) pairs ({int(t.label.sum())} positive) of "
                         f"the planner's own grasps on {len(sn)} `test` objects (data.sampled); top1_success is the "
-                        "mean over (object, view) of whether the top-scored grasp holds, mean_success a random pick's, "
+                        "mean over (object, view) of whether the top-scored grasp holds, top_fifth_success of what "
+                        "the best-scored fifth of the view's grasps holds, mean_success a random pick's, "
                         "auroc_in_view the mean AUROC within one view (over the views that hold both classes).")
     notes = (f"Labels: `{protocol}` protocol. The shipped row: the dexevaluator of "
              f"`{weights or 'dexgrasp_system/weights'}`. Trained {n_steps} steps each (batch {base.batch_size}, seed "
@@ -128,15 +129,18 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, steps: int | None = 
              "reliability diagram is next to this file). The paper's (10, 4, 0) accuracy is 80.91%." + sampled_note)
     report = write_report("evaluator", rows, json_path, notes)
     out = Path(json_path) if json_path else RESULTS_DIR / "evaluator.json"
-    plot_reliability(curves, out.with_name(out.stem + "_reliability.png"))
+    plot_reliability(curves["dataset"], out.with_name(out.stem + "_reliability.png"))
+    if curves["sampled"]:
+        plot_reliability(curves["sampled"], out.with_name(out.stem + "_reliability_sampled.png"),
+                         title="bench evaluator: reliability on the planner's own grasps of the test objects")
     return report
 
 
 def scores(prob, table) -> dict:
-    """classifier_metrics, plus over the table's views (rows of bps): top1_success, mean_success and
-    auroc_in_view, the mean AUROC within one view over the views that hold both classes (what ranking the
-    grasps of one cloud needs, as ESR and the grasp selector do; the pooled AUROC also rewards telling
-    objects apart)."""
+    """classifier_metrics, plus over the table's views (rows of bps): top1_success, top_fifth_success (the mean
+    label of the ceil(n / 5) best-scored of a view's n grasps), mean_success and auroc_in_view, the mean AUROC
+    within one view over the views that hold both classes (what ranking the grasps of one cloud needs, as ESR
+    and the grasp selector do; the pooled AUROC also rewards telling objects apart)."""
     import numpy as np
 
     from dexgrasp_system.bench.calibration import auroc
@@ -144,15 +148,18 @@ def scores(prob, table) -> dict:
     y = table.label.numpy() > 0.5
     out = classifier_metrics(prob, y)
     rows = table.view_row.numpy()
-    top, within = [], []
+    top, fifth, within = [], [], []
     for r in np.unique(rows):
         m = rows == r
         top.append(y[m][np.argmax(prob[m])])
+        best = np.argsort(-prob[m], kind="stable")[:-(-m.sum() // 5)]
+        fifth.append(y[m][best].mean())
         a = auroc(prob[m], y[m])
         if a is not None:
             within.append(a)
     return out | {"auroc_in_view": float(np.mean(within)) if within else None,
-                  "top1_success": float(np.mean(top)) if top else None, "mean_success": float(y.mean())}
+                  "top1_success": float(np.mean(top)) if top else None,
+                  "top_fifth_success": float(np.mean(fifth)) if fifth else None, "mean_success": float(y.mean())}
 
 
 def shipped_row(protocol: str, table, bps, data=None, weights=None, scored_on: str = "dataset"):
