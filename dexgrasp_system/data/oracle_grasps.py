@@ -8,10 +8,18 @@ with z >= ``MIN_NORMAL_Z`` in M), the synthesis energy counts the hand's depth b
 as penetration, the energy filters of synthesis.yaml apply, grasps whose hand cuts
 the table plane at the object's base (planning/grasp_filter.py, in M) are dropped, and the rest are
 simulated under ``strict``; the held ones are written to ``data/grasps/oracle/<object>.npz``
-(grasps_M, energy_total, pen_m), which the oracle reads after the object's shard. Committed, small.
+(grasps_M, energy_total, pen_m, and table_up_M: the table's upward normal in M each was made for), which
+the oracle reads after the object's shard. Committed, small.
+
+"The top", "the sides" and the table are those of the object as it stands: upright on its base by default,
+or, with ``--table-up-M``, resting on the table whose upward normal in M is given. An object that tips when
+stood on its base (``toy_plane`` rocks onto its wheels, 4.9 degrees) rests where the station's
+station/settle.py puts it, and ``python -m dexgrasp_system.station.settle OBJECT`` prints that normal:
 
     python -m dexgrasp_system.data.oracle_grasps --objects metal_mug,toy_plane --num 64
     python -m dexgrasp_system.data.oracle_grasps --objects toy_plane --num 1536 --seed 2 --append
+    python -m dexgrasp_system.data.oracle_grasps --objects toy_plane --num 1024 --seed 3 --append \
+        --table-up-M 0,-0.0848,0.9964
 
 ``--append`` adds a run (use a new ``--seed``) to the object's supplement instead of replacing it; its
 ``counts`` are then the sums over the runs. Rerun ``station.oracle_sustained`` for the object afterwards
@@ -40,29 +48,72 @@ def oracle_dir(root=None) -> Path:
     return Path(default_root() if root is None else root) / "oracle"
 
 
-def table_ready_grasps(obj, num: int, seed: int) -> dict[str, np.ndarray]:
+UP = (0.0, 0.0, 1.0)  # the object upright on its base
+
+
+def rotation_to_up(up_M) -> np.ndarray:
+    """R_SM (3, 3): the smallest rotation taking the unit vector ``up_M`` to +z; ValueError for a vector
+    that is not finite, has no length or points down (a table under the object has +z up)."""
+    u = np.asarray(up_M, dtype=np.float64)
+    if u.shape != (3,) or not np.all(np.isfinite(u)) or np.linalg.norm(u) < 1e-9:
+        raise ValueError(f"the table's up vector must be 3 finite numbers, not all 0; got {up_M!r}")
+    u = u / np.linalg.norm(u)
+    if u[2] <= 0.5:
+        raise ValueError(f"the table's up vector {tuple(u.round(4))} is {np.degrees(np.arccos(u[2])):.0f} deg "
+                         "from M's +z; a resting pose that far from upright is not one this module supports")
+    axis = np.cross(u, [0.0, 0.0, 1.0])
+    s, c = np.linalg.norm(axis), u[2]
+    if s < 1e-12:
+        return np.eye(3)
+    k = axis / s
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + s * K + (1 - c) * K @ K  # Rodrigues
+
+
+def _resting(obj, R_SM: np.ndarray):
+    """``obj`` re-expressed in the frame S = R_SM M, whose +z is the table's normal (mesh and pieces)."""
+    import dataclasses
+
+    X = np.eye(4)
+    X[:3, :3] = R_SM
+    return dataclasses.replace(obj, mesh=obj.mesh.copy().apply_transform(X),
+                               convex_pieces_M=[np.asarray(p) @ R_SM.T for p in obj.convex_pieces_M],
+                               inertia_M=R_SM @ obj.inertia_M @ R_SM.T)
+
+
+def table_ready_grasps(obj, num: int, seed: int, up_M=UP) -> dict[str, np.ndarray]:
     """Synthesised grasps of ``obj`` that pass the energy filters and the table, labelled under ``strict``.
 
-    Returns the held ones: {"grasps_M" (N, 25), "energy_total" (N,), "pen_m" (N,)} plus counts."""
+    ``up_M``: the table's upward normal in M, the object resting on it at its lowest point along it (default:
+    upright on its base). Synthesis and the table filter run in the frame S whose +z is that normal; the
+    grasps come back to M, where they are simulated on ``obj`` itself.
+    Returns the held ones: {"grasps_M" (N, 25), "energy_total" (N,), "pen_m" (N,), "table_up_M" (N, 3)} plus
+    counts."""
     from dexgrasp_system.data.synthesis import synthesize
     from dexgrasp_system.data.table_clear import table_clear_mask
+    from dexgrasp_system.grasp.frames import transform_grasps
     from dexgrasp_system.sim.protocol import load_protocol
     from dexgrasp_system.sim.trial import GraspTrialSimulator
 
     protocol = load_protocol(PROTOCOL)
-    z_base = float(obj.mesh.bounds[0][2])  # the object stands on its base: the table is z = z_base in M
-    res = synthesize(obj, num, seed, min_normal_z=MIN_NORMAL_Z, table_z_M=z_base + TABLE_MARGIN_M)
+    R_SM = rotation_to_up(up_M)
+    obj_S = obj if np.array_equal(R_SM, np.eye(3)) else _resting(obj, R_SM)
+    z_base = float(obj_S.mesh.bounds[0][2])  # the object rests at its lowest point: the table is z = z_base in S
+    res = synthesize(obj_S, num, seed, min_normal_z=MIN_NORMAL_Z, table_z_M=z_base + TABLE_MARGIN_M)
     g = res.grasps_M[res.passed]
-    keep = table_clear_mask(obj, g)  # the station's own table filter, with the table at the base
-    g_table = g[keep]
+    keep = table_clear_mask(obj_S, g)  # the station's own table filter, with the table at the base
+    X_MS = np.eye(4)
+    X_MS[:3, :3] = R_SM.T
+    g_table = transform_grasps(X_MS, g[keep]) if len(g[keep]) else g[keep]
     held = np.zeros(0, bool)
     pen = np.zeros(0)
     if len(g_table):
         out = GraspTrialSimulator(obj, protocol).run(g_table)
         held, pen = out.success, out.initial_penetration_m
     energy = res.energies["total"][res.passed][keep]
+    up = R_SM.T[:, 2].astype(np.float32)  # the unit table normal in M
     return {"grasps_M": g_table[held].astype(np.float32), "energy_total": energy[held].astype(np.float32),
-            "pen_m": pen[held].astype(np.float32),
+            "pen_m": pen[held].astype(np.float32), "table_up_M": np.tile(up, (int(held.sum()), 1)),
             "counts": np.array([num, len(g), len(g_table), int(held.sum())], np.int32)}
 
 
@@ -79,11 +130,13 @@ def merge_oracle_grasps(old: dict[str, np.ndarray] | None, new: dict[str, np.nda
     first, counts add up. Grasps of ``new`` equal to one already there are not added twice."""
     if old is None:
         return dict(new)
+    if "table_up_M" not in old and "table_up_M" in new:  # a supplement from before the field: upright
+        old = old | {"table_up_M": np.tile(np.asarray(UP, np.float32), (len(old["grasps_M"]), 1))}
     if set(old) != set(new):
         raise ValueError(f"cannot merge oracle supplements with fields {sorted(old)} and {sorted(new)}")
     seen = {g.tobytes() for g in old["grasps_M"]}
     fresh = np.array([g.tobytes() not in seen for g in new["grasps_M"]], bool)
-    out = {k: np.concatenate([old[k], new[k][fresh]]) for k in ("grasps_M", "energy_total", "pen_m")}
+    out = {k: np.concatenate([old[k], new[k][fresh]]) for k in new if k != "counts"}
     out["counts"] = (old["counts"] + new["counts"]).astype(np.int32)
     return out
 
@@ -105,11 +158,21 @@ def main(argv=None) -> int:
     ap.add_argument("--objects", default=None, help="comma-separated object names (default: every ycb_like object)")
     ap.add_argument("--num", type=int, default=64, help="grasps synthesised per object (default 64)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--table-up-M", default=None, metavar="X,Y,Z",
+                    help="the table's upward normal in M, for an object that rests tipped (python -m "
+                         "dexgrasp_system.station.settle OBJECT prints it); default: upright on its base")
     ap.add_argument("--append", action="store_true",
                     help="add to the object's supplement instead of replacing it (give a new --seed)")
     args = ap.parse_args(argv)
     if args.num < 1:
         ap.error(f"--num must be >= 1, got {args.num}")
+    up = UP
+    if args.table_up_M is not None:
+        try:
+            up = tuple(float(v) for v in args.table_up_M.split(","))
+            rotation_to_up(up)
+        except ValueError as e:
+            ap.error(f"--table-up-M {args.table_up_M}: {e}")
     names = args.objects.split(",") if args.objects else [s.name for s in object_set("ycb_like")]
     for name in names:
         try:
@@ -118,7 +181,7 @@ def main(argv=None) -> int:
             print(f"error: {e}", file=sys.stderr)
             return 1
         t0 = time.perf_counter()
-        arrays = table_ready_grasps(obj, args.num, args.seed)
+        arrays = table_ready_grasps(obj, args.num, args.seed, up)
         n, passed, clear, held = arrays["counts"].tolist()
         if args.append:
             arrays = merge_oracle_grasps(read_oracle_grasps(name), arrays)

@@ -10,6 +10,8 @@ there, as a real object on a real table starts at rest.
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 from pydrake.geometry import Box
 from pydrake.math import RigidTransform
@@ -52,3 +54,43 @@ def settled_pose(model, X_WM: RigidTransform, config: MultibodyPlantConfig, prop
         return X_rest
     raise RuntimeError(f"the object does not come to rest on the table: after {SETTLE_S} s it still moved "
                        f"{100 * moved:.2f} cm and turned {np.degrees(turned):.2f} deg in {CHECK_S} s")
+
+
+def resting_up_M(object_name: str) -> np.ndarray:
+    """The table's upward normal (3,) in the frame M of a library object as the simulated station starts it
+    (station.yaml, yaw 0, settled here): what ``data.oracle_grasps --table-up-M`` takes."""
+    from dexgrasp_system.station.scenario import load_scenario
+    from dexgrasp_system.station.sim_station import make_sim_station
+    from dexgrasp_system.station.trial_runner import TrialSpec, apply_object
+
+    scenario = load_scenario()
+    apply_object(scenario, TrialSpec(object=object_name, yaw_deg=0.0))
+    station = make_sim_station(scenario)
+    body = station.plant.GetBodyByName(scenario.object.name, station.object_instance)
+    X_WM = station.plant.GetDefaultFloatingBaseBodyPose(body)
+    return X_WM.rotation().inverse().multiply(np.array([0.0, 0.0, 1.0]))
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m dexgrasp_system.station.settle",
+                                 description="Where a library object rests on the station's table: the table's "
+                                             "upward normal in the object's frame M.")
+    ap.add_argument("object", help="a library object, e.g. toy_plane")
+    args = ap.parse_args(argv)
+    try:
+        up = resting_up_M(args.object)
+    except (ValueError, RuntimeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    up = np.round(up, 4) + 0.0  # (no "-0.0000")
+    tilt = np.degrees(np.arccos(np.clip(up[2], -1.0, 1.0)))
+    print(f"{args.object}: rests {tilt:.2f} deg from upright; the table's up in M is {up[0]:.4f},{up[1]:.4f},"
+          f"{up[2]:.4f}\n  python -m dexgrasp_system.data.oracle_grasps --objects {args.object} --table-up-M "
+          f"{up[0]:.4f},{up[1]:.4f},{up[2]:.4f} --append --seed N --num 1024")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
