@@ -62,3 +62,27 @@ def test_an_object_still_moving_when_the_settling_ends_is_an_error(monkeypatch):
     monkeypatch.setattr(settle, "SETTLE_S", 0.05)  # released 1 m up, it is still falling then
     with pytest.raises(RuntimeError, match="does not come to rest on the table"):
         settle.settled_pose(model, _standing(model, z_above=1.0), _config())
+
+
+def test_the_resting_up_vector_is_the_stations_table_normal_at_any_yaw_and_the_cli_prints_it(capsys):
+    """toy_plane rests tipped: the table's normal in M from resting_up_M (yaw 0) is the station's at yaw 144
+    too, and at that normal the mesh's hull touches the table at 3 or more points (it rests, it does not
+    balance on one); an upright box rests on its base."""
+    up = settle.resting_up_M("toy_plane")
+    assert np.linalg.norm(up) == pytest.approx(1.0) and 3.0 < np.degrees(np.arccos(up[2])) < 8.0
+    scenario = load_scenario()
+    apply_object(scenario, TrialSpec(object="toy_plane", yaw_deg=144.0))
+    station = make_sim_station(scenario)
+    X_WM = station.plant.GetDefaultFloatingBaseBodyPose(station.plant.GetBodyByName(scenario.object.name,
+                                                                                    station.object_instance))
+    up_144 = X_WM.rotation().inverse().multiply([0.0, 0.0, 1.0])
+    assert np.degrees(np.arccos(np.clip(up @ up_144, -1, 1))) < 0.5
+    hull = build_object(find_object("toy_plane")).mesh.convex_hull.vertices @ up
+    assert (hull < hull.min() + 0.002).sum() >= 3
+    assert np.degrees(np.arccos(settle.resting_up_M("sugar_box")[2])) < 1.0
+    assert settle.main(["toy_plane"]) == 0
+    out = capsys.readouterr().out
+    printed = out.split("--table-up-M ")[1].split()[0]
+    np.testing.assert_allclose([float(v) for v in printed.split(",")], up, atol=1e-4)
+    assert float(out.split("rests ")[1].split()[0]) == pytest.approx(np.degrees(np.arccos(up[2])), abs=0.02)
+    assert settle.main(["no_such_object"]) == 1 and "no object named" in capsys.readouterr().err
