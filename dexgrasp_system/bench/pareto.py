@@ -10,6 +10,7 @@ good with one of the two strictly better.
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -92,20 +93,26 @@ def pareto_table(prows: list[dict]) -> str:
 
 def plot_pareto(prows: list[dict], path: str | Path) -> Path:
     """Unseen success (%) against ms for 200 grasps (log scale), one panel per protocol, the front joined."""
+    from matplotlib.ticker import NullFormatter
+
     plt = pyplot()
     protocols = list(dict.fromkeys(r["protocol"] for r in prows))
     fig, axes = plt.subplots(1, max(len(protocols), 1), figsize=(6.5 * max(len(protocols), 1), 4.8), squeeze=False)
     for ax, p in zip(axes[0], protocols, strict=True):
         mine = [r for r in prows if r["protocol"] == p]
+        y_span = max(100 * r["success_rate"] for r in mine) - min(100 * r["success_rate"] for r in mine) or 1.0
+        placed = []  # (log10 ms, %) of the labels so far: a label near one moves down a line, not on top of it
         for r in mine:
-            ax.scatter(r["ms_200"], 100 * r["success_rate"], color="tab:red" if r["on_front"] else "tab:gray",
-                       zorder=3)
-            ax.annotate(r["method"], (r["ms_200"], 100 * r["success_rate"]), fontsize=7,
-                        xytext=(4, 3), textcoords="offset points")
+            x, y = r["ms_200"], 100 * r["success_rate"]
+            ax.scatter(x, y, color="tab:red" if r["on_front"] else "tab:gray", zorder=3)
+            near = sum(abs(math.log10(x) - a) < 0.15 and abs(y - b) < 0.04 * y_span for a, b in placed)
+            placed.append((math.log10(x), y))
+            ax.annotate(r["method"], (x, y), fontsize=7, xytext=(4, 3 - 9 * near), textcoords="offset points")
         f = sorted((r["ms_200"], 100 * r["success_rate"]) for r in mine if r["on_front"])
         if f:
             ax.step([x for x, _ in f], [y for _, y in f], where="post", color="tab:red", alpha=0.6)
         ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(NullFormatter())  # (the minor labels of a short decade overlap)
         ax.set_xlabel("planner ms for 200 grasps (one thread)")
         ax.set_ylabel("grasp success on test + egad_like (%)")
         ax.set_title(f"protocol {p}")
