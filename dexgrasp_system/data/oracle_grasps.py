@@ -70,13 +70,12 @@ def rotation_to_up(up_M) -> np.ndarray:
     return np.eye(3) + s * K + (1 - c) * K @ K  # Rodrigues
 
 
-def _resting(obj, R_SM: np.ndarray):
-    """``obj`` re-expressed in the frame S = R_SM M, whose +z is the table's normal (mesh and pieces)."""
+def _resting(obj, X_SM: np.ndarray):
+    """``obj`` re-expressed in the frame S (X_SM a 4x4 rotation), whose +z is the table's normal."""
     import dataclasses
 
-    X = np.eye(4)
-    X[:3, :3] = R_SM
-    return dataclasses.replace(obj, mesh=obj.mesh.copy().apply_transform(X),
+    R_SM = X_SM[:3, :3]
+    return dataclasses.replace(obj, mesh=obj.mesh.copy().apply_transform(X_SM),
                                convex_pieces_M=[np.asarray(p) @ R_SM.T for p in obj.convex_pieces_M],
                                inertia_M=R_SM @ obj.inertia_M @ R_SM.T)
 
@@ -96,22 +95,21 @@ def table_ready_grasps(obj, num: int, seed: int, up_M=UP) -> dict[str, np.ndarra
     from dexgrasp_system.sim.trial import GraspTrialSimulator
 
     protocol = load_protocol(PROTOCOL)
-    R_SM = rotation_to_up(up_M)
-    obj_S = obj if np.array_equal(R_SM, np.eye(3)) else _resting(obj, R_SM)
+    X_SM = np.eye(4)
+    X_SM[:3, :3] = rotation_to_up(up_M)
+    obj_S = obj if np.array_equal(X_SM, np.eye(4)) else _resting(obj, X_SM)
     z_base = float(obj_S.mesh.bounds[0][2])  # the object rests at its lowest point: the table is z = z_base in S
     res = synthesize(obj_S, num, seed, min_normal_z=MIN_NORMAL_Z, table_z_M=z_base + TABLE_MARGIN_M)
     g = res.grasps_M[res.passed]
     keep = table_clear_mask(obj_S, g)  # the station's own table filter, with the table at the base
-    X_MS = np.eye(4)
-    X_MS[:3, :3] = R_SM.T
-    g_table = transform_grasps(X_MS, g[keep]) if len(g[keep]) else g[keep]
+    g_table = transform_grasps(X_SM.T, g[keep])  # back to M (X_MS = X_SM^T: a pure rotation)
     held = np.zeros(0, bool)
     pen = np.zeros(0)
     if len(g_table):
         out = GraspTrialSimulator(obj, protocol).run(g_table)
         held, pen = out.success, out.initial_penetration_m
     energy = res.energies["total"][res.passed][keep]
-    up = R_SM.T[:, 2].astype(np.float32)  # the unit table normal in M
+    up = X_SM[2, :3].astype(np.float32)  # the unit table normal in M (R_MS's third column)
     return {"grasps_M": g_table[held].astype(np.float32), "energy_total": energy[held].astype(np.float32),
             "pen_m": pen[held].astype(np.float32), "table_up_M": np.tile(up, (int(held.sum()), 1)),
             "counts": np.array([num, len(g), len(g_table), int(held.sum())], np.int32)}
