@@ -21,6 +21,11 @@ import numpy as np
 # Ten of the ShapeCompleter's held-out train objects, one per family (as tools/completion_probe.py's sweep).
 HELD_OUT = ("train_blob_0002,train_bottle_0005,train_box_0022,train_capsule_0011,train_convex_hull_0001,"
             "train_cylinder_0002,train_ellipsoid_0004,train_goblet_0002,train_mug_0001,train_sphere_0015")
+# Twelve of the shipped DexEvaluator's validation objects (its provenance's val_objects), one per family: ESR and EGD
+# numbers (esr_delta, egd_lambda) are chosen here, on objects the evaluator never trained on (the sampler did).
+EVALUATOR_HELD_OUT = ("train_blob_0005,train_bottle_0016,train_box_0016,train_capsule_0014,train_convex_hull_0009,"
+                      "train_cylinder_0007,train_ellipsoid_0001,train_frustum_0008,train_goblet_0003,train_mug_0011,"
+                      "train_sphere_0004,train_spray_bottle_0016")
 
 
 def table(lines: list[dict]) -> str:
@@ -43,7 +48,8 @@ def table(lines: list[dict]) -> str:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--names", default=HELD_OUT, help="comma-separated object names (default: 10 held-out train)")
+    ap.add_argument("--names", default=HELD_OUT, help="comma-separated object names (default: 10 held-out train), "
+                    "or 'evaluator-held-out' for EVALUATOR_HELD_OUT")
     ap.add_argument("--views", type=int, default=2)
     ap.add_argument("--grasps", type=int, default=20)
     ap.add_argument("--methods", required=True, help="comma-separated bench grasps method names (with @ overrides)")
@@ -52,6 +58,8 @@ def main():
     ap.add_argument("--table-only", action="store_true")
     a = ap.parse_args()
     out = Path(a.out)
+    if a.names == "evaluator-held-out":
+        a.names = EVALUATOR_HELD_OUT
     if not a.table_only:
         import torch
         from tqdm import tqdm

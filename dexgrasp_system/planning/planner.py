@@ -73,15 +73,21 @@ def generator_checkpoint(method: str) -> str:
 class PlannerConfig:
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)  # must match the sampler's training
     ddim_steps: int | None = None  # steps of the few-step solvers (-dpm, -ddim, ...); None: FEW_STEPS
-    # EGD's lambda (dimensionless; FACTS 4 leaves it to tuning). Measured (bench grasps, 6 objects x 40 grasps):
-    # 0.001 and 0.01 match unguided sampling; 0.1 drops dexdiffuser success to 10-19 %; >= 1 pushes every
-    # grasp off the object (0 %). The (10, 4, 0) encoding's 2^9 frequencies make the gradient large.
-    egd_lambda: float = 0.01
+    # EGD's lambda (dimensionless; FACTS 4 leaves it to tuning). Chosen with the shipped evaluator on 12 of its
+    # validation objects (tools/guidance_probe.py --names evaluator-held-out, 2 views x 20 grasps, -ddpms;
+    # bench_results/guidance_probe/heldout_esr_egd.md): on the 9 objects every lambda ran, strict 35.6 % at 0.01
+    # (unguided 35.8), 39.2 % at 0.1, 34.2 at 0.3, 25.6 at 1. (With the evaluator before 5cc89dd, 0.1 dropped
+    # dexdiffuser success to 10-19 % and >= 1 pushed every grasp off the object.)
+    egd_lambda: float = 0.1
     egd_scale_by_variance: bool = True  # multiply the guidance by beta~_t, as the public code does
     # MH steps per ESR phase. The public default is 100; 25 measured the same success (bench grasps) in a
     # quarter of the time. With delta = 0.001 a chain moves little either way.
     esr_steps: int = 25
-    esr_delta: float = 0.001  # ESR proposal half-width, normalised grasp units
+    # ESR proposal half-width, normalised grasp units (the public default). Wider chains climb the evaluator and
+    # lose in physics (same probe as egd_lambda, 12 objects): strict 44.6 % at 0.001 (unrefined 43.3), 38.3 at
+    # 0.01, 28.5 at 0.03, 22.5 at 0.1, while the evaluator's mean score of the kept state rises 0.58 -> 0.71
+    # (tools/esr_score_probe.py).
+    esr_delta: float = 0.001
     # ESR refines only the esr_top_k best-scored samples (None: all, as the paper does). Its cost is one
     # evaluator pass per MH step over every chain, so this cuts it by B / esr_top_k; the grasps a robot
     # uses are the best-ranked ones, and a chain moves its grasp by about a millimetre, so it cannot lift
