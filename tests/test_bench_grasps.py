@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -75,6 +76,15 @@ def test_tiny_bench_grasps_plans_simulates_and_reports_every_set(tiny_weights, t
         assert np.isfinite(r["diversity_H_mean"]) and r["diversity_H_std"] >= 0
     saved = json.loads(out.read_text())
     assert saved["suite"] == "grasps" and len(saved["rows"]) == len(rows) == 2 * 3 * 3
+    # what it ran on, so that a later run can be merged with it: one object per set, in order, and the hashes
+    # of the weights folder's checkpoints (computed here independently)
+    import hashlib
+
+    inputs = saved["inputs"]
+    assert [s for s, _ in inputs["objects"]] == list(bench_grasps.SETS) and inputs["views"] == 1
+    assert inputs["grasps_per_view"] == 2
+    assert inputs["weights_sha256"] == {f.name: hashlib.sha256(f.read_bytes()).hexdigest()
+                                        for f in Path(tiny_weights).glob("*.safetensors")} != {}
     md = out.with_suffix(".md").read_text()
     assert "goal" in md.lower() and "| dexs-bps |" in md  # the pivoted table in the notes
     assert out.with_suffix(".png").stat().st_size > 10_000  # the figure, next to the report

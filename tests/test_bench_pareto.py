@@ -62,7 +62,8 @@ def _report(commit, rows):
 
 
 def _row(method, protocol, s, ms, n=480, set_="test"):
-    return {"protocol": protocol, "set": set_, "method": method, "num_grasps": n, "success_rate": s, "ms_200": ms}
+    return {"protocol": protocol, "set": set_, "method": method, "num_grasps": n, "success_rate": s, "ms_200": ms,
+            "max_penetration_cm": 0.5, "diversity_H_mean": 5.5, "diversity_H_std": 0.2, "plan_ms": ms / 10}
 
 
 def test_merged_runs_give_one_front_and_a_disagreeing_anchor_is_refused(tmp_path):
@@ -87,7 +88,7 @@ def test_merged_runs_give_one_front_and_a_disagreeing_anchor_is_refused(tmp_path
     bad = _report("ccc", [_row("anchor", "strict", 0.31, 1600)])
     with pytest.raises(ValueError, match="disagree on \\('strict', 'test', 'anchor'\\)"):
         pareto.merge_runs([a, bad])
-    with pytest.raises(ValueError, match="share no method"):
+    with pytest.raises(ValueError, match="report 0 shares no method"):
         pareto.merge_runs([a, _report("ddd", [_row("other", "strict", 0.1, 10)])])
     import json
 
@@ -96,4 +97,32 @@ def test_merged_runs_give_one_front_and_a_disagreeing_anchor_is_refused(tmp_path
     assert pareto.main([str(tmp_path / "a.json"), str(tmp_path / "b.json"), "--out", str(tmp_path / "m")]) == 0
     md = (tmp_path / "m.md").read_text()
     assert "| fast_good | 100 | 40.0 * | 40.0 * |" in md and (tmp_path / "m.png").stat().st_size > 0
+    assert "| fast_good | 40.0 | 40.0 | 40.0 | 40.0 |" in md  # every merged row, pivoted
     assert pareto.main([str(tmp_path / "a.json"), str(tmp_path / "missing.json"), "--out", str(tmp_path / "x")]) == 1
+
+
+def test_runs_that_record_the_same_inputs_merge_without_an_anchor_and_each_run_must_be_tied():
+    """A run that shares no method with the others merges when its recorded inputs (objects in order, views,
+    grasps per view) equal another run's; other inputs, or none, are refused, even when two other runs of
+    the merge share an anchor. Checkpoints whose hashes differ between the runs are named."""
+    from dexgrasp_system.bench import pareto
+
+    objs = [["test", "test_box_0000"], ["egad_like", "egad_0_0"]]
+    inp = {"objects": objs, "views": 2, "grasps_per_view": 20, "weights_sha256": {"dexs_bps.safetensors": "aa"}}
+    rows = [_row("x", p, 0.3, 100, set_=st) for p in ("strict", "dexdiffuser") for st in ("test", "egad_like")]
+    other = [_row("y", p, 0.4, 200, set_=st) for p in ("strict", "dexdiffuser") for st in ("test", "egad_like")]
+    a = {**_report("aaa", rows), "inputs": inp}
+    b = {**_report("bbb", other), "inputs": {**inp, "weights_sha256": {"dexs_bps.safetensors": "bb"}}}
+    merged, _ = pareto.merge_runs([a, b])
+    assert {r["method"] for r in merged} == {"x", "y"} and len(merged) == 8
+    assert pareto.weight_differences([a, b]) == ["dexs_bps.safetensors"]
+    assert pareto.weight_differences([a, a]) == []
+    for bad in ({**inp, "objects": objs[:1]}, {**inp, "views": 1}, {**inp, "grasps_per_view": 10}):
+        with pytest.raises(ValueError, match="report 0 shares no method"):
+            pareto.merge_runs([a, {**_report("ccc", other), "inputs": bad}])
+    with pytest.raises(ValueError, match="report 0 shares no method"):
+        pareto.merge_runs([a, _report("ddd", other)])  # no inputs recorded
+    # two runs tied by an anchor do not vouch for a third that is tied to neither
+    a2 = _report("eee", rows)
+    with pytest.raises(ValueError, match="report 2 shares no method"):
+        pareto.merge_runs([_report("fff", rows), a2, _report("ggg", other)])

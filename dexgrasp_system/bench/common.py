@@ -66,10 +66,11 @@ _atomic_write = atomic_write_text
 
 
 def write_report(suite: str, rows: list[dict], json_path: str | Path | None = None, notes: str = "",
-                 columns: list[str] | None = None) -> dict:
-    """Writes the JSON report and a markdown twin next to it; returns the report."""
+                 columns: list[str] | None = None, inputs: dict | None = None) -> dict:
+    """Writes the JSON report and a markdown twin next to it; returns the report. ``inputs`` (optional) says what
+    the suite ran on (objects, views, weights' hashes, ...), so that separate runs can be shown to match."""
     report = {"suite": suite, "command": command_line(), "git_commit": git_commit(), "machine": machine(),
-              "rows": rows}
+              **({"inputs": inputs} if inputs is not None else {}), "rows": rows}
     jp = Path(json_path) if json_path else RESULTS_DIR / f"{suite}.json"
     _atomic_write(jp, json.dumps(report, indent=1) + "\n")
     md = [f"### bench {suite}", "", f"`{report['command']}` at `{report['git_commit']}` on "

@@ -142,6 +142,18 @@ def _objects(quick: bool, objects_per_set: int | None, mesh_dir) -> list[tuple[s
     return out
 
 
+def run_inputs(objs, num_views: int, grasps_per_view: int, weights_dir) -> dict:
+    """What a run planned on, for its report: the (set, object) list in order, views and grasps per object, and
+    the sha256 of each checkpoint file in the weights folder. Two runs with the same objects, views and grasps
+    drew the same clouds (the views are seeded by object name), which is what bench.pareto.merge_runs checks."""
+    import hashlib
+
+    files = sorted(Path(weights_dir).glob("*.safetensors"))
+    weights = {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in files}
+    return {"objects": [[s, obj.spec.name] for s, obj in objs], "views": int(num_views),
+            "grasps_per_view": int(grasps_per_view), "weights_sha256": weights}
+
+
 def summarize(per_object: list[tuple[str, dict]], methods: tuple[str, ...]) -> list[dict]:
     """DESIGN's rows: one per (protocol, set, method), with ``num_grasps``, ``success_rate`` (a fraction),
     ``max_penetration_cm`` (the mean over grasps of the deepest hand point inside the object),
@@ -299,7 +311,8 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
         notes += (f"\n\nQuality against time (bench/pareto.py; ms for {pareto.NUM_GRASPS} grasps on "
                   f"one view of {objs[0][1].spec.name}, a warm planner, one thread, median of 3; plot "
                   f"`{jp.stem}_pareto.png`):\n\n{pareto.pareto_table(prows)}")
-    report = write_report("grasps", rows, json_path, notes)
+    report = write_report("grasps", rows, json_path, notes, inputs=run_inputs(objs, num_views, grasps_per_view,
+                                                                        weights_dir))
     plot_grasps(rows, jp.with_suffix(".png"))
     if prows:
         pareto.plot_pareto(prows, jp.with_name(f"{jp.stem}_pareto.png"))

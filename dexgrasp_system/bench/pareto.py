@@ -121,17 +121,36 @@ def plot_pareto(prows: list[dict], path: str | Path) -> Path:
     return save_figure(fig, path)
 
 
+def _same_draw(a: dict, b: dict) -> bool:
+    """Whether two reports' ``inputs`` say they planned on the same objects, views and grasps per view."""
+    ia, ib = a.get("inputs"), b.get("inputs")
+    keys = ("objects", "views", "grasps_per_view")
+    return ia is not None and ib is not None and all(ia.get(k) == ib.get(k) for k in keys)
+
+
+def weight_differences(reports: list[dict]) -> list[str]:
+    """The checkpoint files whose sha256 differs between reports that record them (``inputs.weights_sha256``):
+    a merged table then mixes those models' versions, which its reader must be told."""
+    seen: dict[str, set] = {}
+    for rep in reports:
+        for f, h in (rep.get("inputs") or {}).get("weights_sha256", {}).items():
+            seen.setdefault(f, set()).add(h)
+    return sorted(f for f, hs in seen.items() if len(hs) > 1)
+
+
 def merge_runs(reports: list[dict]) -> tuple[list[dict], dict[str, dict]]:
     """The grasp rows and the ``{method: {"ms_200": ms}}`` times of several ``bench grasps`` reports run on the
     same objects and views, as one run would give them. Runs are deterministic for a given object list and
     weights, so every (protocol, set, method) that two runs share must have the same ``num_grasps`` and
-    ``success_rate``: that shared anchor (e.g. ``dexs-bps`` in each) is the check, and a ValueError names the
-    first row that differs, or says that the runs share no method. A method's time is from the first run
-    that has it (its own run's warm planner, one thread)."""
+    ``success_rate``; a ValueError names the first row that differs. Every report must be tied to another
+    one: by such a shared method (an anchor, e.g. ``dexs-bps`` in each) or by the same ``inputs`` (objects in
+    order, views, grasps per view; bench grasps records them); a ValueError names a report tied to none. A
+    method's time is from the first run that has it (its own run's warm planner, one thread)."""
     if len(reports) < 2:
         raise ValueError("merge_runs needs at least two bench grasps reports")
     seen: dict[tuple, tuple] = {}
-    rows, times, shared = [], {}, set()
+    rows, times = [], {}
+    tied = [False] * len(reports)
     for k, rep in enumerate(reports):
         for r in rep["rows"]:
             key = (r["protocol"], r["set"], r["method"])
@@ -140,14 +159,19 @@ def merge_runs(reports: list[dict]) -> tuple[list[dict], dict[str, dict]]:
                 if seen[key][0] != val:
                     raise ValueError(f"report {k} and report {seen[key][1]} disagree on {key}: {val} against "
                                      f"{seen[key][0]}: not the same objects, views or weights")
-                shared.add(r["method"])
+                tied[k] = tied[seen[key][1]] = True
                 continue
             seen[key] = (val, k)
             rows.append(r)
             if r.get("ms_200") is not None:
                 times.setdefault(r["method"], {"ms_200": float(r["ms_200"])})
-    if not shared:
-        raise ValueError("the reports share no method, so nothing shows they ran on the same objects and views")
+    for k, rep in enumerate(reports):
+        if any(_same_draw(rep, other) for j, other in enumerate(reports) if j != k):
+            tied[k] = True
+    if not all(tied):
+        k = tied.index(False)
+        raise ValueError(f"report {k} shares no method with the others and records no matching inputs (objects, "
+                         "views, grasps per view), so nothing shows it ran on the same objects and views")
     return rows, times
 
 
@@ -168,15 +192,25 @@ def main(argv=None) -> int:
     except (OSError, ValueError, KeyError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
+    from dexgrasp_system.bench.grasps import wide_table  # (grasps imports this module)
+
     prows = pareto_rows(rows, times)
     out = Path(args.out)
     runs = "; ".join(f"`{p}` at `{r.get('git_commit')}`" for p, r in zip(args.reports, reports, strict=True))
-    shared = sorted({r["method"] for r in reports[0]["rows"]} & {r["method"] for rep in reports[1:]
-                                                                   for r in rep["rows"]})
+    methods = [{r["method"] for r in rep["rows"]} for rep in reports]
+    shared = sorted({m for i, a in enumerate(methods) for b in methods[i + 1:] for m in a & b})
+    ties = []
+    if shared:
+        ties.append(f"shared rows agree exactly ({', '.join(shared)})")
+    if any(_same_draw(a, b) for i, a in enumerate(reports) for b in reports[i + 1:]):
+        ties.append("runs that record their inputs list the same objects, views and grasps per view")
+    differ = weight_differences(reports)
+    weights = (f" Checkpoints that differ between the runs: {', '.join(differ)}; a method's row is from its own "
+               "run's." if differ else "")
     cmd = " ".join(["python -m dexgrasp_system.bench.pareto", *(sys.argv[1:] if argv is None else argv)])
-    text = (f"### Quality against time, merged\n\n`{cmd}`: {runs}. Shared rows agree exactly "
-            f"({', '.join(shared)}), so the runs drew the same objects and views; each method's ms are from its "
-            f"own run.\n\n{pareto_table(prows)}\n")
+    text = (f"### Quality against time, merged\n\n`{cmd}`: {runs}. {'; '.join(ties).capitalize()}, so the runs "
+            f"drew the same objects and views; each method's ms are from its own run.{weights}\n\n"
+            f"{pareto_table(prows)}\n\nEvery merged row (success %):\n\n{wide_table(rows)}\n")
     out.with_suffix(".md").write_text(text)
     plot_pareto(prows, out.with_suffix(".png"))
     print(text)
