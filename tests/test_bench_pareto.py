@@ -88,7 +88,7 @@ def test_merged_runs_give_one_front_and_a_disagreeing_anchor_is_refused(tmp_path
     bad = _report("ccc", [_row("anchor", "strict", 0.31, 1600)])
     with pytest.raises(ValueError, match="disagree on \\('strict', 'test', 'anchor'\\)"):
         pareto.merge_runs([a, bad])
-    with pytest.raises(ValueError, match="report 0 shares no method"):
+    with pytest.raises(ValueError, match="report 1 shares no method"):
         pareto.merge_runs([a, _report("ddd", [_row("other", "strict", 0.1, 10)])])
     import json
 
@@ -118,11 +118,20 @@ def test_runs_that_record_the_same_inputs_merge_without_an_anchor_and_each_run_m
     assert pareto.weight_differences([a, b]) == ["dexs_bps.safetensors"]
     assert pareto.weight_differences([a, a]) == []
     for bad in ({**inp, "objects": objs[:1]}, {**inp, "views": 1}, {**inp, "grasps_per_view": 10}):
-        with pytest.raises(ValueError, match="report 0 shares no method"):
+        with pytest.raises(ValueError, match="report 1 shares no method"):
             pareto.merge_runs([a, {**_report("ccc", other), "inputs": bad}])
-    with pytest.raises(ValueError, match="report 0 shares no method"):
+    with pytest.raises(ValueError, match="report 1 shares no method"):
         pareto.merge_runs([a, _report("ddd", other)])  # no inputs recorded
     # two runs tied by an anchor do not vouch for a third that is tied to neither
     a2 = _report("eee", rows)
     with pytest.raises(ValueError, match="report 2 shares no method"):
         pareto.merge_runs([_report("fff", rows), a2, _report("ggg", other)])
+    # two pairs, each tied within (one by an anchor, one by inputs), are not tied to each other
+    third = [_row("z", p, 0.5, 300, set_=st) for p in ("strict", "dexdiffuser") for st in ("test", "egad_like")]
+    c = {**_report("hhh", third), "inputs": inp}
+    with pytest.raises(ValueError, match="report 2 shares no method"):
+        pareto.merge_runs([_report("fff", rows), a2, b, c])
+    # ... until one run bridges them: b's inputs tie it to c, and an anchor row (x) ties b to the first pair
+    b_bridge = {**b, "rows": other + rows}
+    merged, _ = pareto.merge_runs([_report("fff", rows), a2, b_bridge, c])
+    assert {r["method"] for r in merged} == {"x", "y", "z"}

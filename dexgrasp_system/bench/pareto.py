@@ -142,15 +142,24 @@ def merge_runs(reports: list[dict]) -> tuple[list[dict], dict[str, dict]]:
     """The grasp rows and the ``{method: {"ms_200": ms}}`` times of several ``bench grasps`` reports run on the
     same objects and views, as one run would give them. Runs are deterministic for a given object list and
     weights, so every (protocol, set, method) that two runs share must have the same ``num_grasps`` and
-    ``success_rate``; a ValueError names the first row that differs. Every report must be tied to another
-    one: by such a shared method (an anchor, e.g. ``dexs-bps`` in each) or by the same ``inputs`` (objects in
-    order, views, grasps per view; bench grasps records them); a ValueError names a report tied to none. A
+    ``success_rate``; a ValueError names the first row that differs. The reports must be tied into one group,
+    a pair at a time: by such a shared method (an anchor, e.g. ``dexs-bps`` in each) or by the same ``inputs``
+    (objects in order, views, grasps per view; bench grasps records them); a ValueError names a report outside
+    report 0's group. A
     method's time is from the first run that has it (its own run's warm planner, one thread)."""
     if len(reports) < 2:
         raise ValueError("merge_runs needs at least two bench grasps reports")
     seen: dict[tuple, tuple] = {}
     rows, times = [], {}
-    tied = [False] * len(reports)
+    group = list(range(len(reports)))  # union-find over the ties: every report must end in one group
+
+    def root(i: int) -> int:
+        while group[i] != i:
+            i = group[i]
+        return i
+
+    def tie(i: int, j: int) -> None:
+        group[root(i)] = root(j)
     for k, rep in enumerate(reports):
         for r in rep["rows"]:
             key = (r["protocol"], r["set"], r["method"])
@@ -159,19 +168,21 @@ def merge_runs(reports: list[dict]) -> tuple[list[dict], dict[str, dict]]:
                 if seen[key][0] != val:
                     raise ValueError(f"report {k} and report {seen[key][1]} disagree on {key}: {val} against "
                                      f"{seen[key][0]}: not the same objects, views or weights")
-                tied[k] = tied[seen[key][1]] = True
+                tie(k, seen[key][1])
                 continue
             seen[key] = (val, k)
             rows.append(r)
             if r.get("ms_200") is not None:
                 times.setdefault(r["method"], {"ms_200": float(r["ms_200"])})
     for k, rep in enumerate(reports):
-        if any(_same_draw(rep, other) for j, other in enumerate(reports) if j != k):
-            tied[k] = True
-    if not all(tied):
-        k = tied.index(False)
-        raise ValueError(f"report {k} shares no method with the others and records no matching inputs (objects, "
-                         "views, grasps per view), so nothing shows it ran on the same objects and views")
+        for j in range(k):
+            if _same_draw(rep, reports[j]):
+                tie(k, j)
+    untied = [k for k in range(len(reports)) if root(k) != root(0)]
+    if untied:
+        raise ValueError(f"report {untied[0]} shares no method with report 0 or those tied to it, and records no "
+                         "inputs (objects, views, grasps per view) that match theirs, so nothing shows it ran on the "
+                         "same objects and views")
     return rows, times
 
 
