@@ -99,6 +99,16 @@ def test_merged_runs_give_one_front_and_a_disagreeing_anchor_is_refused(tmp_path
     assert "| fast_good | 100 | 40.0 * | 40.0 * |" in md and (tmp_path / "m.png").stat().st_size > 0
     assert "| fast_good | 40.0 | 40.0 | 40.0 | 40.0 |" in md  # every merged row, pivoted
     assert pareto.main([str(tmp_path / "a.json"), str(tmp_path / "missing.json"), "--out", str(tmp_path / "x")]) == 1
+    # a superseded row is left out by name; naming a report or a method that is not there is an error
+    (tmp_path / "a2.json").write_text(json.dumps({**a, "rows": a["rows"] + [_row("fast_good", "strict", 0.1, 50)]}))
+    assert pareto.main([str(tmp_path / "a2.json"), str(tmp_path / "b.json"), "--out", str(tmp_path / "w")]) == 1
+    assert pareto.main([str(tmp_path / "a2.json"), str(tmp_path / "b.json"), "--out", str(tmp_path / "w"),
+                        "--without", f"{tmp_path / 'a2.json'}:fast_good"]) == 0
+    md = (tmp_path / "w.md").read_text()
+    assert "| fast_good | 100 | 40.0 * | 40.0 * |" in md and "Left out (--without): fast_good of" in md
+    for bad in (f"{tmp_path / 'a2.json'}:nothing", f"{tmp_path / 'zz.json'}:fast_good"):
+        assert pareto.main([str(tmp_path / "a2.json"), str(tmp_path / "b.json"), "--out", str(tmp_path / "v"),
+                            "--without", bad]) == 1
 
 
 def test_runs_that_record_the_same_inputs_merge_without_an_anchor_and_each_run_must_be_tied():

@@ -196,9 +196,22 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m dexgrasp_system.bench.pareto", description=main.__doc__)
     ap.add_argument("reports", nargs="+", help="bench grasps JSON reports")
     ap.add_argument("--out", required=True, help="output stem (STEM.md, STEM.png)")
+    ap.add_argument("--without", action="append", default=[], metavar="REPORT:METHOD",
+                    help="leave a method's rows of one report out (e.g. a row superseded by a rerun with newer "
+                         "weights in another report); repeatable")
     args = ap.parse_args(argv)
     try:
         reports = [json.loads(Path(p).read_text()) for p in args.reports]
+        left_out = []
+        for w in args.without:
+            path, _, method = w.rpartition(":")
+            if path not in args.reports:
+                raise ValueError(f"--without {w!r}: {path!r} is not one of the reports")
+            rep = reports[args.reports.index(path)]
+            if not any(r["method"] == method for r in rep["rows"]):
+                raise ValueError(f"--without {w!r}: {path} has no rows of {method!r}")
+            rep["rows"] = [r for r in rep["rows"] if r["method"] != method]
+            left_out.append(f"{method} of `{path}`")
         rows, times = merge_runs(reports)
     except (OSError, ValueError, KeyError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -218,6 +231,8 @@ def main(argv=None) -> int:
     differ = weight_differences(reports)
     weights = (f" Checkpoints that differ between the runs: {', '.join(differ)}; a method's row is from its own "
                "run's." if differ else "")
+    if left_out:
+        weights += f" Left out (--without): {', '.join(left_out)}."
     cmd = " ".join(["python -m dexgrasp_system.bench.pareto", *(sys.argv[1:] if argv is None else argv)])
     text = (f"### Quality against time, merged\n\n`{cmd}`: {runs}. {'; '.join(ties).capitalize()}, so the runs "
             f"drew the same objects and views; each method's ms are from its own run.{weights}\n\n"
