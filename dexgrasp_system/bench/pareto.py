@@ -145,8 +145,8 @@ def merge_runs(reports: list[dict]) -> tuple[list[dict], dict[str, dict]]:
     ``success_rate``; a ValueError names the first row that differs. The reports must be tied into one group,
     a pair at a time: by such a shared method (an anchor, e.g. ``dexs-bps`` in each) or by the same ``inputs``
     (objects in order, views, grasps per view; bench grasps records them); a ValueError names a report outside
-    report 0's group. A
-    method's time is from the first run that has it (its own run's warm planner, one thread)."""
+    report 0's group. A method's time is from the first run that has it (its own run's warm planner, one
+    thread)."""
     if len(reports) < 2:
         raise ValueError("merge_runs needs at least two bench grasps reports")
     seen: dict[tuple, tuple] = {}
@@ -160,6 +160,7 @@ def merge_runs(reports: list[dict]) -> tuple[list[dict], dict[str, dict]]:
 
     def tie(i: int, j: int) -> None:
         group[root(i)] = root(j)
+
     for k, rep in enumerate(reports):
         for r in rep["rows"]:
             key = (r["protocol"], r["set"], r["method"])
@@ -234,7 +235,8 @@ def main(argv=None) -> int:
     if left_out:
         weights += f" Left out (--without): {', '.join(left_out)}."
     cmd = " ".join(["python -m dexgrasp_system.bench.pareto", *(sys.argv[1:] if argv is None else argv)])
-    text = (f"### Quality against time, merged\n\n`{cmd}`: {runs}. {'; '.join(ties).capitalize()}, so the runs "
+    tied = "; ".join(ties)
+    text = (f"### Quality against time, merged\n\n`{cmd}`: {runs}. {tied[:1].upper() + tied[1:]}, so the runs "
             f"drew the same objects and views; each method's ms are from its own run.{weights}\n\n"
             f"{pareto_table(prows)}\n\nEvery merged row (success %):\n\n{wide_table(rows)}\n")
     out.with_suffix(".md").write_text(text)
