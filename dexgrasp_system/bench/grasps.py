@@ -146,10 +146,9 @@ def run_inputs(objs, num_views: int, grasps_per_view: int, weights_dir) -> dict:
     """What a run planned on, for its report: the (set, object) list in order, views and grasps per object, and
     the sha256 of each checkpoint file in the weights folder. Two runs with the same objects, views and grasps
     drew the same clouds (the views are seeded by object name), which is what bench.pareto.merge_runs checks."""
-    import hashlib
+    from dexgrasp_system.models.checkpoint import sha256_file
 
-    files = sorted(Path(weights_dir).glob("*.safetensors"))
-    weights = {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in files}
+    weights = {f.name: sha256_file(f) for f in sorted(Path(weights_dir).glob("*.safetensors"))}
     return {"objects": [[s, obj.spec.name] for s, obj in objs], "views": int(num_views),
             "grasps_per_view": int(grasps_per_view), "weights_sha256": weights}
 

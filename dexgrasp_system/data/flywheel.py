@@ -20,7 +20,6 @@ without a sampled file are skipped (make them first with ``python -m dexgrasp_sy
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import sys
@@ -64,10 +63,6 @@ def read_refined(path: str | Path) -> dict | None:
     return read_job_file(path, ("grasps_M", "strict", "pen_m", "parent", "passed"), "refined", "flywheel")
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def refine_object(shard_path: str, sampled_file: str, schedule: dict, seed: int = 0) -> tuple[dict, dict]:
     """(arrays for the refined file, stats) for one object: refine its sampled grasps, simulate them."""
     from dexgrasp_system.data.shards import read_shard
@@ -101,6 +96,8 @@ def _settings(schedule: dict, seed: int) -> dict:
 def run_flywheel(root=None, sets=("train",), num_workers: int = 1, max_objects: int | None = None,
                  schedule: dict | None = None, seed: int = 0, progress: bool = True) -> dict:
     """Makes every missing or stale refined file of the sets' objects that have a sampled file; a summary."""
+    from dexgrasp_system.models.checkpoint import sha256_file  # (torch; the data job imports it lazily)
+
     root = Path(root) if root is not None else default_root()
     schedule = schedule or load_schedule()
     settings = _settings(schedule, seed)
@@ -115,14 +112,14 @@ def run_flywheel(root=None, sets=("train",), num_workers: int = 1, max_objects: 
     todo = [(s, p) for s, p in have
             if not up_to_date(read_refined, refined_path(root, s, p.stem),
                               {**settings, "shard_sha256": expected_sha256(p),
-                               "sampled_sha256": _sha256(sampled_path(root, s, p.stem))})]
+                               "sampled_sha256": sha256_file(sampled_path(root, s, p.stem))})]
     summary = {"objects": len(have), "without_sampled": len(order) - len(have), "skipped": len(have) - len(todo),
                "done": 0, "grasps": 0, "held": 0, "sampled_held": 0, "refine_s": 0.0, "label_s": 0.0}
     t0 = time.perf_counter()
 
     def finish(s, p, arrays, stats):
         meta = {**settings, "shard_sha256": expected_sha256(p),
-                "sampled_sha256": _sha256(sampled_path(root, s, p.stem)), **stats}
+                "sampled_sha256": sha256_file(sampled_path(root, s, p.stem)), **stats}
         write_dense(refined_path(root, s, p.stem), {**arrays, "meta_json": np.array(json.dumps(meta, sort_keys=True))})
         summary["done"] += 1
         for k in ("grasps", "held", "sampled_held", "refine_s", "label_s"):

@@ -45,7 +45,8 @@ def _paths(path) -> tuple[Path, Path]:
     return p.with_suffix(".safetensors"), p.with_suffix(".json")
 
 
-def _sha256(path: Path) -> str:
+def sha256_file(path: str | Path) -> str:
+    """The sha256 hex digest of a file, read in 1 MiB chunks."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -90,7 +91,7 @@ def save_checkpoint(path, model: torch.nn.Module, normalizer: GraspNormalizer | 
         os.close(fd)
         tmps.append(tmp_w)
         save_file(tensors, tmp_w, metadata={"format": FORMAT, "family": family})
-        sidecar["weights_sha256"] = _sha256(Path(tmp_w))
+        sidecar["weights_sha256"] = sha256_file(tmp_w)
         fd, tmp_j = tempfile.mkstemp(prefix=json_path.name + ".", suffix=".tmp", dir=json_path.parent)
         tmps.append(tmp_j)
         with os.fdopen(fd, "w") as f:
@@ -148,9 +149,9 @@ def load_checkpoint(path, family: str | None = None, map_location: str = "cpu") 
         raise ValueError(f"checkpoint {json_path} has unknown model family {got!r}; known: {sorted(MODEL_FAMILIES)}")
     if family is not None and got != family:
         raise ValueError(f"checkpoint {json_path} holds a {got!r} model, expected {family!r}")
-    if sidecar.get("weights_sha256") != _sha256(weights_path):
+    if sidecar.get("weights_sha256") != sha256_file(weights_path):
         prev = _prev_path(weights_path)
-        if not (prev.is_file() and sidecar.get("weights_sha256") == _sha256(prev)):
+        if not (prev.is_file() and sidecar.get("weights_sha256") == sha256_file(prev)):
             raise ValueError(f"weights {weights_path} do not match the hash in {json_path}: corrupt, truncated, "
                              "or from another save")
         warnings.warn(f"{weights_path} is newer than {json_path} (a save was interrupted between its two "

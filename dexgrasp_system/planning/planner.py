@@ -76,7 +76,8 @@ class PlannerConfig:
     # EGD's lambda (dimensionless; FACTS 4 leaves it to tuning). Chosen with the shipped evaluator on 12 of its
     # validation objects (tools/guidance_probe.py --names evaluator-held-out, 2 views x 20 grasps, -ddpms;
     # bench_results/guidance_probe/heldout_esr_egd.md): on the 9 objects every lambda ran, strict 35.6 % at 0.01
-    # (unguided 35.8), 39.2 % at 0.1, 34.2 at 0.3, 25.6 at 1. (With the evaluator before 5cc89dd, 0.1 dropped
+    # (unguided 35.8), 39.2 % at 0.1, 34.2 at 0.3, 25.6 at 1. On the unseen sets it then added only +0.1
+    # (34.9 % against 34.8, bench_results/grasps_tables24.md). (With the evaluator before 5cc89dd, 0.1 dropped
     # dexdiffuser success to 10-19 % and >= 1 pushed every grasp off the object.)
     egd_lambda: float = 0.1
     egd_scale_by_variance: bool = True  # multiply the guidance by beta~_t, as the public code does

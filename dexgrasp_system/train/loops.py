@@ -16,7 +16,6 @@ an uninterrupted run.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import logging
 import os
 import subprocess
@@ -36,7 +35,7 @@ from tqdm import tqdm
 from dexgrasp_system import paths
 from dexgrasp_system.grasp.representation import GraspNormalizer
 from dexgrasp_system.models.bps import BpsBasis
-from dexgrasp_system.models.checkpoint import load_checkpoint, save_checkpoint
+from dexgrasp_system.models.checkpoint import load_checkpoint, save_checkpoint, sha256_file
 from dexgrasp_system.models.diffusion import DiffusionConfig
 from dexgrasp_system.models.registry import model_kind
 from dexgrasp_system.train import ddp
@@ -304,7 +303,7 @@ def load_init(config: TrainConfig):
             raise ValueError(f"--init-from: checkpoint '{path}' was trained under the diffusion {theirs}, this run "
                              f"uses {ours}; pass the matching --prediction")
     weights = path.with_suffix(".safetensors")
-    note = {"path": paths.repo_relative(weights), "weights_sha256": hashlib.sha256(weights.read_bytes()).hexdigest(),
+    note = {"path": paths.repo_relative(weights), "weights_sha256": sha256_file(weights),
             "steps": ck.provenance.get("steps"), "dataset_hash": ck.provenance.get("dataset_hash"),
             "git_commit": ck.provenance.get("git_commit")}
     return ck.model.train(), ck.normalizer, ck.bps, note
