@@ -255,7 +255,8 @@ def test_film_conditions_the_samplers_only_from_the_recipe_or_the_command_line(t
 
     by_kind = {c.model: c for c in configs(parse_args(["--model", "all"]))}
     assert by_kind["sampler"].film is True  # recipe.yaml's DexS-BPS
-    assert by_kind["sampler-pn2"].film is False and by_kind["evaluator"].film is False
+    assert by_kind["sampler-pn2"].film is True  # recipe.yaml gives DexS-PN2 the same recipe
+    assert by_kind["evaluator"].film is False
     assert default_model_config(by_kind["sampler"]).film is True
     assert default_model_config(TrainConfig(model="sampler")).film is False  # the model config's own default
     no = {c.model: c for c in configs(parse_args(["--model", "sampler", "--no-film"]))}

@@ -25,7 +25,9 @@
 #   MLP, cross-attention keys) is encoded 32 times a step, not 256; with fused Adam, a step on one core takes
 #   ~0.09 s instead of 0.196 s, i.e. about twice the epochs per hour.
 sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true, views_per_batch: 32}
-sampler-pn2: {steps: 2000, lr: 1.0e-3}
+# - sampler-pn2: the same diffusion recipe as DexS-BPS (x0 prediction, cosine lr, dropout 0, FiLM from the mean of
+#   the PointNet++ tokens), so that Table II compares the encoders, not two recipes; 4 clouds per batch.
+sampler-pn2: {steps: 4000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true}
 evaluator: {steps: 20000, lr: 1.0e-4, class_balance: true, sampled_repeat: 8}
 ffhnet: {steps: 6000, lr: 1.0e-4}
 ffhnet-evaluator: {steps: 3000, lr: 1.0e-4}
