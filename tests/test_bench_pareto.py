@@ -80,7 +80,9 @@ def test_merged_runs_give_one_front_and_a_disagreeing_anchor_is_refused(tmp_path
                         for st in ("test", "egad_like")]
                 + [_row("fast_good", p, 0.40, 100, set_=st) for p in ("strict", "dexdiffuser")
                    for st in ("test", "egad_like")])
-    rows, times = pareto.merge_runs([a, b])
+    m = pareto.merge_runs([a, b])
+    rows, times = m.rows, m.times
+    assert m.shared == ["anchor"] and m.same_inputs is False  # no inputs recorded: the anchor ties them
     assert times == {"anchor": {"ms_200": 1600.0}, "slow_bad": {"ms_200": 2000.0}, "fast_good": {"ms_200": 100.0}}
     prows = pareto.pareto_rows(rows, times)
     on = {(r["protocol"], r["method"]) for r in prows if r["on_front"]}
@@ -123,7 +125,9 @@ def test_runs_that_record_the_same_inputs_merge_without_an_anchor_and_each_run_m
     other = [_row("y", p, 0.4, 200, set_=st) for p in ("strict", "dexdiffuser") for st in ("test", "egad_like")]
     a = {**_report("aaa", rows), "inputs": inp}
     b = {**_report("bbb", other), "inputs": {**inp, "weights_sha256": {"dexs_bps.safetensors": "bb"}}}
-    merged, _ = pareto.merge_runs([a, b])
+    m = pareto.merge_runs([a, b])
+    merged = m.rows
+    assert m.shared == [] and m.same_inputs is True
     assert {r["method"] for r in merged} == {"x", "y"} and len(merged) == 8
     assert pareto.weight_differences([a, b]) == ["dexs_bps.safetensors"]
     assert pareto.weight_differences([a, a]) == []
@@ -143,5 +147,39 @@ def test_runs_that_record_the_same_inputs_merge_without_an_anchor_and_each_run_m
         pareto.merge_runs([_report("fff", rows), a2, b, c])
     # ... until one run bridges them: b's inputs tie it to c, and an anchor row (x) ties b to the first pair
     b_bridge = {**b, "rows": other + rows}
-    merged, _ = pareto.merge_runs([_report("fff", rows), a2, b_bridge, c])
+    merged = pareto.merge_runs([_report("fff", rows), a2, b_bridge, c]).rows
     assert {r["method"] for r in merged} == {"x", "y", "z"}
+
+
+def test_labels_of_a_crowded_front_are_placed_apart_and_inside_the_axes():
+    """Five methods within a point and a factor of three in time (as five DexS-BPS variants sit at ~35 % and
+    200-700 ms), plus the outermost points: every label's text box overlaps no other label and no other marker,
+    and lies inside the axes, measured on the drawn figure's own pixel boxes."""
+    from dexgrasp_system.bench import pareto
+    from dexgrasp_system.figures import pyplot
+
+    plt = pyplot()
+    pts = [(181, 34.8, "dexs-bps-ddpms"), (210, 35.0, "dexs-bps-esr2-ddpms"), (470, 34.9, "dexs-bps-egd-ddpms"),
+           (680, 34.9, "dexs-bps-egd-esr2-ddpms"), (1100, 44.7, "dexs-bps-ddpms@pool=5"), (60, 3.7, "ffhnet"),
+           (5500, 58.0, "dexs-bps-esr2-cr-ddpms"), (4600, 63.7, "dexs-bps-cr-ddpms@pool=5"), (320, 3.8, "ffhnet-esr2")]
+    fig, ax = plt.subplots(figsize=(6.5, 4.8))
+    for x, y, _ in pts:
+        ax.scatter(x, y)
+    ax.set_xscale("log")
+    ax.margins(x=0.25, y=0.12)
+    fig.tight_layout()
+    ax.set_autoscale_on(False)
+    anns = pareto.place_labels(ax, pts)
+    renderer = fig.canvas.get_renderer()
+    boxes = [a.get_window_extent(renderer) for a in anns]
+    assert [a.get_text() for a in anns] == [t for _, _, t in pts]
+    frame = ax.get_window_extent(renderer)
+    for i, b in enumerate(boxes):
+        assert frame.x0 <= b.x0 and b.x1 <= frame.x1 and frame.y0 <= b.y0 and b.y1 <= frame.y1, pts[i][2]
+        for j in range(i + 1, len(boxes)):
+            assert not b.overlaps(boxes[j]), (pts[i][2], pts[j][2])
+        for j, (x, y, _) in enumerate(pts):
+            mx, my = ax.transData.transform((x, y))
+            if j != i:
+                assert not (b.x0 < mx < b.x1 and b.y0 < my < b.y1), (pts[i][2], "covers the marker of", pts[j][2])
+    plt.close(fig)

@@ -10,8 +10,8 @@ good with one of the two strictly better.
 
 from __future__ import annotations
 
-import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -91,8 +91,63 @@ def pareto_table(prows: list[dict]) -> str:
     return "\n".join(lines) + "\n\n\\* on that protocol's Pareto front (no method of the run is as fast and as good)."
 
 
+# Label offsets (points) tried in turn, with the alignment that keeps the text on that side of its marker:
+# right-above, right-below, left-above, left-below, then a line and two lines farther up or down.
+_LABEL_OFFSETS = [(dx, dy) for dy in (3, -3, 12, -12, 21, -21, 30, -30) for dx in (5, -5)]
+_MARKER_PX = 4.0  # half the side of a scatter marker's box in display pixels (default size 36 pt^2 at 100 dpi)
+
+
+def place_labels(ax, points: list[tuple[float, float, str]]) -> list:
+    """Annotate each (x, y, text) of ``points`` in data coordinates with the first offset of ``_LABEL_OFFSETS``
+    whose text box overlaps no label placed so far and no other marker, and stays inside the axes; where every
+    offset collides, the one with the least overlap; a label moved off its marker gets a leader line to it.
+    Labels are placed top to bottom (then left to right).
+    Returns the annotations in the order of ``points``."""
+    fig = ax.figure
+    renderer = fig.canvas.get_renderer()
+    to_px = ax.transData.transform
+    markers = [to_px((x, y)) for x, y, _ in points]
+    frame = ax.get_window_extent(renderer)
+    placed_boxes, out = [], [None] * len(points)
+
+    def overlap(a, b) -> float:
+        w = min(a.x1, b.x1) - max(a.x0, b.x0)
+        h = min(a.y1, b.y1) - max(a.y0, b.y0)
+        return max(w, 0.0) * max(h, 0.0)
+
+    for i in sorted(range(len(points)), key=lambda k: (-points[k][1], points[k][0])):
+        x, y, text = points[i]
+        best = None
+        for dx, dy in _LABEL_OFFSETS:
+            ann = ax.annotate(text, (x, y), fontsize=7, xytext=(dx, dy), textcoords="offset points",
+                              ha="left" if dx > 0 else "right", va="bottom" if dy > 0 else "top")
+            box = ann.get_window_extent(renderer)
+            cost = sum(overlap(box, b) for b in placed_boxes)
+            cost += sum(overlap(box, type(box).from_extents(mx - _MARKER_PX, my - _MARKER_PX, mx + _MARKER_PX,
+                                                            my + _MARKER_PX))
+                        for j, (mx, my) in enumerate(markers) if j != i)
+            outside = box.width * box.height - overlap(box, frame)
+            cost += 10.0 * outside
+            if best is None or cost < best[0]:
+                if best is not None:
+                    best[1].remove()
+                best = (cost, ann, box, (dx, dy))
+            else:
+                ann.remove()
+            if cost == 0.0:
+                break
+        placed_boxes.append(best[2])
+        out[i] = best[1]
+        dx, dy = best[3]
+        if abs(dy) > 3:  # moved off its marker: a leader line from the text's corner to it
+            ax.annotate("", (x, y), xytext=(dx, dy), textcoords="offset points",
+                        arrowprops={"arrowstyle": "-", "color": "0.6", "lw": 0.6, "shrinkA": 0, "shrinkB": 3})
+    return out
+
+
 def plot_pareto(prows: list[dict], path: str | Path) -> Path:
-    """Unseen success (%) against ms for 200 grasps (log scale), one panel per protocol, the front joined."""
+    """Unseen success (%) against ms for 200 grasps (log scale), one panel per protocol, the front joined;
+    every point labelled with its method, the labels kept apart (``place_labels``)."""
     from matplotlib.ticker import NullFormatter
 
     plt = pyplot()
@@ -100,24 +155,24 @@ def plot_pareto(prows: list[dict], path: str | Path) -> Path:
     fig, axes = plt.subplots(1, max(len(protocols), 1), figsize=(6.5 * max(len(protocols), 1), 4.8), squeeze=False)
     for ax, p in zip(axes[0], protocols, strict=True):
         mine = [r for r in prows if r["protocol"] == p]
-        y_span = max(100 * r["success_rate"] for r in mine) - min(100 * r["success_rate"] for r in mine) or 1.0
-        placed = []  # (log10 ms, %) of the labels so far: a label near one moves down a line, not on top of it
         for r in mine:
-            x, y = r["ms_200"], 100 * r["success_rate"]
-            ax.scatter(x, y, color="tab:red" if r["on_front"] else "tab:gray", zorder=3)
-            near = sum(abs(math.log10(x) - a) < 0.15 and abs(y - b) < 0.04 * y_span for a, b in placed)
-            placed.append((math.log10(x), y))
-            ax.annotate(r["method"], (x, y), fontsize=7, xytext=(4, 3 - 9 * near), textcoords="offset points")
+            ax.scatter(r["ms_200"], 100 * r["success_rate"], color="tab:red" if r["on_front"] else "tab:gray",
+                       zorder=3)
         f = sorted((r["ms_200"], 100 * r["success_rate"]) for r in mine if r["on_front"])
         if f:
             ax.step([x for x, _ in f], [y for _, y in f], where="post", color="tab:red", alpha=0.6)
         ax.set_xscale("log")
+        ax.margins(x=0.25, y=0.12)  # room for the labels of the outermost points
         ax.xaxis.set_minor_formatter(NullFormatter())  # (the minor labels of a short decade overlap)
         ax.set_xlabel("planner ms for 200 grasps (one thread)")
         ax.set_ylabel("grasp success on test + egad_like (%)")
         ax.set_title(f"protocol {p}")
         ax.grid(alpha=0.3)
     fig.suptitle("bench grasps: quality against planning time (red: the Pareto front)")
+    fig.tight_layout()
+    for ax, p in zip(axes[0], protocols, strict=True):  # after the layout, so that the pixel boxes are final
+        ax.set_autoscale_on(False)
+        place_labels(ax, [(r["ms_200"], 100 * r["success_rate"], r["method"]) for r in prows if r["protocol"] == p])
     return save_figure(fig, path)
 
 
@@ -138,7 +193,17 @@ def weight_differences(reports: list[dict]) -> list[str]:
     return sorted(f for f, hs in seen.items() if len(hs) > 1)
 
 
-def merge_runs(reports: list[dict]) -> tuple[list[dict], dict[str, dict]]:
+@dataclass(frozen=True)
+class Merged:
+    """What ``merge_runs`` gives: the rows and times as one run would give them, and what tied the runs."""
+
+    rows: list[dict]
+    times: dict[str, dict]  # {method: {"ms_200": ms}}
+    shared: list[str]  # methods that two or more reports have (their rows agreed exactly): the anchors
+    same_inputs: bool  # whether two reports record the same inputs (objects in order, views, grasps per view)
+
+
+def merge_runs(reports: list[dict]) -> Merged:
     """The grasp rows and the ``{method: {"ms_200": ms}}`` times of several ``bench grasps`` reports run on the
     same objects and views, as one run would give them. Runs are deterministic for a given object list and
     weights, so every (protocol, set, method) that two runs share must have the same ``num_grasps`` and
@@ -146,11 +211,11 @@ def merge_runs(reports: list[dict]) -> tuple[list[dict], dict[str, dict]]:
     a pair at a time: by such a shared method (an anchor, e.g. ``dexs-bps`` in each) or by the same ``inputs``
     (objects in order, views, grasps per view; bench grasps records them); a ValueError names a report outside
     report 0's group. A method's time is from the first run that has it (its own run's warm planner, one
-    thread)."""
+    thread), and the anchors and whether inputs tied any two runs."""
     if len(reports) < 2:
         raise ValueError("merge_runs needs at least two bench grasps reports")
     seen: dict[tuple, tuple] = {}
-    rows, times = [], {}
+    rows, times, shared, same_inputs = [], {}, set(), False
     group = list(range(len(reports)))  # union-find over the ties: every report must end in one group
 
     def root(i: int) -> int:
@@ -170,6 +235,7 @@ def merge_runs(reports: list[dict]) -> tuple[list[dict], dict[str, dict]]:
                     raise ValueError(f"report {k} and report {seen[key][1]} disagree on {key}: {val} against "
                                      f"{seen[key][0]}: not the same objects, views or weights")
                 tie(k, seen[key][1])
+                shared.add(r["method"])
                 continue
             seen[key] = (val, k)
             rows.append(r)
@@ -179,12 +245,13 @@ def merge_runs(reports: list[dict]) -> tuple[list[dict], dict[str, dict]]:
         for j in range(k):
             if _same_draw(rep, reports[j]):
                 tie(k, j)
+                same_inputs = True
     untied = [k for k in range(len(reports)) if root(k) != root(0)]
     if untied:
         raise ValueError(f"report {untied[0]} shares no method with report 0 or those tied to it, and records no "
                          "inputs (objects, views, grasps per view) that match theirs, so nothing shows it ran on the "
                          "same objects and views")
-    return rows, times
+    return Merged(rows, times, sorted(shared), same_inputs)
 
 
 def main(argv=None) -> int:
@@ -213,21 +280,19 @@ def main(argv=None) -> int:
                 raise ValueError(f"--without {w!r}: {path} has no rows of {method!r}")
             rep["rows"] = [r for r in rep["rows"] if r["method"] != method]
             left_out.append(f"{method} of `{path}`")
-        rows, times = merge_runs(reports)
+        merged = merge_runs(reports)
     except (OSError, ValueError, KeyError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
     from dexgrasp_system.bench.grasps import wide_table  # (grasps imports this module)
 
-    prows = pareto_rows(rows, times)
+    prows = pareto_rows(merged.rows, merged.times)
     out = Path(args.out)
     runs = "; ".join(f"`{p}` at `{r.get('git_commit')}`" for p, r in zip(args.reports, reports, strict=True))
-    methods = [{r["method"] for r in rep["rows"]} for rep in reports]
-    shared = sorted({m for i, a in enumerate(methods) for b in methods[i + 1:] for m in a & b})
     ties = []
-    if shared:
-        ties.append(f"shared rows agree exactly ({', '.join(shared)})")
-    if any(_same_draw(a, b) for i, a in enumerate(reports) for b in reports[i + 1:]):
+    if merged.shared:
+        ties.append(f"shared rows agree exactly ({', '.join(merged.shared)})")
+    if merged.same_inputs:
         ties.append("runs that record their inputs list the same objects, views and grasps per view")
     differ = weight_differences(reports)
     weights = (f" Checkpoints that differ between the runs: {', '.join(differ)}; a method's row is from its own "
@@ -238,7 +303,7 @@ def main(argv=None) -> int:
     tied = "; ".join(ties)
     text = (f"### Quality against time, merged\n\n`{cmd}`: {runs}. {tied[:1].upper() + tied[1:]}, so the runs "
             f"drew the same objects and views; each method's ms are from its own run.{weights}\n\n"
-            f"{pareto_table(prows)}\n\nEvery merged row (success %):\n\n{wide_table(rows)}\n")
+            f"{pareto_table(prows)}\n\nEvery merged row (success %):\n\n{wide_table(merged.rows)}\n")
     out.with_suffix(".md").write_text(text)
     plot_pareto(prows, out.with_suffix(".png"))
     print(text)
