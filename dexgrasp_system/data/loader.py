@@ -47,8 +47,11 @@ SAMPLED_SOURCE = "sampled"  # data.sampled: the planner's own grasps, labelled u
 SAMPLED_CODE = DENSE_CODE + 1
 REFINED_SOURCE = "refined"  # data.flywheel: the planner's grasps refined on the full mesh, labelled under strict
 REFINED_CODE = SAMPLED_CODE + 1
-LOADER_SOURCES: tuple[str, ...] = (*SOURCE_NAMES, DENSE_SOURCE, SAMPLED_SOURCE, REFINED_SOURCE)
-_STRICT_ONLY = (DENSE_SOURCE, SAMPLED_SOURCE, REFINED_SOURCE)  # files labelled under strict alone
+NEIGHBOURS_SOURCE = "neighbours"  # data.neighbours: small random steps around the sampled grasps, labelled under strict
+NEIGHBOURS_CODE = REFINED_CODE + 1
+LOADER_SOURCES: tuple[str, ...] = (*SOURCE_NAMES, DENSE_SOURCE, SAMPLED_SOURCE, REFINED_SOURCE, NEIGHBOURS_SOURCE)
+# files labelled under strict alone
+_STRICT_ONLY = (DENSE_SOURCE, SAMPLED_SOURCE, REFINED_SOURCE, NEIGHBOURS_SOURCE)
 CLOUD_CACHE_VERSION = 1  # bump when rendering changes in a way the key below does not capture
 
 
@@ -167,14 +170,15 @@ class ObjectGrasps:
     X_MC: np.ndarray  # (V, 4, 4) float64 camera poses in M
     grasps_M: np.ndarray  # (N, 25) float32
     labels: np.ndarray  # (N,) bool under the dataset's protocol
-    source: np.ndarray  # (N,) uint8, codes of SOURCE_NAMES, or DENSE_CODE / SAMPLED_CODE / REFINED_CODE
+    source: np.ndarray  # (N,) uint8, codes of SOURCE_NAMES, or DENSE_CODE / SAMPLED_CODE / REFINED_CODE /
+    # NEIGHBOURS_CODE
     parent: np.ndarray  # (N,) int32, -1 unless jittered
     shard: Shard  # everything the shard holds (both protocols' outcomes, energies, meta)
 
 
 def _extra_grasps(root: Path, source: str, set_name: str, shard_path: Path):
-    """(grasps_M, strict labels, source code, parent, path) of an object's dense, sampled or refined file, None
-    if it has none (or a stale one, made from another shard: warned)."""
+    """(grasps_M, strict labels, source code, parent, path) of an object's dense, sampled, refined or neighbours
+    file, None if it has none (or a stale one, made from another shard: warned)."""
     # lazy imports: `python -m dexgrasp_system.data.<job>` runs clean
     if source == DENSE_SOURCE:
         from dexgrasp_system.data.densify import dense_path as where
@@ -185,6 +189,11 @@ def _extra_grasps(root: Path, source: str, set_name: str, shard_path: Path):
         from dexgrasp_system.data.sampled import sampled_path as where
         job = kind = "sampled"
         code = SAMPLED_CODE
+    elif source == NEIGHBOURS_SOURCE:
+        from dexgrasp_system.data.neighbours import neighbours_path as where
+        from dexgrasp_system.data.neighbours import read_neighbours as read
+        job = kind = "neighbours"
+        code = NEIGHBOURS_CODE
     else:
         from dexgrasp_system.data.flywheel import read_refined as read
         from dexgrasp_system.data.flywheel import refined_path as where
@@ -214,7 +223,8 @@ class GraspDataset(Dataset):
     source ``sampled`` adds the object's sampled file (data.sampled: the planner's own grasps with their
     `strict` labels), protocol `strict` only, ``parent`` -1; the source ``refined`` the object's refined file
     (data.flywheel: those grasps refined by the synthesis energy on the full mesh, with their `strict`
-    labels), likewise.
+    labels), and the source ``neighbours`` the object's neighbours file (data.neighbours: small random steps
+    around the sampled grasps, with their `strict` labels), likewise.
     """
 
     def __init__(self, root: str | Path | None = None, sets=("train",), protocol: str = "dexdiffuser",

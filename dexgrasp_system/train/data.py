@@ -64,9 +64,10 @@ def build_table(source, objects: list[str], bps: BpsBasis, normalizer: GraspNorm
                 complete: bool = False, sampled_repeat: int = 1) -> FeatureTable:
     """Encodes every view of `objects` once and lists its grasps (positives only, if asked).
 
-    ``sampled_repeat``: each grasp of the source ``sampled`` (the planner's own, data.sampled) is listed this
-    many times, so that a batch draws it that much more often (an evaluator that must rank the sampler's
-    grasps; 1: as often as any other).
+    ``sampled_repeat``: each grasp of the sources ``sampled`` (the planner's own, data.sampled) and
+    ``neighbours`` (small steps around those, data.neighbours) is listed this many times, so that a batch draws
+    it that much more often (an evaluator that must rank the sampler's grasps and ESR's steps; 1: as often as
+    any other).
 
     ``complete``: the kept clouds are the source's complete clouds (``complete_cloud(o, v)``) in frame U,
     the view's O moved to the complete cloud's centroid, and the grasps are expressed in U too (UniDexGrasp).
@@ -87,9 +88,9 @@ def build_table(source, objects: list[str], bps: BpsBasis, normalizer: GraspNorm
         y_kept = y[keep]
         codes = getattr(og, "source", None)  # a source without source codes holds no sampled grasps
         if sampled_repeat > 1 and codes is not None:
-            from dexgrasp_system.data.loader import SAMPLED_CODE
+            from dexgrasp_system.data.loader import NEIGHBOURS_CODE, SAMPLED_CODE
 
-            rep = np.where(np.asarray(codes)[keep] == SAMPLED_CODE, int(sampled_repeat), 1)
+            rep = np.where(np.isin(np.asarray(codes)[keep], (SAMPLED_CODE, NEIGHBOURS_CODE)), int(sampled_repeat), 1)
             g_O, y_kept = np.repeat(g_O, rep, axis=0), np.repeat(y_kept, rep)
         r = len(rows_bps)
         rows_bps.append(bps.encode(np.asarray(p_OP, np.float32))[0])
