@@ -32,11 +32,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from dexgrasp_system.data.densify import interleave_by_family, write_dense
-from dexgrasp_system.data.jobs import job_main, read_job_file, run_objects, up_to_date
+from dexgrasp_system.data.densify import write_dense
+from dexgrasp_system.data.jobs import job_main, read_job_file, run_objects
 from dexgrasp_system.data.manifest import default_root
-from dexgrasp_system.data.sampled import read_sampled, sampled_path
-from dexgrasp_system.data.shards import expected_sha256, find_shards
+from dexgrasp_system.data.sampled import objects_from_sampled, read_sampled, sampled_path
+from dexgrasp_system.data.shards import expected_sha256
 
 log = logging.getLogger(__name__)
 CONFIG_PATH = Path(__file__).resolve().parent / "neighbours.yaml"
@@ -127,18 +127,8 @@ def run_neighbours(root=None, sets=("train",), num_workers: int = 1, max_objects
     root = Path(root) if root is not None else default_root()
     settings = settings or load_settings()
     meta0 = _settings(settings)
-    shards = find_shards(root, tuple(sets))
-    if not shards:
-        raise ValueError(f"no shards for sets {list(sets)} under '{root / 'shards'}'; make them with `make data`")
-    order = interleave_by_family(shards)
-    have = [(s, p) for s, p in order if sampled_path(root, s, p.stem).is_file()][:max_objects]
-    if not have:
-        raise ValueError(f"none of the {len(order)} objects of sets {list(sets)} has a sampled file; make them "
-                         "with python -m dexgrasp_system.data.sampled")
-    todo = [(s, p) for s, p in have
-            if not up_to_date(read_neighbours, neighbours_path(root, s, p.stem),
-                              {**meta0, "shard_sha256": expected_sha256(p),
-                               "sampled_sha256": sha256_file(sampled_path(root, s, p.stem))})]
+    order, have, todo = objects_from_sampled(root, tuple(sets), max_objects, read_neighbours, neighbours_path,
+                                             meta0)
     summary = {"objects": len(have), "without_sampled": len(order) - len(have), "skipped": len(have) - len(todo),
                "done": 0, "grasps": 0, "held": 0, "flipped_to_held": 0, "flipped_to_failed": 0, "wall_s": 0.0}
 

@@ -49,6 +49,30 @@ def read_sampled(path: str | Path) -> dict | None:
     return read_job_file(path, ("grasps_M", "strict", "pen_m", "view"), "sampled", "sampled")
 
 
+def objects_from_sampled(root: Path, sets: tuple[str, ...], max_objects: int | None, read, where,
+                         settings: dict) -> tuple[list, list, list]:
+    """(order, have, todo) for a job that starts from objects' sampled files (data.flywheel, data.neighbours):
+    every shard of the sets, families interleaved; those of them with a sampled file (the first
+    ``max_objects``); and those whose output ``where(root, set, name)`` (read by ``read``) is missing or stale:
+    made with other ``settings``, from another shard or from another sampled file (their SHA-256 are in its
+    meta). A ValueError names what is missing (no shards; no sampled files)."""
+    from dexgrasp_system.models.checkpoint import sha256_file  # (torch; the data jobs import it lazily)
+
+    shards = find_shards(root, tuple(sets))
+    if not shards:
+        raise ValueError(f"no shards for sets {list(sets)} under '{root / 'shards'}'; make them with `make data`")
+    order = interleave_by_family(shards)
+    have = [(s, p) for s, p in order if sampled_path(root, s, p.stem).is_file()][:max_objects]
+    if not have:
+        raise ValueError(f"none of the {len(order)} objects of sets {list(sets)} has a sampled file; make them "
+                         "with python -m dexgrasp_system.data.sampled")
+    todo = [(s, p) for s, p in have
+            if not up_to_date(read, where(root, s, p.stem),
+                              {**settings, "shard_sha256": expected_sha256(p),
+                               "sampled_sha256": sha256_file(sampled_path(root, s, p.stem))})]
+    return order, have, todo
+
+
 def weights_sha256(weights_dir: str | Path, method: str) -> str:
     """The SHA-256 over the checkpoints the method's generator reads (its sidecars hold the weights' hashes)."""
     from dexgrasp_system.planning.planner import generator_checkpoint
