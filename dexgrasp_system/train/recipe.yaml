@@ -26,7 +26,8 @@
 #   ~0.09 s instead of 0.196 s, i.e. about twice the epochs per hour.
 sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true, views_per_batch: 32}
 # - sampler-pn2: the same diffusion recipe as DexS-BPS (x0 prediction, cosine lr, dropout 0, FiLM from the mean of
-#   the PointNet++ tokens), so that Table II compares the encoders, not two recipes; 4 clouds per batch.
+#   the PointNet++ tokens), so that Table II compares the encoders, not two recipes; 4 clouds per batch. On the
+#   whole split: 47 min on one core beside three jobs, x0 L1 train/val 0.158/0.162, 16.2 % strict on unseen objects.
 sampler-pn2: {steps: 4000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true}
 evaluator: {steps: 20000, lr: 1.0e-4, class_balance: true, sampled_repeat: 8}
 ffhnet: {steps: 6000, lr: 1.0e-4}
