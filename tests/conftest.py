@@ -63,3 +63,31 @@ def tiny_unidex_config():
     return UniDexGraspConfig(num_points=32, encoder_widths=(8, 16), ipdf_width=16, ipdf_layers=1, ipdf_negatives=16,
                              grid_size=512, flow_width=16, flow_layers=2, contact_local=(8,), contact_global=(8,),
                              contact_head=(8,), contact_hand_points=64)
+
+
+@pytest.fixture
+def sampled_cut_root(tmp_path):
+    """make(object, pick) -> a dataset root holding one train shard (copied from the committed data) and a cut of
+    its committed sampled file: the rows ``pick(sampled)`` returns, the meta re-pointed at the copied shard."""
+    import json
+    import shutil
+
+    from dexgrasp_system.data import sampled
+    from dexgrasp_system.data.densify import write_dense
+    from dexgrasp_system.data.manifest import default_root
+    from dexgrasp_system.data.shards import expected_sha256
+
+    def make(name: str, pick):
+        src, dst = default_root(), tmp_path / "data"
+        (dst / "shards" / "train").mkdir(parents=True)
+        for suffix in (".npz", ".npz.sha256"):
+            shutil.copy(src / "shards" / "train" / f"{name}{suffix}", dst / "shards" / "train" / f"{name}{suffix}")
+        d = sampled.read_sampled(sampled.sampled_path(src, "train", name))
+        keep = pick(d)
+        meta = {**d["meta"], "shard_sha256": expected_sha256(dst / "shards" / "train" / f"{name}.npz")}
+        write_dense(sampled.sampled_path(dst, "train", name),
+                    {**{k: d[k][keep] for k in ("grasps_M", "strict", "pen_m", "view")},
+                     "meta_json": np.array(json.dumps(meta))})
+        return dst
+
+    return make

@@ -2,7 +2,6 @@
 (data.synthesis.refine), labelled under strict (data.flywheel), and offered by the loader as `refined`."""
 
 import json
-import shutil
 
 import numpy as np
 import pytest
@@ -12,8 +11,6 @@ import trimesh
 from dexgrasp_system.data import flywheel, sampled
 from dexgrasp_system.data.densify import write_dense
 from dexgrasp_system.data.loader import REFINED_CODE, GraspDataset
-from dexgrasp_system.data.manifest import default_root
-from dexgrasp_system.data.shards import expected_sha256
 from dexgrasp_system.data.synthesis import GraspEnergy, initial_grasps, load_synthesis_config, refine
 from dexgrasp_system.grasp.rotations import rot6d_to_matrix
 from dexgrasp_system.objects.model import ObjectModel, ObjectSpec
@@ -72,20 +69,9 @@ def test_refine_takes_grasps_out_of_the_object_and_rejects_bad_input():
 
 
 @pytest.fixture
-def small_root(tmp_path):
+def small_root(sampled_cut_root):
     """One shard and a 4-grasp cut of its committed sampled file (the sampler's own grasps)."""
-    src = default_root()
-    dst = tmp_path / "data"
-    (dst / "shards" / "train").mkdir(parents=True)
-    for suffix in (".npz", ".npz.sha256"):
-        shutil.copy(src / "shards" / "train" / f"{OBJECT}{suffix}", dst / "shards" / "train" / f"{OBJECT}{suffix}")
-    d = sampled.read_sampled(sampled.sampled_path(src, "train", OBJECT))
-    keep = np.r_[0:2, 20:22]  # two of each view
-    meta = {**d["meta"], "shard_sha256": expected_sha256(dst / "shards" / "train" / f"{OBJECT}.npz")}
-    write_dense(sampled.sampled_path(dst, "train", OBJECT), {**{k: d[k][keep] for k in ("grasps_M", "strict", "pen_m",
-                                                                                          "view")},
-                                                             "meta_json": np.array(json.dumps(meta))})
-    return dst
+    return sampled_cut_root(OBJECT, lambda d: np.r_[0:2, 20:22])  # two of each view
 
 
 def test_the_job_refines_labels_resumes_and_the_loader_offers_the_held(small_root):

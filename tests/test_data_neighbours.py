@@ -1,18 +1,13 @@
 """Neighbours of the sampler's own grasps (data.neighbours): small steps around each sampled grasp, labelled under
 strict, and offered by the loader as `neighbours` (and repeated like `sampled` in the evaluator's table)."""
 
-import json
-import shutil
 
 import numpy as np
 import pytest
 import torch
 
 from dexgrasp_system.data import neighbours, sampled
-from dexgrasp_system.data.densify import write_dense
 from dexgrasp_system.data.loader import NEIGHBOURS_CODE, GraspDataset
-from dexgrasp_system.data.manifest import default_root
-from dexgrasp_system.data.shards import expected_sha256
 from dexgrasp_system.grasp.representation import GraspNormalizer
 from dexgrasp_system.grasp.rotations import rot6d_to_matrix
 from dexgrasp_system.hand import allegro_kinematics
@@ -20,23 +15,16 @@ from dexgrasp_system.hand import allegro_kinematics
 OBJECT = "train_sphere_0001"
 
 
-@pytest.fixture
-def small_root(tmp_path):
-    """One shard and a 4-grasp cut of its committed sampled file, held and failed grasps both in it."""
-    src = default_root()
-    dst = tmp_path / "data"
-    (dst / "shards" / "train").mkdir(parents=True)
-    for suffix in (".npz", ".npz.sha256"):
-        shutil.copy(src / "shards" / "train" / f"{OBJECT}{suffix}", dst / "shards" / "train" / f"{OBJECT}{suffix}")
-    d = sampled.read_sampled(sampled.sampled_path(src, "train", OBJECT))
+def _two_held_two_failed(d):
     held, failed = np.flatnonzero(d["strict"]), np.flatnonzero(~d["strict"].astype(bool))
     assert len(held) >= 2 and len(failed) >= 2  # the committed file has both; the test needs both
-    keep = np.r_[held[:2], failed[:2]]
-    meta = {**d["meta"], "shard_sha256": expected_sha256(dst / "shards" / "train" / f"{OBJECT}.npz")}
-    write_dense(sampled.sampled_path(dst, "train", OBJECT),
-                {**{k: d[k][keep] for k in ("grasps_M", "strict", "pen_m", "view")},
-                 "meta_json": np.array(json.dumps(meta))})
-    return dst
+    return np.r_[held[:2], failed[:2]]
+
+
+@pytest.fixture
+def small_root(sampled_cut_root):
+    """One shard and a 4-grasp cut of its committed sampled file, held and failed grasps both in it."""
+    return sampled_cut_root(OBJECT, _two_held_two_failed)
 
 
 def test_steps_stay_within_delta_of_their_parent_on_valid_grasps():
