@@ -107,6 +107,22 @@ def test_culled_penetration_equals_the_dense_sdf_in_value_and_gradient(kin, rng)
         sdf.penetration(q, p[:, :, :2])
 
 
+def test_point_depths_and_deepest_equal_the_dense_sdf(kin, rng):
+    """HandSdf.point_depths (culled) is relu(-phi) per point and deepest its maximum over the points, against
+    the dense SDF; a point 5 m away has depth 0, and a grasp with no point inside has deepest 0."""
+    sdf = HandSdf(kin)
+    q = random_q(kin, 5, rng)
+    p = torch.as_tensor(rng.normal(scale=0.05, size=(5, 200, 3)) + [0.0, 0.0, 0.07])
+    p[-1] += 5.0  # the last grasp's points are all far outside
+    dense = torch.relu(-sdf(q, p))
+    per_point = sdf.point_depths(q, p)
+    assert per_point.shape == (5, 200)
+    assert (dense[:-1].amax(1) > 0.005).all()  # several points lie well inside the first four hands
+    assert torch.allclose(per_point, dense, atol=1e-12)
+    assert torch.allclose(sdf.deepest(q, p), dense.amax(1), atol=1e-12)
+    assert sdf.deepest(q, p)[-1] == 0
+
+
 def test_contact_candidates_lie_on_the_grasping_surfaces(kin, rng):
     cand = contact_candidates(kin)
     assert len(cand) == len(contact_candidates(kin))  # fixed, deterministic

@@ -333,7 +333,7 @@ def test_esr_top_k_refines_only_the_best_scored_rows():
     cfg = dict(esr_steps=4, esr_delta=0.05)
     top2 = GraspPlanner.__new__(GraspPlanner)
     top2.config = PlannerConfig(esr_top_k=2, **cfg)
-    out = top2._esr(esr2, score, x, torch.Generator().manual_seed(7))
+    out = top2._esr(esr2, score, score, x, torch.Generator().manual_seed(7))
     rows = torch.tensor([1, 3])  # the two closest to target
     ref = esr2(score, x[rows], 4, 0.05, torch.Generator().manual_seed(7)).x_best
     assert torch.equal(out[rows], ref) and not torch.equal(ref, x[rows])
@@ -342,8 +342,71 @@ def test_esr_top_k_refines_only_the_best_scored_rows():
     for k in (None, 6, 50):  # every row: ESR as the paper runs it
         allk = GraspPlanner.__new__(GraspPlanner)
         allk.config = PlannerConfig(esr_top_k=k, **cfg)
-        assert torch.equal(allk._esr(esr2, score, x, torch.Generator().manual_seed(7)),
+        assert torch.equal(allk._esr(esr2, score, score, x, torch.Generator().manual_seed(7)),
                            esr2(score, x, 4, 0.05, torch.Generator().manual_seed(7)).x_best)
+
+
+def test_esr_depth_target_is_the_score_times_the_depth_likelihood_and_climbs_out(planner, cloud):
+    """ESR's target with esr_depth_scale_m: D(x) exp(-depth / scale), depth the deepest cloud point inside the hand by
+    the dense hand SDF (an independent computation); ESR on it moves a hand whose palm sits in a 5 cm sphere's cloud
+    (1.1 cm deep; 2 cm along -x of H clears it) to a shallower state, where D alone (constant here) gives the chain
+    nothing to climb."""
+    import dataclasses
+
+    from dexgrasp_system.planning.refine import esr2
+
+    scale = 0.005
+    p = GraspPlanner(**planner.models, bps=planner.bps, normalizer=planner.normalizer,
+                     config=dataclasses.replace(CONFIG, esr_depth_scale_m=scale))
+
+    def score(xx):
+        return torch.full((len(xx),), 0.5, dtype=xx.dtype)
+
+    target = p._esr_target(score, torch.as_tensor(cloud), None)
+    g = torch.zeros(2, 25, dtype=torch.float64)
+    g[:, 3], g[:, 7] = 1.0, 1.0  # R = I
+    g[:, 9:] = 0.3
+    g[:, :3] = torch.tensor([[-0.05, 0.0, -0.05], [0.0, 0.0, -0.4]])  # the palm's side in the sphere; well clear
+    x = p.normalizer.normalize(g).float()
+    cr = p._cloud_refiner()
+    pts = torch.as_tensor(cloud, dtype=torch.float64)
+    q = p.normalizer.denormalize(x.double())[:, 9:]
+    t = p.normalizer.denormalize(x.double())[:, :3]
+    dense = torch.relu(-cr.hand_sdf(q, (pts[None] - t[:, None]))).amax(1)  # R = I: p_HQ = p_OQ - t
+    assert dense[0] > 0.01 and dense[1] == 0  # the cases are what they claim
+    np.testing.assert_allclose(target(x).numpy(), (0.5 * torch.exp(-dense / scale)).numpy(), rtol=1e-5)
+    best = esr2(target, x[:1], 40, 0.05, torch.Generator().manual_seed(0)).x_best
+    assert cr.deepest(p.normalizer.denormalize(best.double()), pts) < 0.5 * dense[0]
+    flat = esr2(score, x[:1], 40, 0.05, torch.Generator().manual_seed(0))  # D alone: every state scores alike
+    assert torch.equal(flat.x_best, x[:1])
+    with pytest.raises(ValueError, match="esr_depth_scale_m"):
+        PlannerConfig(esr_depth_scale_m=-0.001)
+
+
+def test_esr_uses_the_depth_target_only_when_asked(planner, cloud, monkeypatch):
+    """esr_depth_scale_m 0: the chains climb D alone (the target is never built); > 0: the ESR methods build it,
+    and the methods without ESR are unchanged to the bit."""
+    import dataclasses
+
+    built = []
+    real = GraspPlanner._esr_target
+
+    def spy(self, *a):
+        built.append(1)
+        return real(self, *a)
+
+    monkeypatch.setattr(GraspPlanner, "_esr_target", spy)
+    off = GraspPlanner(**planner.models, bps=planner.bps, normalizer=planner.normalizer,
+                       config=dataclasses.replace(CONFIG, esr_depth_scale_m=0.0))
+    on = GraspPlanner(**planner.models, bps=planner.bps, normalizer=planner.normalizer,
+                      config=dataclasses.replace(CONFIG, esr_depth_scale_m=0.005, esr_delta=0.05))
+    off.plan(cloud, 5, "dexs-bps-esr2", seed=1)
+    assert not built
+    np.testing.assert_array_equal(on.plan(cloud, 5, "dexs-bps", seed=1).grasps_O,
+                                  off.plan(cloud, 5, "dexs-bps", seed=1).grasps_O)
+    assert not built
+    on.plan(cloud, 5, "dexs-bps-esr2", seed=1)
+    assert built
 
 
 def test_esr_top_k_in_a_plan(planner, cloud):

@@ -55,8 +55,9 @@ PROTOCOLS = ("strict", "dexdiffuser")
 # DexS-BPS with every refinement, then its DDIM variants.
 DEFAULT_METHODS = bench_methods("grasps")
 # The PlannerConfig numbers a method name may override after "@", and how each is read.
-_OVERRIDES = {"egd_lambda": float, "esr_steps": int, "esr_delta": float, "esr_top_k": int, "ddim_steps": int,
-              "cr_top_k": int, "pg_lambda": float, "pg_t_max": int, "pg_max_step": float, "pool": int}
+_OVERRIDES = {"egd_lambda": float, "esr_steps": int, "esr_delta": float, "esr_top_k": int,
+              "esr_depth_scale_m": float, "ddim_steps": int, "cr_top_k": int, "pg_lambda": float, "pg_t_max": int,
+              "pg_max_step": float, "pool": int}
 
 
 def parse_method_variant(name: str) -> tuple[str, dict]:

@@ -78,21 +78,32 @@ class HandSdf:
     def penetration(self, q: torch.Tensor, p_HQ: torch.Tensor, X_HL: torch.Tensor | None = None) -> torch.Tensor:
         """q (B, 16), p_HQ (B, N, 3) -> (B,) summed depth of the points inside the hand, sum_n relu(-phi).
 
-        Equal to ``relu(-self(q, p_HQ)).sum(1)``, values and gradients, but only the (grasp, point,
+        Equal to ``relu(-self(q, p_HQ)).sum(1)``, values and gradients (``point_depths``, summed)."""
+        return self.point_depths(q, p_HQ, X_HL).sum(1)
+
+    def deepest(self, q: torch.Tensor, p_HQ: torch.Tensor, X_HL: torch.Tensor | None = None) -> torch.Tensor:
+        """q (B, 16), p_HQ (B, N, 3) -> (B,) the depth of the deepest point inside the hand, max_n relu(-phi) (m)."""
+        return self.point_depths(q, p_HQ, X_HL).amax(1)
+
+    def point_depths(self, q: torch.Tensor, p_HQ: torch.Tensor, X_HL: torch.Tensor | None = None) -> torch.Tensor:
+        """q (B, 16), p_HQ (B, N, 3) -> (B, N) each point's depth inside the hand, relu(-phi).
+
+        Equal to ``relu(-self(q, p_HQ))``, values and gradients, but only the (grasp, point,
         primitive) triples whose point lies within the primitive's bounding sphere are evaluated
-        exactly: a point outside every bounding sphere is outside the hand and adds nothing. The test
+        exactly: a point outside every bounding sphere is outside the hand, depth 0. The test
         for that runs without autograd. ``X_HL`` (B, L, 4, 4) reuses forward kinematics already computed.
         """
         q, p_HQ, X_HS = self._shape_poses(q, p_HQ, X_HL)
         R_HS, p_HS = X_HS[..., :3, :3], X_HS[..., :3, 3]
-        with torch.no_grad():
-            b, n, s = torch.nonzero(torch.cdist(p_HQ, p_HS) < self._bound.to(q), as_tuple=True)
+        with torch.no_grad():  # in float32 (3-4x faster here), the bound widened by far more than its rounding
+            near = torch.cdist(p_HQ.float(), p_HS.float()) < self._bound.float() + 1e-5
+            b, n, s = torch.nonzero(near, as_tuple=True)
         out = torch.zeros(q.shape[0], p_HQ.shape[1], dtype=q.dtype)
         if len(b) == 0:
-            return out.sum(1) + 0.0 * (p_HQ.sum((1, 2)) + p_HS.sum((1, 2)))  # keeps the graph connected
+            return out + 0.0 * (p_HQ.sum(2) + p_HS.sum((1, 2))[:, None])  # keeps the graph connected
         p_SQ = torch.einsum("kji,kj->ki", R_HS[b, s], p_HQ[b, n] - p_HS[b, s])  # R_SH (p_HQ - p_HS)
         d = torch.where(self._is_box[s], box_sdf(p_SQ, self._half_all.to(q)[s]),
                         torch.linalg.vector_norm(p_SQ, dim=-1) - self._radius_all.to(q)[s])
         depth = torch.relu(-d)  # the deepest primitive decides a point's penetration: max_s relu(-d_s)
         flat = out.reshape(-1).scatter_reduce(0, b * p_HQ.shape[1] + n, depth, reduce="amax", include_self=True)
-        return flat.reshape(out.shape).sum(1)
+        return flat.reshape(out.shape)

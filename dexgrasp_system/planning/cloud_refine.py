@@ -193,6 +193,13 @@ class CloudRefiner:
         return {"pen": pen, "inside": inside, "contact": contact, "table": table, "spen": spen, "joints": joints,
                 "prox": prox, "total": total}
 
+    def deepest(self, g: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+        """(B,) the depth (m) of the deepest of ``points`` (N, 3) in O inside each hand g (B, 25) metric; 0 when
+        none is inside. ESR's local term (planner ``esr_depth_scale_m``): among a sample's small steps it ranks
+        what holds where the DexEvaluator is blind (tools/local_features_probe.py)."""
+        t, R, q = g[:, :3], rot6d_to_matrix(g[:, 3:9], check=False), g[:, 9:]
+        return self.hand_sdf.deepest(q, (points[None].to(g) - t[:, None]) @ R)
+
     # ---- the refinement ---------------------------------------------------------------------------
 
     def prepare(self, p_OP, plane_O=None, hidden_O=None) -> tuple[torch.Tensor, torch.Tensor | None,

@@ -84,16 +84,27 @@ class PlannerConfig:
     # MH steps per ESR phase. The public default is 100; 25 measured the same success (bench grasps) in a
     # quarter of the time. With delta = 0.001 a chain moves little either way.
     esr_steps: int = 25
-    # ESR proposal half-width, normalised grasp units (the public default). Wider chains climb the evaluator and
-    # lose in physics (same probe as egd_lambda, 12 objects): strict 44.6 % at 0.001 (unrefined 43.3), 38.3 at
-    # 0.01, 28.5 at 0.03, 22.5 at 0.1, while the evaluator's mean score of the kept state rises 0.58 -> 0.71
-    # (tools/esr_score_probe.py).
-    esr_delta: float = 0.001
+    # ESR proposal half-width, normalised grasp units (0.03: 6 mm of hand position; the public default is 0.001).
+    # With D alone as the target, wider chains climb the evaluator and lose in physics (same probe as egd_lambda,
+    # 12 objects): strict 44.6 % at 0.001 (unrefined 43.3), 38.3 at 0.01, 28.5 at 0.03, 22.5 at 0.1, while the
+    # evaluator's mean score of the kept state rises 0.58 -> 0.71 (tools/esr_score_probe.py). With the depth term
+    # below (same probe, bench_results/guidance_probe/heldout_esr_depth.md): 45.0 % at 0.001, 50.4 at 0.01, 51.5
+    # at 0.03. The paper's ESR is `@esr_depth_scale_m=0+esr_delta=0.001`.
+    esr_delta: float = 0.03
     # ESR refines only the esr_top_k best-scored samples (None: all, as the paper does). Its cost is one
     # evaluator pass per MH step over every chain, so this cuts it by B / esr_top_k; the grasps a robot
     # uses are the best-ranked ones, and a chain moves its grasp by about a millimetre, so it cannot lift
     # one from far below the top. 64 >= the 20 grasps per view of `bench grasps`, which is unchanged.
     esr_top_k: int | None = 64
+    # ESR's target (beyond the paper; 0: the paper's, D alone): D(x) exp(-depth(x) / esr_depth_scale_m), depth the
+    # deepest point (m) of what the camera saw (CR's subsample of the cloud) and of the ShapeCompleter's unseen
+    # surface inside the hand (hand SDF), when the completer is loaded. Why: among one sample's small steps the
+    # DexEvaluator ranks what holds at chance (within-sample AUROC 0.53, bench_results/esr_headroom.md), that depth
+    # at 0.80 (tools/local_features_probe.py, bench_results/local_features_probe.md). Ranking (top-k, pool, the
+    # order returned) stays by D alone, which tells samples apart better (across AUROC 0.90 against 0.87). 5 mm
+    # was the one scale tried in simulation (the probe above); it costs one hand SDF per chain and MH step
+    # (~1.4 s for 20 chains of 2 x 25 steps on one core, against ~0.2 s without).
+    esr_depth_scale_m: float = 0.005
     # plan() draws pool x num_grasps samples and returns the num_grasps the evaluator scores best (before
     # -cr, which refines the best of those). 1: every sample is returned, as the paper's sampler benches do.
     # The station's selector ranks its candidates the same way; `bench grasps` with `METHOD@pool=5` measures
@@ -121,6 +132,8 @@ class PlannerConfig:
             raise ValueError(f"{self.esr_steps=} must be >= 1")
         if not self.esr_delta > 0:
             raise ValueError(f"{self.esr_delta=} must be > 0")
+        if not (math.isfinite(self.esr_depth_scale_m) and self.esr_depth_scale_m >= 0):
+            raise ValueError(f"{self.esr_depth_scale_m=} must be finite and >= 0 (0: ESR's target is D alone)")
         if isinstance(self.pool, bool) or not isinstance(self.pool, int) or self.pool < 1:
             raise ValueError(f"{self.pool=} must be an integer >= 1")
         if self.cr_top_k < 1:
@@ -308,8 +321,9 @@ class GraspPlanner:
         t1 = _now(device)
 
         physics = spec.physics  # -pg
-        hidden = None  # the completer's prediction of the unseen surface, for -cr and physics guidance
-        if (spec.cloud_refine or physics) and self.models["completer"] is not None and c.cr_completion:
+        esr_depth = spec.refinement in ("esr1", "esr2") and c.esr_depth_scale_m > 0
+        hidden = None  # the completer's prediction of the unseen surface, for -cr, physics guidance and ESR's depth
+        if (spec.cloud_refine or physics or esr_depth) and self.models["completer"] is not None and c.cr_completion:
             with torch.no_grad():
                 hidden = self.models["completer"](bps.float())[0].cpu()
         guides = []
@@ -337,7 +351,8 @@ class GraspPlanner:
             return evaluator.predict_proba(xx, bps if one_row else bps.expand(xx.shape[0], -1))
 
         if spec.refinement in ("esr1", "esr2"):
-            x = self._esr(esr1 if spec.refinement == "esr1" else esr2, score_fn, x, generator)
+            target = self._esr_target(score_fn, cloud[0].cpu(), hidden) if esr_depth else score_fn
+            x = self._esr(esr1 if spec.refinement == "esr1" else esr2, score_fn, target, x, generator)
         t3 = _now(device)
 
         x = orthonormalize_rot6d(x)
@@ -376,16 +391,28 @@ class GraspPlanner:
         self._warm.add(spec.name)
         return 1000.0 * (time.perf_counter() - t0)
 
-    def _esr(self, run, score_fn, x: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-        """ESR (``run``: esr1 or esr2) on the ``esr_top_k`` best-scored rows of x (B, G); the others unchanged."""
+    def _esr(self, run, score_fn, target, x: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        """ESR (``run``: esr1 or esr2) with the chains' ``target`` on the ``esr_top_k`` rows of x (B, G) that
+        ``score_fn`` ranks best; the others unchanged."""
         c = self.config
         k = c.esr_top_k
         if k is None or k >= len(x):
-            return run(score_fn, x, c.esr_steps, c.esr_delta, generator).x_best
+            return run(target, x, c.esr_steps, c.esr_delta, generator).x_best
         top = torch.argsort(score_fn(x), descending=True, stable=True)[:k]
         out = x.clone()
-        out[top] = run(score_fn, x[top], c.esr_steps, c.esr_delta, generator).x_best
+        out[top] = run(target, x[top], c.esr_steps, c.esr_delta, generator).x_best
         return out
+
+    def _esr_target(self, score_fn, cloud: torch.Tensor, hidden: torch.Tensor | None):
+        """ESR's target with the depth term (PlannerConfig.esr_depth_scale_m): x (B, G) normalised -> (B,)."""
+        cr = self._cloud_refiner()
+        points, _, _ = cr.prepare(cloud.double().numpy(), None, None if hidden is None else hidden.double().numpy())
+        scale = self.config.esr_depth_scale_m
+
+        def target(xx: torch.Tensor) -> torch.Tensor:
+            depth = cr.deepest(self.normalizer.denormalize(xx.detach().double().cpu()), points)
+            return score_fn(xx) * torch.exp(-depth / scale).to(xx)
+        return target
 
     def _plan_unidexgrasp(self, p_OP, num_grasps: int, spec: MethodSpec, seed: int, generator: torch.Generator,
                           t_start: float) -> PlanResult:
