@@ -82,7 +82,7 @@ class PlannerConfig:
     egd_lambda: float = 0.1
     egd_scale_by_variance: bool = True  # multiply the guidance by beta~_t, as the public code does
     # MH steps per ESR phase. The public default is 100; 25 measured the same success (bench grasps) in a
-    # quarter of the time. With delta = 0.001 a chain moves little either way.
+    # quarter of the time, with the paper's delta = 0.001, at which a chain moves little either way.
     esr_steps: int = 25
     # ESR proposal half-width, normalised grasp units (0.03: 6 mm of hand position; the public default is 0.001).
     # With D alone as the target, wider chains climb the evaluator and lose in physics (same probe as egd_lambda,
@@ -93,8 +93,8 @@ class PlannerConfig:
     esr_delta: float = 0.03
     # ESR refines only the esr_top_k best-scored samples (None: all, as the paper does). Its cost is one
     # evaluator pass per MH step over every chain, so this cuts it by B / esr_top_k; the grasps a robot
-    # uses are the best-ranked ones, and a chain moves its grasp by about a millimetre, so it cannot lift
-    # one from far below the top. 64 >= the 20 grasps per view of `bench grasps`, which is unchanged.
+    # uses are the best-ranked ones, and a chain keeps its grasp's neighbourhood (at delta 0.03, steps of up to
+    # 6 mm), so it rarely lifts one from far below the top. 64 >= the 20 grasps per view of `bench grasps`.
     esr_top_k: int | None = 64
     # ESR's target (beyond the paper; 0: the paper's, D alone): D(x) exp(-depth(x) / esr_depth_scale_m), depth the
     # deepest point (m) of what the camera saw (CR's subsample of the cloud) and of the ShapeCompleter's unseen
