@@ -84,17 +84,18 @@ class PlannerConfig:
     # MH steps per ESR phase. The public default is 100; 25 measured the same success (bench grasps) in a
     # quarter of the time, with the paper's delta = 0.001, at which a chain moves little either way.
     esr_steps: int = 25
-    # ESR proposal half-width, normalised grasp units (0.03: 6 mm of hand position; the public default is 0.001).
+    # ESR proposal half-width, normalised grasp units (the public default; 0.03 is 6 mm of hand position).
     # With D alone as the target, wider chains climb the evaluator and lose in physics (same probe as egd_lambda,
     # 12 objects): strict 44.6 % at 0.001 (unrefined 43.3), 38.3 at 0.01, 28.5 at 0.03, 22.5 at 0.1, while the
     # evaluator's mean score of the kept state rises 0.58 -> 0.71 (tools/esr_score_probe.py). With the depth term
     # below (same probe, bench_results/guidance_probe/heldout_esr_depth.md): 45.0 % at 0.001, 50.4 at 0.01, 51.5
-    # at 0.03. The paper's ESR is `@esr_depth_scale_m=0+esr_delta=0.001`.
-    esr_delta: float = 0.03
+    # at 0.03.
+    esr_delta: float = 0.001
     # ESR refines only the esr_top_k best-scored samples (None: all, as the paper does). Its cost is one
     # evaluator pass per MH step over every chain, so this cuts it by B / esr_top_k; the grasps a robot
-    # uses are the best-ranked ones, and a chain keeps its grasp's neighbourhood (at delta 0.03, steps of up to
-    # 6 mm), so it rarely lifts one from far below the top. 64 >= the 20 grasps per view of `bench grasps`.
+    # uses are the best-ranked ones, and a chain keeps its grasp's neighbourhood (steps of up to 0.2 mm at the
+    # default delta, 6 mm at 0.03), so it rarely lifts one from far below the top. 64 >= the 20 grasps per view
+    # of `bench grasps`.
     esr_top_k: int | None = 64
     # ESR's target (beyond the paper; 0: the paper's, D alone): D(x) exp(-depth(x) / esr_depth_scale_m), depth the
     # deepest point (m) of what the camera saw (CR's subsample of the cloud) and of the ShapeCompleter's unseen
@@ -103,8 +104,12 @@ class PlannerConfig:
     # at 0.80 (tools/local_features_probe.py, bench_results/local_features_probe.md). Ranking (top-k, pool, the
     # order returned) stays by D alone, which tells samples apart better (across AUROC 0.90 against 0.87). 5 mm
     # was the one scale tried in simulation (the probe above); it costs one hand SDF per chain and MH step
-    # (~1.4 s for 20 chains of 2 x 25 steps on one core, against ~0.2 s without).
-    esr_depth_scale_m: float = 0.005
+    # (~1.4 s for 20 chains of 2 x 25 steps on one core, against ~0.2 s without). OFF by default: with
+    # `@esr_depth_scale_m=0.005+esr_delta=0.03` ESR-2 holds 45.4 % under strict on the unseen sets against 35.0 %
+    # (bench_results/grasps_esr_depth24.md), but in the station 63 of 90 trials against 75 (two seeds,
+    # bench_results/station_esr_depth_s{0,1}.md) and plans in 2.7 s instead of 0.4: what the hand-only trial gains,
+    # the station's straight approach loses (README, Table IV).
+    esr_depth_scale_m: float = 0.0
     # plan() draws pool x num_grasps samples and returns the num_grasps the evaluator scores best (before
     # -cr, which refines the best of those). 1: every sample is returned, as the paper's sampler benches do.
     # The station's selector ranks its candidates the same way; `bench grasps` with `METHOD@pool=5` measures
