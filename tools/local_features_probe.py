@@ -33,16 +33,16 @@ def signals(refiner, g_O, cloud, hidden) -> dict[str, np.ndarray]:
     """Candidate scores (higher: more likely to hold) of metric grasps g_O (B, 25) in O."""
     import torch
 
+    from dexgrasp_system.grasp.rotations import rot6d_to_matrix
+
+    g = torch.as_tensor(g_O, dtype=torch.float64)
+    t, R, q = g[:, :3], rot6d_to_matrix(g[:, 3:9], check=False), g[:, 9:]
     out = {}
     for tag, pts in (("view", cloud), ("view+hidden", torch.cat([cloud, hidden]) if hidden is not None else None)):
         if pts is None:
             continue
         with torch.no_grad():
-            e = refiner.energies(torch.as_tensor(g_O, dtype=torch.float64), pts, None)
-            g = torch.as_tensor(g_O, dtype=torch.float64)
-            from dexgrasp_system.grasp.rotations import rot6d_to_matrix
-
-            t, R, q = g[:, :3], rot6d_to_matrix(g[:, 3:9], check=False), g[:, 9:]
+            e = refiner.energies(g, pts, None)
             p_HQ = (pts[None] - t[:, None]) @ R
             phi = refiner.hand_sdf(q, p_HQ)  # (B, N) signed distances of the points to the hand
         w = refiner.cfg
