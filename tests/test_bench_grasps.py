@@ -52,9 +52,10 @@ def test_method_variants_parse_and_bad_ones_are_named():
     assert bench_grasps.parse_method_variant("dexs-bps-cr-ddpms@pool=5") == ("dexs-bps-cr-ddpms", {"pool": 5})
     import dataclasses
 
+    from dexgrasp_system.planning.methods import PLANNER_OVERRIDES
     from dexgrasp_system.planning.planner import PlannerConfig
 
-    assert set(bench_grasps._OVERRIDES) <= {f.name for f in dataclasses.fields(PlannerConfig)}
+    assert set(PLANNER_OVERRIDES) <= {f.name for f in dataclasses.fields(PlannerConfig)}
 
 
 def test_tiny_bench_grasps_plans_simulates_and_reports_every_set(tiny_weights, tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from dexgrasp_system.bench import station as bench_station
@@ -128,3 +129,45 @@ def test_the_trial_seed_reaches_every_trial_and_a_bad_one_is_refused(tmp_path, m
     with pytest.raises(ValueError, match="--seed -1"):
         bench_station.run(methods=("oracle",), json_path=tmp_path / "s.json", workers=1, seed=-1)
     assert not (tmp_path / "s.json").exists()
+
+
+def test_station_methods_take_planner_overrides_and_refuse_bad_ones(tmp_path, monkeypatch):
+    from dexgrasp_system.planning.planner import GraspPlanner
+    from dexgrasp_system.station import trial_runner
+
+    assert trial_runner.unknown_method("dexs-bps-esr2-ddpms@step_noise_scale=0+pool=2") is None
+    assert "bad planner override 'lr=3'" in trial_runner.unknown_method("dexs-bps-esr2-ddpms@lr=3")
+    assert "unknown method 'dexs-nope@pool=2'" in trial_runner.unknown_method("dexs-nope@pool=2")
+
+    def no_trials(*a, **k):
+        raise AssertionError("a trial ran")
+
+    monkeypatch.setattr(bench_station, "one_trial", no_trials)
+    monkeypatch.setattr(bench_station, "trial_batch", no_trials)
+    with pytest.raises(ValueError, match="bad planner override 'pool=x'"):
+        bench_station.run(methods=("dexs-bps-ddpms@pool=x",), json_path=tmp_path / "s.json", workers=1)
+
+    seen = {}
+
+    class Planner:  # the shared planner's stand-in: records the config changes and the method planned
+        def with_config(self, **changes):
+            seen["changes"] = changes
+            return self
+
+        def available_methods(self):
+            return ("dexs-bps-esr2-ddpms",)
+
+        def warm_up(self, method):
+            seen["warm"] = method
+
+        def plan(self, p_OP, num_grasps, method, seed, support_plane_O=None):
+            seen["plan"] = method
+            return type("R", (), {"grasps_O": np.zeros((1, 25)), "scores": None, "timings_ms": {"total": 1.0}})()
+
+    monkeypatch.setattr(GraspPlanner, "shared", classmethod(lambda cls, d=None: Planner()))
+    plan = trial_runner.make_planner("dexs-bps-esr2-ddpms@step_noise_scale=0.5+init_noise_scale=0.8", seed=0)
+    plan(np.zeros((4, 3)))
+    assert seen == {"changes": {"step_noise_scale": 0.5, "init_noise_scale": 0.8}, "warm": "dexs-bps-esr2-ddpms",
+                    "plan": "dexs-bps-esr2-ddpms"}
+    with pytest.raises(trial_runner.TrialSetupError, match="bad planner override"):
+        trial_runner.make_planner("dexs-bps-esr2-ddpms@pool=-", seed=0)

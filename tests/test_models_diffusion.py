@@ -217,3 +217,60 @@ def test_the_stochastic_few_step_samplers_draw_fresh_noise_each_step(model_and_b
     for kind in ("sde", "ddpms"):
         assert not torch.allclose(run(kind, 10), run(kind, 20))
     torch.testing.assert_close(run("dpm", 10), run("dpm", 20), atol=0, rtol=0)
+
+
+def _reference_ancestral(model, bps, n, steps, seed, step_scale, init_scale):
+    """The strided DDPM posterior sampler written out from alphas_cumprod alone (eps prediction, "fixed_small"
+    variance), with the same generator draws as `sample`: x_T first, then one draw per step with t > 0."""
+    T = DiffusionConfig().num_train_timesteps
+    abar = make_scheduler("ddpm").alphas_cumprod.double()
+    g = gen(seed)
+    x = torch.randn((n, 25), generator=g) * init_scale
+    cache = model.encode_condition(bps)
+    idx = torch.zeros(n, dtype=torch.long)
+    ts = list(range(0, T, T // steps))[::-1]
+    for i, t in enumerate(ts):
+        prev = ts[i + 1] if i + 1 < len(ts) else -1
+        a_t, a_prev = abar[t], (abar[prev] if prev >= 0 else torch.tensor(1.0, dtype=torch.float64))
+        eps = model.denoise(x, torch.full((n,), t, dtype=torch.long), cache, idx).double()
+        x0 = (x.double() - (1 - a_t).sqrt() * eps) / a_t.sqrt()
+        alpha = a_t / a_prev
+        mean = a_prev.sqrt() * (1 - alpha) / (1 - a_t) * x0 + alpha.sqrt() * (1 - a_prev) / (1 - a_t) * x.double()
+        if t > 0:
+            var = ((1 - a_prev) / (1 - a_t) * (1 - alpha)).clamp(min=1e-20)
+            mean = mean + step_scale * var.sqrt() * torch.randn((n, 25), generator=g).double()
+        x = mean.float()
+    return x
+
+
+@pytest.mark.parametrize("step_scale,init_scale", [(1.0, 1.0), (0.5, 0.8), (0.0, 1.0), (0.7, 0.0)])
+def test_the_ancestral_temperatures_match_a_written_out_sampler(model_and_bps, step_scale, init_scale):
+    model, bps = model_and_bps
+    out = sample(model, bps[:1], 4, "ddpms", 5, gen(7), step_noise_scale=step_scale, init_noise_scale=init_scale)
+    ref = _reference_ancestral(model, bps[:1], 4, 5, 7, step_scale, init_scale)
+    torch.testing.assert_close(out, ref, atol=2e-5, rtol=0)
+    if (step_scale, init_scale) == (1.0, 1.0):  # the published sampler, bit for bit
+        assert torch.equal(out, sample(model, bps[:1], 4, "ddpms", 5, gen(7)))
+
+
+def test_without_step_noise_the_ancestral_sampler_ignores_later_draws(model_and_bps):
+    model, bps = model_and_bps
+    g1, g2 = gen(4), gen(4)
+    a = sample(model, bps[:1], 3, "ddpm", 10, g1, step_noise_scale=0.0)
+    b = sample(model, bps[:1], 3, "ddpm", 10, g2, step_noise_scale=0.0)
+    assert torch.equal(a, b)
+    noisy = sample(model, bps[:1], 3, "ddpm", 10, gen(4))
+    assert not torch.allclose(a, noisy)
+
+
+def test_bad_temperatures_are_refused(model_and_bps):
+    model, bps = model_and_bps
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="step_noise_scale"):
+            sample(model, bps[:1], 2, "ddpms", 5, gen(0), step_noise_scale=bad)
+        with pytest.raises(ValueError, match="init_noise_scale"):
+            sample(model, bps[:1], 2, "ddpms", 5, gen(0), init_noise_scale=bad)
+    with pytest.raises(ValueError, match="ancestral"):  # the ODE solvers add no fresh noise to scale
+        sample(model, bps[:1], 2, "dpm", 5, gen(0), step_noise_scale=0.5)
+    torch.testing.assert_close(sample(model, bps[:1], 2, "dpm", 5, gen(0), init_noise_scale=0.5),
+                               sample(model, bps[:1], 2, "dpm", 5, gen(0), init_noise_scale=0.5))

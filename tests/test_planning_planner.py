@@ -468,3 +468,36 @@ def test_a_pool_returns_the_evaluators_best_of_pool_times_as_many_samples(planne
             PlannerConfig(pool=bad)
     with pytest.raises(ValueError, match="pool=2 needs an evaluator"):
         pooled(2).plan(cloud, 4, "unidexgrasp", seed=0)
+
+
+def test_the_sampling_temperatures_reach_the_sampler_and_are_checked(planner, cloud, monkeypatch):
+    import dataclasses
+
+    import dexgrasp_system.planning.methods as methods_module
+
+    seen = []
+    real = methods_module.sample
+    monkeypatch.setattr(methods_module, "sample", lambda *a, **k: seen.append(
+        (k["step_noise_scale"], k["init_noise_scale"])) or real(*a, **k))
+    cooled = GraspPlanner(**planner.models, bps=planner.bps, normalizer=planner.normalizer,
+                          config=dataclasses.replace(CONFIG, step_noise_scale=0.5, init_noise_scale=0.8))
+    cold = cooled.plan(cloud, 3, "dexs-bps-ddpms", seed=2)
+    assert seen == [(0.5, 0.8)]
+    assert not np.allclose(cold.grasps_O, planner.plan(cloud, 3, "dexs-bps-ddpms", seed=2).grasps_O)
+    assert seen[-1] == (1.0, 1.0)  # the defaults: the published sampler
+    with pytest.raises(ValueError, match="ancestral"):
+        cooled.plan(cloud, 3, "dexs-bps-dpm", seed=2)
+    for key in ("step_noise_scale", "init_noise_scale"):
+        for bad in (-1.0, float("nan")):
+            with pytest.raises(ValueError, match=key):
+                PlannerConfig(**{key: bad})
+
+
+def test_with_config_shares_the_models_and_changes_only_the_config(planner):
+    assert planner.with_config() is planner
+    cooled = planner.with_config(step_noise_scale=0.0, pool=2)
+    assert cooled.models["sampler"] is planner.models["sampler"] and cooled.bps is planner.bps
+    assert (cooled.config.step_noise_scale, cooled.config.pool) == (0.0, 2)
+    assert cooled.config.diffusion == planner.config.diffusion and planner.config.pool == 1
+    with pytest.raises(ValueError, match="step_noise_scale"):
+        planner.with_config(step_noise_scale=-1.0)

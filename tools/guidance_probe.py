@@ -26,10 +26,30 @@ HELD_OUT = ("train_blob_0002,train_bottle_0005,train_box_0022,train_capsule_0011
 EVALUATOR_HELD_OUT = ("train_blob_0005,train_bottle_0016,train_box_0016,train_capsule_0014,train_convex_hull_0009,"
                       "train_cylinder_0007,train_ellipsoid_0001,train_frustum_0008,train_goblet_0003,train_mug_0011,"
                       "train_sphere_0004,train_spray_bottle_0016")
+# Twenty of the shipped DexSampler's validation objects (its provenance's val_objects: it never trained on them),
+# HELD_OUT and one more per family: sampling numbers (step_noise_scale, init_noise_scale) are chosen here.
+SAMPLER_HELD_OUT = HELD_OUT + (",train_blob_0015,train_bottle_0018,train_capsule_0034,train_convex_hull_0004,"
+                               "train_frustum_0002,train_goblet_0004,train_mug_0017,train_plane_0013,"
+                               "train_spray_bottle_0005,train_superquadric_0014")
+
+
+def spread(g: np.ndarray, per_view: int) -> tuple[float, float]:
+    """How far apart one view's grasps (N, 25) lie: the mean pairwise distance of the hand positions (cm) and of the
+    hand orientations (deg), averaged over the views (rows in view-major blocks of per_view)."""
+    from dexgrasp_system.grasp.frames import grasp_poses
+
+    cm, deg = [], []
+    for v in range(0, len(g), per_view):
+        X = grasp_poses(g[v:v + per_view])
+        iu = np.triu_indices(len(X), 1)
+        cm.append(100 * np.linalg.norm(X[:, None, :3, 3] - X[None, :, :3, 3], axis=-1)[iu].mean())
+        cos = (np.einsum("aij,bij->ab", X[:, :3, :3], X[:, :3, :3]) - 1) / 2
+        deg.append(np.degrees(np.arccos(np.clip(cos, -1, 1)))[iu].mean())
+    return float(np.mean(cm)), float(np.mean(deg))
 
 
 def table(lines: list[dict]) -> str:
-    agg = defaultdict(lambda: {"n": 0, "strict": 0, "dexdiffuser": 0, "pen": [], "ms": []})
+    agg = defaultdict(lambda: {"n": 0, "strict": 0, "dexdiffuser": 0, "pen": [], "ms": [], "cm": [], "deg": []})
     for d in lines:
         a = agg[d["method"]]
         a["n"] += d["n"]
@@ -37,19 +57,24 @@ def table(lines: list[dict]) -> str:
         a["dexdiffuser"] += d["dexdiffuser"]
         a["pen"].append(d["pen_cm_mean"] * d["n"])
         a["ms"] += d["plan_ms"]
-    out = ["| method | strict % | dexdiffuser % | mean max pen cm | plan ms (median per view) | grasps |",
-           "|---|---|---|---|---|---|"]
+        if "spread_cm" in d:
+            a["cm"].append(d["spread_cm"])
+            a["deg"].append(d["spread_deg"])
+    out = ["| method | strict % | dexdiffuser % | mean max pen cm | spread within a view cm / deg | "
+           "plan ms (median per view) | grasps |", "|---|---|---|---|---|---|---|"]
     for m, a in agg.items():
         n = max(a["n"], 1)
         out.append(f"| {m} | {100 * a['strict'] / n:.1f} | {100 * a['dexdiffuser'] / n:.1f} | "
-                   f"{sum(a['pen']) / n:.2f} | {np.median(a['ms']):.0f} | {a['n']} |")
+                   f"{sum(a['pen']) / n:.2f} | "
+                   + (f"{np.mean(a['cm']):.1f} / {np.mean(a['deg']):.0f}" if a["cm"] else "") +
+                   f" | {np.median(a['ms']):.0f} | {a['n']} |")
     return "\n".join(out)
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--names", default=HELD_OUT, help="comma-separated object names (default: 10 held-out train), "
-                    "or 'evaluator-held-out' for EVALUATOR_HELD_OUT")
+                    "or 'evaluator-held-out' for EVALUATOR_HELD_OUT, 'sampler-held-out' for SAMPLER_HELD_OUT")
     ap.add_argument("--views", type=int, default=2)
     ap.add_argument("--grasps", type=int, default=20)
     ap.add_argument("--methods", required=True, help="comma-separated bench grasps method names (with @ overrides)")
@@ -58,8 +83,7 @@ def main():
     ap.add_argument("--table-only", action="store_true")
     a = ap.parse_args()
     out = Path(a.out)
-    if a.names == "evaluator-held-out":
-        a.names = EVALUATOR_HELD_OUT
+    a.names = {"evaluator-held-out": EVALUATOR_HELD_OUT, "sampler-held-out": SAMPLER_HELD_OUT}.get(a.names, a.names)
     if not a.table_only:
         import torch
         from tqdm import tqdm
@@ -89,7 +113,9 @@ def main():
                     f.write(json.dumps({"object": name, "method": m, "n": int(len(s["strict"])),
                                         "strict": int(s["strict"].sum()), "dexdiffuser": int(s["dexdiffuser"].sum()),
                                         "pen_cm_mean": float(100 * np.mean(r[m]["penetration_m"])),
-                                        "plan_ms": [float(v) for v in r[m]["plan_ms"]]}) + "\n")
+                                        "plan_ms": [float(v) for v in r[m]["plan_ms"]],
+                                        **dict(zip(("spread_cm", "spread_deg"),
+                                                   spread(r[m]["grasps_M"], a.grasps), strict=True))}) + "\n")
     print(table([json.loads(x) for x in out.read_text().splitlines()]))
 
 

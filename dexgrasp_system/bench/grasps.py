@@ -38,13 +38,12 @@ from dexgrasp_system.hand import allegro_kinematics
 from dexgrasp_system.objects import build_object, import_mesh, object_set
 from dexgrasp_system.perception.complete import complete_cloud_O
 from dexgrasp_system.perception.views import render_views
-from dexgrasp_system.planning.methods import bench_methods
+from dexgrasp_system.planning.methods import bench_methods, parse_method_variant
 from dexgrasp_system.planning.planner import (
     DEFAULT_WEIGHTS_DIR,
     UNIDEX_METHODS,
     GraspPlanner,
     PlannerConfig,
-    parse_method,
 )
 from dexgrasp_system.sim import metrics
 from dexgrasp_system.sim.trial import GraspTrialSimulator
@@ -54,29 +53,6 @@ PROTOCOLS = ("strict", "dexdiffuser")
 # Tables II/III's rows, as each method family registers them (planning/methods.py): the baselines, then
 # DexS-BPS with every refinement, then its DDIM variants.
 DEFAULT_METHODS = bench_methods("grasps")
-# The PlannerConfig numbers a method name may override after "@", and how each is read.
-_OVERRIDES = {"egd_lambda": float, "esr_steps": int, "esr_delta": float, "esr_top_k": int,
-              "esr_depth_scale_m": float, "ddim_steps": int, "cr_top_k": int, "pg_lambda": float, "pg_t_max": int,
-              "pg_max_step": float, "pool": int}
-
-
-def parse_method_variant(name: str) -> tuple[str, dict]:
-    """'dexs-bps-egd@egd_lambda=10+esr_steps=25' -> ('dexs-bps-egd', {'egd_lambda': 10.0, 'esr_steps': 25})."""
-    base, _, opts = name.partition("@")
-    parse_method(base)  # ValueError naming the known methods
-    overrides = {}
-    for item in filter(None, opts.split("+")):
-        key, eq, value = item.partition("=")
-        if not eq or key not in _OVERRIDES:
-            raise ValueError(f"bad planner override {item!r} in {name!r}; use KEY=VALUE with KEY one of "
-                             f"{', '.join(_OVERRIDES)}")
-        try:
-            overrides[key] = _OVERRIDES[key](value)
-        except ValueError as e:
-            raise ValueError(f"bad planner override {item!r} in {name!r}: {e}") from e
-    return base, overrides
-
-
 def object_seed(name: str) -> int:
     return int.from_bytes(hashlib.sha256(f"bench-grasps/{name}".encode()).digest()[:4], "little")
 
@@ -85,8 +61,9 @@ def evaluate_object(obj, methods: tuple[str, ...], num_views: int, grasps_per_vi
                     weights_dir: str | Path) -> dict:
     """One object: plan every method on every view, simulate under both protocols.
 
-    Returns {method: {"success": {protocol: (N,) bool}, "penetration_m": (N,), "q": (N, 16),
-    "plan_ms": [per view]}}; a method that could not plan (e.g. missing weights) gets {"error": str}.
+    Returns {method: {"success": {protocol: (N,) bool}, "penetration_m": (N,), "q": (N, 16), "grasps_M": (N, 25),
+    "plan_ms": [per view]}} (N = views x grasps_per_view, view-major); a method that could not plan (e.g. missing
+    weights) gets {"error": str}.
     """
     torch.set_num_threads(1)
     planners: dict[tuple, GraspPlanner] = {}
@@ -109,7 +86,7 @@ def evaluate_object(obj, methods: tuple[str, ...], num_views: int, grasps_per_vi
         results = {p: sims[p].run(g) for p in PROTOCOLS}
         out[name] = {"success": {p: r.success for p, r in results.items()},
                      "penetration_m": results[PROTOCOLS[0]].initial_penetration_m,
-                     "q": g[:, 9:], "plan_ms": plan_ms}
+                     "q": g[:, 9:], "grasps_M": g, "plan_ms": plan_ms}
     return out
 
 

@@ -9,6 +9,7 @@ Shapes: B grasps (= B_c clouds x grasps per cloud), G = 25 normalised grasp dim.
 from __future__ import annotations
 
 import inspect
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
@@ -25,6 +26,7 @@ from dexgrasp_system.models.layers import check_positive
 # on fewer, evenly strided steps. All but ddpm take few steps (config.ddim_steps).
 SchedulerKind = Literal["ddpm", "ddim", "ddimt", "dpm", "dpmk", "unipc", "deis", "sde", "ddpms"]
 FEW_STEP_SCHEDULERS = ("ddim", "ddimt", "dpm", "dpmk", "unipc", "deis", "sde", "ddpms")
+ANCESTRAL_SCHEDULERS = ("ddpm", "ddpms")  # the DDPM posterior steps, whose fresh noise step_noise_scale scales
 LossKind = Literal["l1", "l2"]
 # What the network predicts: the noise eps (published) or the clean grasp x0 ("sample"). x0 fits the
 # training objects far better here (tools/fidelity_probes: strict 25-57 % vs 12-39 % per object): at low
@@ -111,7 +113,8 @@ def training_loss(model, x0: torch.Tensor, condition: torch.Tensor, generator: t
 @torch.no_grad()
 def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: SchedulerKind = "ddpm",
            num_inference_steps: int | None = None, generator: torch.Generator | None = None,
-           guidance_fn: GuidanceFn | None = None, config: DiffusionConfig | None = None) -> torch.Tensor:
+           guidance_fn: GuidanceFn | None = None, config: DiffusionConfig | None = None,
+           step_noise_scale: float = 1.0, init_noise_scale: float = 1.0) -> torch.Tensor:
     """num_grasps normalised grasps per condition row -> x0 (B_c * num_grasps, G), cloud-major order.
 
     Each step, with x_t the current sample and out = model.denoise(x_t, t, cache, cloud_index) (eps, or
@@ -122,11 +125,23 @@ def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: Scheduler
     by `posterior_variance(scheduler, t)` itself). For DDIM (eta = 0) it shifts the deterministic
     update. guidance_fn runs with gradients enabled so it may differentiate an evaluator in x_t.
     The model should be in eval() mode (dropout); the result is deterministic for a fixed generator.
+
+    Two temperatures (1: the published sampler, bit for bit): step_noise_scale multiplies the fresh noise of
+    the ancestral steps (ddpm, ddpms: sigma_t z becomes step_noise_scale sigma_t z; 0 makes them deterministic
+    posterior-mean steps), init_noise_scale the starting noise x_T ~ N(0, init_noise_scale^2 I).
     """
     if num_grasps < 1:
         raise ValueError(f"{num_grasps=} must be >= 1")
+    for key, value in (("step_noise_scale", step_noise_scale), ("init_noise_scale", init_noise_scale)):
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{key}={value} must be finite and >= 0")
+    if step_noise_scale != 1.0 and scheduler not in ANCESTRAL_SCHEDULERS:
+        raise ValueError(f"step_noise_scale applies to the ancestral schedulers {ANCESTRAL_SCHEDULERS}, "
+                         f"not {scheduler=}")
     config = config or DiffusionConfig()
     sched = make_scheduler(scheduler, config)
+    if step_noise_scale != 1.0:
+        _scale_step_variance(sched, step_noise_scale)
     if num_inference_steps is None:
         num_inference_steps = config.num_train_timesteps if scheduler == "ddpm" else config.ddim_steps
     takes_generator = "generator" in inspect.signature(sched.step).parameters  # UniPC is deterministic
@@ -137,6 +152,8 @@ def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: Scheduler
     cloud_index = torch.arange(cache.num_clouds, device=device).repeat_interleave(num_grasps)
     B, G = cloud_index.shape[0], model.config.grasp_dim
     x = torch.randn((B, G), generator=generator, device=device) * sched.init_noise_sigma
+    if init_noise_scale != 1.0:
+        x = x * init_noise_scale
     sched.set_timesteps(num_inference_steps, device=device)
     for t in sched.timesteps:
         t_int = int(t)
@@ -150,6 +167,16 @@ def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: Scheduler
             x_prev = x_prev + delta.detach()
         x = x_prev
     return x
+
+
+def _scale_step_variance(sched, scale: float) -> None:
+    """Make a diffusers DDPMScheduler add scale * sigma_t z instead of sigma_t z (its step reads the variance
+    through _get_variance, for variance_type "fixed_small")."""
+    if sched.config.variance_type != "fixed_small":
+        raise ValueError(f"step_noise_scale needs variance_type 'fixed_small', not {sched.config.variance_type!r}")
+    unscaled = sched._get_variance
+    sched._get_variance = lambda t, predicted_variance=None, variance_type=None: (
+        scale**2 * unscaled(t, predicted_variance=predicted_variance, variance_type=variance_type))
 
 
 def posterior_variance(scheduler, t: int) -> float:

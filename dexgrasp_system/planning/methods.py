@@ -66,7 +66,8 @@ def _diffusion_sampler(condition: Literal["bps", "cloud"]) -> Callable:
         T = config.diffusion.num_train_timesteps
         steps = (config.ddim_steps or min(FEW_STEPS, T)) if spec.scheduler in FEW_STEP_SCHEDULERS else T
         cond = bps if condition == "bps" else cloud
-        return sample(model, cond, num_grasps, spec.scheduler, steps, generator, guidance, config.diffusion)
+        return sample(model, cond, num_grasps, spec.scheduler, steps, generator, guidance, config.diffusion,
+                      step_noise_scale=config.step_noise_scale, init_noise_scale=config.init_noise_scale)
     return run
 
 
@@ -161,6 +162,31 @@ def parse_method(name: str) -> MethodSpec:
     refinement: Refinement = "esr2" if rest.endswith("-esr2") else ("esr1" if rest.endswith("-esr1") else "none")
     return MethodSpec(name, family, "-egd" in rest, refinement, scheduler, cloud_refine, rest.endswith("-tta"),
                       "-pg" in rest)
+
+
+# The PlannerConfig numbers a method name may override after "@" (bench grasps, bench station, run_station), and
+# how each is read.
+PLANNER_OVERRIDES = {"egd_lambda": float, "esr_steps": int, "esr_delta": float, "esr_top_k": int,
+                     "esr_depth_scale_m": float, "ddim_steps": int, "cr_top_k": int, "pg_lambda": float,
+                     "pg_t_max": int, "pg_max_step": float, "pool": int, "step_noise_scale": float,
+                     "init_noise_scale": float}
+
+
+def parse_method_variant(name: str) -> tuple[str, dict]:
+    """'dexs-bps-egd@egd_lambda=10+esr_steps=25' -> ('dexs-bps-egd', {'egd_lambda': 10.0, 'esr_steps': 25})."""
+    base, _, opts = name.partition("@")
+    parse_method(base)  # ValueError naming the known methods
+    overrides = {}
+    for item in filter(None, opts.split("+")):
+        key, eq, value = item.partition("=")
+        if not eq or key not in PLANNER_OVERRIDES:
+            raise ValueError(f"bad planner override {item!r} in {name!r}; use KEY=VALUE with KEY one of "
+                             f"{', '.join(PLANNER_OVERRIDES)}")
+        try:
+            overrides[key] = PLANNER_OVERRIDES[key](value)
+        except ValueError as e:
+            raise ValueError(f"bad planner override {item!r} in {name!r}: {e}") from e
+    return base, overrides
 
 
 def method_family(name: str) -> MethodFamily:

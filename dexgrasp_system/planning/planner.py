@@ -73,6 +73,10 @@ def generator_checkpoint(method: str) -> str:
 class PlannerConfig:
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)  # must match the sampler's training
     ddim_steps: int | None = None  # steps of the few-step solvers (-dpm, -ddim, ...); None: FEW_STEPS
+    # Sampling temperatures of the diffusion families (models.diffusion.sample; 1: the published sampler):
+    # the ancestral steps' fresh noise (ddpm, ddpms only) and the starting noise x_T.
+    step_noise_scale: float = 1.0
+    init_noise_scale: float = 1.0
     # EGD's lambda (dimensionless; FACTS 4 leaves it to tuning). Chosen with the shipped evaluator on 12 of its
     # validation objects (tools/guidance_probe.py --names evaluator-held-out, 2 views x 20 grasps, -ddpms;
     # bench_results/guidance_probe/heldout_esr_egd.md): on the 9 objects every lambda ran, strict 35.6 % at 0.01
@@ -129,6 +133,9 @@ class PlannerConfig:
     def __post_init__(self):
         if self.ddim_steps is not None and not 1 <= self.ddim_steps <= self.diffusion.num_train_timesteps:
             raise ValueError(f"{self.ddim_steps=} must be in [1, {self.diffusion.num_train_timesteps=}]")
+        for key in ("step_noise_scale", "init_noise_scale"):
+            if not (math.isfinite(getattr(self, key)) and getattr(self, key) >= 0):
+                raise ValueError(f"{key}={getattr(self, key)} must be finite and >= 0")
         if not math.isfinite(self.egd_lambda) or self.egd_lambda < 0:
             raise ValueError(f"{self.egd_lambda=} must be finite and >= 0")
         if self.esr_top_k is not None and (isinstance(self.esr_top_k, bool) or self.esr_top_k < 1):
@@ -220,6 +227,14 @@ class GraspPlanner:
         self._tta = None  # UniDexGrasp's TTA, built on first use
 
     _shared: dict = {}  # shared(): {(folder, its checkpoint files' (name, size, mtime)): GraspPlanner}
+
+    def with_config(self, **changes) -> GraspPlanner:
+        """A planner on the same models (not copied) whose PlannerConfig has ``changes`` (a method name's "@"
+        overrides, planning.methods.parse_method_variant); ``self`` when there are none."""
+        if not changes:
+            return self
+        return GraspPlanner(bps=self.bps, normalizer=self.normalizer,
+                            config=dataclasses.replace(self.config, **changes), **self.models)
 
     @classmethod
     def shared(cls, weights_dir=DEFAULT_WEIGHTS_DIR) -> GraspPlanner:

@@ -93,9 +93,15 @@ def apply_object(scenario, spec: TrialSpec) -> None:
 def unknown_method(method: str, what: str = "method") -> str | None:
     """The error for a name that is neither a station planner nor a GraspPlanner method (``what`` names it
     in the message: "method", "--method"); None for a known one."""
-    from dexgrasp_system.planning.methods import METHODS, unknown_method_hint
+    from dexgrasp_system.planning.methods import METHODS, parse_method_variant, unknown_method_hint
 
     if method in STATION_PLANNERS or method in METHODS:
+        return None
+    if "@" in method and method.partition("@")[0] in METHODS:  # a method with PlannerConfig overrides
+        try:
+            parse_method_variant(method)
+        except ValueError as e:
+            return f"{what} '{method}': {e}"
         return None
     return (f"unknown {what} '{method}'{unknown_method_hint(method)}; choose {', '.join(STATION_PLANNERS)} or one "
             f"of {', '.join(METHODS)}")
@@ -104,15 +110,20 @@ def unknown_method(method: str, what: str = "method") -> str | None:
 def make_planner(method: str, seed: int, weights: str | None = None, info: dict | None = None):
     """The planner callable for the trial: (p_OP) -> (grasps_O best first, planner_ms), for a DexDiffuser
     or baseline method of GraspPlanner (the shipped weights by default, loaded once per process and
-    kept warm; TrialSetupError saying to run `make train` when they are missing). ``info``, if given,
-    receives the planner's scores and per-stage milliseconds of the last call."""
+    kept warm; TrialSetupError saying to run `make train` when they are missing). ``method`` may carry
+    PlannerConfig overrides, as in bench grasps: ``dexs-bps-esr2-ddpms@step_noise_scale=0``. ``info``, if
+    given, receives the planner's scores and per-stage milliseconds of the last call."""
     from dexgrasp_system.planning import METHODS, GraspPlanner
+    from dexgrasp_system.planning.methods import parse_method_variant
     from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR
 
+    if error := unknown_method(method):
+        raise TrialSetupError(error)
+    method, overrides = parse_method_variant(method) if "@" in method else (method, {})
     if method not in METHODS:
-        raise TrialSetupError(unknown_method(method) or f"'{method}' is a station planner, not a GraspPlanner method")
+        raise TrialSetupError(f"'{method}' is a station planner, not a GraspPlanner method")
     try:
-        planner = GraspPlanner.shared(weights or DEFAULT_WEIGHTS_DIR)
+        planner = GraspPlanner.shared(weights or DEFAULT_WEIGHTS_DIR).with_config(**overrides)
     except FileNotFoundError as e:
         raise TrialSetupError(f"{e}. Or run with --method heuristic, which needs no weights.") from e
     if method not in planner.available_methods():
@@ -186,11 +197,12 @@ def _run_trial(spec: TrialSpec, meshcat) -> dict:
                               "through the true object pose); use a learned method or heuristic on the hardware path")
     from dexgrasp_system.planning.planner import UNIDEX_METHODS
 
-    if spec.method in UNIDEX_METHODS and not spec.complete_cloud:
+    base_method = spec.method.partition("@")[0]
+    if base_method in UNIDEX_METHODS and not spec.complete_cloud:
         raise TrialSetupError(f"--method {spec.method} plans on a complete object cloud, which no camera observes "
                               "(the station sees one partial view); in simulation, add --complete-cloud to give it "
                               "the true mesh's points, or use a DexDiffuser method")
-    if spec.complete_cloud and (hardware or spec.method not in UNIDEX_METHODS):
+    if spec.complete_cloud and (hardware or base_method not in UNIDEX_METHODS):
         raise TrialSetupError("--complete-cloud is simulation only and for the methods that plan on complete clouds "
                               f"({', '.join(UNIDEX_METHODS)}); got method {spec.method!r} on "
                               f"{'the hardware path' if hardware else 'the simulated station'}")
