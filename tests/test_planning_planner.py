@@ -483,14 +483,22 @@ def test_the_sampling_temperatures_reach_the_sampler_and_are_checked(planner, cl
                           config=dataclasses.replace(CONFIG, step_noise_scale=0.5, init_noise_scale=0.8))
     cold = cooled.plan(cloud, 3, "dexs-bps-ddpms", seed=2)
     assert seen == [(0.5, 0.8)]
-    assert not np.allclose(cold.grasps_O, planner.plan(cloud, 3, "dexs-bps-ddpms", seed=2).grasps_O)
-    assert seen[-1] == (1.0, 1.0)  # the defaults: the published sampler
+    default = planner.plan(cloud, 3, "dexs-bps-ddpms", seed=2)
+    assert not np.allclose(cold.grasps_O, default.grasps_O)
+    assert seen[-1] == (0.0, 1.0)  # the default on the strided steps: posterior means, no fresh noise
+    np.testing.assert_array_equal(default.grasps_O, planner.with_config(step_noise_scale=0.0).plan(
+        cloud, 3, "dexs-bps-ddpms", seed=2).grasps_O)
+    planner.plan(cloud, 3, "dexs-bps", seed=2)
+    assert seen[-1] == (1.0, 1.0)  # DDPM-100 keeps the paper's sampler
+    assert planner.config.step_noise_scale is None and PlannerConfig(step_noise_scale=None).step_noise_scale is None
     with pytest.raises(ValueError, match="ancestral"):
         cooled.plan(cloud, 3, "dexs-bps-dpm", seed=2)
     for key in ("step_noise_scale", "init_noise_scale"):
         for bad in (-1.0, float("nan")):
             with pytest.raises(ValueError, match=key):
                 PlannerConfig(**{key: bad})
+    with pytest.raises(ValueError, match="init_noise_scale"):
+        PlannerConfig(init_noise_scale=None)
 
 
 def test_with_config_shares_the_models_and_changes_only_the_config(planner):

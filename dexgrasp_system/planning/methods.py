@@ -35,9 +35,17 @@ SOLVER_SUFFIXES = tuple(f"-{k}" for k in FEW_STEP_SCHEDULERS)
 # The planner's and the station's default: DexS-BPS-ESR-2 on 5 strided ancestral (DDPM) steps. Side by side
 # with the paper's 100 steps (bench grasps, 24 test + 24 egad_like objects, 2 views x 20 grasps): 34.8 %
 # under strict against 26.1 %, 99.5 % under dexdiffuser against 99.4 %, in 96 ms for 200 grasps against
-# 1387. In the station (9 objects x 5 yaws x 2 seeds) it is level with DDPM-100 within the noise (68
-# against 66 of 90 trials on the code that made it the default). README "Planning time" and "bench station".
+# 1387 (with the steps' fresh noise; without it, STEP_NOISE below, 38.9 %). In the station (9 objects x 5 yaws
+# x 2 seeds) it is level with DDPM-100 within the noise (68 against 66 of 90 trials on the code that made it the
+# default). README "Planning time" and "bench station".
 DEFAULT_METHOD = "dexs-bps-esr2-ddpms"
+# The fresh noise of each ancestral step, scaled (PlannerConfig.step_noise_scale's default per scheduler; 1 where
+# absent). DDPM-100 keeps the paper's 1. The 5 strided steps (-ddpms) take posterior means without fresh noise:
+# chosen on 20 of the sampler's own validation objects (tools/guidance_probe.py --names sampler-held-out,
+# bench_results/guidance_probe/heldout_temperature.md), where strict rose monotonically as the noise fell (1, 0.7,
+# 0.5, 0: 46.5, 50.0, 51.6, 54.7 % on the 17 objects every scale ran) and the grasps' spread within a view stayed
+# (15.7 cm / 125 deg against 15.6 / 125). README "Sampling temperature".
+STEP_NOISE = {"ddpms": 0.0}
 
 
 @dataclass(frozen=True)
@@ -66,8 +74,9 @@ def _diffusion_sampler(condition: Literal["bps", "cloud"]) -> Callable:
         T = config.diffusion.num_train_timesteps
         steps = (config.ddim_steps or min(FEW_STEPS, T)) if spec.scheduler in FEW_STEP_SCHEDULERS else T
         cond = bps if condition == "bps" else cloud
+        step_noise = STEP_NOISE.get(spec.scheduler, 1.0) if config.step_noise_scale is None else config.step_noise_scale
         return sample(model, cond, num_grasps, spec.scheduler, steps, generator, guidance, config.diffusion,
-                      step_noise_scale=config.step_noise_scale, init_noise_scale=config.init_noise_scale)
+                      step_noise_scale=step_noise, init_noise_scale=config.init_noise_scale)
     return run
 
 

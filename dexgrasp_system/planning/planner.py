@@ -73,9 +73,10 @@ def generator_checkpoint(method: str) -> str:
 class PlannerConfig:
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)  # must match the sampler's training
     ddim_steps: int | None = None  # steps of the few-step solvers (-dpm, -ddim, ...); None: FEW_STEPS
-    # Sampling temperatures of the diffusion families (models.diffusion.sample; 1: the published sampler):
-    # the ancestral steps' fresh noise (ddpm, ddpms only) and the starting noise x_T.
-    step_noise_scale: float = 1.0
+    # Sampling temperatures of the diffusion families (models.diffusion.sample; 1: the published sampler): the
+    # ancestral steps' fresh noise (ddpm, ddpms only; None: planning.methods.STEP_NOISE, the paper's 1 on the 100
+    # DDPM steps, 0 on the 5 strided ones) and the starting noise x_T.
+    step_noise_scale: float | None = None
     init_noise_scale: float = 1.0
     # EGD's lambda (dimensionless; FACTS 4 leaves it to tuning). Chosen with the shipped evaluator on 12 of its
     # validation objects (tools/guidance_probe.py --names evaluator-held-out, 2 views x 20 grasps, -ddpms;
@@ -133,9 +134,11 @@ class PlannerConfig:
     def __post_init__(self):
         if self.ddim_steps is not None and not 1 <= self.ddim_steps <= self.diffusion.num_train_timesteps:
             raise ValueError(f"{self.ddim_steps=} must be in [1, {self.diffusion.num_train_timesteps=}]")
-        for key in ("step_noise_scale", "init_noise_scale"):
-            if not (math.isfinite(getattr(self, key)) and getattr(self, key) >= 0):
-                raise ValueError(f"{key}={getattr(self, key)} must be finite and >= 0")
+        for key, value in (("step_noise_scale", self.step_noise_scale), ("init_noise_scale", self.init_noise_scale)):
+            if value is None and key == "step_noise_scale":
+                continue
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{key}={value} must be finite and >= 0" + (" (or None)" if key[0] == "s" else ""))
         if not math.isfinite(self.egd_lambda) or self.egd_lambda < 0:
             raise ValueError(f"{self.egd_lambda=} must be finite and >= 0")
         if self.esr_top_k is not None and (isinstance(self.esr_top_k, bool) or self.esr_top_k < 1):
