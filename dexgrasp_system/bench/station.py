@@ -80,9 +80,10 @@ def one_trial(method: str, obj: str, yaw: float, weights: str | None, seed: int 
 
     torch.set_num_threads(1)
     try:  # the unidexgrasp methods plan on the true mesh's complete cloud (simulation only), as in their paper
+        complete = method.partition("@")[0] in UNIDEX_METHODS  # a METHOD@KEY=VALUE name plans as its METHOD
         s = trial_runner.run_trial(TrialSpec(object=obj, yaw_deg=float(yaw), method=method, seed=int(seed),
                                              weights=str(weights) if weights else None,
-                                             complete_cloud=method in UNIDEX_METHODS), meshcat=meshcat)
+                                             complete_cloud=complete), meshcat=meshcat)
     except (TrialSetupError, ValueError, RuntimeError) as e:
         return {"method": method, "object": obj, "yaw_deg": yaw, "success": False,
                 "failure_reason": f"error: {e}"}
