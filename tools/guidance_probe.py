@@ -36,15 +36,14 @@ SAMPLER_HELD_OUT = HELD_OUT + (",train_blob_0015,train_bottle_0018,train_capsule
 def spread(g: np.ndarray, per_view: int) -> tuple[float, float]:
     """How far apart one view's grasps (N, 25) lie: the mean pairwise distance of the hand positions (cm) and of the
     hand orientations (deg), averaged over the views (rows in view-major blocks of per_view)."""
-    from dexgrasp_system.grasp.frames import grasp_poses
+    from dexgrasp_system.bench.fidelity import pose_distances
 
     cm, deg = [], []
     for v in range(0, len(g), per_view):
-        X = grasp_poses(g[v:v + per_view])
-        iu = np.triu_indices(len(X), 1)
-        cm.append(100 * np.linalg.norm(X[:, None, :3, 3] - X[None, :, :3, 3], axis=-1)[iu].mean())
-        cos = (np.einsum("aij,bij->ab", X[:, :3, :3], X[:, :3, :3]) - 1) / 2
-        deg.append(np.degrees(np.arccos(np.clip(cos, -1, 1)))[iu].mean())
+        d_cm, d_deg = pose_distances(g[v:v + per_view], g[v:v + per_view])
+        iu = np.triu_indices(len(d_cm), 1)
+        cm.append(d_cm[iu].mean())
+        deg.append(d_deg[iu].mean())
     return float(np.mean(cm)), float(np.mean(deg))
 
 

@@ -74,13 +74,14 @@ def one_trial(method: str, obj: str, yaw: float, weights: str | None, seed: int 
     become a row with failure_reason 'error: ...'. ``meshcat``: draw in this Meshcat (bench soak), else none."""
     import torch
 
+    from dexgrasp_system.planning.methods import variant_base
     from dexgrasp_system.planning.planner import UNIDEX_METHODS
     from dexgrasp_system.station import trial_runner
     from dexgrasp_system.station.trial_runner import TrialSetupError, TrialSpec
 
     torch.set_num_threads(1)
     try:  # the unidexgrasp methods plan on the true mesh's complete cloud (simulation only), as in their paper
-        complete = method.partition("@")[0] in UNIDEX_METHODS  # a METHOD@KEY=VALUE name plans as its METHOD
+        complete = variant_base(method) in UNIDEX_METHODS  # a METHOD@KEY=VALUE name plans as its METHOD
         s = trial_runner.run_trial(TrialSpec(object=obj, yaw_deg=float(yaw), method=method, seed=int(seed),
                                              weights=str(weights) if weights else None,
                                              complete_cloud=complete), meshcat=meshcat)

@@ -181,9 +181,14 @@ PLANNER_OVERRIDES = {"egd_lambda": float, "esr_steps": int, "esr_delta": float, 
                      "init_noise_scale": float}
 
 
+def variant_base(name: str) -> str:
+    """The method a 'METHOD@KEY=VALUE+...' name plans with (the name itself when it has no overrides); unchecked."""
+    return name.partition("@")[0]
+
+
 def parse_method_variant(name: str) -> tuple[str, dict]:
     """'dexs-bps-egd@egd_lambda=10+esr_steps=25' -> ('dexs-bps-egd', {'egd_lambda': 10.0, 'esr_steps': 25})."""
-    base, _, opts = name.partition("@")
+    base, opts = variant_base(name), name.partition("@")[2]
     parse_method(base)  # ValueError naming the known methods
     overrides = {}
     for item in filter(None, opts.split("+")):

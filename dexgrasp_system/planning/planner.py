@@ -134,11 +134,11 @@ class PlannerConfig:
     def __post_init__(self):
         if self.ddim_steps is not None and not 1 <= self.ddim_steps <= self.diffusion.num_train_timesteps:
             raise ValueError(f"{self.ddim_steps=} must be in [1, {self.diffusion.num_train_timesteps=}]")
-        for key, value in (("step_noise_scale", self.step_noise_scale), ("init_noise_scale", self.init_noise_scale)):
-            if value is None and key == "step_noise_scale":
-                continue
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"{key}={value} must be finite and >= 0" + (" (or None)" if key[0] == "s" else ""))
+        scale_ok = lambda v: isinstance(v, (int, float)) and math.isfinite(v) and v >= 0  # noqa: E731
+        if self.step_noise_scale is not None and not scale_ok(self.step_noise_scale):
+            raise ValueError(f"step_noise_scale={self.step_noise_scale} must be finite and >= 0 (or None)")
+        if not scale_ok(self.init_noise_scale):
+            raise ValueError(f"init_noise_scale={self.init_noise_scale} must be finite and >= 0")
         if not math.isfinite(self.egd_lambda) or self.egd_lambda < 0:
             raise ValueError(f"{self.egd_lambda=} must be finite and >= 0")
         if self.esr_top_k is not None and (isinstance(self.esr_top_k, bool) or self.esr_top_k < 1):

@@ -93,11 +93,11 @@ def apply_object(scenario, spec: TrialSpec) -> None:
 def unknown_method(method: str, what: str = "method") -> str | None:
     """The error for a name that is neither a station planner nor a GraspPlanner method (``what`` names it
     in the message: "method", "--method"); None for a known one."""
-    from dexgrasp_system.planning.methods import METHODS, parse_method_variant, unknown_method_hint
+    from dexgrasp_system.planning.methods import METHODS, parse_method_variant, unknown_method_hint, variant_base
 
     if method in STATION_PLANNERS or method in METHODS:
         return None
-    if "@" in method and method.partition("@")[0] in METHODS:  # a method with PlannerConfig overrides
+    if "@" in method and variant_base(method) in METHODS:  # a method with PlannerConfig overrides
         try:
             parse_method_variant(method)
         except ValueError as e:
@@ -195,9 +195,10 @@ def _run_trial(spec: TrialSpec, meshcat) -> dict:
     if spec.method in ORACLE_METHODS and hardware:
         raise TrialSetupError(f"--method {spec.method} is simulation only (it replays the dataset's held grasps "
                               "through the true object pose); use a learned method or heuristic on the hardware path")
+    from dexgrasp_system.planning.methods import variant_base
     from dexgrasp_system.planning.planner import UNIDEX_METHODS
 
-    base_method = spec.method.partition("@")[0]
+    base_method = variant_base(spec.method)
     if base_method in UNIDEX_METHODS and not spec.complete_cloud:
         raise TrialSetupError(f"--method {spec.method} plans on a complete object cloud, which no camera observes "
                               "(the station sees one partial view); in simulation, add --complete-cloud to give it "
