@@ -58,6 +58,25 @@ def test_method_variants_parse_and_bad_ones_are_named():
     assert set(PLANNER_OVERRIDES) <= {f.name for f in dataclasses.fields(PlannerConfig)}
 
 
+def test_planner_for_loads_the_weights_once_and_plans_as_a_planner_loaded_with_those_overrides(tiny_weights):
+    from dexgrasp_system.planning.planner import GraspPlanner, PlannerConfig
+
+    planners = {}
+    plain = bench_grasps.planner_for(planners, tiny_weights, {})
+    cooled = bench_grasps.planner_for(planners, tiny_weights, {"step_noise_scale": 0.5, "esr_steps": 3})
+    assert bench_grasps.planner_for(planners, tiny_weights, {"esr_steps": 3, "step_noise_scale": 0.5}) is cooled
+    assert cooled.models["sampler"] is plain.models["sampler"] and len(planners) == 2
+    assert (cooled.config.step_noise_scale, cooled.config.esr_steps, plain.config.step_noise_scale) == (0.5, 3, None)
+    alone = GraspPlanner.from_pretrained(tiny_weights, PlannerConfig(step_noise_scale=0.5, esr_steps=3))
+    assert alone.config == cooled.config
+    cloud = np.random.default_rng(0).normal(scale=0.04, size=(256, 3)).astype(np.float32)
+    for method in ("dexs-bps-ddpms", "dexs-bps-esr2-ddpms"):
+        np.testing.assert_array_equal(cooled.plan(cloud, 4, method, seed=1).grasps_O,
+                                      alone.plan(cloud, 4, method, seed=1).grasps_O)
+    with pytest.raises(ValueError, match="step_noise_scale"):
+        bench_grasps.planner_for(planners, tiny_weights, {"step_noise_scale": -1.0})
+
+
 def test_tiny_bench_grasps_plans_simulates_and_reports_every_set(tiny_weights, tmp_path):
     out = tmp_path / "grasps.json"
     methods = ("dexs-bps", "dexs-bps-esr2@esr_steps=2", "ffhnet")

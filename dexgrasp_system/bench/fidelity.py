@@ -28,6 +28,7 @@ from dexgrasp_system.bench.common import RESULTS_DIR, write_report
 from dexgrasp_system.bench.plots import plot_fidelity
 from dexgrasp_system.grasp.frames import transform_grasps
 from dexgrasp_system.grasp.rotations import rot6d_to_matrix
+from dexgrasp_system.planning.methods import variant_base
 from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR, GraspPlanner
 
 DEFAULT_OBJECTS = ("train_box_0001", "train_bottle_0001", "train_sphere_0001", "train_mug_0002",
@@ -88,7 +89,7 @@ def object_fidelity(dataset, name: str, planners: dict[str, GraspPlanner], metho
         g_M = []
         for v in range(num_views):
             p_OP, X_MO = dataset.cloud(name, v)
-            res = planners[m].plan(p_OP, grasps_per_view, m.split("@")[0], seed=v)
+            res = planners[m].plan(p_OP, grasps_per_view, variant_base(m), seed=v)
             g_M.append(transform_grasps(X_MO, res.grasps_O))
         g = np.concatenate(g_M)
         out = sim.run(g)
@@ -124,8 +125,8 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
 
     if mesh_dir is not None:
         raise ValueError("bench fidelity measures training objects; --mesh-dir does not apply")
-    from dexgrasp_system.bench.grasps import parse_method_variant
-    from dexgrasp_system.planning.planner import PlannerConfig
+    from dexgrasp_system.bench.grasps import planner_for
+    from dexgrasp_system.planning.methods import parse_method_variant
 
     methods = tuple(methods or DEFAULT_METHODS)
     variants = {m: parse_method_variant(m) for m in methods}  # "method@key=value+...": planner overrides
@@ -134,11 +135,7 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
     weights_dir = Path(weights) if weights else DEFAULT_WEIGHTS_DIR
     torch.set_num_threads(1)
     by_override: dict[tuple, GraspPlanner] = {}
-    for _, overrides in variants.values():
-        key = tuple(sorted(overrides.items()))
-        if key not in by_override:
-            by_override[key] = GraspPlanner.from_pretrained(weights_dir, PlannerConfig(**overrides))
-    planners = {m: by_override[tuple(sorted(ov.items()))] for m, (_, ov) in variants.items()}
+    planners = {m: planner_for(by_override, weights_dir, ov) for m, (_, ov) in variants.items()}
     dataset = GraspDataset(data, ("train",), "strict", sources=SOURCES)
     missing = [n for n in names if n not in dataset.object_names]
     if missing:

@@ -43,7 +43,6 @@ from dexgrasp_system.planning.planner import (
     DEFAULT_WEIGHTS_DIR,
     UNIDEX_METHODS,
     GraspPlanner,
-    PlannerConfig,
 )
 from dexgrasp_system.sim import metrics
 from dexgrasp_system.sim.trial import GraspTrialSimulator
@@ -73,7 +72,7 @@ def evaluate_object(obj, methods: tuple[str, ...], num_views: int, grasps_per_vi
     for name in methods:
         base, overrides = parse_method_variant(name)
         try:
-            planner = _planner_for(planners, weights_dir, overrides)
+            planner = planner_for(planners, weights_dir, overrides)
             g_M, plan_ms = [], []
             for v, view in enumerate(views):
                 res = planner.plan(_view_cloud(obj, view, v, base), grasps_per_view, base, seed=v)
@@ -90,11 +89,14 @@ def evaluate_object(obj, methods: tuple[str, ...], num_views: int, grasps_per_vi
     return out
 
 
-def _planner_for(planners: dict, weights_dir, overrides: dict) -> GraspPlanner:
-    """The planner for a method's PlannerConfig ``overrides``, built once per override set into ``planners``."""
+def planner_for(planners: dict, weights_dir, overrides: dict) -> GraspPlanner:
+    """The planner for a method's PlannerConfig ``overrides``, built once per override set into ``planners``; every
+    override set shares the models loaded once from ``weights_dir`` (GraspPlanner.with_config)."""
+    if () not in planners:
+        planners[()] = GraspPlanner.from_pretrained(weights_dir)
     key = tuple(sorted(overrides.items()))
     if key not in planners:
-        planners[key] = GraspPlanner.from_pretrained(weights_dir, PlannerConfig(**overrides))
+        planners[key] = planners[()].with_config(**overrides)
     return planners[key]
 
 
@@ -224,7 +226,7 @@ def _pareto(rows: list[dict], obj, methods: tuple[str, ...], weights_dir) -> lis
     times = {}
     for m in tqdm(ran, desc="bench grasps: timing 200 grasps", unit="method"):
         base, overrides = parse_method_variant(m)
-        planner = _planner_for(planners, weights_dir, overrides)
+        planner = planner_for(planners, weights_dir, overrides)
         times |= pareto.time_methods(lambda _m, pb=(planner, base): pb, (m,), _view_cloud(obj, view, 0, base))
     for r in rows:
         if r["method"] in times:
