@@ -127,6 +127,28 @@ def test_split_is_by_object_and_seeded(tmp_path, source):
     assert d["train_objects"] + len(d["val_objects"]) == 4 and len(d["val_objects"]) == 1
 
 
+def test_split_keeps_its_validation_objects_as_the_dataset_grows():
+    # An object's side of the split depends on its own name and the seed: growing the dataset by 6 objects pushes
+    # out of val exactly as many old ones as the new ones take of its places beyond the growth of the val count.
+    names = [f"train_{f}_{i:04d}" for f in ("box", "mug", "blob", "goblet", "plane") for i in range(100)]
+    added = [f"train_frustum_{i:04d}" for i in range(6)]
+    entered = 0
+    for seed in range(12):
+        old_val = set(split_objects(names, 0.1, seed=seed)[1])
+        train_names, val_names = split_objects(names + added, 0.1, seed=seed)
+        new_val = set(val_names)
+        assert len(old_val) == 50 and len(new_val) == 51 and not set(train_names) & new_val
+        assert len(old_val - new_val) == max(0, len(new_val & set(added)) - (len(new_val) - len(old_val)))
+        entered += len(new_val & set(added))
+    assert entered > 0  # some seeds do put added objects into val, so the line above was exercised
+    old_val = set(split_objects(names, 0.1, seed=0)[1])
+    # an object that is renamed nowhere keeps its place whatever order the names come in
+    assert split_objects(list(reversed(names)), 0.1, seed=0)[1] == sorted(old_val)
+    # the permutation of sorted names this replaced kept few of them (its cause: every index shifts)
+    order = lambda ns: {sorted(ns)[i] for i in np.random.default_rng(0).permutation(len(ns))[:round(0.1 * len(ns))]}  # noqa: E731
+    assert len(order(names) & order(names + added)) < 25
+
+
 def test_no_positives_is_a_clear_error(tmp_path, normalizer):
     neg = SyntheticViews(normalizer, num_objects=2, positive_rate=0.0)
     with pytest.raises(ValueError, match="no positive grasps under protocol 'strict'"):

@@ -10,6 +10,7 @@ Shapes: R view rows, I items, K basis points, N cloud points, G = 25.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,19 +21,28 @@ from dexgrasp_system.grasp.representation import GRASP_DIM, GraspNormalizer
 from dexgrasp_system.models.bps import BpsBasis
 
 
+def _split_rank(name: str, seed: int) -> bytes:
+    """An object's place in the split's order: a seeded hash of its name alone."""
+    return hashlib.sha256(f"{seed}\0{name}".encode()).digest()
+
+
 def split_objects(names: list[str], val_fraction: float, seed: int) -> tuple[list[str], list[str]]:
-    """(train, val) object names: a seeded permutation; val gets round(fraction * n) objects, at least
-    one when val_fraction > 0 and there are two or more objects, and never all of them."""
+    """(train, val) object names: val gets round(fraction * n) objects, at least one when val_fraction > 0 and
+    there are two or more objects, and never all of them: those whose seeded hash of the name ranks first.
+
+    An object's rank depends on its name and the seed only, so a dataset that grows keeps its validation objects
+    (up to the few at the boundary that objects added with a lower rank push out). A seeded permutation of the
+    sorted names, as before 2026-12-24, drew another validation set whenever one object was added: the shipped
+    sampler held out 50 of 500 `train` objects, and the same command on 506 held out 51, only 6 of them the same.
+    """
     names = sorted(names)
     if len(set(names)) != len(names):
         raise ValueError("object names must be unique to split by object")
     n_val = 0
     if val_fraction > 0 and len(names) >= 2:
         n_val = min(max(1, round(val_fraction * len(names))), len(names) - 1)
-    order = np.random.default_rng(seed).permutation(len(names))
-    val = sorted(names[i] for i in order[:n_val])
-    train = sorted(names[i] for i in order[n_val:])
-    return train, val
+    ranked = sorted(names, key=lambda n: _split_rank(n, seed))
+    return sorted(ranked[n_val:]), sorted(ranked[:n_val])
 
 
 @dataclass
