@@ -141,12 +141,8 @@ def test_split_keeps_its_validation_objects_as_the_dataset_grows():
         assert len(old_val - new_val) == max(0, len(new_val & set(added)) - (len(new_val) - len(old_val)))
         entered += len(new_val & set(added))
     assert entered > 0  # some seeds do put added objects into val, so the line above was exercised
-    old_val = set(split_objects(names, 0.1, seed=0)[1])
-    # an object that is renamed nowhere keeps its place whatever order the names come in
-    assert split_objects(list(reversed(names)), 0.1, seed=0)[1] == sorted(old_val)
-    # the permutation of sorted names this replaced kept few of them (its cause: every index shifts)
-    order = lambda ns: {sorted(ns)[i] for i in np.random.default_rng(0).permutation(len(ns))[:round(0.1 * len(ns))]}  # noqa: E731
-    assert len(order(names) & order(names + added)) < 25
+    # nor does it depend on the order the names come in
+    assert split_objects(list(reversed(names)), 0.1, seed=0) == split_objects(names, 0.1, seed=0)
 
 
 def test_no_positives_is_a_clear_error(tmp_path, normalizer):
