@@ -28,7 +28,7 @@ from dexgrasp_system.bench.common import RESULTS_DIR, write_report
 from dexgrasp_system.bench.plots import plot_fidelity
 from dexgrasp_system.grasp.frames import transform_grasps
 from dexgrasp_system.grasp.rotations import rot6d_to_matrix
-from dexgrasp_system.planning.methods import variant_base
+from dexgrasp_system.planning.methods import parse_method_variant, variant_base
 from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR, GraspPlanner
 
 DEFAULT_OBJECTS = ("train_box_0001", "train_bottle_0001", "train_sphere_0001", "train_mug_0002",
@@ -126,7 +126,6 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
     if mesh_dir is not None:
         raise ValueError("bench fidelity measures training objects; --mesh-dir does not apply")
     from dexgrasp_system.bench.grasps import planner_for
-    from dexgrasp_system.planning.methods import parse_method_variant
 
     methods = tuple(methods or DEFAULT_METHODS)
     variants = {m: parse_method_variant(m) for m in methods}  # "method@key=value+...": planner overrides
