@@ -10,6 +10,7 @@ from dexgrasp_system.data.synthesis import SynthesisResult
 from dexgrasp_system.grasp.frames import grasp_poses
 from dexgrasp_system.grasp.representation import make_grasps
 from dexgrasp_system.objects import build_object, find_object
+from dexgrasp_system.sim.protocol import load_protocol
 
 TIPPED = (0.0, -0.0848, 0.9964)  # toy_plane's resting normal (station.settle)
 
@@ -41,8 +42,8 @@ def test_tipped_synthesis_runs_in_the_resting_frame_and_its_grasps_come_back_to_
     R_S = np.diag([1.0, -1.0, -1.0])
     g_S = make_grasps(np.array([[0.0, 0.0, 0.1], [0.02, 0.0, 0.1]]), np.stack([R_S, R_S]), np.zeros((2, 16)))
 
-    def fake_synthesize(o, num, seed, min_normal_z=None, table_z_M=None):
-        seen.update(obj=o, table=table_z_M, min_normal_z=min_normal_z)
+    def fake_synthesize(o, num, seed, min_normal_z=None, table_z_M=None, table_closing_rad=None):
+        seen.update(obj=o, table=table_z_M, min_normal_z=min_normal_z, closing=table_closing_rad)
         return SynthesisResult(g_S, {"total": np.array([0.1, 0.2])}, np.array([True, True]))
 
     class FakeSim:
@@ -61,6 +62,8 @@ def test_tipped_synthesis_runs_in_the_resting_frame_and_its_grasps_come_back_to_
     lowest = float((np.asarray(obj.mesh.vertices) @ u).min())  # the table along the normal, from the mesh in M
     assert seen["table"] == pytest.approx(lowest + oracle_grasps.TABLE_MARGIN_M, abs=1e-9)
     assert seen["sim_obj"] is obj and seen["obj"] is not obj
+    strict = load_protocol("strict")  # the table kept clear at the strict closing target too, by default
+    np.testing.assert_allclose(seen["closing"], strict.squeeze_rad * strict.squeeze_mask)
     X_MH = grasp_poses(seen["sim_grasps"])
     np.testing.assert_allclose(X_MH[0, :3, 3], 0.1 * u, atol=1e-9)  # 10 cm above M's origin along the normal
     np.testing.assert_allclose(X_MH[0, :3, :3] @ [0, 0, 1], -u, atol=1e-9)  # H's +z points down the normal, as in S
@@ -70,6 +73,8 @@ def test_tipped_synthesis_runs_in_the_resting_frame_and_its_grasps_come_back_to_
     upright = oracle_grasps.table_ready_grasps(obj, 2, 0)  # default: no rotation, the object itself
     assert seen["obj"] is obj and seen["table"] == pytest.approx(obj.mesh.bounds[0][2] + oracle_grasps.TABLE_MARGIN_M)
     np.testing.assert_allclose(upright["grasps_M"], g_S[:1], atol=1e-6)
+    oracle_grasps.table_ready_grasps(obj, 2, 0, table_at_closing=False)
+    assert seen["closing"] is None
 
 
 def test_a_supplement_from_before_the_table_field_merges_as_upright():

@@ -165,3 +165,31 @@ def test_a_table_plane_adds_the_hands_depth_below_it_to_the_penetration():
     extra = above(x, c)["pen"] - free(x, c)["pen"]
     z = above._place_hand_points(g[:, 9:], above.kin.forward(g[:, 9:]), rot6d_to_matrix(g[:, 3:9]), g[:, :3])[..., 2]
     assert torch.allclose(extra, (10.0 - z).sum(1), rtol=1e-4)
+
+
+def test_the_table_can_also_be_kept_clear_at_the_closing_target():
+    """table_closing_rad: the hand's depth below the table at the strict closing target (the station's own
+    closing_targets, clipped to the limits) joins the penetration beside the grasp's own."""
+    from dexgrasp_system.sim.protocol import load_protocol
+
+    obj = _box_model()
+    cfg = load_synthesis_config(batch_size=4, iterations=1)
+    g = torch.as_tensor(initial_grasps(obj, 4, cfg, np.random.default_rng(6)), dtype=torch.float32)
+    g[:, 9:] = g[:, 9:] + 0.3  # some joints near their upper limits, so that the clip matters
+    c = torch.zeros(4, cfg.num_contacts, dtype=torch.long)
+    protocol = load_protocol("strict")
+    squeeze = protocol.squeeze_rad * protocol.squeeze_mask
+    at_grasp = GraspEnergy(obj, cfg, table_z_M=10.0)
+    both = GraspEnergy(obj, cfg, table_z_M=10.0, table_closing_rad=squeeze)
+    x = at_grasp.norm.normalize(g)
+    extra = both(x, c)["pen"] - at_grasp(x, c)["pen"]
+    q_goal = torch.as_tensor(protocol.closing_targets(g[:, 9:].double().numpy())[1], dtype=torch.float32)
+    R = rot6d_to_matrix(g[:, 3:9])
+    z = both._place_hand_points(q_goal, both.kin.forward(q_goal), R, g[:, :3])[..., 2]
+    assert torch.allclose(extra, (10.0 - z).sum(1), rtol=1e-4)
+    far = GraspEnergy(obj, cfg, table_z_M=-10.0, table_closing_rad=squeeze)  # a table far down: no change
+    assert torch.allclose(far(x, c)["pen"], GraspEnergy(obj, cfg)(x, c)["pen"])
+    with pytest.raises(ValueError, match="needs a table"):
+        GraspEnergy(obj, cfg, table_closing_rad=squeeze)
+    with pytest.raises(ValueError, match="16 finite"):
+        GraspEnergy(obj, cfg, table_z_M=0.0, table_closing_rad=np.zeros(15))

@@ -80,12 +80,16 @@ def _resting(obj, X_SM: np.ndarray):
                                inertia_M=R_SM @ obj.inertia_M @ R_SM.T)
 
 
-def table_ready_grasps(obj, num: int, seed: int, up_M=UP) -> dict[str, np.ndarray]:
+def table_ready_grasps(obj, num: int, seed: int, up_M=UP, min_normal_z: float = MIN_NORMAL_Z,
+                       table_at_closing: bool = True) -> dict[str, np.ndarray]:
     """Synthesised grasps of ``obj`` that pass the energy filters and the table, labelled under ``strict``.
 
     ``up_M``: the table's upward normal in M, the object resting on it at its lowest point along it (default:
     upright on its base). Synthesis and the table filter run in the frame S whose +z is that normal; the
-    grasps come back to M, where they are simulated on ``obj`` itself.
+    grasps come back to M, where they are simulated on ``obj`` itself. ``min_normal_z``: palms start where the
+    outward normal in S has at least this z (default: the top and the sides; 0.7: the top only).
+    ``table_at_closing``: the synthesis keeps the hand above the table at the ``strict`` closing target too
+    (the squeezed fingers, where the station's table filter checks the grasp), not only at the grasp itself.
     Returns the held ones: {"grasps_M" (N, 25), "energy_total" (N,), "pen_m" (N,), "table_up_M" (N, 3)} plus
     counts."""
     from dexgrasp_system.data.synthesis import synthesize
@@ -99,7 +103,9 @@ def table_ready_grasps(obj, num: int, seed: int, up_M=UP) -> dict[str, np.ndarra
     X_SM[:3, :3] = rotation_to_up(up_M)
     obj_S = obj if np.array_equal(X_SM, np.eye(4)) else _resting(obj, X_SM)
     z_base = float(obj_S.mesh.bounds[0][2])  # the object rests at its lowest point: the table is z = z_base in S
-    res = synthesize(obj_S, num, seed, min_normal_z=MIN_NORMAL_Z, table_z_M=z_base + TABLE_MARGIN_M)
+    closing = protocol.squeeze_rad * protocol.squeeze_mask if table_at_closing else None
+    res = synthesize(obj_S, num, seed, min_normal_z=min_normal_z, table_z_M=z_base + TABLE_MARGIN_M,
+                     table_closing_rad=closing)
     g = res.grasps_M[res.passed]
     keep = table_clear_mask(obj_S, g)  # the station's own table filter, with the table at the base
     g_table = transform_grasps(X_SM.T, g[keep])  # back to M (X_MS = X_SM^T: a pure rotation)
@@ -159,11 +165,19 @@ def main(argv=None) -> int:
     ap.add_argument("--table-up-M", default=None, metavar="X,Y,Z",
                     help="the table's upward normal in M, for an object that rests tipped (python -m "
                          "dexgrasp_system.station.settle OBJECT prints it); default: upright on its base")
+    ap.add_argument("--min-normal-z", type=float, default=MIN_NORMAL_Z,
+                    help=f"palms start where the surface's outward normal has at least this upward component "
+                         f"(default {MIN_NORMAL_Z}: the top and the sides; 0.7: the top only)")
+    ap.add_argument("--no-table-at-closing", dest="table_at_closing", action="store_false",
+                    help="keep the hand above the table at the grasp only, not also at the strict closing target "
+                         "(the supplements before 2026-12-24 were made so)")
     ap.add_argument("--append", action="store_true",
                     help="add to the object's supplement instead of replacing it (give a new --seed)")
     args = ap.parse_args(argv)
     if args.num < 1:
         ap.error(f"--num must be >= 1, got {args.num}")
+    if not -1.0 <= args.min_normal_z < 1.0:
+        ap.error(f"--min-normal-z must be in [-1, 1), got {args.min_normal_z}")
     up = UP
     if args.table_up_M is not None:
         try:
@@ -179,7 +193,7 @@ def main(argv=None) -> int:
             print(f"error: {e}", file=sys.stderr)
             return 1
         t0 = time.perf_counter()
-        arrays = table_ready_grasps(obj, args.num, args.seed, up)
+        arrays = table_ready_grasps(obj, args.num, args.seed, up, args.min_normal_z, args.table_at_closing)
         n, passed, clear, held = arrays["counts"].tolist()
         if args.append:
             arrays = merge_oracle_grasps(read_oracle_grasps(name), arrays)

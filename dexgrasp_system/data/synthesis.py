@@ -98,11 +98,22 @@ class GraspEnergy:
     """E(x, contacts) for normalised grasps x (B, 25) and contact indices (B, n) into the candidates."""
 
     def __init__(self, obj: ObjectModel, cfg: SynthesisConfig, seed: int = 0, culled_penetration: bool = True,
-                 table_z_M: float | None = None):
+                 table_z_M: float | None = None, table_closing_rad=None):
         """``table_z_M``: a table plane z = table_z_M in M that the hand must stay above (its depth below the
-        plane, summed over hand-surface points, joins E_pen); None: no table (the dataset's setting)."""
+        plane, summed over hand-surface points, joins E_pen); None: no table (the dataset's setting).
+        ``table_closing_rad`` (16,) rad: the hand must also clear the table at q + this, clipped to the joint
+        limits: the closing target a station squeezes the grasp to (sim.protocol's closing_targets), whose
+        fingers curl lower than the grasp's own. None: at the grasp only."""
         self.cfg = cfg
         self.table_z_M = None if table_z_M is None else float(table_z_M)
+        self.table_closing = None
+        if table_closing_rad is not None:
+            if self.table_z_M is None:
+                raise ValueError("table_closing_rad needs a table (table_z_M)")
+            off = torch.as_tensor(np.asarray(table_closing_rad, dtype=np.float32))
+            if off.shape != (16,) or not torch.isfinite(off).all():
+                raise ValueError(f"table_closing_rad must be 16 finite joint offsets, got shape {tuple(off.shape)}")
+            self.table_closing = off
         self.culled_penetration = culled_penetration  # False: the dense reference (every point, every primitive)
         self.kin = allegro_kinematics()
         self.hand_sdf = HandSdf(self.kin)
@@ -140,6 +151,10 @@ class GraspEnergy:
         if self.table_z_M is not None:  # the table as one more thing the hand may not enter
             z = self._place_hand_points(q, X_HL, R, t)[..., 2]
             e_pen = e_pen + torch.relu(self.table_z_M - z).sum(1)
+            if self.table_closing is not None:  # ... and at the closing target the fingers squeeze to
+                q_goal = torch.minimum(torch.maximum(q + self.table_closing.to(x), self.q_lo.to(x)), self.q_hi.to(x))
+                z = self._place_hand_points(q_goal, self.kin.forward(q_goal), R, t)[..., 2]
+                e_pen = e_pen + torch.relu(self.table_z_M - z).sum(1)
         e_spen = self.keypoints.self_penetration(q, cfg.spen_threshold_m, X_HL)  # between fingers
         e_joints = (torch.relu(q - self.q_hi.to(x)) + torch.relu(self.q_lo.to(x) - q)).sum(1)
         total = e_fc + cfg.w_dis * e_dis + cfg.w_pen * e_pen + cfg.w_spen * e_spen + cfg.w_joints * e_joints
@@ -212,16 +227,17 @@ def initial_grasps(obj: ObjectModel, num: int, cfg: SynthesisConfig, rng: np.ran
 
 def synthesize(obj: ObjectModel, num_grasps: int, seed: int, config: SynthesisConfig | None = None,
                progress: bool = False, min_normal_z: float | None = None,
-               table_z_M: float | None = None) -> SynthesisResult:
+               table_z_M: float | None = None, table_closing_rad=None) -> SynthesisResult:
     """Optimises ``num_grasps`` grasps (in batches) and returns them with their final energies.
     ``min_normal_z``: where the palms start (see ``initial_grasps``); None: anywhere on the surface.
-    ``table_z_M``: keep the hand above this plane (see ``GraspEnergy``); None: no table."""
+    ``table_z_M``: keep the hand above this plane (see ``GraspEnergy``); None: no table. ``table_closing_rad``:
+    and at that closing target (see ``GraspEnergy``)."""
     cfg = config or load_synthesis_config()
     if num_grasps < 1:
         raise ValueError(f"{num_grasps=} must be >= 1")
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(seed)
-    energy = GraspEnergy(obj, cfg, seed=seed, table_z_M=table_z_M)
+    energy = GraspEnergy(obj, cfg, seed=seed, table_z_M=table_z_M, table_closing_rad=table_closing_rad)
 
     def starts():  # drawn batch by batch, as each is optimised
         for start in range(0, num_grasps, cfg.batch_size):
