@@ -40,6 +40,19 @@ def test_config_validation_names_the_value():
     assert (p.width, p.num_blocks, p.num_heads, p.head_dim, p.dropout) == (512, 4, 8, 64, 0.1)
 
 
+def test_the_null_condition_exists_only_when_trained_for_guidance():
+    with pytest.raises(ValueError, match="cond_drop"):
+        DexSamplerConfig(cond_drop=1.0)
+    with pytest.raises(ValueError, match="encoder='bps'"):
+        DexSamplerConfig(cond_drop=0.1, encoder="pn2")
+    assert tiny_sampler().null_condition is None
+    with pytest.raises(ValueError, match="cond-drop"):
+        tiny_sampler().null_conditions(2)
+    m = DexSampler(DexSamplerConfig(**TINY, cond_drop=0.1))
+    assert m.null_condition.shape == (K,) and m.null_conditions(3).shape == (3, K)
+    assert "null_condition" in dict(m.named_parameters())  # learned, saved with the weights
+
+
 def test_shapes_and_cache_shapes():
     m = tiny_sampler()
     bps = torch.rand(3, K)

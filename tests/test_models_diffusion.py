@@ -219,9 +219,10 @@ def test_the_stochastic_few_step_samplers_draw_fresh_noise_each_step(model_and_b
     torch.testing.assert_close(run("dpm", 10), run("dpm", 20), atol=0, rtol=0)
 
 
-def _reference_ancestral(model, bps, n, steps, seed, step_scale, init_scale):
+def _reference_ancestral(model, bps, n, steps, seed, step_scale, init_scale, w=1.0):
     """The strided DDPM posterior sampler written out from alphas_cumprod alone (eps prediction, "fixed_small"
-    variance), with the same generator draws as `sample`: x_T first, then one draw per step with t > 0."""
+    variance), with the same generator draws as `sample`: x_T first, then one draw per step with t > 0.
+    w != 1: eps = eps(null) + w (eps(bps) - eps(null)), the null the model's own learned condition."""
     T = DiffusionConfig().num_train_timesteps
     abar = make_scheduler("ddpm").alphas_cumprod.double()
     g = gen(seed)
@@ -232,7 +233,11 @@ def _reference_ancestral(model, bps, n, steps, seed, step_scale, init_scale):
     for i, t in enumerate(ts):
         prev = ts[i + 1] if i + 1 < len(ts) else -1
         a_t, a_prev = abar[t], (abar[prev] if prev >= 0 else torch.tensor(1.0, dtype=torch.float64))
-        eps = model.denoise(x, torch.full((n,), t, dtype=torch.long), cache, idx).double()
+        tt = torch.full((n,), t, dtype=torch.long)
+        eps = model.denoise(x, tt, cache, idx).double()
+        if w != 1.0:
+            eps_null = model.denoise(x, tt, model.encode_condition(model.null_condition[None]), idx).double()
+            eps = eps_null + w * (eps - eps_null)
         x0 = (x.double() - (1 - a_t).sqrt() * eps) / a_t.sqrt()
         alpha = a_t / a_prev
         mean = a_prev.sqrt() * (1 - alpha) / (1 - a_t) * x0 + alpha.sqrt() * (1 - a_prev) / (1 - a_t) * x.double()
@@ -274,3 +279,40 @@ def test_bad_temperatures_are_refused(model_and_bps):
         sample(model, bps[:1], 2, "dpm", 5, gen(0), step_noise_scale=0.5)
     torch.testing.assert_close(sample(model, bps[:1], 2, "dpm", 5, gen(0), init_noise_scale=0.5),
                                sample(model, bps[:1], 2, "dpm", 5, gen(0), init_noise_scale=0.5))
+
+
+def _null_trained_sampler():
+    from test_models_dexsampler import TINY
+
+    from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig
+
+    torch.manual_seed(5)
+    m = DexSampler(DexSamplerConfig(**TINY, cond_drop=0.2)).eval()
+    with torch.no_grad():  # a null unlike any cloud's BPS, so that guidance has something to push against
+        m.null_condition.copy_(torch.rand(K, generator=gen(9)) * 0.3)
+    return m
+
+
+@pytest.mark.parametrize("w", [0.0, 2.0, 3.5])
+def test_classifier_free_guidance_matches_a_written_out_sampler(model_and_bps, w):
+    model, (_, bps) = _null_trained_sampler(), model_and_bps
+    out = sample(model, bps[:1], 4, "ddpms", 5, gen(3), guidance_scale=w)
+    torch.testing.assert_close(out, _reference_ancestral(model, bps[:1], 4, 5, 3, 1.0, 1.0, w), atol=3e-5, rtol=0)
+    if w == 0.0:  # the unconditioned model alone: the same as conditioning on the null itself
+        torch.testing.assert_close(out, sample(model, model.null_condition[None].detach(), 4, "ddpms", 5, gen(3)),
+                                   atol=1e-6, rtol=0)
+    else:
+        assert not torch.allclose(out, sample(model, bps[:1], 4, "ddpms", 5, gen(3)), atol=1e-3)
+
+
+def test_guidance_scale_1_is_the_unguided_sampler_and_bad_scales_are_refused(model_and_bps):
+    model, bps = model_and_bps
+    null_model = _null_trained_sampler()
+    for m in (model, null_model):  # w = 1 never evaluates the null: bit for bit the conditional sampler
+        assert torch.equal(sample(m, bps, 3, "ddpms", 5, gen(1), guidance_scale=1.0),
+                           sample(m, bps, 3, "ddpms", 5, gen(1)))
+    with pytest.raises(ValueError, match="cond-drop"):  # trained without a null condition
+        sample(model, bps, 3, "ddpms", 5, gen(1), guidance_scale=2.0)
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="guidance_scale"):
+            sample(null_model, bps, 3, "ddpms", 5, gen(1), guidance_scale=bad)

@@ -493,12 +493,27 @@ def test_the_sampling_temperatures_reach_the_sampler_and_are_checked(planner, cl
     assert planner.config.step_noise_scale is None and PlannerConfig(step_noise_scale=None).step_noise_scale is None
     with pytest.raises(ValueError, match="ancestral"):
         cooled.plan(cloud, 3, "dexs-bps-dpm", seed=2)
-    for key in ("step_noise_scale", "init_noise_scale"):
+    for key in ("step_noise_scale", "init_noise_scale", "guidance_scale"):
         for bad in (-1.0, float("nan")):
             with pytest.raises(ValueError, match=key):
                 PlannerConfig(**{key: bad})
     with pytest.raises(ValueError, match="init_noise_scale"):
         PlannerConfig(init_noise_scale=None)
+
+
+def test_guidance_scale_reaches_the_sampler_and_needs_a_null_condition(planner, cloud, monkeypatch):
+    import dexgrasp_system.planning.methods as methods_module
+    from dexgrasp_system.planning.methods import parse_method_variant
+
+    seen = []
+    real = methods_module.sample
+    monkeypatch.setattr(methods_module, "sample", lambda *a, **k: seen.append(k["guidance_scale"]) or real(*a, **k))
+    planner.plan(cloud, 3, "dexs-bps-ddpms", seed=2)
+    assert seen == [1.0]  # unguided unless asked
+    assert parse_method_variant("dexs-bps-ddpms@guidance_scale=2.5") == ("dexs-bps-ddpms", {"guidance_scale": 2.5})
+    with pytest.raises(ValueError, match="cond-drop"):  # this sampler learned no null condition
+        planner.with_config(guidance_scale=2.0).plan(cloud, 3, "dexs-bps-ddpms", seed=2)
+    assert seen[-1] == 2.0
 
 
 def test_with_config_shares_the_models_and_changes_only_the_config(planner):

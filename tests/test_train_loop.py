@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 
 import numpy as np
@@ -407,3 +408,47 @@ def test_cli_passes_generator_sources_and_init_from(tmp_path):
     c, = configs(parse_args(["--model", "sampler", "--generator-sources", "synthesised,refined",
                              "--init-from", str(tmp_path / "x.safetensors")]))
     assert c.generator_sources == ("synthesised", "refined") and c.init_from == tmp_path / "x.safetensors"
+
+
+def test_condition_dropout_trains_the_null_and_only_in_training(tmp_path, source, normalizer):
+    from dexgrasp_system.train.loops import LossModule
+
+    c = cfg(tmp_path, prediction="sample")
+    model = build_model(c, dataclasses.replace(TINY["sampler"], cond_drop=0.5))
+    table, _ = make_tables(c, source, BpsBasis.make(K, 0.2, 0), normalizer, progress=False)
+    idx = torch.arange(16)
+    lm = LossModule("sampler", model, table.bps, None, torch.Generator().manual_seed(0), c.diffusion)
+    model.train()
+    lm(table.x[idx], table.view_row[idx], table.label[idx])[0].backward()
+    assert model.null_condition.grad is not None and model.null_condition.grad.abs().sum() > 0
+    model.zero_grad(set_to_none=True)
+    model.eval()  # validation: every view keeps its own condition
+    lm(table.x[idx], table.view_row[idx], table.label[idx])[0].backward()
+    assert model.null_condition.grad is None
+    with pytest.raises(ValueError, match="cond_drop"):
+        cfg(tmp_path, "evaluator", cond_drop=0.1)
+    with pytest.raises(ValueError, match="cond_drop"):
+        cfg(tmp_path, cond_drop=1.0)
+
+
+def test_a_fine_tune_gains_the_null_keeps_every_weight_and_its_inits_validation_objects(tmp_path, source):
+    from dexgrasp_system.train.__main__ import configs, parse_args
+
+    first = train(cfg(tmp_path / "a", prediction="sample", steps=2, val_fraction=0.5), source=source,
+                  model_config=TINY["sampler"])
+    init = load_checkpoint(first.checkpoint)
+    held = init.provenance["dataset"]["val_objects"]
+    # a fine-tune run with another split seed: it still holds out what its init held out
+    tuned = train(cfg(tmp_path / "b", prediction="sample", steps=1, lr=1e-30, init_from=first.checkpoint,
+                      cond_drop=0.2, seed=11, val_fraction=0.5), source=source)
+    out = load_checkpoint(tuned.checkpoint)
+    assert split_objects(list(source.object_names), 0.5, 11)[1] != held  # the seed alone would draw others
+    assert out.provenance["dataset"]["val_objects"] == held
+    assert out.model.config.cond_drop == 0.2 and out.model.null_condition is not None
+    a, b = init.model.state_dict(), out.model.state_dict()
+    assert set(b) - set(a) == {"null_condition"} and all(torch.equal(a[k], b[k]) for k in a)
+    resumed = train(cfg(tmp_path / "b", prediction="sample", steps=2, lr=1e-30, resume=True, seed=11,
+                        val_fraction=0.5), source=source)
+    assert load_checkpoint(resumed.checkpoint).provenance["dataset"]["val_objects"] == held
+    c, = configs(parse_args(["--model", "sampler", "--cond-drop", "0.15"]))
+    assert c.cond_drop == 0.15

@@ -51,6 +51,10 @@ class DexSamplerConfig:
     # FiLM: the condition also enters every residual block as a per-cloud scale and shift, from an
     # MLP on the whole condition (BPS distances over TRANSLATION_SCALE_M; PointNet++: the mean context token).
     film: bool = False
+    # Classifier-free guidance (Ho & Salimans 2022): in training, each view's BPS is replaced by a learned null
+    # condition with this probability, so the one network also learns p(grasp) unconditioned; sampling may then
+    # mix the two (models.diffusion.sample's guidance_scale). 0: no null condition (the published model).
+    cond_drop: float = 0.0
     grasp_dim: int = GRASP_DIM  # G
     pn2: PointNet2Config = field(default_factory=lambda: PointNet2Config.compact())  # for encoder="pn2"
 
@@ -61,6 +65,10 @@ class DexSamplerConfig:
         check_unit_interval("dropout", self.dropout)
         if self.encoder not in ("bps", "pn2"):
             raise ValueError(f"{self.encoder=} must be 'bps' or 'pn2'")
+        if not 0.0 <= self.cond_drop < 1.0:
+            raise ValueError(f"{self.cond_drop=} must be in [0, 1)")
+        if self.cond_drop and self.encoder != "bps":
+            raise ValueError(f"cond_drop={self.cond_drop}: the null condition exists for encoder='bps' only")
         if self.width % 2:
             raise ValueError(f"{self.width=} must be even (sinusoidal timestep embedding)")
         if self.encoder == "bps" and self.num_bps % self.num_context_tokens:
@@ -252,6 +260,15 @@ class DexSampler(nn.Module):
                                         for _ in range(c.num_blocks))
         self.transformers = nn.ModuleList(TransformerBlock(c) for _ in range(c.num_blocks))
         self.out = nn.Sequential(nn.LayerNorm(c.width), nn.SiLU(), nn.Linear(c.width, c.grasp_dim))
+        # the learned "no cloud" BPS row of classifier-free guidance (a parameter only when trained with it)
+        self.null_condition = nn.Parameter(torch.zeros(c.num_bps)) if c.cond_drop else None
+
+    def null_conditions(self, num: int) -> torch.Tensor:
+        """(num, K) copies of the learned null condition; ValueError for a model trained without one."""
+        if self.null_condition is None:
+            raise ValueError("this sampler was trained without a null condition (cond_drop 0): classifier-free "
+                             "guidance needs one (python -m dexgrasp_system.train --cond-drop P)")
+        return self.null_condition.expand(num, -1)
 
     def encode_condition(self, condition: torch.Tensor) -> ConditionCache:
         """BPS (B_c, K) (encoder="bps") or cloud p_OP (B_c, N, 3) metres in O (encoder="pn2") -> cache."""

@@ -114,7 +114,8 @@ def training_loss(model, x0: torch.Tensor, condition: torch.Tensor, generator: t
 def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: SchedulerKind = "ddpm",
            num_inference_steps: int | None = None, generator: torch.Generator | None = None,
            guidance_fn: GuidanceFn | None = None, config: DiffusionConfig | None = None,
-           step_noise_scale: float = 1.0, init_noise_scale: float = 1.0) -> torch.Tensor:
+           step_noise_scale: float = 1.0, init_noise_scale: float = 1.0,
+           guidance_scale: float = 1.0) -> torch.Tensor:
     """num_grasps normalised grasps per condition row -> x0 (B_c * num_grasps, G), cloud-major order.
 
     Each step, with x_t the current sample and out = model.denoise(x_t, t, cache, cloud_index) (eps, or
@@ -129,10 +130,16 @@ def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: Scheduler
     Two temperatures (1: the published sampler, bit for bit): step_noise_scale multiplies the fresh noise of
     the ancestral steps (ddpm, ddpms: sigma_t z becomes step_noise_scale sigma_t z; 0 makes them deterministic
     posterior-mean steps), init_noise_scale the starting noise x_T ~ N(0, init_noise_scale^2 I).
+
+    guidance_scale w != 1: classifier-free guidance, for a sampler trained with a null condition (its
+    config's cond_drop > 0): out = out_null + w (out - out_null), out_null the same network's output for the
+    learned null condition at the same x_t and t (eps or x0 alike: both are linear in it). 1: unguided, bit
+    for bit; 0: the unconditioned model alone.
     """
     if num_grasps < 1:
         raise ValueError(f"{num_grasps=} must be >= 1")
-    for key, value in (("step_noise_scale", step_noise_scale), ("init_noise_scale", init_noise_scale)):
+    for key, value in (("step_noise_scale", step_noise_scale), ("init_noise_scale", init_noise_scale),
+                       ("guidance_scale", guidance_scale)):
         if not (math.isfinite(value) and value >= 0):
             raise ValueError(f"{key}={value} must be finite and >= 0")
     if step_noise_scale != 1.0 and scheduler not in ANCESTRAL_SCHEDULERS:
@@ -148,6 +155,7 @@ def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: Scheduler
     if not 1 <= num_inference_steps <= config.num_train_timesteps:
         raise ValueError(f"{num_inference_steps=} must be in [1, {config.num_train_timesteps}]")
     cache = model.encode_condition(condition)
+    null = model.encode_condition(model.null_conditions(cache.num_clouds)) if guidance_scale != 1.0 else None
     device = cache.context.device
     cloud_index = torch.arange(cache.num_clouds, device=device).repeat_interleave(num_grasps)
     B, G = cloud_index.shape[0], model.config.grasp_dim
@@ -157,7 +165,11 @@ def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: Scheduler
     sched.set_timesteps(num_inference_steps, device=device)
     for t in sched.timesteps:
         t_int = int(t)
-        eps = model.denoise(x, torch.full((B,), t_int, dtype=torch.long, device=device), cache, cloud_index)
+        tt = torch.full((B,), t_int, dtype=torch.long, device=device)
+        eps = model.denoise(x, tt, cache, cloud_index)
+        if null is not None:
+            eps_null = model.denoise(x, tt, null, cloud_index)
+            eps = eps_null + guidance_scale * (eps - eps_null)
         x_prev = (sched.step(eps, t, x, generator=generator) if takes_generator else sched.step(eps, t, x)).prev_sample
         if guidance_fn is not None:
             with torch.enable_grad():

@@ -62,6 +62,10 @@ def _per_view(view_row: torch.Tensor):
 def _diffusion_loss(ctx, x, view_row, label):
     rows, cloud_index = _per_view(view_row)  # each distinct view encoded once per batch, as when planning
     cond = ctx.bps[rows] if ctx.spec.condition == "bps" else ctx.clouds[rows]
+    p_drop = getattr(ctx.model.config, "cond_drop", 0.0)
+    if p_drop and ctx.model.training:  # classifier-free guidance: some views learn the null condition instead
+        drop = torch.rand(len(rows), generator=ctx.generator, device=cond.device) < p_drop
+        cond = torch.where(drop[:, None], ctx.model.null_conditions(len(rows)), cond)
     return training_loss(ctx.model, x, cond, ctx.generator, cloud_index, ctx.diffusion), {}
 
 

@@ -76,7 +76,8 @@ def _diffusion_sampler(condition: Literal["bps", "cloud"]) -> Callable:
         cond = bps if condition == "bps" else cloud
         step_noise = STEP_NOISE.get(spec.scheduler, 1.0) if config.step_noise_scale is None else config.step_noise_scale
         return sample(model, cond, num_grasps, spec.scheduler, steps, generator, guidance, config.diffusion,
-                      step_noise_scale=step_noise, init_noise_scale=config.init_noise_scale)
+                      step_noise_scale=step_noise, init_noise_scale=config.init_noise_scale,
+                      guidance_scale=config.guidance_scale)
     return run
 
 
@@ -178,7 +179,7 @@ def parse_method(name: str) -> MethodSpec:
 PLANNER_OVERRIDES = {"egd_lambda": float, "esr_steps": int, "esr_delta": float, "esr_top_k": int,
                      "esr_depth_scale_m": float, "ddim_steps": int, "cr_top_k": int, "pg_lambda": float,
                      "pg_t_max": int, "pg_max_step": float, "pool": int, "step_noise_scale": float,
-                     "init_noise_scale": float}
+                     "init_noise_scale": float, "guidance_scale": float}
 
 
 def variant_base(name: str) -> str:

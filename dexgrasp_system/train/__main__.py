@@ -88,6 +88,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--blocks", type=int, default=None, help="samplers: denoiser blocks (default: the size's own)")
     p.add_argument("--film", action=argparse.BooleanOptionalAction, default=None,
                    help="samplers: the condition also as FiLM in every residual block (default: recipe.yaml)")
+    p.add_argument("--cond-drop", type=float, default=None, metavar="P",
+                   help="BPS samplers: replace each view's condition by a learned null with probability P in training, "
+                        "for classifier-free guidance when planning (METHOD@guidance_scale=W; default: none)")
     p.add_argument("--views-per-batch", type=int, default=None,
                    help="distinct views per batch; each view's condition is encoded once per batch, so fewer views "
                         "make a step cheaper (default: per model, recipe.yaml, else the kind's own)")
@@ -158,6 +161,7 @@ def _config(args: argparse.Namespace, k: str, r: dict) -> TrainConfig:
                        resume=args.resume, device=args.device, paper_size=args.paper_size,
                        width=args.width if k in SAMPLER_KINDS else None,
                        num_blocks=args.blocks if k in SAMPLER_KINDS else None,
+                       cond_drop=args.cond_drop if k in SAMPLER_KINDS else None,
                        film=(args.film if args.film is not None else r["film"] and args.init_from is None)
                        and k in SAMPLER_KINDS,
                        views_per_batch=_views_per_batch(args, r),

@@ -79,6 +79,9 @@ class TrainConfig:
     # Sampler kinds: the denoiser's width D and block count (None: the size's own, compact or paper).
     width: int | None = None
     num_blocks: int | None = None
+    # sampler kinds (BPS): the probability that a view's condition is the learned null in training, for classifier-free
+    # guidance (DexSamplerConfig.cond_drop); None: the model's own (0). With init_from, the fine-tune gains a null.
+    cond_drop: float | None = None
     film: bool = False  # sampler kinds: the condition also as FiLM in every residual block (DexSamplerConfig.film)
     # Batches drawn from this many views (train/loops.ViewGroupedStream); None: grasps drawn uniformly.
     # "auto" picks 4 for the PN2 sampler and 8 for UniDexGrasp (their cloud encoders' and IPDF's costs grow
@@ -130,6 +133,11 @@ class TrainConfig:
                     raise ValueError(f"{name}={getattr(self, name)} must be > 0")
         if self.film and self.model not in SAMPLER_KINDS:
             raise ValueError(f"film: only the samplers take FiLM conditioning, not {self.model}")
+        if self.cond_drop is not None:
+            if self.model not in SAMPLER_KINDS:
+                raise ValueError(f"cond_drop: only the samplers learn a null condition, not {self.model}")
+            if not 0.0 <= self.cond_drop < 1.0:
+                raise ValueError(f"{self.cond_drop=} must be in [0, 1)")
         if self.kind.batchnorm:
             if self.batch_size < 2:
                 raise ValueError(f"{self.batch_size=} must be >= 2: {self.model} uses BatchNorm")
@@ -199,4 +207,6 @@ def default_model_config(config: TrainConfig):
         if not hasattr(mc, "dropout"):
             raise ValueError(f"--dropout: {type(mc).__name__} has no dropout")
         mc = replace(mc, dropout=config.dropout)
+    if config.cond_drop is not None:
+        mc = replace(mc, cond_drop=config.cond_drop)  # DexSamplerConfig refuses it for the PointNet++ encoder
     return mc

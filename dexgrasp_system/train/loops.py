@@ -96,7 +96,11 @@ def dataset_hash(config: TrainConfig, source) -> str | None:
         return None
 
 
-def make_tables(config: TrainConfig, source, bps: BpsBasis, normalizer: GraspNormalizer, progress: bool):
+def make_tables(config: TrainConfig, source, bps: BpsBasis, normalizer: GraspNormalizer, progress: bool,
+                keep_val: list[str] | None = None):
+    """(train, val) FeatureTables. ``keep_val``: validation objects to keep (a fine-tune keeps its init's, so
+    that it never trains on the objects its starting point was validated on); those the dataset has are held
+    out, the rest of the dataset trains. None: ``split_objects``."""
     names = list(source.object_names)
     if not names:
         raise ValueError("the dataset has no objects; make some with `make data`")
@@ -104,7 +108,13 @@ def make_tables(config: TrainConfig, source, bps: BpsBasis, normalizer: GraspNor
     if total == 0:
         kinds = f" from the sources {list(getattr(source, 'sources', None) or config.generator_sources)}"
         raise ValueError(f"the dataset's {len(names)} objects hold no grasps{kinds}; regenerate it with `make data`")
-    train_names, val_names = split_objects(names, config.val_fraction, config.seed)
+    if keep_val is None:
+        train_names, val_names = split_objects(names, config.val_fraction, config.seed)
+    else:
+        held = set(keep_val)
+        train_names, val_names = [n for n in sorted(names) if n not in held], [n for n in sorted(names) if n in held]
+        if not train_names:
+            raise ValueError(f"every one of the dataset's {len(names)} objects is among the init's validation objects")
     positives_only = not config.is_classifier
     if positives_only:
         n_train, pos_train = count_labels(source, train_names)
@@ -291,7 +301,8 @@ def load_resume(ckpt_path: Path, state_path: Path, family: str | None = None):
 def load_init(config: TrainConfig):
     """(model, normaliser, BPS basis, provenance note) of ``init_from``: a fine-tune starts from these weights.
     The checkpoint must be of the run's model family and, for the samplers, trained under the same noise
-    schedule and target."""
+    schedule and target. Also returns the checkpoint's validation objects (None when it records none), which the
+    fine-tune keeps out of its training."""
     path = Path(config.init_from)
     ck = load_checkpoint(path, family=config.kind.family)
     if ck.normalizer is None or ck.bps is None:
@@ -306,7 +317,22 @@ def load_init(config: TrainConfig):
     note = {"path": paths.repo_relative(weights), "weights_sha256": sha256_file(weights),
             "steps": ck.provenance.get("steps"), "dataset_hash": ck.provenance.get("dataset_hash"),
             "git_commit": ck.provenance.get("git_commit")}
-    return ck.model.train(), ck.normalizer, ck.bps, note
+    model = ck.model
+    cd = config.cond_drop
+    if cd is not None and cd != getattr(model.config, "cond_drop", None):  # a fine-tune that gains the null
+        model = _with_cond_drop(model, cd)
+    val = (ck.provenance.get("dataset") or {}).get("val_objects")
+    return model.train(), ck.normalizer, ck.bps, note, (list(val) if val is not None else None)
+
+
+def _with_cond_drop(model: nn.Module, cond_drop: float) -> nn.Module:
+    """``model`` rebuilt with config.cond_drop = ``cond_drop``: every weight kept, the null condition (new) at 0."""
+    new = type(model)(dataclasses.replace(model.config, cond_drop=cond_drop))
+    missing, unexpected = new.load_state_dict(model.state_dict(), strict=False)
+    if unexpected or set(missing) - {"null_condition"}:
+        raise ValueError(f"--cond-drop on --init-from: weights do not carry over (missing {missing}, "
+                         f"unexpected {unexpected})")
+    return new
 
 
 def save_state(path: Path, state: dict) -> None:
@@ -365,15 +391,17 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
     state_path = Path(config.runs) / config.name / STATE_NAME
     torch.manual_seed(config.seed)  # the same initial weights on every rank (DDP also broadcasts rank 0's)
 
-    start_step, state, init_prov = 0, None, None
+    start_step, state, init_prov, keep_val = 0, None, None, None
     if config.resume:
         ck, start_step, state = load_resume(ckpt_path, state_path, family=config.kind.family)
         model, normalizer, bps = ck.model.train(), ck.normalizer, ck.bps
         if normalizer is None or bps is None:
             raise ValueError(f"--resume: checkpoint '{ckpt_path}' lacks its normaliser or BPS basis")
         init_prov = ck.provenance.get("init_from")  # a resumed fine-tune still names where it started
+        if init_prov is not None:  # ... and keeps the validation objects it started with
+            keep_val = (ck.provenance.get("dataset") or {}).get("val_objects")
     elif config.init_from is not None:
-        model, normalizer, bps, init_prov = load_init(config)
+        model, normalizer, bps, init_prov, keep_val = load_init(config)
     else:
         from dexgrasp_system.hand.kinematics import allegro_kinematics
 
@@ -383,7 +411,7 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
     model.to(dev).train()
 
     source = source if source is not None else load_source(config)
-    train_t, val_t = make_tables(config, source, bps, normalizer, progress)
+    train_t, val_t = make_tables(config, source, bps, normalizer, progress, keep_val)
     train_t, val_t = train_t.to(dev), val_t.to(dev)
 
     # fused: one kernel over all parameters, the same update (tested against the per-tensor loop); for the FiLM
