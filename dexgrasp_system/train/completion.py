@@ -59,7 +59,8 @@ def evaluate(model: ShapeCompleter, feats: torch.Tensor, targets: torch.Tensor) 
 def train_completion(config: TrainConfig, source, command: str | None, git_commit: str, dataset_hash,
                      model_config=None):
     """Trains the ShapeCompleter on ``source``; returns (weights path, steps, metrics, model)."""
-    from dexgrasp_system.train.loops import load_resume, save_state
+    from dexgrasp_system.train.loops import save_state
+    from dexgrasp_system.train.starts import load_resume
 
     progress = config.progress
     ckpt_path = Path(config.out) / f"{config.name}.safetensors"

@@ -1,7 +1,8 @@
 """The training loop shared by every model kind: data -> features -> Adam steps -> checkpoint.
 
 `train(config)` runs one model kind, in one process or as one rank of a torchrun DDP job. It
-  1. splits the dataset's objects into train / validation (seeded, by object, `data.split_objects`);
+  1. splits the dataset's objects into train / validation (seeded, by object, `data.split_objects`; a fine-tune
+     keeps its checkpoint's, `train.starts`);
   2. BPS-encodes every (object, view) cloud once (`data.build_table`); generators keep positives only;
   3. draws per-process batches from a DistributedSampler over the items (each epoch reshuffled);
   4. steps Adam (FACTS 4-5), validates every `val_every` steps (plateau scheduler on val loss);
@@ -35,12 +36,13 @@ from tqdm import tqdm
 from dexgrasp_system import paths
 from dexgrasp_system.grasp.representation import GraspNormalizer
 from dexgrasp_system.models.bps import BpsBasis
-from dexgrasp_system.models.checkpoint import load_checkpoint, save_checkpoint, sha256_file
+from dexgrasp_system.models.checkpoint import save_checkpoint
 from dexgrasp_system.models.diffusion import DiffusionConfig
 from dexgrasp_system.models.registry import model_kind
 from dexgrasp_system.train import ddp
 from dexgrasp_system.train.config import TrainConfig, default_model_config
 from dexgrasp_system.train.data import FeatureTable, build_table, count_labels, split_objects
+from dexgrasp_system.train.starts import load_init, load_resume
 
 log = logging.getLogger(__name__)
 
@@ -278,61 +280,6 @@ def git_commit() -> str:
         return out.stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
-
-
-def load_resume(ckpt_path: Path, state_path: Path, family: str | None = None):
-    """(checkpoint, the step it is at, its optimiser state or None) for ``--resume``. A missing checkpoint is
-    an error; a missing or out-of-step state only a warning (the run continues with a fresh optimiser)."""
-    if not ckpt_path.is_file():
-        raise FileNotFoundError(f"--resume: no checkpoint '{ckpt_path}' to continue from; run without --resume")
-    ck = load_checkpoint(ckpt_path, family=family)
-    start_step, state = int(ck.provenance.get("steps", 0)), None
-    if state_path.is_file():
-        state = torch.load(state_path, map_location="cpu", weights_only=True)
-        if int(state.get("step", -1)) != start_step:
-            warnings.warn(f"resume state '{state_path}' is at step {state.get('step')}, the checkpoint at "
-                          f"{start_step}: using the checkpoint with a fresh optimiser", stacklevel=2)
-            state = None
-    else:
-        warnings.warn(f"no resume state at '{state_path}': continuing with a fresh optimiser", stacklevel=2)
-    return ck, start_step, state
-
-
-def load_init(config: TrainConfig):
-    """(model, normaliser, BPS basis, provenance note) of ``init_from``: a fine-tune starts from these weights.
-    The checkpoint must be of the run's model family and, for the samplers, trained under the same noise
-    schedule and target. Also returns the checkpoint's validation objects (None when it records none), which the
-    fine-tune keeps out of its training."""
-    path = Path(config.init_from)
-    ck = load_checkpoint(path, family=config.kind.family)
-    if ck.normalizer is None or ck.bps is None:
-        raise ValueError(f"--init-from: checkpoint '{path}' lacks its normaliser or BPS basis")
-    if config.kind.role == "diffusion":
-        theirs = ck.provenance.get("diffusion")
-        ours = dataclasses.asdict(config.diffusion)
-        if theirs != ours:
-            raise ValueError(f"--init-from: checkpoint '{path}' was trained under the diffusion {theirs}, this run "
-                             f"uses {ours}; pass the matching --prediction")
-    weights = path.with_suffix(".safetensors")
-    note = {"path": paths.repo_relative(weights), "weights_sha256": sha256_file(weights),
-            "steps": ck.provenance.get("steps"), "dataset_hash": ck.provenance.get("dataset_hash"),
-            "git_commit": ck.provenance.get("git_commit")}
-    model = ck.model
-    cd = config.cond_drop
-    if cd is not None and cd != getattr(model.config, "cond_drop", None):  # a fine-tune that gains the null
-        model = _with_cond_drop(model, cd)
-    val = (ck.provenance.get("dataset") or {}).get("val_objects")
-    return model.train(), ck.normalizer, ck.bps, note, (list(val) if val is not None else None)
-
-
-def _with_cond_drop(model: nn.Module, cond_drop: float) -> nn.Module:
-    """``model`` rebuilt with config.cond_drop = ``cond_drop``: every weight kept, the null condition (new) at 0."""
-    new = type(model)(dataclasses.replace(model.config, cond_drop=cond_drop))
-    missing, unexpected = new.load_state_dict(model.state_dict(), strict=False)
-    if unexpected or set(missing) - {"null_condition"}:
-        raise ValueError(f"--cond-drop on --init-from: weights do not carry over (missing {missing}, "
-                         f"unexpected {unexpected})")
-    return new
 
 
 def save_state(path: Path, state: dict) -> None:
