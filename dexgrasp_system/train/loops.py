@@ -42,7 +42,7 @@ from dexgrasp_system.models.registry import model_kind
 from dexgrasp_system.train import ddp
 from dexgrasp_system.train.config import TrainConfig, default_model_config
 from dexgrasp_system.train.data import FeatureTable, build_table, count_labels, split_objects
-from dexgrasp_system.train.starts import load_init, load_resume
+from dexgrasp_system.train.starts import load_init, load_resume, recorded_val_objects
 
 log = logging.getLogger(__name__)
 
@@ -346,7 +346,7 @@ def _train(config, source, model_config, command, info, dev) -> TrainResult:
             raise ValueError(f"--resume: checkpoint '{ckpt_path}' lacks its normaliser or BPS basis")
         init_prov = ck.provenance.get("init_from")  # a resumed fine-tune still names where it started
         if init_prov is not None:  # ... and keeps the validation objects it started with
-            keep_val = (ck.provenance.get("dataset") or {}).get("val_objects")
+            keep_val = recorded_val_objects(ck)
     elif config.init_from is not None:
         model, normalizer, bps, init_prov, keep_val = load_init(config)
     else:

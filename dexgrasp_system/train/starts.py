@@ -56,8 +56,13 @@ def load_init(config: TrainConfig):
     cd = config.cond_drop
     if cd is not None and cd != getattr(model.config, "cond_drop", None):  # a fine-tune that gains the null
         model = _with_cond_drop(model, cd)
+    return model.train(), ck.normalizer, ck.bps, note, recorded_val_objects(ck)
+
+
+def recorded_val_objects(ck) -> list[str] | None:
+    """The validation objects a checkpoint's provenance records, or None when it records none."""
     val = (ck.provenance.get("dataset") or {}).get("val_objects")
-    return model.train(), ck.normalizer, ck.bps, note, (list(val) if val is not None else None)
+    return list(val) if val is not None else None
 
 
 def _with_cond_drop(model: nn.Module, cond_drop: float) -> nn.Module:
