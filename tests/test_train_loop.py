@@ -302,6 +302,27 @@ def test_recipe_gives_the_sampler_its_schedule_and_rejects_unknown_keys(tmp_path
         cli.recipe("sampler")
 
 
+def test_cond_drop_comes_from_the_recipe_for_a_fresh_sampler_and_the_command_line_for_a_fine_tune(tmp_path,
+                                                                                                    monkeypatch):
+    import dexgrasp_system.train.__main__ as cli
+
+    by_kind = {c.model: c for c in cli.configs(cli.parse_args(["--model", "all"]))}
+    assert by_kind["sampler"].cond_drop == cli.recipe("sampler")["cond_drop"] > 0
+    assert by_kind["sampler-pn2"].cond_drop is None  # no null condition for the PointNet++ encoder
+    assert all(by_kind[k].cond_drop is None for k in by_kind if k not in ("sampler", "sampler-pn2"))
+    assert cli.configs(cli.parse_args(["--model", "sampler", "--cond-drop", "0.3"]))[0].cond_drop == 0.3
+    init = ["--init-from", str(tmp_path / "x.safetensors")]
+    assert cli.configs(cli.parse_args(["--model", "sampler", *init]))[0].cond_drop is None  # keeps its own
+    assert cli.configs(cli.parse_args(["--model", "sampler", *init, "--cond-drop", "0.1"]))[0].cond_drop == 0.1
+    none = tmp_path / "recipe.yaml"
+    none.write_text("sampler: {steps: 10, lr: 1.0e-3}\n")
+    monkeypatch.setattr(cli, "RECIPE", none)
+    assert cli.configs(cli.parse_args(["--model", "sampler"]))[0].cond_drop is None
+    none.write_text("sampler: {steps: 10, lr: 1.0e-3, cond_drop: 1.0}\n")
+    with pytest.raises(ValueError, match="cond_drop"):
+        cli.configs(cli.parse_args(["--model", "sampler"]))
+
+
 def test_views_per_batch_comes_from_the_recipe_or_the_command_line(tmp_path, monkeypatch):
     import dexgrasp_system.train.__main__ as cli
 

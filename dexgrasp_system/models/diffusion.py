@@ -154,10 +154,13 @@ def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: Scheduler
     takes_generator = "generator" in inspect.signature(sched.step).parameters  # UniPC is deterministic
     if not 1 <= num_inference_steps <= config.num_train_timesteps:
         raise ValueError(f"{num_inference_steps=} must be in [1, {config.num_train_timesteps}]")
-    cache = model.encode_condition(condition)
-    null = model.encode_condition(model.null_conditions(cache.num_clouds)) if guidance_scale != 1.0 else None
+    guided = guidance_scale != 1.0
+    C = condition.shape[0]
+    # guided: the clouds' rows and C null rows in one cache, so that each step is one denoiser call on 2B grasps
+    cache = model.encode_condition(torch.cat([condition, model.null_conditions(C)]) if guided else condition)
     device = cache.context.device
-    cloud_index = torch.arange(cache.num_clouds, device=device).repeat_interleave(num_grasps)
+    cloud_index = torch.arange(C, device=device).repeat_interleave(num_grasps)
+    both_index = torch.cat([cloud_index, cloud_index + C]) if guided else cloud_index
     B, G = cloud_index.shape[0], model.config.grasp_dim
     x = torch.randn((B, G), generator=generator, device=device) * sched.init_noise_sigma
     if init_noise_scale != 1.0:
@@ -165,10 +168,10 @@ def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: Scheduler
     sched.set_timesteps(num_inference_steps, device=device)
     for t in sched.timesteps:
         t_int = int(t)
-        tt = torch.full((B,), t_int, dtype=torch.long, device=device)
-        eps = model.denoise(x, tt, cache, cloud_index)
-        if null is not None:
-            eps_null = model.denoise(x, tt, null, cloud_index)
+        tt = torch.full((len(both_index),), t_int, dtype=torch.long, device=device)
+        eps = model.denoise(torch.cat([x, x]) if guided else x, tt, cache, both_index)
+        if guided:
+            eps, eps_null = eps[:B], eps[B:]
             eps = eps_null + guidance_scale * (eps - eps_null)
         x_prev = (sched.step(eps, t, x, generator=generator) if takes_generator else sched.step(eps, t, x)).prev_sample
         if guidance_fn is not None:

@@ -90,7 +90,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="samplers: the condition also as FiLM in every residual block (default: recipe.yaml)")
     p.add_argument("--cond-drop", type=float, default=None, metavar="P",
                    help="BPS samplers: replace each view's condition by a learned null with probability P in training, "
-                        "for classifier-free guidance when planning (METHOD@guidance_scale=W; default: none)")
+                        "for classifier-free guidance when planning (METHOD@guidance_scale=W; default: recipe.yaml's, "
+                        "none for a fine-tune)")
     p.add_argument("--views-per-batch", type=int, default=None,
                    help="distinct views per batch; each view's condition is encoded once per batch, so fewer views "
                         "make a step cheaper (default: per model, recipe.yaml, else the kind's own)")
@@ -101,7 +102,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 RECIPE = Path(__file__).with_name("recipe.yaml")
 _RECIPE_KEYS = ("steps", "lr", "lr_schedule", "dropout", "prediction", "class_balance", "batch_size", "film",
-                "views_per_batch", "sampled_repeat")
+                "views_per_batch", "sampled_repeat", "cond_drop")
 
 
 def recipe(kind: str) -> dict:
@@ -121,6 +122,7 @@ def recipe(kind: str) -> dict:
     out["sampled_repeat"] = int(entry.get("sampled_repeat", 1))
     out["batch_size"] = int(entry.get("batch_size", TrainConfig.batch_size))
     out["film"] = bool(entry.get("film", False))
+    out["cond_drop"] = None if entry.get("cond_drop") is None else float(entry["cond_drop"])
     vpb = entry.get("views_per_batch", "auto")
     out["views_per_batch"] = vpb if vpb in ("auto", None) else int(vpb)
     return out
@@ -129,6 +131,14 @@ def recipe(kind: str) -> dict:
 def configs(args: argparse.Namespace) -> list[TrainConfig]:
     kinds = ALL_KINDS if args.model == "all" else (args.model,)
     return [_config(args, k, recipe(k)) for k in kinds]
+
+
+def _cond_drop(args: argparse.Namespace, r: dict) -> float | None:
+    """--cond-drop as given, else the recipe's; a fine-tune (--init-from) keeps its checkpoint's own unless the
+    command line asks (as with --film: the recipe describes a sampler trained from scratch)."""
+    if args.cond_drop is not None:
+        return args.cond_drop
+    return None if args.init_from is not None else r["cond_drop"]
 
 
 def _views_per_batch(args: argparse.Namespace, r: dict):
@@ -161,7 +171,7 @@ def _config(args: argparse.Namespace, k: str, r: dict) -> TrainConfig:
                        resume=args.resume, device=args.device, paper_size=args.paper_size,
                        width=args.width if k in SAMPLER_KINDS else None,
                        num_blocks=args.blocks if k in SAMPLER_KINDS else None,
-                       cond_drop=args.cond_drop if k in SAMPLER_KINDS else None,
+                       cond_drop=_cond_drop(args, r) if k in SAMPLER_KINDS else None,
                        film=(args.film if args.film is not None else r["film"] and args.init_from is None)
                        and k in SAMPLER_KINDS,
                        views_per_batch=_views_per_batch(args, r),

@@ -24,7 +24,11 @@
 # - views_per_batch 32: a batch of 256 grasps draws 8 from each of 32 views, so the condition (BPS tokens, FiLM
 #   MLP, cross-attention keys) is encoded 32 times a step, not 256; with fused Adam, a step on one core takes
 #   ~0.09 s instead of 0.196 s, i.e. about twice the epochs per hour.
-sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true, views_per_batch: 32}
+# - cond_drop 0.15: each view's BPS is replaced by a learned null condition with probability 0.15, so that planning
+#   can use classifier-free guidance (PlannerConfig.guidance_scale). A fine-tune of the FiLM sampler with it (4000
+#   steps) held 50.3 % vs 40.6 % on bench fidelity at w 1.5 and 52.8 vs 48.1 % on its held-out objects at w 1.25.
+sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true, views_per_batch: 32,
+          cond_drop: 0.15}
 # - sampler-pn2: the same diffusion recipe as DexS-BPS (x0 prediction, cosine lr, dropout 0, FiLM from the mean of
 #   the PointNet++ tokens), so that Table II compares the encoders, not two recipes; 4 clouds per batch. On the
 #   whole split: 47 min on one core beside three jobs, x0 L1 train/val 0.158/0.162, 16.2 % strict on unseen objects.
