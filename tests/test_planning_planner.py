@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -514,6 +516,29 @@ def test_guidance_scale_reaches_the_sampler_and_needs_a_null_condition(planner, 
     with pytest.raises(ValueError, match="cond-drop"):  # this sampler learned no null condition
         planner.with_config(guidance_scale=2.0).plan(cloud, 3, "dexs-bps-ddpms", seed=2)
     assert seen[-1] == 2.0
+
+
+def test_a_sampler_with_a_null_condition_plans_at_the_schedulers_default_guidance(planner, cloud, monkeypatch):
+    import dexgrasp_system.planning.methods as methods_module
+
+    seen = []
+    real = methods_module.sample
+    monkeypatch.setattr(methods_module, "sample", lambda *a, **k: seen.append(k["guidance_scale"]) or real(*a, **k))
+    monkeypatch.setattr(methods_module, "GUIDANCE", {"ddpms": 1.7})
+    torch.manual_seed(3)
+    null_sampler = DexSampler(dataclasses.replace(planner.models["sampler"].config, cond_drop=0.2)).eval()
+    guided = GraspPlanner(bps=planner.bps, normalizer=planner.normalizer, config=planner.config,
+                          **{**planner.models, "sampler": null_sampler})
+    planner.plan(cloud, 3, "dexs-bps-ddpms", seed=2)  # no null condition: never guided by default
+    guided.plan(cloud, 3, "dexs-bps-ddpms", seed=2)
+    guided.plan(cloud, 3, "dexs-bps", seed=2)  # the paper's DDPM-100: not in GUIDANCE, unguided
+    guided.with_config(guidance_scale=1.0).plan(cloud, 3, "dexs-bps-ddpms", seed=2)  # asked for: as asked
+    assert seen == [1.0, 1.7, 1.0, 1.0]
+    a = guided.plan(cloud, 3, "dexs-bps-ddpms", seed=2).grasps_O
+    np.testing.assert_array_equal(a, guided.with_config(guidance_scale=1.7).plan(cloud, 3, "dexs-bps-ddpms",
+                                                                                seed=2).grasps_O)
+    assert not np.allclose(a, guided.with_config(guidance_scale=1.0).plan(cloud, 3, "dexs-bps-ddpms",
+                                                                          seed=2).grasps_O)
 
 
 def test_with_config_shares_the_models_and_changes_only_the_config(planner):

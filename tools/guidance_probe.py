@@ -27,10 +27,37 @@ EVALUATOR_HELD_OUT = ("train_blob_0005,train_bottle_0016,train_box_0016,train_ca
                       "train_cylinder_0007,train_ellipsoid_0001,train_frustum_0008,train_goblet_0003,train_mug_0011,"
                       "train_sphere_0004,train_spray_bottle_0016")
 # Twenty of the shipped DexSampler's validation objects (its provenance's val_objects: it never trained on them),
-# HELD_OUT and one more per family: sampling numbers (step_noise_scale, init_noise_scale) are chosen here.
+# HELD_OUT and one more per family: sampling numbers (step_noise_scale, init_noise_scale) are chosen here. A sampler
+# trained on another split: --names sampler-val (checkpoint_val_objects) reads its own.
 SAMPLER_HELD_OUT = HELD_OUT + (",train_blob_0015,train_bottle_0018,train_capsule_0034,train_convex_hull_0004,"
                                "train_frustum_0002,train_goblet_0004,train_mug_0017,train_plane_0013,"
                                "train_spray_bottle_0005,train_superquadric_0014")
+
+
+def checkpoint_val_objects(weights: str | None, stem: str = "dexs_bps", num: int = 20) -> str:
+    """`num` of the validation objects the sampler in `weights` (default: the shipped folder) records, spread over the
+    families: round-robin over the families in name order, each family's objects in name order. So a sampler
+    trained on another split is probed on objects it never trained on, picked without looking at any result."""
+    import json as _json
+
+    from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR
+
+    sidecar = Path(weights or DEFAULT_WEIGHTS_DIR) / f"{stem}.json"
+    if not sidecar.is_file():
+        raise SystemExit(f"--names sampler-val: no {sidecar}")
+    val = (_json.loads(sidecar.read_text()).get("provenance", {}).get("dataset") or {}).get("val_objects")
+    if not val:
+        raise SystemExit(f"--names sampler-val: {sidecar} records no validation objects")
+    by_family = defaultdict(list)
+    for name in sorted(val):
+        by_family[name.rsplit("_", 1)[0]].append(name)
+    picked, rank = [], 0
+    while len(picked) < min(num, len(val)):
+        for family in sorted(by_family):
+            if rank < len(by_family[family]) and len(picked) < num:
+                picked.append(by_family[family][rank])
+        rank += 1
+    return ",".join(picked)
 
 
 def spread(g: np.ndarray, per_view: int) -> tuple[float, float]:
@@ -73,7 +100,8 @@ def table(lines: list[dict]) -> str:
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--names", default=HELD_OUT, help="comma-separated object names (default: 10 held-out train), "
-                    "or 'evaluator-held-out' for EVALUATOR_HELD_OUT, 'sampler-held-out' for SAMPLER_HELD_OUT")
+                    "or 'evaluator-held-out' for EVALUATOR_HELD_OUT, 'sampler-held-out' for SAMPLER_HELD_OUT, "
+                    "'sampler-val' for 20 of the --weights sampler's own recorded validation objects")
     ap.add_argument("--views", type=int, default=2)
     ap.add_argument("--grasps", type=int, default=20)
     ap.add_argument("--methods", required=True, help="comma-separated bench grasps method names (with @ overrides)")
@@ -82,6 +110,8 @@ def main():
     ap.add_argument("--table-only", action="store_true")
     a = ap.parse_args()
     out = Path(a.out)
+    if a.names == "sampler-val":
+        a.names = checkpoint_val_objects(a.weights)
     a.names = {"evaluator-held-out": EVALUATOR_HELD_OUT, "sampler-held-out": SAMPLER_HELD_OUT}.get(a.names, a.names)
     if not a.table_only:
         import torch

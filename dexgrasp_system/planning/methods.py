@@ -46,6 +46,18 @@ DEFAULT_METHOD = "dexs-bps-esr2-ddpms"
 # 0.5, 0: 46.5, 50.0, 51.6, 54.7 % on the 17 objects every scale ran) and the grasps' spread within a view stayed
 # (15.7 cm / 125 deg against 15.6 / 125). README "Sampling temperature".
 STEP_NOISE = {"ddpms": 0.0}
+# Classifier-free guidance weight per scheduler (PlannerConfig.guidance_scale's default; 1 where absent), used only
+# with a sampler that learned a null condition (train --cond-drop; the published sampler has none and is never
+# guided). DDPM-100 keeps the paper's unguided sampler.
+GUIDANCE = {"ddpms": 1.0}
+
+
+def guidance_scale(model, scheduler: str, config) -> float:
+    """The classifier-free guidance weight a diffusion sampler plans with: PlannerConfig.guidance_scale when set,
+    else GUIDANCE's for the scheduler if the model has a null condition, else 1 (unguided)."""
+    if config.guidance_scale is not None:
+        return config.guidance_scale
+    return GUIDANCE.get(scheduler, 1.0) if getattr(model, "null_condition", None) is not None else 1.0
 
 
 @dataclass(frozen=True)
@@ -77,7 +89,7 @@ def _diffusion_sampler(condition: Literal["bps", "cloud"]) -> Callable:
         step_noise = STEP_NOISE.get(spec.scheduler, 1.0) if config.step_noise_scale is None else config.step_noise_scale
         return sample(model, cond, num_grasps, spec.scheduler, steps, generator, guidance, config.diffusion,
                       step_noise_scale=step_noise, init_noise_scale=config.init_noise_scale,
-                      guidance_scale=config.guidance_scale)
+                      guidance_scale=guidance_scale(model, spec.scheduler, config))
     return run
 
 

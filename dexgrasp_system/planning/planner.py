@@ -79,8 +79,9 @@ class PlannerConfig:
     step_noise_scale: float | None = None
     init_noise_scale: float = 1.0
     # Classifier-free guidance weight w of the diffusion families (models.diffusion.sample): 1 unguided; other
-    # values need a sampler trained with a null condition (train --cond-drop).
-    guidance_scale: float = 1.0
+    # values need a sampler trained with a null condition (train --cond-drop). None: planning.methods.GUIDANCE's
+    # weight for the scheduler when the sampler has a null condition, else 1.
+    guidance_scale: float | None = None
     # EGD's lambda (dimensionless; FACTS 4 leaves it to tuning). Chosen with the shipped evaluator on 12 of its
     # validation objects (tools/guidance_probe.py --names evaluator-held-out, 2 views x 20 grasps, -ddpms;
     # bench_results/guidance_probe/heldout_esr_egd.md): on the 9 objects every lambda ran, strict 35.6 % at 0.01
@@ -142,8 +143,8 @@ class PlannerConfig:
             raise ValueError(f"step_noise_scale={self.step_noise_scale} must be finite and >= 0 (or None)")
         if not scale_ok(self.init_noise_scale):
             raise ValueError(f"init_noise_scale={self.init_noise_scale} must be finite and >= 0")
-        if not scale_ok(self.guidance_scale):
-            raise ValueError(f"guidance_scale={self.guidance_scale} must be finite and >= 0")
+        if self.guidance_scale is not None and not scale_ok(self.guidance_scale):
+            raise ValueError(f"guidance_scale={self.guidance_scale} must be finite and >= 0 (or None)")
         if not math.isfinite(self.egd_lambda) or self.egd_lambda < 0:
             raise ValueError(f"{self.egd_lambda=} must be finite and >= 0")
         if self.esr_top_k is not None and (isinstance(self.esr_top_k, bool) or self.esr_top_k < 1):
