@@ -48,8 +48,10 @@ DEFAULT_METHOD = "dexs-bps-esr2-ddpms"
 STEP_NOISE = {"ddpms": 0.0}
 # Classifier-free guidance weight per scheduler (PlannerConfig.guidance_scale's default; 1 where absent), used only
 # with a sampler that learned a null condition (train --cond-drop; the published sampler has none and is never
-# guided). DDPM-100 keeps the paper's unguided sampler.
-GUIDANCE = {"ddpms": 1.0}
+# guided). DDPM-100 keeps the paper's unguided sampler. The 5 strided steps: chosen on 20 of the sampler's own
+# validation objects (tools/guidance_probe.py --names sampler-val, bench_results/guidance_probe/val_cfg_scratch.md,
+# 800 grasps each): strict 33.8 % unguided, 39.0 at w 1.25, 39.4 at 1.5, 35.1 at 2. README "Classifier-free guidance".
+GUIDANCE = {"ddpms": 1.5}
 
 
 def guidance_scale(model, scheduler: str, config) -> float:
