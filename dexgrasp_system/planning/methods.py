@@ -48,10 +48,13 @@ DEFAULT_METHOD = "dexs-bps-esr2-ddpms"
 STEP_NOISE = {"ddpms": 0.0}
 # Classifier-free guidance weight per scheduler (PlannerConfig.guidance_scale's default; 1 where absent), used only
 # with a sampler that learned a null condition (train --cond-drop; the published sampler has none and is never
-# guided). DDPM-100 keeps the paper's unguided sampler. The 5 strided steps: chosen on 20 of the sampler's own
-# validation objects (tools/guidance_probe.py --names sampler-val, bench_results/guidance_probe/val_cfg_scratch.md,
-# 800 grasps each): strict 33.8 % unguided, 39.0 at w 1.25, 39.4 at 1.5, 35.1 at 2. README "Classifier-free guidance".
-GUIDANCE = {"ddpms": 1.5}
+# guided). DDPM-100 keeps the paper's unguided sampler. The 5 strided steps: chosen for the shipped sampler (the
+# FiLM sampler fine-tuned with condition dropout 0.15, which keeps its base's 50 validation objects out) on 20 of
+# those (tools/guidance_probe.py --names sampler-held-out, bench_results/guidance_probe/heldout_cfg.md, the same
+# fine-tune command run in an earlier session): strict 48.1 % unguided, 52.8 at w 1.25, 50.2 at 1.5, 41.6 at 2. A
+# sampler trained with the null from the start chose 1.5 on its own validation objects (val_cfg_scratch.md).
+# README "Classifier-free guidance".
+GUIDANCE = {"ddpms": 1.25}
 
 
 def guidance_scale(model, scheduler: str, config) -> float:
