@@ -38,14 +38,12 @@ def checkpoint_val_objects(weights: str | None, stem: str = "dexs_bps", num: int
     """`num` of the validation objects the sampler in `weights` (default: the shipped folder) records, spread over the
     families: round-robin over the families in name order, each family's objects in name order. So a sampler
     trained on another split is probed on objects it never trained on, picked without looking at any result."""
-    import json as _json
-
     from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR
 
     sidecar = Path(weights or DEFAULT_WEIGHTS_DIR) / f"{stem}.json"
     if not sidecar.is_file():
         raise SystemExit(f"--names sampler-val: no {sidecar}")
-    val = (_json.loads(sidecar.read_text()).get("provenance", {}).get("dataset") or {}).get("val_objects")
+    val = (json.loads(sidecar.read_text()).get("provenance", {}).get("dataset") or {}).get("val_objects")
     if not val:
         raise SystemExit(f"--names sampler-val: {sidecar} records no validation objects")
     by_family = defaultdict(list)

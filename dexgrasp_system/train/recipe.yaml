@@ -25,8 +25,10 @@
 #   MLP, cross-attention keys) is encoded 32 times a step, not 256; with fused Adam, a step on one core takes
 #   ~0.09 s instead of 0.196 s, i.e. about twice the epochs per hour.
 # - cond_drop 0.15: each view's BPS is replaced by a learned null condition with probability 0.15, so that planning
-#   can use classifier-free guidance (PlannerConfig.guidance_scale). A fine-tune of the FiLM sampler with it (4000
-#   steps) held 50.3 % vs 40.6 % on bench fidelity at w 1.5 and 52.8 vs 48.1 % on its held-out objects at w 1.25.
+#   can use classifier-free guidance (PlannerConfig.guidance_scale). This recipe from scratch (30000 steps, 41 min)
+#   held 46.6 % on bench fidelity at w 1.5 (FiLM sampler without the null: 40.6 %) and 37.9 % strict on all test +
+#   egad_like objects (37.0 %). The shipped sampler is the FiLM sampler of the recipe before the 32-view batches,
+#   fine-tuned 4000 steps with --cond-drop 0.15 --lr 3e-4 (50.3 %, 41.2 %; README "Classifier-free guidance").
 sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true, views_per_batch: 32,
           cond_drop: 0.15}
 # - sampler-pn2: the same diffusion recipe as DexS-BPS (x0 prediction, cosine lr, dropout 0, FiLM from the mean of
