@@ -89,7 +89,8 @@ def plot_fidelity(rows: list[dict], path: str | Path) -> Path:
     _grouped_bars(ax1, objects, series, "strict success (%)", colors)
     ax1.set_ylim(0, 105)
     ax1.set_title("samples against their own training positives")
-    ax1.legend(fontsize=8, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.48))
+    ax1.legend(fontsize=8, ncol=_legend_columns([positives, *methods], 3), loc="upper center",
+               bbox_to_anchor=(0.5, -0.48))
     x = np.arange(len(objects))
     ax2.plot(x, [first[o]["positives_nn_cm"] for o in objects], "k--o", label="distinct positives, leave-one-out")
     for m in methods:
@@ -97,10 +98,17 @@ def plot_fidelity(rows: list[dict], path: str | Path) -> Path:
     ax2.set_xticks(x, objects, rotation=30, ha="right")
     ax2.set_ylabel("median distance to nearest positive (cm)")
     ax2.grid(alpha=0.3)
-    ax2.legend(fontsize=8, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.48))
+    ax2.legend(fontsize=8, ncol=_legend_columns([f"{m} samples" for m in methods], 2), loc="upper center",
+               bbox_to_anchor=(0.5, -0.48))
     ax2.set_title("how far from the data (and how sparse the data is)")
     fig.suptitle("bench fidelity: does the generator reproduce its training data?")
     return save_figure(fig, path)
+
+
+def _legend_columns(labels: list[str], most: int, width_chars: int = 60) -> int:
+    """Legend columns under a panel: as many as fit about width_chars characters of labels side by side (at most
+    ``most``), so that long method names (METHOD@KEY=VALUE) stack instead of running off the figure."""
+    return max(1, min(most, width_chars // max(1, max(map(len, labels)))))
 
 
 def plot_faults(rows: list[dict], path: str | Path) -> Path:
