@@ -38,14 +38,16 @@ def checkpoint_val_objects(weights: str | None, stem: str = "dexs_bps", num: int
     """`num` of the validation objects the sampler in `weights` (default: the shipped folder) records, spread over the
     families: round-robin over the families in name order, each family's objects in name order. So a sampler
     trained on another split is probed on objects it never trained on, picked without looking at any result."""
+    from dexgrasp_system.models.checkpoint import load_checkpoint
     from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR
+    from dexgrasp_system.train.starts import recorded_val_objects
 
-    sidecar = Path(weights or DEFAULT_WEIGHTS_DIR) / f"{stem}.json"
-    if not sidecar.is_file():
-        raise SystemExit(f"--names sampler-val: no {sidecar}")
-    val = (json.loads(sidecar.read_text()).get("provenance", {}).get("dataset") or {}).get("val_objects")
+    path = Path(weights or DEFAULT_WEIGHTS_DIR) / f"{stem}.safetensors"
+    if not path.is_file():
+        raise SystemExit(f"--names sampler-val: no {path}")
+    val = recorded_val_objects(load_checkpoint(path))
     if not val:
-        raise SystemExit(f"--names sampler-val: {sidecar} records no validation objects")
+        raise SystemExit(f"--names sampler-val: {path} records no validation objects")
     by_family = defaultdict(list)
     for name in sorted(val):
         by_family[name.rsplit("_", 1)[0]].append(name)
