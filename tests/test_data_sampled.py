@@ -47,7 +47,8 @@ def tiny_weights(tmp_path):
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
-def test_sampled_grasps_are_the_planners_in_M_with_their_strict_labels_and_resume(small_root, tiny_weights):
+def test_sampled_grasps_are_the_planners_in_M_with_their_strict_labels_and_resume(small_root, tiny_weights,
+                                                                                   monkeypatch):
     from dexgrasp_system.objects import build_object
     from dexgrasp_system.planning.planner import GraspPlanner
     from dexgrasp_system.sim.trial import GraspTrialSimulator
@@ -70,6 +71,14 @@ def test_sampled_grasps_are_the_planners_in_M_with_their_strict_labels_and_resum
     redo = sampled.run_sampled(small_root, ("train",), "dexs-bps-ddim", tiny_weights, views=1, grasps=3,
                                progress=False)
     assert redo["done"] == 1  # other settings: redone
+    # the same method name under another default guidance weight plans other grasps: redone too
+    from dexgrasp_system.planning import methods
+    monkeypatch.setitem(methods.GUIDANCE, "ddpms", methods.GUIDANCE.get("ddpms", 1.0) + 0.5)
+    regu = sampled.run_sampled(small_root, ("train",), "dexs-bps-ddim", tiny_weights, views=1, grasps=3,
+                               progress=False)
+    assert regu["done"] == 1
+    meta = sampled.read_sampled(sampled.sampled_path(small_root, "train", OBJECT))["meta"]
+    assert meta["planning_defaults"]["guidance"] == methods.GUIDANCE
     # the loader: the shard's grasps, then the sampled ones with their own labels; strict only
     with_sampled = GraspDataset(small_root, ("train",), "strict", sources=("synthesised", "sampled"))
     plain = GraspDataset(small_root, ("train",), "strict", sources=("synthesised",))

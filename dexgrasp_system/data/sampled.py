@@ -103,8 +103,15 @@ def sample_object(dataset, name: str, planner, method: str, views: int, grasps: 
 
 
 def _settings(method: str, weights_sha: str, views: int, grasps: int) -> dict:
+    """What a sampled file's grasps depend on. The method name alone does not say it all: the few-step
+    samplers' step count, step noise and guidance weight are planning.methods' defaults, so they are recorded
+    too, and a change to them marks the files stale."""
+    from dexgrasp_system.planning import methods
+
+    defaults = {"few_steps": methods.FEW_STEPS, "step_noise": dict(methods.STEP_NOISE),
+                "guidance": dict(methods.GUIDANCE)}
     return {"version": SAMPLED_VERSION, "method": method, "weights_sha256": weights_sha, "views": views,
-            "grasps_per_view": grasps, "protocol": PROTOCOL}
+            "grasps_per_view": grasps, "protocol": PROTOCOL, "planning_defaults": defaults}
 
 
 def run_sampled(root=None, sets=("train",), method: str = "dexs-bps", weights=None, views: int = 2,
