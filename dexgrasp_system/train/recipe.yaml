@@ -11,6 +11,9 @@
 #   --method dexs-bps-ddpms), 20000 steps: AUROC 0.86 on those of the test objects; each sampled grasp listed 8
 #   times in the table (sampled_repeat): 0.896, within one view 0.81, top-1 holds 73.9 % (random 36.7 %),
 #   ECE 0.14 (bench evaluator; 25 min on one core beside two jobs).
+#   The shipped evaluator learned the guided sampler's grasps (data.sampled relabelled with it; 46 % hold): on
+#   those of the test objects AUROC 0.874, within one view 0.77, top-1 72.2 % (random 45.7 %), ECE 0.15, against
+#   0.836 / 0.69 / 67.2 % for the evaluator of the FiLM sampler's grasps (15 min on one core beside another job).
 # - sampler at lr 1e-3 overfits too: val eps-loss 0.529 at 1500 steps, 0.543 at 2000, 0.587 at 8000.
 # - sampler fit (bench fidelity, tools/fidelity_probes): dropout 0 and a cosine-decayed lr fit the training
 #   objects far better than dropout 0.1 at a constant lr (4 objects, 3000 steps: strict 41 % vs 28 % of
