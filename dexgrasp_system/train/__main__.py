@@ -26,6 +26,7 @@ from dexgrasp_system.train.config import (
     MODEL_KINDS,
     SAMPLER_KINDS,
     TrainConfig,
+    model_kind,
 )
 
 # `all`: every kind the planner's methods need, generators first.
@@ -95,6 +96,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--views-per-batch", type=int, default=None,
                    help="distinct views per batch; each view's condition is encoded once per batch, so fewer views "
                         "make a step cheaper (default: per model, recipe.yaml, else the kind's own)")
+    p.add_argument("--no-finetune", action="store_true",
+                   help="train only the first stage of a kind whose recipe has a fine-tune stage (recipe.yaml's "
+                        "'finetune'), writing it to --out")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bars")
     p.add_argument("--no-tensorboard", action="store_true")
     return p.parse_args(argv)
@@ -102,11 +106,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 RECIPE = Path(__file__).with_name("recipe.yaml")
 _RECIPE_KEYS = ("steps", "lr", "lr_schedule", "dropout", "prediction", "class_balance", "batch_size", "film",
-                "views_per_batch", "sampled_repeat", "cond_drop")
+                "views_per_batch", "sampled_repeat", "cond_drop", "finetune")
+# What a fine-tune stage may change; the rest (and the architecture, from its checkpoint) is the first stage's.
+_FINETUNE_KEYS = ("steps", "lr", "lr_schedule", "cond_drop", "views_per_batch", "batch_size")
+BASE_RUNS = "base"  # a two-stage kind's first stage: checkpoint and resume state under --runs/base/
 
 
 def recipe(kind: str) -> dict:
-    """{"steps": int, "lr": float} of one model kind from train/recipe.yaml."""
+    """One model kind's entry of train/recipe.yaml, with defaults: {"steps": int, "lr": float, ...,
+    "finetune": None or the same dict for a second stage that starts from the first stage's weights}."""
     import yaml
 
     table = yaml.safe_load(RECIPE.read_text())
@@ -114,7 +122,22 @@ def recipe(kind: str) -> dict:
     if not isinstance(entry, dict) or not {"steps", "lr"} <= set(entry) or set(entry) - set(_RECIPE_KEYS):
         raise ValueError(f"{RECIPE} must give steps and lr (and optionally {', '.join(_RECIPE_KEYS[2:])}) for "
                          f"'{kind}', got {entry}")
-    out = {"steps": int(entry["steps"]), "lr": float(entry["lr"])}
+    out = _recipe_entry(entry)
+    ft = entry.get("finetune")
+    if ft is not None:
+        if not isinstance(ft, dict) or not {"steps", "lr"} <= set(ft) or set(ft) - set(_FINETUNE_KEYS):
+            raise ValueError(f"{RECIPE}: '{kind}'.finetune must give steps and lr (and optionally "
+                             f"{', '.join(_FINETUNE_KEYS[2:])}), got {ft}")
+        merged = {k: v for k, v in entry.items() if k != "finetune"}
+        merged.update(ft)
+        if "views_per_batch" not in ft:  # "auto" is the kind's own, not the first stage's
+            merged.pop("views_per_batch", None)
+        out["finetune"] = _recipe_entry(merged)
+    return out
+
+
+def _recipe_entry(entry: dict) -> dict:
+    out = {"steps": int(entry["steps"]), "lr": float(entry["lr"]), "finetune": None}
     out["lr_schedule"] = entry.get("lr_schedule")
     out["dropout"] = None if entry.get("dropout") is None else float(entry["dropout"])
     out["prediction"] = entry.get("prediction", "epsilon")
@@ -129,13 +152,26 @@ def recipe(kind: str) -> dict:
 
 
 def configs(args: argparse.Namespace) -> list[TrainConfig]:
+    """The runs, in order. A kind whose recipe has a fine-tune stage gives two: the first stage to
+    --runs/base/, then the fine-tune from its weights to --out (--no-finetune: the first stage alone, to --out;
+    --init-from: the command line's own fine-tune, one run with the first stage's recipe)."""
     kinds = ALL_KINDS if args.model == "all" else (args.model,)
-    return [_config(args, k, recipe(k)) for k in kinds]
+    out = []
+    for k in kinds:
+        r = recipe(k)
+        if r["finetune"] is None or args.no_finetune or args.init_from is not None:
+            out.append(_config(args, k, r))
+            continue
+        base_runs = Path(args.runs) / BASE_RUNS
+        base = _config(args, k, r, out=base_runs, runs=base_runs)
+        out += [base, _config(args, k, r["finetune"], init_from=base_runs / f"{base.name}.safetensors")]
+    return out
 
 
 def _cond_drop(args: argparse.Namespace, r: dict) -> float | None:
-    """--cond-drop as given, else the recipe's; a fine-tune (--init-from) keeps its checkpoint's own unless the
-    command line asks (as with --film: the recipe describes a sampler trained from scratch)."""
+    """--cond-drop as given, else the recipe's (a recipe's fine-tune stage: its own); a fine-tune of the command
+    line's (--init-from) keeps its checkpoint's own unless the command line asks (as with --film: the recipe
+    describes a sampler trained from scratch)."""
     if args.cond_drop is not None:
         return args.cond_drop
     return None if args.init_from is not None else r["cond_drop"]
@@ -150,11 +186,16 @@ def _views_per_batch(args: argparse.Namespace, r: dict):
     return min(vpb, args.batch_size or r["batch_size"]) if isinstance(vpb, int) else vpb
 
 
-def _config(args: argparse.Namespace, k: str, r: dict) -> TrainConfig:
-    """One kind's run: the command line where it gives a value, else the kind's recipe."""
+def _config(args: argparse.Namespace, k: str, r: dict, out: Path | None = None, runs: Path | None = None,
+            init_from: Path | None = None) -> TrainConfig:
+    """One kind's run (or one stage of it): the command line where it gives a value, else the recipe's entry
+    `r`; `out`/`runs`/`init_from` replace the command line's for a stage of a two-stage recipe."""
+    stage = init_from is not None  # a recipe's fine-tune stage: the architecture is its first stage's
+    init_from = init_from if stage else args.init_from
+    ckpt = Path(out or args.out) / f"{model_kind(k).checkpoint}.safetensors"
     return TrainConfig(model=k, data=args.data, sets=tuple(s for s in args.sets.split(",") if s),
                        protocol=args.evaluator_protocol if k in CLASSIFIER_KINDS else args.protocol,
-                       out=args.out, runs=args.runs, steps=args.steps or r["steps"],
+                       out=out or args.out, runs=runs or args.runs, steps=args.steps or r["steps"],
                        batch_size=args.batch_size or r["batch_size"], lr=args.lr or r["lr"],
                        weight_decay=args.weight_decay,
                        lr_schedule=args.lr_schedule or r["lr_schedule"],
@@ -166,13 +207,16 @@ def _config(args: argparse.Namespace, k: str, r: dict) -> TrainConfig:
                        seed=args.seed,
                        classifier_sources=tuple(s for s in args.evaluator_sources.split(",") if s),
                        generator_sources=tuple(s for s in args.generator_sources.split(",") if s),
-                       init_from=args.init_from, table_clear=args.table_clear and k not in CLASSIFIER_KINDS,
+                       init_from=init_from, table_clear=args.table_clear and k not in CLASSIFIER_KINDS,
                        val_fraction=args.val_fraction, val_every=args.val_every, save_every=args.save_every,
-                       resume=args.resume, device=args.device, paper_size=args.paper_size,
-                       width=args.width if k in SAMPLER_KINDS else None,
-                       num_blocks=args.blocks if k in SAMPLER_KINDS else None,
+                       # a stage's --resume is decided when it starts (_resumed); a first stage that never
+                       # saved starts afresh
+                       resume=args.resume and not stage and (out is None or ckpt.exists()),
+                       device=args.device, paper_size=args.paper_size and not stage,
+                       width=args.width if k in SAMPLER_KINDS and not stage else None,
+                       num_blocks=args.blocks if k in SAMPLER_KINDS and not stage else None,
                        cond_drop=_cond_drop(args, r) if k in SAMPLER_KINDS else None,
-                       film=(args.film if args.film is not None else r["film"] and args.init_from is None)
+                       film=(args.film if args.film is not None else r["film"] and init_from is None)
                        and k in SAMPLER_KINDS,
                        views_per_batch=_views_per_batch(args, r),
                        progress=not args.no_progress, tensorboard=not args.no_tensorboard)
@@ -196,7 +240,7 @@ def main(argv: list[str] | None = None, source=None) -> int:
     torch.set_num_threads(args.threads)
     for cfg in cfgs:
         try:
-            result = train(cfg, source=source, command=command)
+            result = train(_resumed(cfg, args.resume), source=source, command=command)
         except (FileNotFoundError, ValueError) as e:
             print(f"error ({cfg.model}): {e}", file=sys.stderr)
             return 1
@@ -204,6 +248,24 @@ def main(argv: list[str] | None = None, source=None) -> int:
             shown = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in result.metrics.items()}
             print(f"{cfg.model}: {result.steps} steps -> {result.checkpoint} {shown}")
     return 0
+
+
+def _resumed(cfg: TrainConfig, resume: bool) -> TrainConfig:
+    """A recipe's fine-tune stage under --resume: continued where its checkpoint in --out started from this
+    first stage's weights (the same SHA-256), else started afresh from them."""
+    if not (resume and cfg.init_from is not None and cfg.resume is False):
+        return cfg
+    import dataclasses
+
+    from dexgrasp_system.models.checkpoint import load_checkpoint, sha256_file
+
+    ckpt = Path(cfg.out) / f"{cfg.name}.safetensors"
+    if not ckpt.exists():
+        return cfg
+    started = (load_checkpoint(ckpt, family=cfg.kind.family).provenance.get("init_from") or {})
+    if started.get("weights_sha256") != sha256_file(Path(cfg.init_from)):
+        return cfg
+    return dataclasses.replace(cfg, init_from=None, resume=True)
 
 
 if __name__ == "__main__":

@@ -30,10 +30,13 @@
 # - cond_drop 0.15: each view's BPS is replaced by a learned null condition with probability 0.15, so that planning
 #   can use classifier-free guidance (PlannerConfig.guidance_scale). This recipe from scratch (30000 steps, 41 min)
 #   held 46.6 % on bench fidelity at w 1.5 (FiLM sampler without the null: 40.6 %) and 37.9 % strict on all test +
-#   egad_like objects (37.0 %). The shipped sampler is the FiLM sampler of the recipe before the 32-view batches,
-#   fine-tuned 4000 steps with --cond-drop 0.15 --lr 3e-4 (50.3 %, 41.2 %; README "Classifier-free guidance").
-sampler: {steps: 30000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true, views_per_batch: 32,
-          cond_drop: 0.15}
+#   egad_like objects (37.0 %). The FiLM sampler of the recipe before the 32-view batches (20000 steps, grasps
+#   drawn uniformly), fine-tuned 4000 steps with --cond-drop 0.15 --lr 3e-4 in 32-view batches, held more (50.3 %,
+#   41.2 %; README "Classifier-free guidance"), and ships; so that is the recipe: two stages, the first to
+#   --runs/base/, the fine-tune (`finetune`, the first stage's entry with these keys replaced) from its weights.
+sampler: {steps: 20000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true,
+          views_per_batch: null,
+          finetune: {steps: 4000, lr: 3.0e-4, cond_drop: 0.15, views_per_batch: 32}}
 # - sampler-pn2: the same diffusion recipe as DexS-BPS (x0 prediction, cosine lr, dropout 0, FiLM from the mean of
 #   the PointNet++ tokens), so that Table II compares the encoders, not two recipes; 4 clouds per batch. On the
 #   whole split: 47 min on one core beside three jobs, x0 L1 train/val 0.158/0.162, 16.2 % strict on unseen objects.
