@@ -264,22 +264,33 @@ def test_width_and_blocks_size_the_sampler_only():
     with pytest.raises(ValueError, match="must be > 0"):
         TrainConfig(model="sampler", num_blocks=0)
     # `--model all --width 512` sizes the samplers and leaves the other models alone
-    by_kind = {c.model: c for c in configs(parse_args(["--model", "all", "--width", "384"]))}
+    runs = configs(parse_args(["--model", "all", "--width", "384"]))
+    by_kind = _first_stages(runs)
     assert by_kind["sampler"].width == 384 and by_kind["evaluator"].width is None
+    # the recipe's fine-tune stage takes its first stage's architecture, so it gives none of its own
+    assert [c.width for c in runs if c.model == "sampler"] == [384, None]
+
+
+def _first_stages(runs) -> dict:
+    """{kind: its first run}: a two-stage recipe's first stage, where the architecture is chosen."""
+    out = {}
+    for c in runs:
+        out.setdefault(c.model, c)
+    return out
 
 
 def test_film_conditions_the_samplers_only_from_the_recipe_or_the_command_line(tmp_path):
     from dexgrasp_system.train.__main__ import configs, parse_args
     from dexgrasp_system.train.config import default_model_config
 
-    by_kind = {c.model: c for c in configs(parse_args(["--model", "all"]))}
+    by_kind = _first_stages(configs(parse_args(["--model", "all"])))
     assert by_kind["sampler"].film is True  # recipe.yaml's DexS-BPS
     assert by_kind["sampler-pn2"].film is True  # recipe.yaml gives DexS-PN2 the same recipe
     assert by_kind["evaluator"].film is False
     assert default_model_config(by_kind["sampler"]).film is True
     assert default_model_config(TrainConfig(model="sampler")).film is False  # the model config's own default
-    no = {c.model: c for c in configs(parse_args(["--model", "sampler", "--no-film"]))}
-    assert no["sampler"].film is False
+    no = configs(parse_args(["--model", "sampler", "--no-film"]))
+    assert [c.film for c in no] == [False, False]
     # a fine-tune takes its checkpoint's architecture: the recipe's film yields, an explicit --film is refused
     tuned = configs(parse_args(["--model", "sampler", "--init-from", str(tmp_path / "x.safetensors")]))[0]
     assert tuned.film is False
@@ -306,11 +317,14 @@ def test_cond_drop_comes_from_the_recipe_for_a_fresh_sampler_and_the_command_lin
                                                                                                     monkeypatch):
     import dexgrasp_system.train.__main__ as cli
 
-    by_kind = {c.model: c for c in cli.configs(cli.parse_args(["--model", "all"]))}
-    assert by_kind["sampler"].cond_drop == cli.recipe("sampler")["cond_drop"] > 0
+    runs = cli.configs(cli.parse_args(["--model", "all"]))
+    base, tuned = [c for c in runs if c.model == "sampler"]  # the recipe's two stages: the null comes second
+    assert base.cond_drop is None and tuned.cond_drop == cli.recipe("sampler")["finetune"]["cond_drop"] > 0
+    by_kind = _first_stages(runs)
     assert by_kind["sampler-pn2"].cond_drop is None  # no null condition for the PointNet++ encoder
     assert all(by_kind[k].cond_drop is None for k in by_kind if k not in ("sampler", "sampler-pn2"))
-    assert cli.configs(cli.parse_args(["--model", "sampler", "--cond-drop", "0.3"]))[0].cond_drop == 0.3
+    assert [c.cond_drop for c in cli.configs(cli.parse_args(["--model", "sampler", "--cond-drop", "0.3"]))] == [0.3,
+                                                                                                          0.3]
     init = ["--init-from", str(tmp_path / "x.safetensors")]
     assert cli.configs(cli.parse_args(["--model", "sampler", *init]))[0].cond_drop is None  # keeps its own
     assert cli.configs(cli.parse_args(["--model", "sampler", *init, "--cond-drop", "0.1"]))[0].cond_drop == 0.1
@@ -326,13 +340,17 @@ def test_cond_drop_comes_from_the_recipe_for_a_fresh_sampler_and_the_command_lin
 def test_views_per_batch_comes_from_the_recipe_or_the_command_line(tmp_path, monkeypatch):
     import dexgrasp_system.train.__main__ as cli
 
-    by_kind = {c.model: c for c in cli.configs(cli.parse_args(["--model", "all"]))}
-    assert by_kind["sampler"].views_per_batch == cli.recipe("sampler")["views_per_batch"] == 32
+    runs = cli.configs(cli.parse_args(["--model", "all"]))
+    # the sampler's first stage draws grasps uniformly, its fine-tune from 32 views a batch
+    assert [c.views_per_batch for c in runs if c.model == "sampler"] == [None, 32]
+    assert cli.recipe("sampler")["finetune"]["views_per_batch"] == 32
+    by_kind = _first_stages(runs)
     assert by_kind["sampler-pn2"].views_per_batch == 4  # no recipe entry: the kind's own (registry)
     assert by_kind["evaluator"].views_per_batch is None  # uniform grasps
-    assert cli.configs(cli.parse_args(["--model", "sampler", "--views-per-batch", "8"]))[0].views_per_batch == 8
+    assert [c.views_per_batch for c in cli.configs(cli.parse_args(["--model", "sampler", "--views-per-batch", "8"]))
+            ] == [8, 8]
     # a batch smaller than the recipe's views: one view per grasp; an explicit value is checked, not clipped
-    assert cli.configs(cli.parse_args(["--model", "sampler", "--batch-size", "4"]))[0].views_per_batch == 4
+    assert cli.configs(cli.parse_args(["--model", "sampler", "--batch-size", "4"]))[1].views_per_batch == 4
     with pytest.raises(ValueError, match="views_per_batch"):
         cli.configs(cli.parse_args(["--model", "sampler", "--batch-size", "4", "--views-per-batch", "5"]))
     with pytest.raises(ValueError, match="views_per_batch"):
@@ -471,5 +489,5 @@ def test_a_fine_tune_gains_the_null_keeps_every_weight_and_its_inits_validation_
     resumed = train(cfg(tmp_path / "b", prediction="sample", steps=2, lr=1e-30, resume=True, seed=11,
                         val_fraction=0.5), source=source)
     assert load_checkpoint(resumed.checkpoint).provenance["dataset"]["val_objects"] == held
-    c, = configs(parse_args(["--model", "sampler", "--cond-drop", "0.15"]))
+    c, = configs(parse_args(["--model", "sampler", "--cond-drop", "0.15", "--no-finetune"]))
     assert c.cond_drop == 0.15
