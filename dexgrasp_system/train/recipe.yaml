@@ -34,6 +34,9 @@
 #   drawn uniformly), fine-tuned 4000 steps with --cond-drop 0.15 --lr 3e-4 in 32-view batches, held more (50.3 %,
 #   41.2 %; README "Classifier-free guidance"), and ships; so that is the recipe: two stages, the first to
 #   --runs/base/, the fine-tune (`finetune`, the first stage's entry with these keys replaced) from its weights.
+#   Made again with it on the dataset 437f73e0 (2026-12-24; 62 + 6.6 min on one core beside a bench): 41.3 % strict
+#   on all test + egad_like objects against the shipped sampler's 41.2 % (paired by object -14 of 6760 grasps,
+#   standard error 50), bench fidelity 46.6 % / 0.52 cm against 50.3 % / 0.58 (-12 of 320, standard error 14).
 sampler: {steps: 20000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true,
           views_per_batch: null,
           finetune: {steps: 4000, lr: 3.0e-4, cond_drop: 0.15, views_per_batch: 32}}
