@@ -291,6 +291,8 @@ def test_film_conditions_the_samplers_only_from_the_recipe_or_the_command_line(t
     assert default_model_config(TrainConfig(model="sampler")).film is False  # the model config's own default
     no = configs(parse_args(["--model", "sampler", "--no-film"]))
     assert [c.film for c in no] == [False, False]
+    # an explicit --film sizes the recipe's first stage; its fine-tune stage takes that architecture
+    assert [c.film for c in configs(parse_args(["--model", "sampler", "--film"]))] == [True, False]
     # a fine-tune takes its checkpoint's architecture: the recipe's film yields, an explicit --film is refused
     tuned = configs(parse_args(["--model", "sampler", "--init-from", str(tmp_path / "x.safetensors")]))[0]
     assert tuned.film is False

@@ -217,7 +217,7 @@ def _config(args: argparse.Namespace, k: str, r: dict, out: Path | None = None, 
                        num_blocks=args.blocks if k in SAMPLER_KINDS and not stage else None,
                        cond_drop=_cond_drop(args, r) if k in SAMPLER_KINDS else None,
                        film=(args.film if args.film is not None else r["film"] and init_from is None)
-                       and k in SAMPLER_KINDS,
+                       and k in SAMPLER_KINDS and not stage,
                        views_per_batch=_views_per_batch(args, r),
                        progress=not args.no_progress, tensorboard=not args.no_tensorboard)
 
