@@ -1,7 +1,7 @@
 # Per-model training length and learning rate for `make train` (python -m dexgrasp_system.train);
 # --steps / --lr on the command line override them for every model of the run.
-# Sized so that `make train` finishes in about an hour on this project's 2-core CPU machine
-# (one process, one torch thread). Measured, on the committed dataset:
+# Sized for this project's 2-core CPU machine (one process, one torch thread); `make train` of all seven models
+# takes several hours there (the sampler's two stages about 69 min). Measured, on the committed dataset:
 # - sampler: lr 1e-3 reached train/val eps-loss 0.507/0.538 at 1500 steps; lr 1e-4 0.547/0.553 at 2000.
 # - sampler-pn2: ~0.3 s per step (4 clouds per batch through PointNet++, ~0.5 s beside other jobs), so fewer steps.
 # - evaluators overfit the small dataset (val loss rising after ~1000 steps at lr 1e-4).
