@@ -209,7 +209,7 @@ def _config(args: argparse.Namespace, k: str, r: dict, out: Path | None = None, 
                        generator_sources=tuple(s for s in args.generator_sources.split(",") if s),
                        init_from=init_from, table_clear=args.table_clear and k not in CLASSIFIER_KINDS,
                        val_fraction=args.val_fraction, val_every=args.val_every, save_every=args.save_every,
-                       # a stage's --resume is decided when it starts (_resumed); a first stage that never
+                       # a stage's --resume is decided when it starts (starts.resumed_stage); a first stage that never
                        # saved starts afresh
                        resume=args.resume and not stage and (out is None or ckpt.exists()),
                        device=args.device, paper_size=args.paper_size and not stage,
@@ -225,6 +225,7 @@ def _config(args: argparse.Namespace, k: str, r: dict, out: Path | None = None, 
 def main(argv: list[str] | None = None, source=None) -> int:
     """Runs the CLI; `source` (a view source, see train/data.py) replaces the dataset, for tests."""
     from dexgrasp_system.train.loops import train
+    from dexgrasp_system.train.starts import resumed_stage
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     args = parse_args(argv)
@@ -240,7 +241,7 @@ def main(argv: list[str] | None = None, source=None) -> int:
     torch.set_num_threads(args.threads)
     for cfg in cfgs:
         try:
-            result = train(_resumed(cfg, args.resume), source=source, command=command)
+            result = train(resumed_stage(cfg, args.resume), source=source, command=command)
         except (FileNotFoundError, ValueError) as e:
             print(f"error ({cfg.model}): {e}", file=sys.stderr)
             return 1
@@ -248,24 +249,6 @@ def main(argv: list[str] | None = None, source=None) -> int:
             shown = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in result.metrics.items()}
             print(f"{cfg.model}: {result.steps} steps -> {result.checkpoint} {shown}")
     return 0
-
-
-def _resumed(cfg: TrainConfig, resume: bool) -> TrainConfig:
-    """A recipe's fine-tune stage under --resume: continued where its checkpoint in --out started from this
-    first stage's weights (the same SHA-256), else started afresh from them."""
-    if not (resume and cfg.init_from is not None and cfg.resume is False):
-        return cfg
-    import dataclasses
-
-    from dexgrasp_system.models.checkpoint import load_checkpoint, sha256_file
-
-    ckpt = Path(cfg.out) / f"{cfg.name}.safetensors"
-    if not ckpt.exists():
-        return cfg
-    started = (load_checkpoint(ckpt, family=cfg.kind.family).provenance.get("init_from") or {})
-    if started.get("weights_sha256") != sha256_file(Path(cfg.init_from)):
-        return cfg
-    return dataclasses.replace(cfg, init_from=None, resume=True)
 
 
 if __name__ == "__main__":

@@ -59,6 +59,21 @@ def load_init(config: TrainConfig):
     return model.train(), ck.normalizer, ck.bps, note, recorded_val_objects(ck)
 
 
+def resumed_stage(config: TrainConfig, resume: bool) -> TrainConfig:
+    """A recipe's fine-tune stage (``init_from`` its first stage's weights) under ``--resume``: continued when
+    its checkpoint in ``out`` started from those weights as they are now (the same SHA-256), else started afresh
+    from them. Any other run is returned as it is."""
+    if not (resume and config.init_from is not None):
+        return config
+    ckpt = Path(config.out) / f"{config.name}.safetensors"
+    if not ckpt.exists():
+        return config
+    started = load_checkpoint(ckpt, family=config.kind.family).provenance.get("init_from") or {}
+    if started.get("weights_sha256") != sha256_file(Path(config.init_from)):
+        return config
+    return dataclasses.replace(config, init_from=None, resume=True)
+
+
 def recorded_val_objects(ck) -> list[str] | None:
     """The validation objects a checkpoint's provenance records, or None when it records none."""
     val = (ck.provenance.get("dataset") or {}).get("val_objects")
