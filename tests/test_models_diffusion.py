@@ -12,6 +12,7 @@ from dexgrasp_system.models.diffusion import (
     make_scheduler,
     posterior_variance,
     sample,
+    skip_coefficients,
     training_loss,
 )
 
@@ -153,6 +154,71 @@ def test_x0_prediction_targets_the_clean_grasp_and_samples_land_on_it():
         torch.testing.assert_close(out, x_star.expand(6, -1), atol=atol, rtol=0)
     with pytest.raises(ValueError, match="prediction"):
         DiffusionConfig(prediction="v")
+
+
+class _SkipOracle(_ConstantDenoiser):
+    """A skip-prediction network that knows the one clean grasp: F = (x_star - a(t) x_t) / c_out(t), so that the
+    skip's x0_hat is x_star at every t; `scale` multiplies F (an F error of (scale - 1) F)."""
+
+    def __init__(self, x_star, config, scale=1.0):
+        super().__init__(x_star)
+        self.abar, self.sigma_data, self.scale = make_scheduler("ddpm", config).alphas_cumprod, config.sigma_data, scale
+
+    def forward(self, x_t, t, condition, cloud_index=None):
+        return self.denoise(x_t, t, None, None)
+
+    def denoise(self, x_t, t, cache, cloud_index):
+        a, c_out = skip_coefficients(self.abar[t].unsqueeze(1).to(x_t), self.sigma_data)
+        return self.scale * (self.value - a * x_t) / c_out
+
+
+def test_skip_coefficients_follow_karras_preconditioning_in_vp_form():
+    # independent reference: for data x0 ~ N(0, sd^2) and y = x_t / sqrt(abar) = x0 + sigma n, the skip makes F's
+    # target (x0 - c_skip y) / c_out of unit variance, and c_skip minimises the variance of x0 - c_skip y
+    sd = 0.5
+    g = gen(4)
+    for abar in (0.9997, 0.92, 0.60):
+        abar_t = torch.tensor(abar, dtype=torch.float64)
+        x0 = sd * torch.randn(200_000, generator=g, dtype=torch.float64)
+        x_t = abar_t.sqrt() * x0 + (1 - abar_t).sqrt() * torch.randn(200_000, generator=g, dtype=torch.float64)
+        a, c_out = skip_coefficients(abar_t, sd)
+        target = (x0 - a * x_t) / c_out
+        assert float(target.std()) == pytest.approx(1.0, rel=0.01)
+        best = float((x0 * x_t).mean() / (x_t * x_t).mean())  # least squares x0 ~ k x_t
+        assert float(a) == pytest.approx(best, rel=0.02)
+    # at low noise the skip passes x_t through and F barely matters; at t = 1 of the published schedule c_out ~ 0.017
+    a1, c1 = skip_coefficients(make_scheduler("ddpm").alphas_cumprod[1].double(), sd)
+    assert float(a1) == pytest.approx(1.0, abs=2e-3) and float(c1) == pytest.approx(0.017, abs=1e-3)
+    with pytest.raises(ValueError, match="sigma_data"):
+        DiffusionConfig(sigma_data=0.0)
+
+
+@pytest.mark.parametrize("prediction", ["skip", "skip_edm"])
+def test_skip_predictions_train_on_x0_or_F_and_sample_through_the_skip(prediction):
+    config = DiffusionConfig(prediction=prediction)
+    x_star = torch.linspace(-0.5, 0.5, 25)[None]
+    cond = torch.zeros(2, K)
+    x0 = x_star.expand(6, -1).clone()
+    assert make_scheduler("ddpm", config).config.prediction_type == "sample"  # the scheduler reads x0_hat
+    exact = _SkipOracle(x_star, config)
+    assert float(training_loss(exact, x0, cond[:1].expand(6, -1), gen(0), config=config)) == pytest.approx(0, abs=1e-6)
+    # an F that is 10 % off: "skip" weighs the error as it reaches x0 (c_out |F| / 10), "skip_edm" in F's units
+    off = _SkipOracle(x_star, config, scale=1.1)
+    g2 = gen(5)
+    t = torch.randint(0, 100, (6,), generator=g2)
+    noise = torch.randn((6, 25), generator=g2)
+    abar_t = make_scheduler("ddpm").alphas_cumprod[t].unsqueeze(1)
+    x_t = abar_t.sqrt() * x0 + (1 - abar_t).sqrt() * noise
+    F = off.denoise(x_t, t, None, None) / 1.1
+    a, c_out = skip_coefficients(abar_t, config.sigma_data)
+    expect = (0.1 * F).abs() * (1 if prediction == "skip_edm" else c_out)
+    assert float(training_loss(off, x0, cond[:1].expand(6, -1), gen(5), config=config)) == pytest.approx(
+        float(expect.mean()), rel=1e-5)
+    # every sampler, with the oracle, ends on x_star (through the skip, with and without guidance)
+    for kind in ("ddpm", *FEW_STEP_SCHEDULERS):
+        out = sample(exact, cond, 3, kind, generator=gen(2), config=config)
+        atol = 6 * DiffusionConfig().beta_start ** 0.5 if kind == "deis" else 1e-4
+        torch.testing.assert_close(out, x_star.expand(6, -1), atol=atol, rtol=0)
 
 
 @pytest.mark.parametrize("scheduler", ["dpm", "dpmk", "unipc", "deis", "ddimt", "sde", "ddpms"])

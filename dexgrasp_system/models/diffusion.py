@@ -31,8 +31,16 @@ LossKind = Literal["l1", "l2"]
 # What the network predicts: the noise eps (published) or the clean grasp x0 ("sample"). x0 fits the
 # training objects far better here (tools/fidelity_probes: strict 25-57 % vs 12-39 % per object): at low
 # noise an eps target asks the network to amplify millimetre offsets by 1/sigma_t.
-PredictionKind = Literal["epsilon", "sample"]
-PREDICTION_KINDS: tuple[str, ...] = ("epsilon", "sample")
+# "skip" and "skip_edm": x0 through a skip connection (Karras et al. 2022's preconditioning, written for the VP
+# process): x0_hat = c_skip(t) x_t / sqrt(abar_t) + c_out(t) F, F the network's output (`skip_coefficients`). A
+# plain x0 network must copy x_t through its layers to say "this grasp is already clean", and it cannot to the
+# millimetre: the shipped sampler's one-shot estimate at t = 1 is 0.79 cm from the positive it was handed, worse
+# than the noise's own 0.55 (tools/fidelity_probes/lowt_probe.py, bench_results/fidelity_lowt.md). With the skip,
+# F's error reaches x0 scaled by c_out, 0.017 at t = 1. "skip" measures the loss on x0 (as "sample" does);
+# "skip_edm" on F itself (the error over c_out: every timestep's target of unit variance, EDM's weighting).
+PredictionKind = Literal["epsilon", "sample", "skip", "skip_edm"]
+PREDICTION_KINDS: tuple[str, ...] = ("epsilon", "sample", "skip", "skip_edm")
+SKIP_PREDICTIONS: tuple[str, ...] = ("skip", "skip_edm")
 # guidance_fn(x_t (B, G), t (int timestep)) -> delta (B, G), added after each step (see `sample`).
 GuidanceFn = Callable[[torch.Tensor, int], torch.Tensor]
 
@@ -44,13 +52,17 @@ class DiffusionConfig:
     beta_end: float = 1e-2
     loss: LossKind = "l1"  # the public scripts train with L1; the paper writes L2
     prediction: PredictionKind = "epsilon"
+    # the skip predictions' data scale (normalised units): the strict positives' per-coordinate std is 0.35
+    # (translation / 0.2 m), 0.57 (rot6d), 0.25-0.45 (joints scaled to [-1, 1]), 0.45 over all (51 train objects,
+    # 14380 grasps); 0.5 as in Karras et al.
+    sigma_data: float = 0.5
     ddim_steps: int = 20  # default num_inference_steps for scheduler="ddim"
     # Normalised grasps lie roughly in [-1, 1] but translations may exceed it: no clipping by default.
     clip_sample: bool = False
 
     def __post_init__(self):
         check_positive(num_train_timesteps=self.num_train_timesteps, beta_start=self.beta_start,
-                       ddim_steps=self.ddim_steps)
+                       ddim_steps=self.ddim_steps, sigma_data=self.sigma_data)
         if not self.beta_end > self.beta_start:
             raise ValueError(f"{self.beta_end=} must exceed {self.beta_start=}")
         if self.loss not in ("l1", "l2"):
@@ -74,7 +86,8 @@ def make_scheduler(kind: SchedulerKind = "ddpm", config: DiffusionConfig | None 
     config = config or DiffusionConfig()
     d = _diffusers()
     common = dict(num_train_timesteps=config.num_train_timesteps, beta_start=config.beta_start,
-                  beta_end=config.beta_end, beta_schedule="linear", prediction_type=config.prediction,
+                  beta_end=config.beta_end, beta_schedule="linear",
+                  prediction_type="epsilon" if config.prediction == "epsilon" else "sample",
                   clip_sample=config.clip_sample)
     if kind in ("ddpm", "ddpms"):
         return d.DDPMScheduler(variance_type="fixed_small", **common)
@@ -91,10 +104,32 @@ def make_scheduler(kind: SchedulerKind = "ddpm", config: DiffusionConfig | None 
     raise ValueError(f"scheduler {kind=} must be one of 'ddpm', {', '.join(map(repr, FEW_STEP_SCHEDULERS))}")
 
 
+def skip_coefficients(abar_t: torch.Tensor, sigma_data: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """(a, c_out) with x0_hat = a x_t + c_out F for the skip predictions at abar_t (any shape).
+
+    In the VP process x_t / sqrt(abar) = x0 + sigma n with sigma^2 = (1 - abar) / abar; Karras et al.'s c_skip =
+    sigma_d^2 / (sigma^2 + sigma_d^2) and c_out = sigma sigma_d / sqrt(sigma^2 + sigma_d^2) make F's target
+    (x0 - c_skip x_t / sqrt(abar)) / c_out of unit variance for data of std sigma_d; a = c_skip / sqrt(abar).
+    """
+    s2 = (1 - abar_t) / abar_t
+    c_skip = sigma_data**2 / (s2 + sigma_data**2)
+    c_out = s2.sqrt() * sigma_data / (s2 + sigma_data**2).sqrt()
+    return c_skip / abar_t.sqrt(), c_out
+
+
+def clean_estimate(out: torch.Tensor, x_t: torch.Tensor, abar_t: torch.Tensor, config: DiffusionConfig) -> torch.Tensor:
+    """The network's output as the scheduler reads it: x0_hat for the skip predictions (abar_t broadcast
+    against x_t), else the output unchanged (eps or x0)."""
+    if config.prediction not in SKIP_PREDICTIONS:
+        return out
+    a, c_out = skip_coefficients(abar_t, config.sigma_data)
+    return a * x_t + c_out * out
+
+
 def training_loss(model, x0: torch.Tensor, condition: torch.Tensor, generator: torch.Generator | None = None,
                   cloud_index: torch.Tensor | None = None, config: DiffusionConfig | None = None) -> torch.Tensor:
-    """Mean L1 (or L2) between the true and predicted eps (or x0, for prediction="sample") at uniformly
-    drawn timesteps.
+    """Mean L1 (or L2) between the true and predicted eps (or x0, for prediction="sample" and "skip"; F's
+    target, for "skip_edm") at uniformly drawn timesteps.
 
     x0 (B, G) normalised grasps; condition: BPS (B_c, K) or clouds (B_c, N, 3); cloud_index (B,)
     long maps each grasp to its condition row (default: one row per grasp).
@@ -106,7 +141,13 @@ def training_loss(model, x0: torch.Tensor, condition: torch.Tensor, generator: t
     noise = torch.randn(x0.shape, generator=generator, dtype=x0.dtype, device=x0.device)
     x_t = sched.add_noise(x0, noise, t)
     out = model(x_t, t, condition, cloud_index)
-    err = out - (noise if config.prediction == "epsilon" else x0)
+    if config.prediction in SKIP_PREDICTIONS:
+        abar_t = sched.alphas_cumprod.to(x0)[t].unsqueeze(1)
+        err = clean_estimate(out, x_t, abar_t, config) - x0
+        if config.prediction == "skip_edm":
+            err = err / skip_coefficients(abar_t, config.sigma_data)[1]
+    else:
+        err = out - (noise if config.prediction == "epsilon" else x0)
     return err.abs().mean() if config.loss == "l1" else (err**2).mean()
 
 
@@ -166,6 +207,7 @@ def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: Scheduler
     if init_noise_scale != 1.0:
         x = x * init_noise_scale
     sched.set_timesteps(num_inference_steps, device=device)
+    abar = sched.alphas_cumprod.to(device)
     for t in sched.timesteps:
         t_int = int(t)
         tt = torch.full((len(both_index),), t_int, dtype=torch.long, device=device)
@@ -173,6 +215,7 @@ def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: Scheduler
         if guided:
             eps, eps_null = eps[:B], eps[B:]
             eps = eps_null + guidance_scale * (eps - eps_null)
+        eps = clean_estimate(eps, x, abar[t_int], config)  # the skip predictions' x0 (linear in F: after guidance)
         x_prev = (sched.step(eps, t, x, generator=generator) if takes_generator else sched.step(eps, t, x)).prev_sample
         if guidance_fn is not None:
             with torch.enable_grad():

@@ -191,7 +191,7 @@ def _with_trained_schedule(config: PlannerConfig | None, trained: dict | None, w
         schedule = config_from_dict(DiffusionConfig, trained)
     except (TypeError, ValueError) as e:
         raise ValueError(f"checkpoint {where}: unreadable noise schedule in its provenance: {e}") from e
-    keys = ("num_train_timesteps", "beta_start", "beta_end", "prediction")
+    keys = ("num_train_timesteps", "beta_start", "beta_end", "prediction", "sigma_data")
     asked, default, used = ({k: getattr(c, k) for k in keys} for c in (config.diffusion, DiffusionConfig(), schedule))
     if asked != default and asked != used:
         raise ValueError(f"checkpoint {where} was trained with the noise schedule {used}, the planner config "
