@@ -435,6 +435,18 @@ def test_init_from_starts_at_step_0_from_the_checkpoints_weights_and_records_it(
     # a different noise target, an architecture override or --resume with it: refused before any work
     with pytest.raises(ValueError, match="diffusion"):
         train(cfg(tmp_path / "c", prediction="epsilon", init_from=first.checkpoint), source=source)
+    # a checkpoint from before DiffusionConfig.sigma_data (the shipped ones) records no such field: its default
+    sidecar = first.checkpoint.with_suffix(".json")
+    meta = json.loads(sidecar.read_text())
+    del meta["provenance"]["diffusion"]["sigma_data"]
+    sidecar.write_text(json.dumps(meta))
+    older = train(cfg(tmp_path / "d", prediction="sample", steps=1, lr=1e-30, init_from=first.checkpoint),
+                  source=source, command="d")
+    assert load_checkpoint(older.checkpoint).provenance["init_from"]["steps"] == 3
+    meta["provenance"]["diffusion"]["sigma_data"] = 0.25  # ... but one trained under another is refused
+    sidecar.write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="diffusion"):
+        train(cfg(tmp_path / "e", prediction="sample", init_from=first.checkpoint), source=source)
     with pytest.raises(ValueError, match="architecture"):
         cfg(tmp_path, width=64, init_from=first.checkpoint)
     with pytest.raises(ValueError, match="exclude"):

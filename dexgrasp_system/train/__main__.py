@@ -58,7 +58,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="default: per model, recipe.yaml (plateau for the evaluators and FFHNet)")
     p.add_argument("--dropout", type=float, default=None, help="model dropout (default: per model, recipe.yaml)")
     p.add_argument("--prediction", default=None, choices=list(PREDICTION_KINDS),
-                   help="samplers: predict the noise or the clean grasp x0 (default: recipe.yaml)")
+                   help="samplers: predict the noise, the clean grasp x0, or x0 through a skip connection (skip: loss "
+                        "on x0; skip_edm: loss on the network's output; models/diffusion.py) (default: recipe.yaml)")
     p.add_argument("--evaluator-protocol", default="strict", choices=list(LABEL_PROTOCOLS),
                    help="label protocol the evaluators learn to predict (default: %(default)s; under the "
                         "lenient dexdiffuser protocol ~94%% of the committed grasps are positive)")

@@ -12,6 +12,8 @@ from torch import nn
 
 from dexgrasp_system import paths
 from dexgrasp_system.models.checkpoint import load_checkpoint, sha256_file
+from dexgrasp_system.models.diffusion import DiffusionConfig
+from dexgrasp_system.models.layers import config_from_dict
 from dexgrasp_system.train.config import TrainConfig
 
 
@@ -44,6 +46,8 @@ def load_init(config: TrainConfig):
         raise ValueError(f"--init-from: checkpoint '{path}' lacks its normaliser or BPS basis")
     if config.kind.role == "diffusion":
         theirs = ck.provenance.get("diffusion")
+        if isinstance(theirs, dict):  # an older checkpoint lacks the newer fields: they take their defaults
+            theirs = dataclasses.asdict(config_from_dict(DiffusionConfig, theirs))
         ours = dataclasses.asdict(config.diffusion)
         if theirs != ours:
             raise ValueError(f"--init-from: checkpoint '{path}' was trained under the diffusion {theirs}, this run "
