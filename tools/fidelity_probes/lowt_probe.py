@@ -22,7 +22,7 @@ torch.set_num_threads(1)
 from dexgrasp_system.bench.fidelity import DEFAULT_OBJECTS, SOURCES  # noqa: E402
 from dexgrasp_system.data.loader import GraspDataset  # noqa: E402
 from dexgrasp_system.grasp.representation import P_SLICE, Q_SLICE  # noqa: E402
-from dexgrasp_system.models.diffusion import make_scheduler  # noqa: E402
+from dexgrasp_system.models.diffusion import clean_estimate, make_scheduler  # noqa: E402
 from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR, GraspPlanner, _key  # noqa: E402
 from dexgrasp_system.train.data import build_table  # noqa: E402
 
@@ -74,7 +74,8 @@ def main() -> None:
         out = model.denoise(torch.cat([xt, xt]) if guided else xt, torch.cat([tt, tt]) if guided else tt, cache, ci)
         if guided:
             out = out[len(xt):] + w * (out[:len(xt)] - out[len(xt):])
-        x_hat = out if pred == "sample" else (xt - (1 - at).sqrt() * out) / at.sqrt()
+        out = clean_estimate(out, xt, at, planner.config.diffusion)  # the skip predictions' x0; else unchanged
+        x_hat = (xt - (1 - at).sqrt() * out) / at.sqrt() if pred == "epsilon" else out
         exact = torch.empty_like(x0)
         for r in torch.unique(vr):
             rows = (vr == r).nonzero().squeeze(1)

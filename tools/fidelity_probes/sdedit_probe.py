@@ -28,7 +28,7 @@ torch.set_num_threads(1)
 from dexgrasp_system.bench.fidelity import DEFAULT_OBJECTS, SOURCES, nearest, pose_distances  # noqa: E402
 from dexgrasp_system.data.loader import GraspDataset  # noqa: E402
 from dexgrasp_system.grasp.frames import transform_grasps  # noqa: E402
-from dexgrasp_system.models.diffusion import _scale_step_variance, make_scheduler  # noqa: E402
+from dexgrasp_system.models.diffusion import _scale_step_variance, clean_estimate, make_scheduler  # noqa: E402
 from dexgrasp_system.objects import build_object  # noqa: E402
 from dexgrasp_system.planning.methods import GUIDANCE  # noqa: E402
 from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR, GraspPlanner, _key, orthonormalize_rot6d  # noqa: E402
@@ -51,13 +51,14 @@ def denoise_from(model, config, bps: torch.Tensor, x_t: torch.Tensor, t_start: i
     B = x_t.shape[0]
     index = torch.zeros(B, dtype=torch.long)
     both = torch.cat([index, index + 1]) if guided else index
+    abar = sched.alphas_cumprod
     x = x_t
     for t in sched.timesteps:
         tt = torch.full((len(both),), int(t), dtype=torch.long)
         out = model.denoise(torch.cat([x, x]) if guided else x, tt, cache, both)
         if guided:
             out = out[B:] + w * (out[:B] - out[B:])
-        x = sched.step(out, t, x).prev_sample
+        x = sched.step(clean_estimate(out, x, abar[int(t)], config), t, x).prev_sample
     return x
 
 
@@ -75,6 +76,8 @@ def main() -> None:
     model = planner.models[_key("sampler")].eval()
     cfg = planner.config.diffusion
     w = planner.config.guidance_scale or GUIDANCE["ddpms"]
+    if getattr(model, "null_condition", None) is None:  # a sampler without the null is never guided
+        w = 1.0
     abar = make_scheduler("ddpm", cfg).alphas_cumprod.float()
     ds = GraspDataset(None, ("train",), "strict", sources=SOURCES)
     rows = ["control", *[f"t={t}" for t in levels], "plain"]
