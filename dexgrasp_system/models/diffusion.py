@@ -160,7 +160,8 @@ def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: Scheduler
     """num_grasps normalised grasps per condition row -> x0 (B_c * num_grasps, G), cloud-major order.
 
     Each step, with x_t the current sample and out = model.denoise(x_t, t, cache, cloud_index) (eps, or
-    x0 for prediction="sample": the scheduler knows which):
+    x0 for prediction="sample": the scheduler knows which; for "skip" and "skip_edm", out is first read as x0
+    through the skip, `clean_estimate`):
         x_{t-1} = scheduler.step(out, t, x_t, generator=generator).prev_sample + guidance_fn(x_t, t)
     For DDPM prev_sample = mu_theta(x_t, t) + sigma_t z, so the delta shifts the posterior mean
     (EGD's lambda * g_guide; a guidance_fn that wants the public code's variance factor multiplies
