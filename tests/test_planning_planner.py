@@ -216,6 +216,12 @@ def test_the_planner_samples_under_the_schedule_its_sampler_was_trained_with(tmp
         _with_trained_schedule(PlannerConfig(diffusion=DiffusionConfig(beta_end=0.03)), trained, tmp_path)
     with pytest.raises(ValueError, match="unreadable noise schedule"):
         _with_trained_schedule(None, {"beta_end": 0.02, "warp": 1}, tmp_path)
+    # a skip-trained sampler brings its target and data scale; one recorded before sigma_data takes the default
+    skip = _with_trained_schedule(None, dataclasses.asdict(DiffusionConfig(prediction="skip_edm", sigma_data=0.4)),
+                                  tmp_path)
+    assert (skip.diffusion.prediction, skip.diffusion.sigma_data) == ("skip_edm", 0.4)
+    older = {k: v for k, v in trained.items() if k != "sigma_data"}
+    assert _with_trained_schedule(None, older, tmp_path).diffusion.sigma_data == DiffusionConfig().sigma_data
 
 
 def test_a_broken_optional_checkpoint_disables_only_its_methods(tmp_path, cloud):

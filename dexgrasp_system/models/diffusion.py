@@ -38,6 +38,9 @@ LossKind = Literal["l1", "l2"]
 # than the noise's own 0.55 (tools/fidelity_probes/lowt_probe.py, bench_results/fidelity_lowt.md). With the skip,
 # F's error reaches x0 scaled by c_out, 0.017 at t = 1. "skip" measures the loss on x0 (as "sample" does);
 # "skip_edm" on F itself (the error over c_out: every timestep's target of unit variance, EDM's weighting).
+# Measured (README "Where the last centimetre is lost"): the skip removes the excess at t 1-2 (0.77 -> 0.52 cm),
+# but from t 5 up every network stays about 1 cm off; bench fidelity is level (skip_edm two-stage 47.8 % against
+# x0's 46.6 %) and the unseen sets lose 1.4 points, so the recipe keeps "sample".
 PredictionKind = Literal["epsilon", "sample", "skip", "skip_edm"]
 PREDICTION_KINDS: tuple[str, ...] = ("epsilon", "sample", "skip", "skip_edm")
 SKIP_PREDICTIONS: tuple[str, ...] = ("skip", "skip_edm")
