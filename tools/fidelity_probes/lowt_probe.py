@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
 import torch
 
 torch.set_num_threads(1)
@@ -23,6 +22,7 @@ from dexgrasp_system.bench.fidelity import DEFAULT_OBJECTS, SOURCES  # noqa: E40
 from dexgrasp_system.data.loader import GraspDataset  # noqa: E402
 from dexgrasp_system.grasp.representation import P_SLICE, Q_SLICE  # noqa: E402
 from dexgrasp_system.models.diffusion import clean_estimate, make_scheduler  # noqa: E402
+from dexgrasp_system.planning.methods import GUIDANCE  # noqa: E402
 from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR, GraspPlanner, _key  # noqa: E402
 from dexgrasp_system.train.data import build_table  # noqa: E402
 
@@ -48,7 +48,7 @@ def main() -> None:
     planner = GraspPlanner.from_pretrained(a.weights)
     model = planner.models[_key("sampler")].eval()
     norm = planner.normalizer
-    w = a.guidance if a.guidance is not None else (planner.config.guidance_scale or 1.25)
+    w = a.guidance if a.guidance is not None else (planner.config.guidance_scale or GUIDANCE["ddpms"])
     guided = w != 1.0 and getattr(model, "null_condition", None) is not None
     ds = GraspDataset(None, ("train",), "strict", sources=SOURCES)
     tab = build_table(ds, list(DEFAULT_OBJECTS), planner.bps, norm, positives_only=True)
@@ -93,5 +93,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    np.set_printoptions(precision=3)
     main()
