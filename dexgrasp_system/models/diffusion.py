@@ -199,13 +199,10 @@ def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: Scheduler
     takes_generator = "generator" in inspect.signature(sched.step).parameters  # UniPC is deterministic
     if not 1 <= num_inference_steps <= config.num_train_timesteps:
         raise ValueError(f"{num_inference_steps=} must be in [1, {config.num_train_timesteps}]")
-    guided = guidance_scale != 1.0
     C = condition.shape[0]
-    # guided: the clouds' rows and C null rows in one cache, so that each step is one denoiser call on 2B grasps
-    cache = model.encode_condition(torch.cat([condition, model.null_conditions(C)]) if guided else condition)
+    cache = guided_cache(model, condition, guidance_scale)
     device = cache.context.device
     cloud_index = torch.arange(C, device=device).repeat_interleave(num_grasps)
-    both_index = torch.cat([cloud_index, cloud_index + C]) if guided else cloud_index
     B, G = cloud_index.shape[0], model.config.grasp_dim
     x = torch.randn((B, G), generator=generator, device=device) * sched.init_noise_sigma
     if init_noise_scale != 1.0:
@@ -214,12 +211,7 @@ def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: Scheduler
     abar = sched.alphas_cumprod.to(device)
     for t in sched.timesteps:
         t_int = int(t)
-        tt = torch.full((len(both_index),), t_int, dtype=torch.long, device=device)
-        eps = model.denoise(torch.cat([x, x]) if guided else x, tt, cache, both_index)
-        if guided:
-            eps, eps_null = eps[:B], eps[B:]
-            eps = eps_null + guidance_scale * (eps - eps_null)
-        eps = clean_estimate(eps, x, abar[t_int], config)  # the skip predictions' x0 (linear in F: after guidance)
+        eps = denoiser_output(model, x, t_int, cache, cloud_index, C, guidance_scale, abar[t_int], config)
         x_prev = (sched.step(eps, t, x, generator=generator) if takes_generator else sched.step(eps, t, x)).prev_sample
         if guidance_fn is not None:
             with torch.enable_grad():
@@ -229,6 +221,29 @@ def sample(model, condition: torch.Tensor, num_grasps: int, scheduler: Scheduler
             x_prev = x_prev + delta.detach()
         x = x_prev
     return x
+
+
+def guided_cache(model, condition: torch.Tensor, guidance_scale: float):
+    """The condition cache that `denoiser_output` reads: the C rows of ``condition``, and for classifier-free
+    guidance (w != 1) C learned null rows after them, so that each step is one denoiser call on 2B grasps."""
+    if guidance_scale == 1.0:
+        return model.encode_condition(condition)
+    return model.encode_condition(torch.cat([condition, model.null_conditions(condition.shape[0])]))
+
+
+def denoiser_output(model, x: torch.Tensor, t: int, cache, cloud_index: torch.Tensor, num_clouds: int,
+                    guidance_scale: float, abar_t: torch.Tensor, config: DiffusionConfig) -> torch.Tensor:
+    """One step's network output as the scheduler reads it: x (B, G) at train step t, cloud_index (B,) into the
+    first num_clouds rows of ``guided_cache``'s cache; guided (w != 1), out = out_null + w (out - out_null) from one
+    call, then read through the skip for the skip predictions (`clean_estimate`; linear in F, so after guidance)."""
+    guided = guidance_scale != 1.0
+    index = torch.cat([cloud_index, cloud_index + num_clouds]) if guided else cloud_index
+    tt = torch.full((len(index),), t, dtype=torch.long, device=x.device)
+    out = model.denoise(torch.cat([x, x]) if guided else x, tt, cache, index)
+    if guided:
+        B = x.shape[0]
+        out = out[B:] + guidance_scale * (out[:B] - out[B:])
+    return clean_estimate(out, x, abar_t, config)
 
 
 def _scale_step_variance(sched, scale: float) -> None:

@@ -21,7 +21,7 @@ torch.set_num_threads(1)
 from dexgrasp_system.bench.fidelity import DEFAULT_OBJECTS, SOURCES  # noqa: E402
 from dexgrasp_system.data.loader import GraspDataset  # noqa: E402
 from dexgrasp_system.grasp.representation import P_SLICE, Q_SLICE  # noqa: E402
-from dexgrasp_system.models.diffusion import clean_estimate, make_scheduler  # noqa: E402
+from dexgrasp_system.models.diffusion import denoiser_output, guided_cache, make_scheduler  # noqa: E402
 from dexgrasp_system.planning.methods import GUIDANCE  # noqa: E402
 from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR, GraspPlanner, _key  # noqa: E402
 from dexgrasp_system.train.data import build_table  # noqa: E402
@@ -50,6 +50,7 @@ def main() -> None:
     norm = planner.normalizer
     w = a.guidance if a.guidance is not None else (planner.config.guidance_scale or GUIDANCE["ddpms"])
     guided = w != 1.0 and getattr(model, "null_condition", None) is not None
+    w = w if guided else 1.0  # a sampler without the null is never guided
     ds = GraspDataset(None, ("train",), "strict", sources=SOURCES)
     tab = build_table(ds, list(DEFAULT_OBJECTS), planner.bps, norm, positives_only=True)
     g = torch.Generator().manual_seed(0)
@@ -58,23 +59,18 @@ def main() -> None:
     eps = torch.randn(x0.shape, generator=g)
     abar = make_scheduler("ddpm", planner.config.diffusion).alphas_cumprod.float()
     bps = tab.bps.float()
-    cache = model.encode_condition(torch.cat([bps, model.null_conditions(len(bps))]) if guided else bps)
+    cache = guided_cache(model, bps, w)
     pred = planner.config.diffusion.prediction
     lines = [f"### One-shot denoising of the training positives (`tools/fidelity_probes/lowt_probe.py --weights "
              f"{a.weights}`)", "", f"{len(DEFAULT_OBJECTS)} `bench fidelity` objects, {a.items} (positive, view) "
-             f"items of {len(tab)}; guidance w {w if guided else 1.0}; prediction `{pred}`. Hand-root error cm / "
+             f"items of {len(tab)}; guidance w {w}; prediction `{pred}`. Hand-root error cm / "
              "joint error deg, medians.", "",
              "| t | abar_t | noise std, normalised | do nothing | the network | exact posterior mean |",
              "|---|---|---|---|---|---|"]
     for t in LEVELS:
         at = abar[t]
         xt = at.sqrt() * x0 + (1 - at).sqrt() * eps
-        tt = torch.full((len(xt),), t, dtype=torch.long)
-        ci = torch.cat([vr, vr + len(bps)]) if guided else vr
-        out = model.denoise(torch.cat([xt, xt]) if guided else xt, torch.cat([tt, tt]) if guided else tt, cache, ci)
-        if guided:
-            out = out[len(xt):] + w * (out[:len(xt)] - out[len(xt):])
-        out = clean_estimate(out, xt, at, planner.config.diffusion)  # the skip predictions' x0; else unchanged
+        out = denoiser_output(model, xt, t, cache, vr, len(bps), w, at, planner.config.diffusion)
         x_hat = (xt - (1 - at).sqrt() * out) / at.sqrt() if pred == "epsilon" else out
         exact = torch.empty_like(x0)
         for r in torch.unique(vr):

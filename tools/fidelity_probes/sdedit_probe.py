@@ -28,7 +28,12 @@ torch.set_num_threads(1)
 from dexgrasp_system.bench.fidelity import DEFAULT_OBJECTS, SOURCES, nearest, pose_distances  # noqa: E402
 from dexgrasp_system.data.loader import GraspDataset  # noqa: E402
 from dexgrasp_system.grasp.frames import transform_grasps  # noqa: E402
-from dexgrasp_system.models.diffusion import _scale_step_variance, clean_estimate, make_scheduler  # noqa: E402
+from dexgrasp_system.models.diffusion import (  # noqa: E402
+    _scale_step_variance,
+    denoiser_output,
+    guided_cache,
+    make_scheduler,
+)
 from dexgrasp_system.objects import build_object  # noqa: E402
 from dexgrasp_system.planning.methods import GUIDANCE  # noqa: E402
 from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR, GraspPlanner, _key, orthonormalize_rot6d  # noqa: E402
@@ -46,19 +51,13 @@ def denoise_from(model, config, bps: torch.Tensor, x_t: torch.Tensor, t_start: i
     if steps[-1] != 0:
         steps.append(0)
     sched.set_timesteps(timesteps=steps)
-    guided = w != 1.0 and getattr(model, "null_condition", None) is not None
-    cache = model.encode_condition(torch.cat([bps, model.null_conditions(1)]) if guided else bps)
-    B = x_t.shape[0]
-    index = torch.zeros(B, dtype=torch.long)
-    both = torch.cat([index, index + 1]) if guided else index
+    cache = guided_cache(model, bps, w)
+    index = torch.zeros(x_t.shape[0], dtype=torch.long)
     abar = sched.alphas_cumprod
     x = x_t
     for t in sched.timesteps:
-        tt = torch.full((len(both),), int(t), dtype=torch.long)
-        out = model.denoise(torch.cat([x, x]) if guided else x, tt, cache, both)
-        if guided:
-            out = out[B:] + w * (out[:B] - out[B:])
-        x = sched.step(clean_estimate(out, x, abar[int(t)], config), t, x).prev_sample
+        out = denoiser_output(model, x, int(t), cache, index, 1, w, abar[int(t)], config)
+        x = sched.step(out, t, x).prev_sample
     return x
 
 
