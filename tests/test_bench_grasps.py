@@ -11,6 +11,7 @@ import torch
 
 from dexgrasp_system.bench import __main__ as bench_main
 from dexgrasp_system.bench import grasps as bench_grasps
+from dexgrasp_system.bench.paired import convert_partial, read_objects
 from dexgrasp_system.grasp.representation import GraspNormalizer
 from dexgrasp_system.hand import allegro_kinematics
 from dexgrasp_system.models.bps import BpsBasis
@@ -113,6 +114,15 @@ def test_tiny_bench_grasps_plans_simulates_and_reports_every_set(tiny_weights, t
         assert ("ms_200" in r) == (r["method"] != "ffhnet") and r.get("ms_200", 1.0) > 0
     assert "Quality against time" in md and "| dexs-bps |" in md.split("Quality against time")[1]
     assert (tmp_path / "grasps_pareto.png").stat().st_size > 10_000
+    # every object's tallies, kept for bench paired: summed over a set they give the set's row
+    _, per_object = read_objects(tmp_path / "grasps_objects.jsonl")
+    assert {r["method"] for r in per_object} == {"dexs-bps", "dexs-bps-esr2@esr_steps=2"}  # ffhnet did not plan
+    for r in rows:
+        if r["success_rate"] is not None:
+            mine = [o for o in per_object if (o["set"], o["method"]) == (r["set"], r["method"])]
+            assert len(mine) == 1 and mine[0]["num_grasps"] == r["num_grasps"]
+            assert mine[0][r["protocol"]] / mine[0]["num_grasps"] == pytest.approx(r["success_rate"])
+            assert mine[0]["max_penetration_cm"] == pytest.approx(r["max_penetration_cm"])
 
 
 def test_unseen_rate_averages_the_unseen_sets_only():
@@ -161,6 +171,10 @@ def test_a_cut_off_run_resumes_with_only_the_objects_not_done_and_the_same_rows(
         bench_grasps.run(json_path=tmp_path / "cut.json", **kw)
     partial = tmp_path / "cut.partial.jsonl"
     assert len(partial.read_text().splitlines()) == 2  # the config line and the one finished object
+    # a kept checkpoint gives the per-object file of what it holds, and names what it lacks
+    inputs, kept = read_objects(convert_partial(partial, tmp_path / "kept_objects.jsonl"))
+    _, whole = read_objects(tmp_path / "full_objects.jsonl")
+    assert kept == whole[:1] and len(inputs["objects_missing"]) == len(bench_grasps.SETS) - 1
     resumed = []
     monkeypatch.setattr(bench_grasps, "evaluate_object", lambda obj, *a: resumed.append(obj.spec.name) or real(obj, *a))
     rows = bench_grasps.run(json_path=tmp_path / "cut.json", **kw)["rows"]

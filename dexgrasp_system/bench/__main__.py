@@ -18,6 +18,7 @@ SUITES = {
     "faults": "dexgrasp_system.bench.faults",
     "soak": "dexgrasp_system.bench.soak",
     "speedups": "dexgrasp_system.bench.speedups",
+    "paired": "dexgrasp_system.bench.paired",
 }
 PLANNED = ()
 
@@ -37,13 +38,16 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=None, help="training steps per model (evaluator)")
     ap.add_argument("--trials", type=int, default=None, help="consecutive trials in one process (soak)")
     ap.add_argument("--seed", type=int, default=None, help="every trial's seed (station; default 0)")
+    ap.add_argument("--runs", default=None, help="comma-separated per-object files of bench grasps, each FILE or "
+                    "FILE#METHOD; the first method is the baseline (paired)")
     args = ap.parse_args(argv)
     if args.suite not in SUITES:
         ap.error(f"suite '{args.suite}' is not built yet; available: {', '.join(sorted(SUITES))}")
     module = importlib.import_module(SUITES[args.suite])
     extra = {"methods": tuple(args.methods.split(",")) if args.methods else None, "objects_per_set": args.objects,
              "views": args.views, "yaws": args.yaws, "weights": args.weights, "workers": args.workers,
-             "steps": args.steps, "trials": args.trials, "seed": args.seed}
+             "steps": args.steps, "trials": args.trials, "seed": args.seed,
+             "runs": tuple(args.runs.split(",")) if args.runs else None}
     accepted = inspect.signature(module.run).parameters
     given = {k: v for k, v in extra.items() if v is not None}
     unsupported = sorted(k for k in given if k not in accepted)

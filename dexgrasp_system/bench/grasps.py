@@ -17,7 +17,8 @@ objects per set and 2 views. A method name may carry planner overrides after ``@
 ``dexs-bps-egd@egd_lambda=10`` or ``dexs-bps-esr2@esr_steps=25+esr_delta=0.002`` (the EGD / ESR sweeps).
 Objects run as Ray tasks, one per object, on ``--workers`` local CPUs (default all). Each finished object
 is kept in ``<stem>.partial.jsonl`` until the report is written, so the same command run again after a
-cut-off goes on where it stopped.
+cut-off goes on where it stopped. The report keeps each object's tallies in ``<stem>_objects.jsonl``, which
+``bench paired`` reads to compare runs object by object.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from tqdm import tqdm
 from dexgrasp_system.bench import pareto
 from dexgrasp_system.bench.checkpoint import BatchCheckpoint
 from dexgrasp_system.bench.common import RESULTS_DIR, write_report
+from dexgrasp_system.bench.paired import object_rows, objects_path, write_objects
 from dexgrasp_system.bench.plots import plot_grasps
 from dexgrasp_system.grasp.frames import transform_grasps
 from dexgrasp_system.hand import allegro_kinematics
@@ -290,8 +292,11 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
         notes += (f"\n\nQuality against time (bench/pareto.py; ms for {pareto.NUM_GRASPS} grasps on "
                   f"one view of {objs[0][1].spec.name}, a warm planner, one thread, median of 3; plot "
                   f"`{jp.stem}_pareto.png`):\n\n{pareto.pareto_table(prows)}")
-    report = write_report("grasps", rows, json_path, notes, inputs=run_inputs(objs, num_views, grasps_per_view,
-                                                                        weights_dir))
+    inputs = run_inputs(objs, num_views, grasps_per_view, weights_dir)
+    report = write_report("grasps", rows, jp, notes, inputs=inputs)
+    # kept for `bench paired`: one line per (object, method), so later runs can be compared object by object
+    write_objects(objects_path(jp), object_rows([(s, obj.spec.name, results[ckpt.key((s, obj.spec.name))])
+                                                 for s, obj in objs], methods), inputs)
     plot_grasps(rows, jp.with_suffix(".png"))
     if prows:
         pareto.plot_pareto(prows, jp.with_name(f"{jp.stem}_pareto.png"))
