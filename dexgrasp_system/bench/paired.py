@@ -162,7 +162,7 @@ def plot_paired(rows: list[dict], path: str | Path) -> Path:
     plt = pyplot()
     mine = [r for r in rows if r["set"] == COMBINED]
     methods = list(dict.fromkeys(r["method"] for r in mine))
-    fig, axes = plt.subplots(1, len(PROTOCOLS), figsize=(11, 1.2 + 0.45 * max(len(methods), 1)), squeeze=False)
+    fig, axes = plt.subplots(1, len(PROTOCOLS), figsize=(11, 1.6 + 0.45 * max(len(methods), 1)), squeeze=False)
     for ax, p in zip(axes[0], PROTOCOLS, strict=True):
         by = {r["method"]: r for r in mine if r["protocol"] == p}
         y = np.arange(len(methods))
@@ -170,9 +170,14 @@ def plot_paired(rows: list[dict], path: str | Path) -> Path:
         e = [2 * by[m]["diff_se_points"] if m in by else np.nan for m in methods]
         ax.barh(y, d, xerr=e, color=["tab:green" if v > 0 else "tab:red" for v in d], alpha=0.8, capsize=3)
         ax.axvline(0, color="k", lw=0.8)
+        for yi, v in zip(y, d, strict=True):
+            if np.isfinite(v):
+                ax.annotate(f"{v:+.1f}", (0, yi), xytext=(4 if v <= 0 else -4, 0), textcoords="offset points",
+                            ha="left" if v <= 0 else "right", va="center", fontsize=8)
         ax.set_yticks(y, methods)
         ax.invert_yaxis()
-        ax.set_xlabel(f"`{p}` success, paired difference (points, ±2 s.e.)")
+        ax.set_title(f"protocol {p}")
+        ax.set_xlabel("paired difference (points, ±2 s.e.)")
         ax.grid(axis="x", alpha=0.3)
     base = rows[0]["baseline"] if rows else "?"
     fig.suptitle(f"bench paired: each method against {base} on the {COMBINED} objects both ran")
