@@ -46,3 +46,11 @@ def noisy_draw(tab, abar, n: int = 4096, g: torch.Generator | None = None):
 
 def by_bucket(err: torch.Tensor, t: torch.Tensor) -> list[str]:
     return [f"{float(err[(t >= lo) & (t < hi)].mean()):.3f}" for lo, hi in BUCKETS]
+
+
+def views(text: str) -> list[int]:
+    """A --views argument: "0-9" (inclusive) or "0,3,5"."""
+    if "-" in text:
+        a, b = text.split("-")
+        return list(range(int(a), int(b) + 1))
+    return [int(v) for v in text.split(",")]

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 torch.set_num_threads(1)
+from common import views
 from diffusers import DDPMScheduler
 
 from dexgrasp_system.data.loader import GraspDataset, rigid_inverse
@@ -33,13 +34,6 @@ from dexgrasp_system.objects import build_object
 from dexgrasp_system.sim.trial import GraspTrialSimulator
 
 FOUR = "train_box_0001,train_bottle_0001,train_sphere_0001,train_mug_0002"
-
-
-def views(text: str) -> list[int]:
-    if "-" in text:
-        a, b = text.split("-")
-        return list(range(int(a), int(b) + 1))
-    return [int(v) for v in text.split(",")]
 
 
 ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

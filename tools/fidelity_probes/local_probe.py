@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 torch.set_num_threads(1)
+from common import views
 from diffusers import DDPMScheduler
 from torch import nn
 
@@ -83,13 +84,6 @@ class LocalSampler(DexSampler):
             h = res(h, biases[i], None if cache.film is None else cache.film[i].index_select(0, cloud_index))
             h = tr(h, cache.keys[i].index_select(0, cloud_index), cache.values[i].index_select(0, cloud_index))
         return self.out(h)
-
-
-def views(text: str) -> list[int]:
-    if "-" in text:
-        a, b = text.split("-")
-        return list(range(int(a), int(b) + 1))
-    return [int(v) for v in text.split(",")]
 
 
 ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
