@@ -17,6 +17,9 @@ from dexgrasp_system import paths
 from dexgrasp_system.atomic import atomic_write_text
 
 RESULTS_DIR = paths.REPO_DIR / "bench_results"
+# The grasp-trial protocols the grasp benches judge by (sim/trial.py): `strict` is the quality judge, `dexdiffuser`
+# the paper's lenient one, reported beside it.
+PROTOCOLS = ("strict", "dexdiffuser")
 
 
 def git_commit() -> str:

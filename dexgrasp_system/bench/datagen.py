@@ -15,15 +15,13 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from dexgrasp_system.bench.common import write_report
+from dexgrasp_system.bench.common import PROTOCOLS, write_report
 from dexgrasp_system.data.negatives import random_grasps
 from dexgrasp_system.data.synthesis import synthesize
 from dexgrasp_system.hand import allegro_kinematics
 from dexgrasp_system.objects import build_object, object_set
 from dexgrasp_system.sim import metrics
 from dexgrasp_system.sim.trial import GraspTrialSimulator
-
-PROTOCOLS = ("strict", "dexdiffuser")
 
 
 def _pick_objects(num: int):

@@ -32,7 +32,7 @@ from tqdm import tqdm
 
 from dexgrasp_system.bench import pareto
 from dexgrasp_system.bench.checkpoint import BatchCheckpoint
-from dexgrasp_system.bench.common import RESULTS_DIR, write_report
+from dexgrasp_system.bench.common import PROTOCOLS, RESULTS_DIR, write_report
 from dexgrasp_system.bench.paired import object_rows, objects_path, write_objects
 from dexgrasp_system.bench.plots import plot_grasps
 from dexgrasp_system.grasp.frames import transform_grasps
@@ -50,7 +50,6 @@ from dexgrasp_system.sim import metrics
 from dexgrasp_system.sim.trial import GraspTrialSimulator
 
 SETS = ("test", "egad_like", "ycb_like")
-PROTOCOLS = ("strict", "dexdiffuser")
 # Tables II/III's rows, as each method family registers them (planning/methods.py): the baselines, then
 # DexS-BPS with every refinement, then its DDIM variants.
 DEFAULT_METHODS = bench_methods("grasps")

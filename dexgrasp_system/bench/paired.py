@@ -28,10 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from dexgrasp_system.atomic import atomic_write_text
-from dexgrasp_system.bench.common import RESULTS_DIR, git_commit, write_report
+from dexgrasp_system.bench.common import PROTOCOLS, RESULTS_DIR, git_commit, write_report
 from dexgrasp_system.bench.pareto import UNSEEN
 
-PROTOCOLS = ("strict", "dexdiffuser")
 COMBINED = "+".join(UNSEEN)  # the pooled set the issues' goals are stated on
 
 
