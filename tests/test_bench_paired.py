@@ -85,7 +85,14 @@ def test_bad_runs_are_refused_with_the_reason(tmp_path):
         paired._entries((a, str(tmp_path / "missing.jsonl")))
     with pytest.raises(ValueError, match="not a bench grasps checkpoint"):
         paired.convert_partial(tmp_path / "junk_objects.jsonl", tmp_path / "out.jsonl")
+    station = BatchCheckpoint(tmp_path / "station.partial.jsonl", {"methods": ["m"], "yaws": 5})  # another bench's
+    station.add(("m", "a"), [{"success": True}])
+    with pytest.raises(ValueError, match="not a bench grasps checkpoint"):
+        paired.convert_partial(station.path, tmp_path / "out.jsonl")
     assert not (tmp_path / "out.jsonl").exists()
+    write_run(tmp_path / "elsewhere_objects.jsonl", {"m2": {("test", "z"): 1}})
+    with pytest.raises(ValueError, match="share no object with the baseline m"):
+        paired.run(json_path=tmp_path / "p.json", runs=(a, str(tmp_path / "elsewhere_objects.jsonl")))
 
 
 def test_cli_writes_the_report_markdown_and_plot_and_converts_a_kept_checkpoint(tmp_path, capsys):

@@ -89,13 +89,15 @@ def convert_partial(partial: str | Path, out: str | Path) -> Path:
     try:
         config = json.loads(lines[0])["config"]
         done = dict(((e := json.loads(ln))["batch"], e["rows"][0]) for ln in lines[1:] if ln.strip())
-    except (IndexError, KeyError, json.JSONDecodeError) as e:
-        raise ValueError(f"'{partial}' is not a bench grasps checkpoint ({e})") from None
-    per_object = [(s, o, done[f"{s}|{o}"]) for s, o in config["objects"] if f"{s}|{o}" in done]
-    inputs = {"objects": config["objects"], "views": config["views"], "grasps_per_view": config["grasps_per_view"],
-              "weights": config["weights"], "from_checkpoint": Path(partial).name,
-              "objects_missing": [[s, o] for s, o in config["objects"] if f"{s}|{o}" not in done]}
-    return write_objects(out, object_rows(per_object, tuple(config["methods"])), inputs)
+        per_object = [(s, o, done[f"{s}|{o}"]) for s, o in config["objects"] if f"{s}|{o}" in done]
+        inputs = {"objects": config["objects"], "views": config["views"],
+                  "grasps_per_view": config["grasps_per_view"], "weights": config["weights"],
+                  "from_checkpoint": Path(partial).name,
+                  "objects_missing": [[s, o] for s, o in config["objects"] if f"{s}|{o}" not in done]}
+        rows = object_rows(per_object, tuple(config["methods"]))
+    except (IndexError, KeyError, TypeError, ValueError, json.JSONDecodeError) as e:
+        raise ValueError(f"'{partial}' is not a bench grasps checkpoint ({type(e).__name__}: {e})") from None
+    return write_objects(out, rows, inputs)
 
 
 def _entries(runs: tuple[str, ...]) -> list[tuple[str, dict[tuple[str, str], dict]]]:
@@ -187,7 +189,10 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, runs: tuple[str, ...
     if not runs:
         raise ValueError("bench paired needs --runs FILE[#METHOD],FILE[#METHOD],... (bench grasps' "
                          "<stem>_objects.jsonl files; the first method is the baseline)")
-    rows = compare(_entries(tuple(runs)))
+    entries = _entries(tuple(runs))
+    rows = compare(entries)
+    if not rows:
+        raise ValueError(f"the runs share no object with the baseline {entries[0][0]} ({', '.join(runs)})")
     jp = Path(json_path) if json_path else RESULTS_DIR / "paired.json"
     lines = [f"- {r['method']} − {r['baseline']}: {r['diff_grasps']:+d} of {r['num_grasps']} grasps on "
              f"{r['num_objects']} objects ({r['diff_points']:+.1f} ± {r['diff_se_points']:.1f} points), better on "
