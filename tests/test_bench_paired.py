@@ -116,3 +116,29 @@ def test_cli_writes_the_report_markdown_and_plot_and_converts_a_kept_checkpoint(
     assert out.with_suffix(".png").stat().st_size > 10_000
     assert bench_main.main(["paired", "--json", str(out)]) == 1
     assert "needs --runs" in capsys.readouterr().err
+
+
+def test_fidelity_reports_pair_on_their_objects_under_strict_only(tmp_path):
+    from dexgrasp_system.bench.common import write_report
+
+    def rows(method, held):
+        per = [{"method": method, "object": o, "num_grasps": 40, "strict_success_rate": k / 40,
+                "median_penetration_cm": 0.5} for o, k in held.items()]
+        return per + [{"method": method, "object": "all", "num_grasps": 80,
+                       "strict_success_rate": sum(held.values()) / 80}]
+
+    fid = write_report("fidelity", rows("a", {"box": 10, "mug": 30}) + rows("b", {"box": 21, "mug": 28}),
+                       tmp_path / "fid.json")
+    assert fid["suite"] == "fidelity"
+    out = paired.run(json_path=tmp_path / "p.json", runs=(f"{tmp_path}/fid.json#a", f"{tmp_path}/fid.json#b"))
+    assert [(r["set"], r["protocol"]) for r in out["rows"]] == [("fidelity", "strict")]  # no dexdiffuser judging
+    r = out["rows"][0]
+    assert (r["diff_grasps"], r["num_objects"], r["num_grasps"]) == (9, 2, 80)  # box +11, mug -2 ("all" left out)
+    assert r["diff_se_grasps"] == pytest.approx(math.sqrt(((11 - 4.5) ** 2 + (-2 - 4.5) ** 2) / 1) * math.sqrt(2))
+    assert (tmp_path / "p.png").stat().st_size > 10_000
+    write_run(tmp_path / "g_objects.jsonl", {"m": {("test", "box"): 1}})
+    with pytest.raises(ValueError, match="cannot be paired"):  # a fidelity report and a grasps run: other clouds
+        paired._entries((f"{tmp_path}/fid.json", str(tmp_path / "g_objects.jsonl")))
+    write_report("station", [{"method": "m"}], tmp_path / "station.json")
+    with pytest.raises(ValueError, match="not a bench fidelity report"):
+        paired._entries((f"{tmp_path}/fid.json", str(tmp_path / "station.json")))

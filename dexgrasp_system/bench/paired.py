@@ -12,7 +12,8 @@ per-object differences (sd x sqrt(objects)), and on how many objects it did bett
 
 Each entry of ``--runs`` is a file, or ``FILE#METHOD`` for one of its methods; the first method named is
 the baseline. A method that appears in two files is labelled ``<file stem>:<method>``. Runs on different
-views or grasps per object cannot be paired (an error); runs with other weights can, and are.
+views or grasps per object cannot be paired (an error); runs with other weights can, and are. A ``bench
+fidelity`` JSON report pairs too, with another one: its per-object rows, as set ``fidelity``, `strict` only.
 The per-object files of runs made before this suite existed come from their kept ``.partial.jsonl``
 checkpoints: ``python -m dexgrasp_system.bench.paired convert RUN.partial.jsonl OUT_objects.jsonl``.
 """
@@ -64,11 +65,30 @@ def write_objects(path: str | Path, rows: list[dict], inputs: dict) -> Path:
     return Path(path)
 
 
+def fidelity_rows(report: dict) -> tuple[dict, list[dict]]:
+    """(inputs, per-object rows) of a ``bench fidelity`` report: its per-object rows (not the "all" rows), as set
+    ``fidelity`` (its `train` objects and their dataset views), judged under `strict` only."""
+    rows = [{"set": "fidelity", "object": r["object"], "method": r["method"], "num_grasps": int(r["num_grasps"]),
+             "strict": round(r["strict_success_rate"] * r["num_grasps"]), "dexdiffuser": None}
+            for r in report["rows"] if r.get("object") != "all" and r.get("strict_success_rate") is not None]
+    return {"suite": "fidelity", "views": None, "grasps_per_view": None}, rows
+
+
 def read_objects(path: str | Path) -> tuple[dict, list[dict]]:
-    """(inputs, rows) of a per-object file; ValueError naming the file when it is not one."""
+    """(inputs, rows) of a per-object file, or of a ``bench fidelity`` JSON report (``fidelity_rows``); ValueError
+    naming the file when it is neither."""
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"no per-object file '{p}' (bench grasps writes <stem>_objects.jsonl)")
+    if p.suffix == ".json":
+        try:
+            report = json.loads(p.read_text())
+        except json.JSONDecodeError as e:
+            raise ValueError(f"'{p}' is not a bench report ({e})") from None
+        if not isinstance(report, dict) or report.get("suite") != "fidelity":
+            raise ValueError(f"'{p}' is not a bench fidelity report; of the reports only fidelity's pair here "
+                             "(bench grasps: pass its <stem>_objects.jsonl)")
+        return fidelity_rows(report)
     lines = [ln for ln in p.read_text().splitlines() if ln.strip()]
     try:
         head, rows = json.loads(lines[0]), [json.loads(ln) for ln in lines[1:]]
@@ -127,8 +147,8 @@ def _entries(runs: tuple[str, ...]) -> list[tuple[str, dict[tuple[str, str], dic
 def paired_row(base: dict, other: dict, sets: tuple[str, ...], protocol: str) -> dict | None:
     """The paired comparison of two {(set, object): row} over the objects of ``sets`` both ran, or None if none."""
     common = [k for k in other if k in base and k[0] in sets]
-    if not common:
-        return None
+    if not common or any(base[k][protocol] is None or other[k][protocol] is None for k in common):
+        return None  # no shared object, or a protocol these runs were not judged under
     d = np.array([other[k][protocol] - base[k][protocol] for k in common], float)
     n_b = sum(base[k]["num_grasps"] for k in common)
     n_o = sum(other[k]["num_grasps"] for k in common)
@@ -157,11 +177,12 @@ def compare(entries: list[tuple[str, dict]]) -> list[dict]:
 
 def plot_paired(rows: list[dict], path: str | Path) -> Path:
     """Paired difference (points, +-2 standard errors) of each method against the baseline, per protocol, on
-    the pooled unseen sets."""
+    the pooled unseen sets (or, where the runs have none, the first set they share)."""
     from dexgrasp_system.figures import pyplot, save_figure
 
     plt = pyplot()
-    mine = [r for r in rows if r["set"] == COMBINED]
+    where = COMBINED if any(r["set"] == COMBINED for r in rows) else (rows[0]["set"] if rows else COMBINED)
+    mine = [r for r in rows if r["set"] == where]
     methods = list(dict.fromkeys(r["method"] for r in mine))
     fig, axes = plt.subplots(1, len(PROTOCOLS), figsize=(11, 1.6 + 0.45 * max(len(methods), 1)), squeeze=False)
     for ax, p in zip(axes[0], PROTOCOLS, strict=True):
@@ -181,7 +202,7 @@ def plot_paired(rows: list[dict], path: str | Path) -> Path:
         ax.set_xlabel("paired difference (points, ±2 s.e.)")
         ax.grid(axis="x", alpha=0.3)
     base = rows[0]["baseline"] if rows else "?"
-    fig.suptitle(f"bench paired: each method against {base} on the {COMBINED} objects both ran")
+    fig.suptitle(f"bench paired: each method against {base} on the {where} objects both ran")
     return save_figure(fig, path)
 
 
@@ -194,12 +215,13 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, runs: tuple[str, ...
     if not rows:
         raise ValueError(f"the runs share no object with the baseline {entries[0][0]} ({', '.join(runs)})")
     jp = Path(json_path) if json_path else RESULTS_DIR / "paired.json"
+    where = COMBINED if any(r["set"] == COMBINED for r in rows) else rows[0]["set"]
     lines = [f"- {r['method']} − {r['baseline']}: {r['diff_grasps']:+d} of {r['num_grasps']} grasps on "
              f"{r['num_objects']} objects ({r['diff_points']:+.1f} ± {r['diff_se_points']:.1f} points), better on "
              f"{r['objects_up']}, worse on {r['objects_down']}"
-             for r in rows if r["set"] == COMBINED and r["protocol"] == "strict"]
+             for r in rows if r["set"] == where and r["protocol"] == "strict"]
     notes = (f"Paired per object against the first method; diff_se is sd(per-object differences) x sqrt(objects). "
-             f"Under strict, on {COMBINED}:\n\n" + "\n".join(lines))
+             f"Under strict, on {where}:\n\n" + "\n".join(lines))
     report = write_report("paired", rows, jp, notes, inputs={"runs": list(runs)})
     plot_paired(rows, jp.with_suffix(".png"))
     return report
