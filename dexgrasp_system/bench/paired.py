@@ -184,18 +184,22 @@ def plot_paired(rows: list[dict], path: str | Path) -> Path:
     where = COMBINED if any(r["set"] == COMBINED for r in rows) else (rows[0]["set"] if rows else COMBINED)
     mine = [r for r in rows if r["set"] == where]
     methods = list(dict.fromkeys(r["method"] for r in mine))
-    fig, axes = plt.subplots(1, len(PROTOCOLS), figsize=(11, 1.6 + 0.45 * max(len(methods), 1)), squeeze=False)
-    for ax, p in zip(axes[0], PROTOCOLS, strict=True):
+    protocols = [p for p in PROTOCOLS if any(r["protocol"] == p for r in mine)] or list(PROTOCOLS[:1])
+    fig, axes = plt.subplots(1, len(protocols), figsize=(5.5 * len(protocols) + 1.5, 1.6 + 0.45 * max(len(methods), 1)),
+                             squeeze=False)
+    for ax, p in zip(axes[0], protocols, strict=True):
         by = {r["method"]: r for r in mine if r["protocol"] == p}
         y = np.arange(len(methods))
         d = [by[m]["diff_points"] if m in by else np.nan for m in methods]
         e = [2 * by[m]["diff_se_points"] if m in by else np.nan for m in methods]
         ax.barh(y, d, xerr=e, color=["tab:green" if v > 0 else "tab:red" for v in d], alpha=0.8, capsize=3)
         ax.axvline(0, color="k", lw=0.8)
-        for yi, v in zip(y, d, strict=True):
+        for yi, v, err in zip(y, d, e, strict=True):  # each value just beyond its error bar, away from 0
             if np.isfinite(v):
-                ax.annotate(f"{v:+.1f}", (0, yi), xytext=(4 if v <= 0 else -4, 0), textcoords="offset points",
-                            ha="left" if v <= 0 else "right", va="center", fontsize=8)
+                end = v + (np.nan_to_num(err) if v >= 0 else -np.nan_to_num(err))
+                ax.annotate(f"{v:+.1f}", (end, yi), xytext=(3 if v >= 0 else -3, 0), textcoords="offset points",
+                            ha="left" if v >= 0 else "right", va="center", fontsize=8)
+        ax.margins(x=0.15)
         ax.set_yticks(y, methods)
         ax.invert_yaxis()
         ax.set_title(f"protocol {p}")
