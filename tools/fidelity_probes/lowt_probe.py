@@ -22,7 +22,7 @@ from dexgrasp_system.bench.fidelity import DEFAULT_OBJECTS, SOURCES  # noqa: E40
 from dexgrasp_system.data.loader import GraspDataset  # noqa: E402
 from dexgrasp_system.grasp.representation import P_SLICE, Q_SLICE  # noqa: E402
 from dexgrasp_system.models.diffusion import denoiser_output, guided_cache, make_scheduler  # noqa: E402
-from dexgrasp_system.planning.methods import GUIDANCE  # noqa: E402
+from dexgrasp_system.planning.methods import guidance_scale  # noqa: E402
 from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR, GraspPlanner, _key  # noqa: E402
 from dexgrasp_system.train.data import build_table  # noqa: E402
 
@@ -48,9 +48,8 @@ def main() -> None:
     planner = GraspPlanner.from_pretrained(a.weights)
     model = planner.models[_key("sampler")].eval()
     norm = planner.normalizer
-    w = a.guidance if a.guidance is not None else (planner.config.guidance_scale or GUIDANCE["ddpms"])
-    guided = w != 1.0 and getattr(model, "null_condition", None) is not None
-    w = w if guided else 1.0  # a sampler without the null is never guided
+    w = a.guidance if a.guidance is not None else guidance_scale(model, "ddpms", planner.config)
+    w = w if getattr(model, "null_condition", None) is not None else 1.0  # a sampler without the null is never guided
     ds = GraspDataset(None, ("train",), "strict", sources=SOURCES)
     tab = build_table(ds, list(DEFAULT_OBJECTS), planner.bps, norm, positives_only=True)
     g = torch.Generator().manual_seed(0)

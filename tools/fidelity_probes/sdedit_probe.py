@@ -35,7 +35,7 @@ from dexgrasp_system.models.diffusion import (  # noqa: E402
     make_scheduler,
 )
 from dexgrasp_system.objects import build_object  # noqa: E402
-from dexgrasp_system.planning.methods import GUIDANCE  # noqa: E402
+from dexgrasp_system.planning.methods import guidance_scale  # noqa: E402
 from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR, GraspPlanner, _key, orthonormalize_rot6d  # noqa: E402
 from dexgrasp_system.sim.trial import GraspTrialSimulator  # noqa: E402
 
@@ -74,9 +74,7 @@ def main() -> None:
     planner = GraspPlanner.from_pretrained(a.weights)
     model = planner.models[_key("sampler")].eval()
     cfg = planner.config.diffusion
-    w = planner.config.guidance_scale or GUIDANCE["ddpms"]
-    if getattr(model, "null_condition", None) is None:  # a sampler without the null is never guided
-        w = 1.0
+    w = guidance_scale(model, "ddpms", planner.config)  # the planner's own weight: 1 for a sampler without the null
     abar = make_scheduler("ddpm", cfg).alphas_cumprod.float()
     ds = GraspDataset(None, ("train",), "strict", sources=SOURCES)
     rows = ["control", *[f"t={t}" for t in levels], "plain"]
