@@ -17,8 +17,8 @@ from dexgrasp_system import paths
 from dexgrasp_system.atomic import atomic_write_text
 
 RESULTS_DIR = paths.REPO_DIR / "bench_results"
-# The grasp-trial protocols the grasp benches judge by (sim/trial.py): `strict` is the quality judge, `dexdiffuser`
-# the paper's lenient one, reported beside it.
+# The grasp-trial protocols the grasp benches judge by (paths.PROTOCOL_NAMES, in report order): `strict` first, the
+# quality judge (its penetration is the one reported), then `dexdiffuser`, the paper's lenient one, beside it.
 PROTOCOLS = ("strict", "dexdiffuser")
 
 

@@ -277,7 +277,8 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
             ready, pending = ray.wait(pending, num_returns=1)
             finished(*futures[ready[0]], ray.get(ready[0]))
     bar.close()
-    per_object = [(s, results[ckpt.key((s, obj.spec.name))]) for s, obj in objs]  # in the objects' order
+    named = [(s, obj.spec.name, results[ckpt.key((s, obj.spec.name))]) for s, obj in objs]  # in the objects' order
+    per_object = [(s, r) for s, _, r in named]
     rows = summarize(per_object, methods)
     prows = _pareto(rows, objs[0][1], methods, weights_dir)
     counts = {s: sum(1 for ss, _ in objs if ss == s) for s in dict.fromkeys(s for s, _ in objs)}
@@ -294,8 +295,7 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, methods: tuple[str, 
     inputs = run_inputs(objs, num_views, grasps_per_view, weights_dir)
     report = write_report("grasps", rows, jp, notes, inputs=inputs)
     # kept for `bench paired`: one line per (object, method), so later runs can be compared object by object
-    write_objects(objects_path(jp), object_rows([(s, obj.spec.name, results[ckpt.key((s, obj.spec.name))])
-                                                 for s, obj in objs], methods), inputs)
+    write_objects(objects_path(jp), object_rows(named, methods), inputs)
     plot_grasps(rows, jp.with_suffix(".png"))
     if prows:
         pareto.plot_pareto(prows, jp.with_name(f"{jp.stem}_pareto.png"))

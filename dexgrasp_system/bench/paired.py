@@ -31,6 +31,7 @@ import numpy as np
 from dexgrasp_system.atomic import atomic_write_text
 from dexgrasp_system.bench.common import PROTOCOLS, RESULTS_DIR, git_commit, write_report
 from dexgrasp_system.bench.pareto import UNSEEN
+from dexgrasp_system.sim import metrics
 
 COMBINED = "+".join(UNSEEN)  # the pooled set the issues' goals are stated on
 
@@ -54,7 +55,7 @@ def object_rows(per_object: list[tuple[str, str, dict]], methods: tuple[str, ...
             pen = np.asarray(r["penetration_m"], float)
             rows.append({"set": s, "object": name, "method": m, "num_grasps": int(len(pen)),
                          **{p: int(np.sum(r["success"][p])) for p in PROTOCOLS},
-                         "max_penetration_cm": float(100 * pen.mean()) if len(pen) else None})
+                         "max_penetration_cm": metrics.mean_max_penetration_cm(pen) if len(pen) else None})
     return rows
 
 

@@ -118,7 +118,7 @@ class Views:
 
 
 tab = build_table(Views(), OBJS, BpsBasis.make(), norm, positives_only=True, keep_clouds=True)
-keep_rows = []  # the table's rows are (object, view) in order; keep --views only
+# the table's rows are (object, view) in order, every view up to max(--views); the items keep --views only
 row_key = [(o, v) for o in OBJS for v in range(max(args.views) + 1)
            if np.asarray(ds.object_grasps(o).labels, bool).any()]
 sel = torch.tensor([row_key[r][1] in args.views for r in tab.view_row.tolist()])
