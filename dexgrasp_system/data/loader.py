@@ -49,9 +49,12 @@ REFINED_SOURCE = "refined"  # data.flywheel: the planner's grasps refined on the
 REFINED_CODE = SAMPLED_CODE + 1
 NEIGHBOURS_SOURCE = "neighbours"  # data.neighbours: small random steps around the sampled grasps, labelled under strict
 NEIGHBOURS_CODE = REFINED_CODE + 1
-LOADER_SOURCES: tuple[str, ...] = (*SOURCE_NAMES, DENSE_SOURCE, SAMPLED_SOURCE, REFINED_SOURCE, NEIGHBOURS_SOURCE)
+RELAXED_SOURCE = "relaxed"  # data.relax: every strict positive, its fingers opened to start clear where that holds
+RELAXED_CODE = NEIGHBOURS_CODE + 1
+LOADER_SOURCES: tuple[str, ...] = (*SOURCE_NAMES, DENSE_SOURCE, SAMPLED_SOURCE, REFINED_SOURCE, NEIGHBOURS_SOURCE,
+                                   RELAXED_SOURCE)
 # files labelled under strict alone
-_STRICT_ONLY = (DENSE_SOURCE, SAMPLED_SOURCE, REFINED_SOURCE, NEIGHBOURS_SOURCE)
+_STRICT_ONLY = (DENSE_SOURCE, SAMPLED_SOURCE, REFINED_SOURCE, NEIGHBOURS_SOURCE, RELAXED_SOURCE)
 CLOUD_CACHE_VERSION = 1  # bump when rendering changes in a way the key below does not capture
 
 
@@ -177,8 +180,8 @@ class ObjectGrasps:
 
 
 def _extra_grasps(root: Path, source: str, set_name: str, shard_path: Path):
-    """(grasps_M, strict labels, source code, parent, path) of an object's dense, sampled, refined or neighbours
-    file, None if it has none (or a stale one, made from another shard: warned)."""
+    """(grasps_M, strict labels, source code, parent, path) of an object's dense, sampled, refined, neighbours or
+    relaxed file, None if it has none (or a stale one, made from another shard: warned)."""
     # lazy imports: `python -m dexgrasp_system.data.<job>` runs clean
     if source == DENSE_SOURCE:
         from dexgrasp_system.data.densify import dense_path as where
@@ -194,6 +197,10 @@ def _extra_grasps(root: Path, source: str, set_name: str, shard_path: Path):
         from dexgrasp_system.data.neighbours import read_neighbours as read
         job = kind = "neighbours"
         code = NEIGHBOURS_CODE
+    elif source == RELAXED_SOURCE:
+        from dexgrasp_system.data.relax import read_relaxed as read
+        from dexgrasp_system.data.relax import relaxed_path as where
+        job, kind, code = "relax", "relaxed", RELAXED_CODE
     else:
         from dexgrasp_system.data.flywheel import read_refined as read
         from dexgrasp_system.data.flywheel import refined_path as where
@@ -207,7 +214,7 @@ def _extra_grasps(root: Path, source: str, set_name: str, shard_path: Path):
     if d is None or not len(d["grasps_M"]):
         return None
     n = len(d["grasps_M"])
-    if source == DENSE_SOURCE:
+    if source in (DENSE_SOURCE, RELAXED_SOURCE):  # every row is a strict positive, with its shard row
         return d["grasps_M"], np.ones(n, bool), code, d["parent"], file
     return d["grasps_M"], d["strict"].astype(bool), code, np.full(n, -1, np.int32), file
 
@@ -224,7 +231,9 @@ class GraspDataset(Dataset):
     `strict` labels), protocol `strict` only, ``parent`` -1; the source ``refined`` the object's refined file
     (data.flywheel: those grasps refined by the synthesis energy on the full mesh, with their `strict`
     labels), and the source ``neighbours`` the object's neighbours file (data.neighbours: small random steps
-    around the sampled grasps, with their `strict` labels), likewise.
+    around the sampled grasps, with their `strict` labels), likewise. The source ``relaxed`` adds the object's
+    relaxed file (data.relax: each strict positive, its fingers opened to start clear of the object where that
+    still holds, else as it was; all positive, ``parent`` its shard row), protocol `strict` only.
     """
 
     def __init__(self, root: str | Path | None = None, sets=("train",), protocol: str = "dexdiffuser",

@@ -141,6 +141,11 @@ class GraspTrialSimulator:
         F.F_Bq_W = SpatialForce(tau=np.zeros(3), f=np.asarray(f_W, dtype=float))
         self.plant.get_applied_spatial_force_input_port().FixValue(self._plant_ctx, [F])
 
+    @property
+    def penetration(self) -> PenetrationQuery:
+        """The start-penetration query the trial judges with (``max_initial_penetration_m``), on the same mesh."""
+        return self._penetration
+
     def _object_pose(self) -> RigidTransform:
         return self.plant.EvalBodyPoseInWorld(self._plant_ctx, self.body)
 
