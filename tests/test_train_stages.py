@@ -53,6 +53,25 @@ def test_the_shipped_sampler_recipe_is_two_stages_and_the_command_line_can_take_
     assert [c.model for c in cli.configs(cli.parse_args(["--model", "evaluator"]))] == ["evaluator"]
 
 
+def test_each_stage_learns_the_recipes_generator_sources_unless_the_command_line_names_them(tmp_path, monkeypatch):
+    two = tmp_path / "recipe.yaml"
+    two.write_text("sampler: {steps: 3, lr: 1.0e-3, finetune: {steps: 2, lr: 1.0e-4, generator_sources: [relaxed]}}\n")
+    monkeypatch.setattr(cli, "RECIPE", two)
+    common = ["--model", "sampler", "--out", str(tmp_path / "w"), "--runs", str(tmp_path / "r")]
+    base, tuned = cli.configs(cli.parse_args(common))
+    assert base.generator_sources == cli.TrainConfig.generator_sources and tuned.generator_sources == ("relaxed",)
+    both = cli.configs(cli.parse_args([*common, "--generator-sources", "synthesised,refined"]))
+    assert [c.generator_sources for c in both] == [("synthesised", "refined")] * 2
+    two.write_text("sampler: {steps: 3, lr: 1.0e-3, generator_sources: [relaxed], finetune: {steps: 2, lr: 1.0e-4}}\n")
+    assert [c.generator_sources for c in cli.configs(cli.parse_args(common))] == [("relaxed",)] * 2  # inherited
+    two.write_text("sampler: {steps: 3, lr: 1.0e-3, finetune: {steps: 2, lr: 1.0e-4, generator_sources: relaxed}}\n")
+    with pytest.raises(ValueError, match="generator_sources"):
+        cli.configs(cli.parse_args(common))
+    two.write_text("sampler: {steps: 3, lr: 1.0e-3, finetune: {steps: 2, lr: 1.0e-4, generator_sources: [nope]}}\n")
+    with pytest.raises(ValueError, match="nope"):
+        cli.configs(cli.parse_args(common))
+
+
 @pytest.mark.parametrize("entry, match", [
     ("{steps: 10, lr: 1.0e-3, finetune: {steps: 2, lr: 1.0e-4, film: true}}", "finetune"),
     ("{steps: 10, lr: 1.0e-3, finetune: {steps: 2}}", "finetune"),

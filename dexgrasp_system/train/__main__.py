@@ -66,10 +66,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--evaluator-sources", default=",".join(TrainConfig.classifier_sources),
                    help="comma-separated grasp sources the evaluators learn (default: %(default)s; 'sampled' is the "
                         "planner's own labelled grasps, python -m dexgrasp_system.data.sampled)")
-    p.add_argument("--generator-sources", default=",".join(TrainConfig.generator_sources),
-                   help="comma-separated grasp sources whose positives the generators learn (default: %(default)s; "
-                        "add 'sampled' and 'refined' for the planner's own held grasps and the data flywheel's, "
-                        "python -m dexgrasp_system.data.flywheel)")
+    p.add_argument("--generator-sources", default=None,
+                   help="comma-separated grasp sources whose positives the generators learn (default: each stage's "
+                        f"in recipe.yaml, else {','.join(TrainConfig.generator_sources)}; add 'sampled' and 'refined' "
+                        "for the planner's own held grasps and the data flywheel's, python -m "
+                        "dexgrasp_system.data.flywheel; 'relaxed' for the positives with their fingers opened to start "
+                        "clear, python -m dexgrasp_system.data.relax)")
     p.add_argument("--table-clear", action="store_true",
                    help="generators: learn only the positives whose hand clears a table at the object's base, as the "
                         "station's table filter checks it (python -m dexgrasp_system.data.table_clear)")
@@ -107,9 +109,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 RECIPE = Path(__file__).with_name("recipe.yaml")
 _RECIPE_KEYS = ("steps", "lr", "lr_schedule", "dropout", "prediction", "class_balance", "batch_size", "film",
-                "views_per_batch", "sampled_repeat", "cond_drop", "finetune")
+                "views_per_batch", "sampled_repeat", "cond_drop", "generator_sources", "finetune")
 # What a fine-tune stage may change; the rest (and the architecture, from its checkpoint) is the first stage's.
-_FINETUNE_KEYS = ("steps", "lr", "lr_schedule", "cond_drop", "views_per_batch", "batch_size")
+_FINETUNE_KEYS = ("steps", "lr", "lr_schedule", "cond_drop", "views_per_batch", "batch_size", "generator_sources")
 BASE_RUNS = "base"  # a two-stage kind's first stage: checkpoint and resume state under --runs/base/
 
 
@@ -149,7 +151,19 @@ def _recipe_entry(entry: dict) -> dict:
     out["cond_drop"] = None if entry.get("cond_drop") is None else float(entry["cond_drop"])
     vpb = entry.get("views_per_batch", "auto")
     out["views_per_batch"] = vpb if vpb in ("auto", None) else int(vpb)
+    src = entry.get("generator_sources")
+    if src is not None and (not isinstance(src, list) or not all(isinstance(x, str) for x in src)):
+        raise ValueError(f"{RECIPE}: generator_sources must be a list of source names, got {src!r}")
+    out["generator_sources"] = None if src is None else tuple(src)
     return out
+
+
+def _generator_sources(args: argparse.Namespace, r: dict) -> tuple[str, ...]:
+    """--generator-sources as given (to every stage), else the recipe stage's, else TrainConfig's default; a
+    fine-tune of the command line's (--init-from) takes the first stage's recipe, as it does for the rest."""
+    if args.generator_sources is not None:
+        return tuple(s for s in args.generator_sources.split(",") if s)
+    return r["generator_sources"] or TrainConfig.generator_sources
 
 
 def configs(args: argparse.Namespace) -> list[TrainConfig]:
@@ -207,7 +221,7 @@ def _config(args: argparse.Namespace, k: str, r: dict, out: Path | None = None, 
                        if k in CLASSIFIER_KINDS else 1,
                        seed=args.seed,
                        classifier_sources=tuple(s for s in args.evaluator_sources.split(",") if s),
-                       generator_sources=tuple(s for s in args.generator_sources.split(",") if s),
+                       generator_sources=_generator_sources(args, r),
                        init_from=init_from, table_clear=args.table_clear and k not in CLASSIFIER_KINDS,
                        val_fraction=args.val_fraction, val_every=args.val_every, save_every=args.save_every,
                        # a stage's --resume is decided when it starts (starts.resumed_stage); a first stage that never
