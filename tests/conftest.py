@@ -6,6 +6,22 @@ import numpy as np
 import pytest
 
 
+@pytest.fixture
+def sphere_shard_root(tmp_path):
+    """A dataset root under tmp_path holding one committed shard, train_sphere_0001's (a few strict positives:
+    small jobs), and its checksum file."""
+    import shutil
+
+    from dexgrasp_system.data.manifest import default_root
+
+    src = default_root() / "shards" / "train"
+    dst = tmp_path / "shards" / "train"
+    dst.mkdir(parents=True)
+    for suffix in (".npz", ".npz.sha256"):
+        shutil.copy(src / f"train_sphere_0001{suffix}", dst / f"train_sphere_0001{suffix}")
+    return tmp_path
+
+
 @pytest.fixture(scope="session")
 def robot_plant():
     """The assembled Panda + mount + Allegro + table plant (continuous, no controller)."""

@@ -1,7 +1,6 @@
 """data.densify: strict-held small jitters of held grasps, written next to the shards and offered by the
 loader as the source `held_jitter`."""
 
-import shutil
 import warnings
 
 import numpy as np
@@ -12,17 +11,7 @@ from dexgrasp_system.data.loader import DENSE_CODE, GraspDataset
 from dexgrasp_system.data.manifest import default_root
 from dexgrasp_system.data.shards import SOURCE_SYNTHESISED, read_shard
 
-OBJECT = "train_sphere_0001"  # 5 strict-held synthesised grasps: a small job
-
-
-@pytest.fixture
-def small_root(tmp_path):
-    src = default_root() / "shards" / "train"
-    dst = tmp_path / "shards" / "train"
-    dst.mkdir(parents=True)
-    for suffix in (".npz", ".npz.sha256"):
-        shutil.copy(src / f"{OBJECT}{suffix}", dst / f"{OBJECT}{suffix}")
-    return tmp_path
+OBJECT = "train_sphere_0001"  # conftest.sphere_shard_root's: 5 strict-held synthesised grasps, a small job
 
 
 def test_config_rejects_bad_values(tmp_path):
@@ -59,38 +48,38 @@ def test_kept_jitters_hold_when_simulated_again_and_name_their_parents():
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
-def test_job_writes_resumes_and_the_loader_offers_the_source(small_root):
+def test_job_writes_resumes_and_the_loader_offers_the_source(sphere_shard_root):
     cfg = densify.load_config(num_per_grasp=2)
-    s1 = densify.run_densify(small_root, config=cfg, progress=False)
+    s1 = densify.run_densify(sphere_shard_root, config=cfg, progress=False)
     assert s1["done"] == 1 and s1["skipped"] == 0 and not s1["failed"]
-    path = densify.dense_path(small_root, "train", OBJECT)
+    path = densify.dense_path(sphere_shard_root, "train", OBJECT)
     d = densify.read_dense(path)
     assert len(d["grasps_M"]) == s1["held"]
-    s2 = densify.run_densify(small_root, config=cfg, progress=False)
+    s2 = densify.run_densify(sphere_shard_root, config=cfg, progress=False)
     assert s2["done"] == 0 and s2["skipped"] == 1  # up to date: nothing redone
-    s3 = densify.run_densify(small_root, config=densify.load_config(num_per_grasp=3), progress=False)
+    s3 = densify.run_densify(sphere_shard_root, config=densify.load_config(num_per_grasp=3), progress=False)
     assert s3["done"] == 1  # another config: redone
 
-    plain = GraspDataset(small_root, ("train",), "strict", sources=("synthesised", "jittered"))
-    dense = GraspDataset(small_root, ("train",), "strict", sources=("synthesised", "jittered", "held_jitter"))
+    plain = GraspDataset(sphere_shard_root, ("train",), "strict", sources=("synthesised", "jittered"))
+    dense = GraspDataset(sphere_shard_root, ("train",), "strict", sources=("synthesised", "jittered", "held_jitter"))
     a, b = plain.object_grasps(OBJECT), dense.object_grasps(OBJECT)
     n = len(densify.read_dense(path)["grasps_M"])
     assert len(b.grasps_M) == len(a.grasps_M) + n
     assert b.labels[-n:].all() and (b.source[-n:] == DENSE_CODE).all()
     np.testing.assert_array_equal(b.grasps_M[:len(a.grasps_M)], a.grasps_M)
     with pytest.raises(ValueError, match="strict"):
-        GraspDataset(small_root, ("train",), "dexdiffuser", sources=("held_jitter",))
+        GraspDataset(sphere_shard_root, ("train",), "dexdiffuser", sources=("held_jitter",))
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
-def test_corrupt_and_stale_dense_files_are_named_not_used(small_root):
+def test_corrupt_and_stale_dense_files_are_named_not_used(sphere_shard_root):
     cfg = densify.load_config(num_per_grasp=2)
-    densify.run_densify(small_root, config=cfg, progress=False)
-    path = densify.dense_path(small_root, "train", OBJECT)
+    densify.run_densify(sphere_shard_root, config=cfg, progress=False)
+    path = densify.dense_path(sphere_shard_root, "train", OBJECT)
     path.write_bytes(b"not a zip")
     with pytest.raises(ValueError, match=str(path.name)):
         densify.read_dense(path)
-    s = densify.run_densify(small_root, config=cfg, progress=False)
+    s = densify.run_densify(sphere_shard_root, config=cfg, progress=False)
     assert s["done"] == 1  # the corrupt file was redone
     # a dense file made from another shard version is ignored by the loader, with a warning
     arrays = dict(np.load(path, allow_pickle=False))
@@ -99,6 +88,6 @@ def test_corrupt_and_stale_dense_files_are_named_not_used(small_root):
     densify.write_dense(path, arrays)
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
-        ds = GraspDataset(small_root, ("train",), "strict", sources=("synthesised", "jittered", "held_jitter"))
+        ds = GraspDataset(sphere_shard_root, ("train",), "strict", sources=("synthesised", "jittered", "held_jitter"))
     assert any("stale dense file" in str(x.message) for x in w)
     assert not (ds.object_grasps(OBJECT).source == DENSE_CODE).any()

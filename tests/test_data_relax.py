@@ -1,7 +1,6 @@
 """data.relax: every strict positive with its fingers opened to start clear of the object where that still holds,
 written next to the shards and offered by the loader as the source `relaxed`."""
 
-import shutil
 
 import numpy as np
 import pytest
@@ -14,17 +13,7 @@ from dexgrasp_system.data.shards import SOURCE_NAMES, read_shard
 from dexgrasp_system.hand import allegro_kinematics
 from dexgrasp_system.sim.protocol import load_protocol
 
-OBJECT = "train_sphere_0001"  # a few strict positives: a small job
-
-
-@pytest.fixture
-def small_root(tmp_path):
-    src = default_root() / "shards" / "train"
-    dst = tmp_path / "shards" / "train"
-    dst.mkdir(parents=True)
-    for suffix in (".npz", ".npz.sha256"):
-        shutil.copy(src / f"{OBJECT}{suffix}", dst / f"{OBJECT}{suffix}")
-    return tmp_path
+OBJECT = "train_sphere_0001"  # conftest.sphere_shard_root's: a few strict positives, a small job
 
 
 def limits():
@@ -94,31 +83,31 @@ def test_every_positive_is_kept_once_and_the_opened_ones_hold_and_start_shallowe
     assert (res.initial_penetration_m <= before + 1e-9).all() and res.initial_penetration_m.mean() < before.mean()
 
 
-def test_job_writes_resumes_and_the_loader_offers_the_source(small_root):
+def test_job_writes_resumes_and_the_loader_offers_the_source(sphere_shard_root):
     cfg = relax.load_config(open_rad=[0.05])
-    s1 = relax.run_relax(small_root, config=cfg, progress=False)
+    s1 = relax.run_relax(sphere_shard_root, config=cfg, progress=False)
     assert s1["done"] == 1 and s1["skipped"] == 0 and not s1["failed"]
-    path = relax.relaxed_path(small_root, "train", OBJECT)
+    path = relax.relaxed_path(sphere_shard_root, "train", OBJECT)
     d = relax.read_relaxed(path)
     assert len(d["grasps_M"]) == s1["positives"] and (d["open_rad"][d["open_rad"] > 0] == np.float32(0.05)).all()
-    s2 = relax.run_relax(small_root, config=cfg, progress=False)
+    s2 = relax.run_relax(sphere_shard_root, config=cfg, progress=False)
     assert s2["done"] == 0 and s2["skipped"] == 1  # up to date: nothing redone
-    s3 = relax.run_relax(small_root, config=relax.load_config(open_rad=[0.05, 0.1]), progress=False)
+    s3 = relax.run_relax(sphere_shard_root, config=relax.load_config(open_rad=[0.05, 0.1]), progress=False)
     assert s3["done"] == 1  # another config: redone
 
-    plain = GraspDataset(small_root, ("train",), "strict", sources=("synthesised", "jittered"))
-    relaxed = GraspDataset(small_root, ("train",), "strict", sources=("relaxed",))
+    plain = GraspDataset(sphere_shard_root, ("train",), "strict", sources=("synthesised", "jittered"))
+    relaxed = GraspDataset(sphere_shard_root, ("train",), "strict", sources=("relaxed",))
     a, b = plain.object_grasps(OBJECT), relaxed.object_grasps(OBJECT)
     d = relax.read_relaxed(path)
     assert len(b.grasps_M) == len(d["grasps_M"]) == a.labels.sum()  # every positive once, nothing else
     assert b.labels.all() and (b.source == RELAXED_CODE).all()
     np.testing.assert_array_equal(b.parent, d["parent"])
     with pytest.raises(ValueError, match="strict"):
-        GraspDataset(small_root, ("train",), "dexdiffuser", sources=("relaxed",))
+        GraspDataset(sphere_shard_root, ("train",), "dexdiffuser", sources=("relaxed",))
 
 
-def test_corrupt_file_is_named(small_root):
-    path = relax.relaxed_path(small_root, "train", OBJECT)
+def test_corrupt_file_is_named(sphere_shard_root):
+    path = relax.relaxed_path(sphere_shard_root, "train", OBJECT)
     path.parent.mkdir(parents=True)
     path.write_bytes(b"not an npz")
     with pytest.raises(ValueError, match="relax"):

@@ -25,10 +25,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from dexgrasp_system.atomic import atomic_write_bytes
-from dexgrasp_system.data.jobs import job_main, read_job_file, run_objects, up_to_date
+from dexgrasp_system.data.jobs import job_main, load_job_config, read_job_file, run_objects, up_to_date
 from dexgrasp_system.data.manifest import default_root
 from dexgrasp_system.data.negatives import jitter_grasps
 from dexgrasp_system.data.shards import SOURCE_SYNTHESISED, expected_sha256, find_shards, read_shard
@@ -59,13 +58,7 @@ class DensifyConfig:
 
 
 def load_config(path: str | Path = CONFIG_PATH, **overrides) -> DensifyConfig:
-    raw = yaml.safe_load(Path(path).read_text())
-    if not isinstance(raw, dict):
-        raise ValueError(f"'{path}' must hold a mapping")
-    unknown = sorted(set(raw) - set(DensifyConfig.__dataclass_fields__))
-    if unknown:
-        raise ValueError(f"'{path}': unknown keys {unknown}")
-    return DensifyConfig(**{**raw, **overrides})
+    return load_job_config(DensifyConfig, path, **overrides)
 
 
 def dense_path(root: str | Path, set_name: str, object_name: str) -> Path:

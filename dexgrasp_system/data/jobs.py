@@ -39,6 +39,20 @@ def read_job_file(path: str | Path, keys: tuple[str, ...], kind: str, job: str) 
     return out
 
 
+def load_job_config(cls, path: str | Path, **overrides):
+    """The frozen dataclass ``cls`` from the YAML mapping at ``path`` (a job's settings), the ``overrides`` over it;
+    a ValueError naming the file for anything but a mapping of ``cls``'s fields (``cls`` checks the values)."""
+    import yaml
+
+    raw = yaml.safe_load(Path(path).read_text())
+    if not isinstance(raw, dict):
+        raise ValueError(f"'{path}' must hold a mapping")
+    unknown = sorted(set(raw) - set(cls.__dataclass_fields__))
+    if unknown:
+        raise ValueError(f"'{path}': unknown keys {unknown}")
+    return cls(**{**raw, **overrides})
+
+
 def up_to_date(read: Callable[[Path], dict | None], path: Path, expected: dict) -> bool:
     """Whether the job file at ``path`` exists, reads, and its meta holds every value of ``expected`` (settings,
     and the checksums of the files it was made from); a corrupt file is warned about and redone."""

@@ -31,10 +31,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from dexgrasp_system.data.densify import interleave_by_family, write_dense
-from dexgrasp_system.data.jobs import job_main, read_job_file, run_objects, up_to_date
+from dexgrasp_system.data.jobs import job_main, load_job_config, read_job_file, run_objects, up_to_date
 from dexgrasp_system.data.manifest import default_root
 from dexgrasp_system.data.shards import SOURCE_NAMES, expected_sha256, find_shards, read_shard
 
@@ -64,13 +63,7 @@ class RelaxConfig:
 
 
 def load_config(path: str | Path = CONFIG_PATH, **overrides) -> RelaxConfig:
-    raw = yaml.safe_load(Path(path).read_text())
-    if not isinstance(raw, dict):
-        raise ValueError(f"'{path}' must hold a mapping")
-    unknown = sorted(set(raw) - set(RelaxConfig.__dataclass_fields__))
-    if unknown:
-        raise ValueError(f"'{path}': unknown keys {unknown}")
-    return RelaxConfig(**{**raw, **overrides})
+    return load_job_config(RelaxConfig, path, **overrides)
 
 
 def relaxed_path(root: str | Path, set_name: str, object_name: str) -> Path:
