@@ -8,7 +8,7 @@ the time. This job writes, next to every shard, ``relaxed/<set>/<object>.npz``, 
 the ``sources`` (``relax.yaml``):
   ``grasps_M`` (N, 25) float32   the positive with its squeeze joints (the `strict` protocol's flexion joints)
                                  opened by the least ``open_rad`` whose start penetration is at most
-                                 ``target_penetration_m`` (else the most open one), when that grasp held in
+                                 ``target_penetration_m`` (else the one that starts least deep), when it held in
                                  the `strict` trial; otherwise the positive as it was;
   ``parent`` (N,) int32          its shard row;
   ``open_rad`` (N,) float32      the opening kept (0: as it was);
@@ -79,9 +79,11 @@ def read_relaxed(path: str | Path) -> dict | None:
 def opened(g: np.ndarray, open_rad: float | np.ndarray, squeeze_mask: np.ndarray, q_lo, q_hi) -> np.ndarray:
     """Grasps g (B, 25) with the joints of ``squeeze_mask`` (16,) opened by ``open_rad`` (scalar or (B,)), rad,
     clipped to the joint limits; the pose is unchanged."""
+    from dexgrasp_system.grasp.representation import Q_SLICE
+
     out = np.array(g, dtype=np.float64, copy=True)
     r = np.broadcast_to(np.asarray(open_rad, float), (len(out),))
-    out[:, 9:] = np.clip(out[:, 9:] - r[:, None] * np.asarray(squeeze_mask, float)[None], q_lo, q_hi)
+    out[:, Q_SLICE] = np.clip(out[:, Q_SLICE] - r[:, None] * np.asarray(squeeze_mask, float)[None], q_lo, q_hi)
     return out
 
 

@@ -45,7 +45,9 @@ def moved(g: np.ndarray, kind: str, mm: float, rng: np.random.Generator, squeeze
     elif kind == "noise":
         out[:, :3] += 1e-3 * mm * rng.standard_normal((len(g), 3))
     elif kind == "open":
-        out[:, 9:] -= 1e-3 * mm * np.asarray(squeeze_mask, float)
+        from dexgrasp_system.grasp.representation import Q_SLICE
+
+        out[:, Q_SLICE] -= 1e-3 * mm * np.asarray(squeeze_mask, float)
     return out
 
 
