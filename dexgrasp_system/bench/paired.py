@@ -176,13 +176,19 @@ def compare(entries: list[tuple[str, dict]]) -> list[dict]:
     return rows
 
 
+def reported_set(rows: list[dict]) -> str:
+    """The set the notes and the plot report: the pooled unseen sets, or, where the runs have none (a ``bench
+    fidelity`` pairing), the first set they share."""
+    return COMBINED if any(r["set"] == COMBINED for r in rows) or not rows else rows[0]["set"]
+
+
 def plot_paired(rows: list[dict], path: str | Path) -> Path:
     """Paired difference (points, +-2 standard errors) of each method against the baseline, per protocol, on
     the pooled unseen sets (or, where the runs have none, the first set they share)."""
     from dexgrasp_system.figures import pyplot, save_figure
 
     plt = pyplot()
-    where = COMBINED if any(r["set"] == COMBINED for r in rows) else (rows[0]["set"] if rows else COMBINED)
+    where = reported_set(rows)
     mine = [r for r in rows if r["set"] == where]
     methods = list(dict.fromkeys(r["method"] for r in mine))
     protocols = [p for p in PROTOCOLS if any(r["protocol"] == p for r in mine)] or list(PROTOCOLS[:1])
@@ -220,7 +226,7 @@ def run(quick: bool = False, json_path=None, mesh_dir=None, runs: tuple[str, ...
     if not rows:
         raise ValueError(f"the runs share no object with the baseline {entries[0][0]} ({', '.join(runs)})")
     jp = Path(json_path) if json_path else RESULTS_DIR / "paired.json"
-    where = COMBINED if any(r["set"] == COMBINED for r in rows) else rows[0]["set"]
+    where = reported_set(rows)
     lines = [f"- {r['method']} − {r['baseline']}: {r['diff_grasps']:+d} of {r['num_grasps']} grasps on "
              f"{r['num_objects']} objects ({r['diff_points']:+.1f} ± {r['diff_se_points']:.1f} points), better on "
              f"{r['objects_up']}, worse on {r['objects_down']}"

@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 
 from dexgrasp_system.atomic import atomic_write_bytes
-from dexgrasp_system.data.jobs import job_main, load_job_config, read_job_file, run_objects, up_to_date
+from dexgrasp_system.data.jobs import job_main, load_job_config, objects_to_do, read_job_file, run_objects
 from dexgrasp_system.data.manifest import default_root
 from dexgrasp_system.data.negatives import jitter_grasps
-from dexgrasp_system.data.shards import SOURCE_SYNTHESISED, expected_sha256, find_shards, read_shard
+from dexgrasp_system.data.shards import SOURCE_SYNTHESISED, expected_sha256, read_shard
 
 log = logging.getLogger(__name__)
 CONFIG_PATH = Path(__file__).resolve().parent / "densify.yaml"
@@ -105,30 +105,13 @@ def write_dense(path: Path, arrays: dict) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def interleave_by_family(shards: list[tuple[str, Path]]) -> list[tuple[str, Path]]:
-    """Round-robin over families (<set>_<family>_<index> file names), so a partial run covers each family."""
-    groups: dict[str, list] = {}
-    for s, p in sorted(shards, key=lambda sp: sp[1].stem):
-        groups.setdefault(p.stem.removeprefix(f"{s}_").rsplit("_", 1)[0], []).append((s, p))
-    out, lists = [], list(groups.values())
-    for i in range(max(map(len, lists), default=0)):
-        out += [g[i] for g in lists if i < len(g)]
-    return out
-
-
 def run_densify(root: str | Path | None = None, sets=("train",), config: DensifyConfig | None = None,
                 num_workers: int = 1, max_objects: int | None = None, progress: bool = True) -> dict:
     """Makes every missing or stale dense file of the sets' shards; returns a summary."""
     root = Path(root) if root is not None else default_root()
     config = config or load_config()
-    shards = find_shards(root, tuple(sets))
-    if not shards:
-        raise ValueError(f"no shards for sets {list(sets)} under '{root / 'shards'}'; make them with `make data`")
-    order = interleave_by_family(shards)[:max_objects]
-    expected = {"version": DENSIFY_VERSION, "config": asdict(config)}
-    todo = [(s, p) for s, p in order
-            if not up_to_date(read_dense, dense_path(root, s, p.stem),
-                              {**expected, "shard_sha256": expected_sha256(p)})]
+    order, todo = objects_to_do(root, sets, max_objects, read_dense, dense_path,
+                                {"version": DENSIFY_VERSION, "config": asdict(config)})
     summary = {"objects": len(order), "skipped": len(order) - len(todo), "done": 0, "tried": 0, "held": 0,
                "failed": {}}
     t0 = time.perf_counter()

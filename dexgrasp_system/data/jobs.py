@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dexgrasp_system.data.shards import expected_sha256, find_shards
+
 log = logging.getLogger(__name__)
 
 
@@ -62,6 +64,31 @@ def up_to_date(read: Callable[[Path], dict | None], path: Path, expected: dict) 
         log.warning("%s; redoing it", e)
         return False
     return d is not None and all(d["meta"].get(k) == v for k, v in expected.items())
+
+
+def interleave_by_family(shards: list[tuple[str, Path]]) -> list[tuple[str, Path]]:
+    """Round-robin over families (<set>_<family>_<index> file names), so a partial run covers each family."""
+    groups: dict[str, list] = {}
+    for s, p in sorted(shards, key=lambda sp: sp[1].stem):
+        groups.setdefault(p.stem.removeprefix(f"{s}_").rsplit("_", 1)[0], []).append((s, p))
+    out, lists = [], list(groups.values())
+    for i in range(max(map(len, lists), default=0)):
+        out += [g[i] for g in lists if i < len(g)]
+    return out
+
+
+def objects_to_do(root: Path, sets, max_objects: int | None, read: Callable[[Path], dict | None],
+                  path_of: Callable[[Path, str, str], Path], expected: dict) -> tuple[list, list]:
+    """(order, todo) of a per-object job: the sets' shards, families interleaved, the first ``max_objects``; and
+    those of them whose job file (``path_of(root, set, object)``, read by ``read``) is missing, corrupt or stale,
+    i.e. lacks a value of ``expected`` or was made from another version of its shard. ValueError without shards."""
+    shards = find_shards(root, tuple(sets))
+    if not shards:
+        raise ValueError(f"no shards for sets {list(sets)} under '{root / 'shards'}'; make them with `make data`")
+    order = interleave_by_family(shards)[:max_objects]
+    todo = [(s, p) for s, p in order
+            if not up_to_date(read, path_of(root, s, p.stem), {**expected, "shard_sha256": expected_sha256(p)})]
+    return order, todo
 
 
 Finish = Callable[[str, Path, dict, dict], dict | None]

@@ -32,10 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
-from dexgrasp_system.data.densify import interleave_by_family, write_dense
-from dexgrasp_system.data.jobs import job_main, load_job_config, read_job_file, run_objects, up_to_date
+from dexgrasp_system.data.densify import write_dense
+from dexgrasp_system.data.jobs import job_main, load_job_config, objects_to_do, read_job_file, run_objects
 from dexgrasp_system.data.manifest import default_root
-from dexgrasp_system.data.shards import SOURCE_NAMES, expected_sha256, find_shards, read_shard
+from dexgrasp_system.data.shards import SOURCE_NAMES, expected_sha256, read_shard
 
 CONFIG_PATH = Path(__file__).resolve().parent / "relax.yaml"
 RELAX_VERSION = 1  # bump when what a relaxed file means changes
@@ -138,13 +138,8 @@ def run_relax(root: str | Path | None = None, sets=("train",), config: RelaxConf
     """Makes every missing or stale relaxed file of the sets' shards; returns a summary."""
     root = Path(root) if root is not None else default_root()
     config = config or load_config()
-    shards = find_shards(root, tuple(sets))
-    if not shards:
-        raise ValueError(f"no shards for sets {list(sets)} under '{root / 'shards'}'; make them with `make data`")
-    order = interleave_by_family(shards)[:max_objects]
-    expected = {"version": RELAX_VERSION, "config": json.loads(json.dumps(asdict(config)))}
-    todo = [(s, p) for s, p in order if not up_to_date(read_relaxed, relaxed_path(root, s, p.stem),
-                                                       {**expected, "shard_sha256": expected_sha256(p)})]
+    order, todo = objects_to_do(root, sets, max_objects, read_relaxed, relaxed_path,
+                                {"version": RELAX_VERSION, "config": json.loads(json.dumps(asdict(config)))})
     summary = {"objects": len(order), "skipped": len(order) - len(todo), "done": 0, "positives": 0,
                "opened_held": 0, "failed": {}}
     t0 = time.perf_counter()

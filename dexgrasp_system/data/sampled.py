@@ -30,8 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dexgrasp_system.data.densify import interleave_by_family, write_dense
-from dexgrasp_system.data.jobs import read_job_file, up_to_date
+from dexgrasp_system.data.densify import write_dense
+from dexgrasp_system.data.jobs import interleave_by_family, objects_to_do, read_job_file, up_to_date
 from dexgrasp_system.data.manifest import default_root
 from dexgrasp_system.data.shards import expected_sha256, find_shards
 
@@ -133,13 +133,7 @@ def run_sampled(root=None, sets=("train",), method: str = "dexs-bps", weights=No
     if method not in planner.available_methods():
         raise ValueError(f"method {method!r} needs weights that are not in {weights}")
     settings = _settings(method, weights_sha256(weights, method), views, grasps)
-    shards = find_shards(root, tuple(sets))
-    if not shards:
-        raise ValueError(f"no shards for sets {list(sets)} under '{root / 'shards'}'; make them with `make data`")
-    order = interleave_by_family(shards)[:max_objects]
-    todo = [(s, p) for s, p in order
-            if not up_to_date(read_sampled, sampled_path(root, s, p.stem),
-                              {**settings, "shard_sha256": expected_sha256(p)})]
+    order, todo = objects_to_do(root, sets, max_objects, read_sampled, sampled_path, settings)
     summary = {"objects": len(order), "skipped": len(order) - len(todo), "done": 0, "grasps": 0, "held": 0,
                "failed": {}}
     dataset = GraspDataset(root, tuple(sets), PROTOCOL) if todo else None
