@@ -343,15 +343,18 @@ def test_views_per_batch_comes_from_the_recipe_or_the_command_line(tmp_path, mon
     import dexgrasp_system.train.__main__ as cli
 
     runs = cli.configs(cli.parse_args(["--model", "all"]))
-    # the sampler's first stage draws grasps uniformly, its fine-tune from 32 views a batch
-    assert [c.views_per_batch for c in runs if c.model == "sampler"] == [None, 32]
-    assert cli.recipe("sampler")["finetune"]["views_per_batch"] == 32
+    # the sampler's two stages both draw grasps uniformly (recipe.yaml: null), as the shipped sampler was made
+    assert [c.views_per_batch for c in runs if c.model == "sampler"] == [None, None]
     by_kind = _first_stages(runs)
     assert by_kind["sampler-pn2"].views_per_batch == 4  # no recipe entry: the kind's own (registry)
     assert by_kind["evaluator"].views_per_batch is None  # uniform grasps
     assert [c.views_per_batch for c in cli.configs(cli.parse_args(["--model", "sampler", "--views-per-batch", "8"]))
             ] == [8, 8]
     # a batch smaller than the recipe's views: one view per grasp; an explicit value is checked, not clipped
+    staged = tmp_path / "staged.yaml"
+    staged.write_text("sampler: {steps: 10, lr: 1.0e-3, finetune: {steps: 5, lr: 1.0e-4, views_per_batch: 32}}\n")
+    monkeypatch.setattr(cli, "RECIPE", staged)
+    assert cli.configs(cli.parse_args(["--model", "sampler"]))[1].views_per_batch == 32
     assert cli.configs(cli.parse_args(["--model", "sampler", "--batch-size", "4"]))[1].views_per_batch == 4
     with pytest.raises(ValueError, match="views_per_batch"):
         cli.configs(cli.parse_args(["--model", "sampler", "--batch-size", "4", "--views-per-batch", "5"]))

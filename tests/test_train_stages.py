@@ -12,6 +12,7 @@ import dexgrasp_system.train.__main__ as cli
 from dexgrasp_system.grasp.representation import GraspNormalizer
 from dexgrasp_system.hand.kinematics import allegro_kinematics
 from dexgrasp_system.models.checkpoint import load_checkpoint, sha256_file
+from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR
 from dexgrasp_system.train.synthetic import SyntheticViews
 
 
@@ -51,6 +52,20 @@ def test_the_shipped_sampler_recipe_is_two_stages_and_the_command_line_can_take_
     assert mine.init_from == tmp_path / "x.safetensors" and mine.steps == r["steps"]
     # a kind without a fine-tune stage is one run, as before
     assert [c.model for c in cli.configs(cli.parse_args(["--model", "evaluator"]))] == ["evaluator"]
+
+
+def test_the_recipes_fine_tune_is_the_run_that_made_the_shipped_sampler(tmp_path):
+    """make train's fine-tune stage against the shipped sampler's own provenance (weights/dexs_bps.json): the same
+    length, rate, null-condition rate, batches and positives, so make train makes that sampler again."""
+    shipped = json.loads((DEFAULT_WEIGHTS_DIR / "dexs_bps.json").read_text())
+    made = shipped["provenance"]
+    _, tuned = cli.configs(cli.parse_args(["--model", "sampler", "--out", str(tmp_path / "w"),
+                                           "--runs", str(tmp_path / "r")]))
+    assert (tuned.steps, tuned.lr, tuned.lr_schedule) == (made["steps"], made["lr"], made["lr_schedule"])
+    assert (tuned.views_per_batch, tuned.batch_size) == (made["views_per_batch"], made["batch_size"])
+    assert tuned.cond_drop == shipped["config"]["cond_drop"]
+    assert list(tuned.generator_sources) == made["dataset"]["sources"]
+    assert made["init_from"] is not None and made["init_from"]["steps"] == cli.recipe("sampler")["steps"]
 
 
 def test_each_stage_learns_the_recipes_generator_sources_unless_the_command_line_names_them(tmp_path, monkeypatch):

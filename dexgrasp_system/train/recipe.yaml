@@ -37,9 +37,15 @@
 #   Made again with it on the dataset 437f73e0 (2026-12-24; 62 + 6.6 min on one core beside a bench): 41.3 % strict
 #   on all test + egad_like objects against the shipped sampler's 41.2 % (paired by object -14 of 6760 grasps,
 #   standard error 50), bench fidelity 46.6 % / 0.52 cm against 50.3 % / 0.58 (-12 of 320, standard error 14).
+# - the fine-tune learns the relaxed positives (data.relax: each strict positive with its flexion joints opened
+#   until it starts within 1 mm of the surface, kept where strict still holds it), drawn uniformly (no 32-view
+#   batches). From the same base (39494b9f), 4000 steps (16 min on one core): bench fidelity 61.6 % / 0.38 cm
+#   against 50.3 % / 0.58 (+36 of 320, standard error 5.5), 52.1 % strict on all test + egad_like objects against
+#   41.2 % (+662 of 6760, standard error 54), station (dexs-bps-esr2-ddpms, 2 seeds) 69 of 90 against 71; it
+#   ships since 2026-12-25 (README "Relaxed positives").
 sampler: {steps: 20000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true,
           views_per_batch: null,
-          finetune: {steps: 4000, lr: 3.0e-4, cond_drop: 0.15, views_per_batch: 32}}
+          finetune: {steps: 4000, lr: 3.0e-4, cond_drop: 0.15, views_per_batch: null, generator_sources: [relaxed]}}
 # - sampler-pn2: the same diffusion recipe as DexS-BPS (x0 prediction, cosine lr, dropout 0, FiLM from the mean of
 #   the PointNet++ tokens), so that Table II compares the encoders, not two recipes; 4 clouds per batch. On the
 #   whole split: 47 min on one core beside three jobs, x0 L1 train/val 0.158/0.162, 16.2 % strict on unseen objects.
