@@ -33,8 +33,10 @@ test: prereqs-test $(STAMP)
 	DEXGRASP_REQUIRE_BROWSER=1 $(VENV)/bin/pytest $(PYTEST_ARGS)
 
 # The dataset job: resumable, one Ray task per object; pass e.g. ARGS="--max-objects 20 --num-workers 2".
+# Then the relaxed positives that make train's sampler fine-tune learns (data.relax; up-to-date files are skipped).
 data: $(STAMP)
 	$(PY) -m dexgrasp_system.data.generate --sets train,test,egad_like,ycb_like $(ARGS)
+	$(PY) -m dexgrasp_system.data.relax --sets train
 
 # Trains every model on the committed dataset into dexgrasp_system/weights; steps and lr per model come
 # from dexgrasp_system/train/recipe.yaml (ARGS="--steps N" overrides them all).

@@ -11,6 +11,7 @@ import torch
 from dexgrasp_system.data.generate import view_poses
 from dexgrasp_system.data.manifest import rebuild_manifest
 from dexgrasp_system.data.negatives import random_grasps
+from dexgrasp_system.data.relax import run_relax
 from dexgrasp_system.data.shards import (
     ENERGY_NAMES,
     LABEL_PROTOCOLS,
@@ -43,7 +44,23 @@ def root(tmp_path, monkeypatch):
                       {e: np.zeros(N) for e in ENERGY_NAMES}, {"format_version": 1})
         write_shard(shard_path(tmp_path / "data", "train", spec.name), shard)
     rebuild_manifest(tmp_path / "data", command="test")
+    run_relax(tmp_path / "data", sets=("train",), progress=False)  # as `make data` does, for make train's fine-tune
     return tmp_path
+
+
+def test_a_sampler_without_its_relaxed_files_is_told_the_job_that_makes_them(root, capsys):
+    import shutil
+
+    from dexgrasp_system.data.relax import relaxed_path
+
+    assert relaxed_path(root / "data", "train", object_set("train")[0].name).is_file()
+    shutil.rmtree(relaxed_path(root / "data", "train", object_set("train")[0].name).parent)
+    argv = ["--model", "sampler", "--data", str(root / "data"), "--out", str(root / "w"), "--runs", str(root / "r"),
+            "--steps", "2", "--batch-size", "4", "--val-fraction", "0.5", "--no-progress"]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "['relaxed']" in err and "python -m dexgrasp_system.data.relax" in err
+    assert not (root / "w" / "dexs_bps.safetensors").exists()  # nothing written for the failed stage
 
 
 def test_cli_trains_on_shards_and_records_the_dataset_hash(root):

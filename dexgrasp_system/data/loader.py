@@ -53,6 +53,9 @@ RELAXED_SOURCE = "relaxed"  # data.relax: every strict positive, its fingers ope
 RELAXED_CODE = NEIGHBOURS_CODE + 1
 LOADER_SOURCES: tuple[str, ...] = (*SOURCE_NAMES, DENSE_SOURCE, SAMPLED_SOURCE, REFINED_SOURCE, NEIGHBOURS_SOURCE,
                                    RELAXED_SOURCE)
+# the job (python -m dexgrasp_system.data.<job>) that makes each source kept in files beside the shards
+SOURCE_JOBS = {DENSE_SOURCE: "densify", SAMPLED_SOURCE: "sampled", REFINED_SOURCE: "flywheel",
+               NEIGHBOURS_SOURCE: "neighbours", RELAXED_SOURCE: "relax"}
 # files labelled under strict alone
 _STRICT_ONLY = (DENSE_SOURCE, SAMPLED_SOURCE, REFINED_SOURCE, NEIGHBOURS_SOURCE, RELAXED_SOURCE)
 CLOUD_CACHE_VERSION = 1  # bump when rendering changes in a way the key below does not capture
@@ -186,30 +189,28 @@ def _extra_grasps(root: Path, source: str, set_name: str, shard_path: Path):
     if source == DENSE_SOURCE:
         from dexgrasp_system.data.densify import dense_path as where
         from dexgrasp_system.data.densify import read_dense as read
-        job, kind, code = "densify", "dense", DENSE_CODE
+        kind, code = "dense", DENSE_CODE
     elif source == SAMPLED_SOURCE:
         from dexgrasp_system.data.sampled import read_sampled as read
         from dexgrasp_system.data.sampled import sampled_path as where
-        job = kind = "sampled"
-        code = SAMPLED_CODE
+        kind, code = "sampled", SAMPLED_CODE
     elif source == NEIGHBOURS_SOURCE:
         from dexgrasp_system.data.neighbours import neighbours_path as where
         from dexgrasp_system.data.neighbours import read_neighbours as read
-        job = kind = "neighbours"
-        code = NEIGHBOURS_CODE
+        kind, code = "neighbours", NEIGHBOURS_CODE
     elif source == RELAXED_SOURCE:
         from dexgrasp_system.data.relax import read_relaxed as read
         from dexgrasp_system.data.relax import relaxed_path as where
-        job, kind, code = "relax", "relaxed", RELAXED_CODE
+        kind, code = "relaxed", RELAXED_CODE
     else:
         from dexgrasp_system.data.flywheel import read_refined as read
         from dexgrasp_system.data.flywheel import refined_path as where
-        job, kind, code = "flywheel", "refined", REFINED_CODE
+        kind, code = "refined", REFINED_CODE
     file = where(root, set_name, shard_path.stem)
     d = read(file)
     if d is not None and d["meta"].get("shard_sha256") != expected_sha256(shard_path):
         warnings.warn(f"ignoring stale {kind} file for '{shard_path.stem}' (made from another shard); "
-                      f"rerun python -m dexgrasp_system.data.{job}", CorruptShardWarning, stacklevel=3)
+                      f"rerun python -m dexgrasp_system.data.{SOURCE_JOBS[source]}", CorruptShardWarning, stacklevel=3)
         d = None
     if d is None or not len(d["grasps_M"]):
         return None

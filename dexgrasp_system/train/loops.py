@@ -98,6 +98,15 @@ def dataset_hash(config: TrainConfig, source) -> str | None:
         return None
 
 
+def no_grasps_message(num_objects: int, sources) -> str:
+    """Why a dataset gave no grasps, and the command that makes each source it was asked for."""
+    from dexgrasp_system.data.loader import SOURCE_JOBS
+
+    jobs = [f"`python -m dexgrasp_system.data.{SOURCE_JOBS[s]}` ({s})" for s in sources if s in SOURCE_JOBS]
+    how = f"make them with {', '.join(jobs)}" if jobs else "regenerate it with `make data`"
+    return f"the dataset's {num_objects} objects hold no grasps from the sources {list(sources)}; {how}"
+
+
 def make_tables(config: TrainConfig, source, bps: BpsBasis, normalizer: GraspNormalizer, progress: bool,
                 keep_val: list[str] | None = None):
     """(train, val) FeatureTables. ``keep_val``: validation objects to keep (a fine-tune keeps its init's, so
@@ -108,8 +117,7 @@ def make_tables(config: TrainConfig, source, bps: BpsBasis, normalizer: GraspNor
         raise ValueError("the dataset has no objects; make some with `make data`")
     total, positives = count_labels(source, names)
     if total == 0:
-        kinds = f" from the sources {list(getattr(source, 'sources', None) or config.generator_sources)}"
-        raise ValueError(f"the dataset's {len(names)} objects hold no grasps{kinds}; regenerate it with `make data`")
+        raise ValueError(no_grasps_message(len(names), getattr(source, "sources", None) or config.generator_sources))
     if keep_val is None:
         train_names, val_names = split_objects(names, config.val_fraction, config.seed)
     else:
