@@ -56,7 +56,8 @@ def test_the_shipped_sampler_recipe_is_two_stages_and_the_command_line_can_take_
 
 def test_the_recipes_fine_tune_is_the_run_that_made_the_shipped_sampler(tmp_path):
     """make train's fine-tune stage against the shipped sampler's own provenance (weights/dexs_bps.json): the same
-    length, rate, null-condition rate, batches and positives, so make train makes that sampler again."""
+    length, rate, null-condition rate, batches and positives, from a base of the first stage's length. (The shipped
+    base came from an earlier first-stage recipe, so make train makes this fine-tune, not these exact weights.)"""
     shipped = json.loads((DEFAULT_WEIGHTS_DIR / "dexs_bps.json").read_text())
     made = shipped["provenance"]
     _, tuned = cli.configs(cli.parse_args(["--model", "sampler", "--out", str(tmp_path / "w"),

@@ -41,8 +41,10 @@
 #   until it starts within 1 mm of the surface, kept where strict still holds it), drawn uniformly (no 32-view
 #   batches). From the same base (39494b9f), 4000 steps (16 min on one core): bench fidelity 61.6 % / 0.38 cm
 #   against 50.3 % / 0.58 (+36 of 320, standard error 5.5), 52.1 % strict on all test + egad_like objects against
-#   41.2 % (+662 of 6760, standard error 54), station (dexs-bps-esr2-ddpms, 2 seeds) 69 of 90 against 71; it
-#   ships since 2026-12-25 (README "Relaxed positives").
+#   41.2 % (+662 of 6760, standard error 54), station (dexs-bps-esr2-ddpms, 2 seeds) 69 of 90 against 71
+#   (dexs-bps-esr2-cr-ddpms: 68 against 73); it ships since 2026-12-25 (README Training, bench fidelity). Both
+#   stages on relaxed positives did worse (bench fidelity 53.4 %, -26 of 320, standard error 9). This fine-tune
+#   from today's first stage (make train end to end) was not run.
 sampler: {steps: 20000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true,
           views_per_batch: null,
           finetune: {steps: 4000, lr: 3.0e-4, cond_drop: 0.15, views_per_batch: null, generator_sources: [relaxed]}}
