@@ -60,6 +60,22 @@ def test_scoring_only_a_weights_folder_trains_nothing(tiny_dataset, tmp_path, mo
                             weights=tmp_path)
 
 
+def test_the_cli_scores_a_dataset_root_of_its_own(tiny_dataset, tmp_path, monkeypatch, capsys):
+    """`bench evaluator --data R` scores R's `test` split, as the function does; a suite without a dataset refuses."""
+    from dexgrasp_system.bench import __main__ as bench_main
+
+    monkeypatch.setenv("DEXGRASP_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "cli.json"
+    assert bench_main.main(["evaluator", "--methods", "shipped", "--data", str(tiny_dataset), "--json", str(out)]) == 0
+    by_cli = json.loads(out.read_text())["rows"]
+    by_run = bench_evaluator.run(json_path=tmp_path / "run.json", data=tiny_dataset, methods=("shipped",))["rows"]
+    assert [r["auroc"] for r in by_cli] == [r["auroc"] for r in by_run]
+    assert by_cli[0]["majority_rate"] == by_run[0]["majority_rate"]
+    with pytest.raises(SystemExit):
+        bench_main.main(["trials", "--data", str(tiny_dataset)])
+    assert "does not take data" in capsys.readouterr().err
+
+
 def test_top1_success_is_whether_the_best_scored_grasp_of_each_view_holds():
     import numpy as np
     import torch

@@ -38,6 +38,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=None, help="training steps per model (evaluator)")
     ap.add_argument("--trials", type=int, default=None, help="consecutive trials in one process (soak)")
     ap.add_argument("--seed", type=int, default=None, help="every trial's seed (station; default 0)")
+    ap.add_argument("--data", default=None, help="dataset root (evaluator, fidelity; default: data/grasps)")
     ap.add_argument("--runs", default=None, help="comma-separated per-object files of bench grasps, each FILE or "
                     "FILE#METHOD; the first method is the baseline (paired)")
     args = ap.parse_args(argv)
@@ -47,7 +48,7 @@ def main(argv=None) -> int:
     extra = {"methods": tuple(args.methods.split(",")) if args.methods else None, "objects_per_set": args.objects,
              "views": args.views, "yaws": args.yaws, "weights": args.weights, "workers": args.workers,
              "steps": args.steps, "trials": args.trials, "seed": args.seed,
-             "runs": tuple(args.runs.split(",")) if args.runs else None}
+             "runs": tuple(args.runs.split(",")) if args.runs else None, "data": args.data}
     accepted = inspect.signature(module.run).parameters
     given = {k: v for k, v in extra.items() if v is not None}
     unsupported = sorted(k for k in given if k not in accepted)
