@@ -77,15 +77,20 @@ def interleave_by_family(shards: list[tuple[str, Path]]) -> list[tuple[str, Path
     return out
 
 
+def interleaved_shards(root: Path, sets) -> list[tuple[str, Path]]:
+    """(set, path) of the sets' shards, families interleaved; a ValueError naming `make data` when there are none."""
+    shards = find_shards(root, tuple(sets))
+    if not shards:
+        raise ValueError(f"no shards for sets {list(sets)} under '{root / 'shards'}'; make them with `make data`")
+    return interleave_by_family(shards)
+
+
 def objects_to_do(root: Path, sets, max_objects: int | None, read: Callable[[Path], dict | None],
                   path_of: Callable[[Path, str, str], Path], expected: dict) -> tuple[list, list]:
     """(order, todo) of a per-object job: the sets' shards, families interleaved, the first ``max_objects``; and
     those of them whose job file (``path_of(root, set, object)``, read by ``read``) is missing, corrupt or stale,
     i.e. lacks a value of ``expected`` or was made from another version of its shard. ValueError without shards."""
-    shards = find_shards(root, tuple(sets))
-    if not shards:
-        raise ValueError(f"no shards for sets {list(sets)} under '{root / 'shards'}'; make them with `make data`")
-    order = interleave_by_family(shards)[:max_objects]
+    order = interleaved_shards(root, sets)[:max_objects]
     todo = [(s, p) for s, p in order
             if not up_to_date(read, path_of(root, s, p.stem), {**expected, "shard_sha256": expected_sha256(p)})]
     return order, todo

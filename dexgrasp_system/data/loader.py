@@ -53,11 +53,18 @@ RELAXED_SOURCE = "relaxed"  # data.relax: every strict positive, its fingers ope
 RELAXED_CODE = NEIGHBOURS_CODE + 1
 LOADER_SOURCES: tuple[str, ...] = (*SOURCE_NAMES, DENSE_SOURCE, SAMPLED_SOURCE, REFINED_SOURCE, NEIGHBOURS_SOURCE,
                                    RELAXED_SOURCE)
-# the job (python -m dexgrasp_system.data.<job>) that makes each source kept in files beside the shards
-SOURCE_JOBS = {DENSE_SOURCE: "densify", SAMPLED_SOURCE: "sampled", REFINED_SOURCE: "flywheel",
-               NEIGHBOURS_SOURCE: "neighbours", RELAXED_SOURCE: "relax"}
-# files labelled under strict alone
-_STRICT_ONLY = (DENSE_SOURCE, SAMPLED_SOURCE, REFINED_SOURCE, NEIGHBOURS_SOURCE, RELAXED_SOURCE)
+# The sources kept in files beside the shards, each labelled under strict alone: (the job that makes them,
+# python -m dexgrasp_system.data.<job>, whose <path> and <read> functions find and read an object's file; what
+# the warnings call the file; its source code)
+_SOURCE_FILES = {
+    DENSE_SOURCE: ("densify", "dense_path", "read_dense", "dense", DENSE_CODE),
+    SAMPLED_SOURCE: ("sampled", "sampled_path", "read_sampled", "sampled", SAMPLED_CODE),
+    REFINED_SOURCE: ("flywheel", "refined_path", "read_refined", "refined", REFINED_CODE),
+    NEIGHBOURS_SOURCE: ("neighbours", "neighbours_path", "read_neighbours", "neighbours", NEIGHBOURS_CODE),
+    RELAXED_SOURCE: ("relax", "relaxed_path", "read_relaxed", "relaxed", RELAXED_CODE),
+}
+SOURCE_JOBS = {source: f[0] for source, f in _SOURCE_FILES.items()}
+_STRICT_ONLY = tuple(_SOURCE_FILES)
 CLOUD_CACHE_VERSION = 1  # bump when rendering changes in a way the key below does not capture
 
 
@@ -185,32 +192,16 @@ class ObjectGrasps:
 def _extra_grasps(root: Path, source: str, set_name: str, shard_path: Path):
     """(grasps_M, strict labels, source code, parent, path) of an object's dense, sampled, refined, neighbours or
     relaxed file, None if it has none (or a stale one, made from another shard: warned)."""
-    # lazy imports: `python -m dexgrasp_system.data.<job>` runs clean
-    if source == DENSE_SOURCE:
-        from dexgrasp_system.data.densify import dense_path as where
-        from dexgrasp_system.data.densify import read_dense as read
-        kind, code = "dense", DENSE_CODE
-    elif source == SAMPLED_SOURCE:
-        from dexgrasp_system.data.sampled import read_sampled as read
-        from dexgrasp_system.data.sampled import sampled_path as where
-        kind, code = "sampled", SAMPLED_CODE
-    elif source == NEIGHBOURS_SOURCE:
-        from dexgrasp_system.data.neighbours import neighbours_path as where
-        from dexgrasp_system.data.neighbours import read_neighbours as read
-        kind, code = "neighbours", NEIGHBOURS_CODE
-    elif source == RELAXED_SOURCE:
-        from dexgrasp_system.data.relax import read_relaxed as read
-        from dexgrasp_system.data.relax import relaxed_path as where
-        kind, code = "relaxed", RELAXED_CODE
-    else:
-        from dexgrasp_system.data.flywheel import read_refined as read
-        from dexgrasp_system.data.flywheel import refined_path as where
-        kind, code = "refined", REFINED_CODE
+    import importlib
+
+    job, path_name, read_name, kind, code = _SOURCE_FILES[source]
+    module = importlib.import_module(f"dexgrasp_system.data.{job}")  # lazy: `python -m ...data.<job>` runs clean
+    where, read = getattr(module, path_name), getattr(module, read_name)
     file = where(root, set_name, shard_path.stem)
     d = read(file)
     if d is not None and d["meta"].get("shard_sha256") != expected_sha256(shard_path):
         warnings.warn(f"ignoring stale {kind} file for '{shard_path.stem}' (made from another shard); "
-                      f"rerun python -m dexgrasp_system.data.{SOURCE_JOBS[source]}", CorruptShardWarning, stacklevel=3)
+                      f"rerun python -m dexgrasp_system.data.{job}", CorruptShardWarning, stacklevel=3)
         d = None
     if d is None or not len(d["grasps_M"]):
         return None

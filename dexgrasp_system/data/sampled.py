@@ -31,9 +31,9 @@ from pathlib import Path
 import numpy as np
 
 from dexgrasp_system.data.densify import write_dense
-from dexgrasp_system.data.jobs import interleave_by_family, objects_to_do, read_job_file, up_to_date
+from dexgrasp_system.data.jobs import interleaved_shards, objects_to_do, read_job_file, up_to_date
 from dexgrasp_system.data.manifest import default_root
-from dexgrasp_system.data.shards import expected_sha256, find_shards
+from dexgrasp_system.data.shards import expected_sha256
 
 log = logging.getLogger(__name__)
 SAMPLED_VERSION = 1  # bump when what a sampled file means changes
@@ -58,10 +58,7 @@ def objects_from_sampled(root: Path, sets: tuple[str, ...], max_objects: int | N
     meta). A ValueError names what is missing (no shards; no sampled files)."""
     from dexgrasp_system.models.checkpoint import sha256_file  # (torch; the data jobs import it lazily)
 
-    shards = find_shards(root, tuple(sets))
-    if not shards:
-        raise ValueError(f"no shards for sets {list(sets)} under '{root / 'shards'}'; make them with `make data`")
-    order = interleave_by_family(shards)
+    order = interleaved_shards(root, sets)
     have = [(s, p) for s, p in order if sampled_path(root, s, p.stem).is_file()][:max_objects]
     if not have:
         raise ValueError(f"none of the {len(order)} objects of sets {list(sets)} has a sampled file; make them "
