@@ -402,7 +402,7 @@ def test_class_balance_weighs_positives_by_the_class_ratio(tmp_path, source):
     loss, _ = LossModule("evaluator", net, bps, None, pos_weight=2.0)(x, view_row, label)
     p = torch.sigmoid(net(x, bps[view_row]))
     manual = -(2.0 * label * torch.log(p) + (1 - label) * torch.log(1 - p)).mean()
-    assert float(loss) == pytest.approx(float(manual), rel=1e-5)
+    assert loss.item() == pytest.approx(manual.item(), rel=1e-5)
     # Training with it records the weight it used in the provenance.
     r = train(cfg(tmp_path, "evaluator", class_balance=True), source=source, model_config=TINY["evaluator"])
     w = load_checkpoint(r.checkpoint).provenance["class_balance"]["pos_weight"]
