@@ -14,6 +14,8 @@
 #   The shipped evaluator learned the guided sampler's grasps (data.sampled relabelled with it; 46 % hold): on
 #   those of the test objects AUROC 0.874, within one view 0.77, top-1 72.2 % (random 45.7 %), ECE 0.15, against
 #   0.836 / 0.69 / 67.2 % for the evaluator of the FiLM sampler's grasps (15 min on one core beside another job).
+#   Retrained on the relaxed sampler's grasps (53.6 % hold; 2026-12-25): 0.863 / 0.75 / 76.5 % against the shipped
+#   one's 0.847 / 0.72 / 71.6 % on those; not shipped: make run's method held 66 of 90 station trials (69).
 # - sampler at lr 1e-3 overfits too: val eps-loss 0.529 at 1500 steps, 0.543 at 2000, 0.587 at 8000.
 # - sampler fit (bench fidelity, tools/fidelity_probes): dropout 0 and a cosine-decayed lr fit the training
 #   objects far better than dropout 0.1 at a constant lr (4 objects, 3000 steps: strict 41 % vs 28 % of
@@ -43,7 +45,8 @@
 #   against 50.3 % / 0.58 (+36 of 320, standard error 5.5), 52.1 % strict on all test + egad_like objects against
 #   41.2 % (+662 of 6760, standard error 54), station (dexs-bps-esr2-ddpms, 2 seeds) 69 of 90 against 71
 #   (dexs-bps-esr2-cr-ddpms: 68 against 73); it ships since 2026-12-25 (README Training, bench fidelity). Both
-#   stages on relaxed positives did worse (bench fidelity 53.4 %, -26 of 320, standard error 9). This fine-tune
+#   stages on relaxed positives did worse (bench fidelity 53.4 %, -26 of 320, standard error 9), and 8000 fine-tune
+#   steps were level (60.6 %, -3 of 320, standard error 8). This fine-tune
 #   from today's first stage (make train end to end) was not run.
 sampler: {steps: 20000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true,
           views_per_batch: null,
