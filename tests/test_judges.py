@@ -51,3 +51,8 @@ def test_a_tall_object_held_at_its_top_is_held_though_its_centre_is_far(tall_box
     # Left on the table: not lifted, whatever the distance.
     why = judge.check("lift", _poses(station, RigidTransform([0.5, 0.0, 0.15]), [0.5, 0.0, 0.42]), None, z0)
     assert why == "the object rose 0.0 cm < 5.0 cm"
+    # Tipped over (its centre 12 cm lower), or off the table and falling: a fall, with its depth.
+    why = judge.check("rotation", _poses(station, RigidTransform([0.5, 0.0, 0.03]), [0.5, 0.0, 0.42]), None, z0)
+    assert why == "the object fell 12.0 cm below its start height (a lift needs 5.0 cm)"
+    why = judge.check("rotation", _poses(station, RigidTransform([0.5, 0.0, -9.064]), [0.5, 0.0, 0.42]), None, z0)
+    assert why == "the object fell 921.4 cm below its start height (a lift needs 5.0 cm)"

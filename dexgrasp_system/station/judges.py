@@ -34,6 +34,8 @@ import numpy as np
 class GroundTruthJudge:
     """Reads the simulation's true object pose. ``plant``: the simulated plant the poses index."""
 
+    FELL_M = 0.005  # a centre this far below its start height is reported as a fall, not as a negative rise
+
     def __init__(self, plant, object_body, min_lift_m: float, max_hand_distance_m: float,
                  read_poses: Callable | None = None, input_port: str | None = "sim_only.body_poses",
                  p_MV: np.ndarray | None = None):
@@ -66,6 +68,9 @@ class GroundTruthJudge:
         X_WM, p_WH = self._poses(value)
         p_WV = X_WM.multiply(self._p_MV.T).T
         rise, dist = X_WM.translation()[2] - memo, float(np.linalg.norm(p_WV - p_WH, axis=1).min())
+        if rise < -self.FELL_M:  # tipped over, or off the table: say so, not "rose -921.4 cm"
+            return (f"the object fell {-100 * rise:.1f} cm below its start height "
+                    f"(a lift needs {100 * self._min_lift:.1f} cm)")
         if rise < self._min_lift:
             return f"the object rose {100 * rise:.1f} cm < {100 * self._min_lift:.1f} cm"
         if dist > self._max_dist:
