@@ -10,6 +10,7 @@ re-expressed in O: g_O = transform_grasps(X_OM, g_M), with X_OM = X_MO^-1 from t
 from __future__ import annotations
 
 import hashlib
+import importlib
 import logging
 import os
 import tempfile
@@ -192,8 +193,6 @@ class ObjectGrasps:
 def _extra_grasps(root: Path, source: str, set_name: str, shard_path: Path):
     """(grasps_M, strict labels, source code, parent, path) of an object's dense, sampled, refined, neighbours or
     relaxed file, None if it has none (or a stale one, made from another shard: warned)."""
-    import importlib
-
     job, path_name, read_name, kind, code = _SOURCE_FILES[source]
     module = importlib.import_module(f"dexgrasp_system.data.{job}")  # lazy: `python -m ...data.<job>` runs clean
     where, read = getattr(module, path_name), getattr(module, read_name)
