@@ -10,6 +10,10 @@ plane perception found, in W). The preshape (``closing(q)[0]``) is the first han
 to approach with; the more open ones it may take instead are table-checked by
 planning.preshape.ClearingPreshape, which knows the same plane.
 
+``PlaneFilter`` is the same check for a plane given in any frame (the planner's O, whose axes are the
+camera's, so the table's normal points anywhere): it rotates the grasps into a frame whose +z is the
+plane's normal and asks a TableFilter there.
+
 ``rank_for_ik`` orders what is left: by evaluator score (rounded to ``score_resolution``, so that near
 ties do not decide), then by reachability: the hand's distance from the arm's workspace centre, plus
 a penalty for approaching from below the horizontal. Without scores the planner's order stands first.
@@ -22,7 +26,7 @@ import dataclasses as dc
 import numpy as np
 import torch
 
-from dexgrasp_system.grasp.frames import grasp_poses
+from dexgrasp_system.grasp.frames import grasp_poses, transform_grasps
 from dexgrasp_system.grasp.representation import Q_SLICE, check_grasps
 from dexgrasp_system.hand.geometry import sample_surface_points
 from dexgrasp_system.hand.kinematics import allegro_kinematics
@@ -79,6 +83,37 @@ class TableFilter:
         h = np.stack([self._lowest(retreated(X, fraction * self.retreat_m), p_HP)  # TableCheck.PLACES
                       for fraction, p_HP in ((0.0, at_goal), (0.5, at_start), (1.0, at_start))], axis=1)
         return TableCheck((h >= self.clearance_m).all(axis=1), h)
+
+
+class PlaneFilter:
+    """TableFilter for ``plane_F`` [a, b, c, d] (unit normal, the side the hand must stay on) in any frame F;
+    ``check(grasps_F)`` and ``keep(grasps_F)`` take grasps (B, 25) in F. The other arguments are TableFilter's."""
+
+    def __init__(self, plane_F, retreat_m: float, closing, clearance_m: float = 0.0, num_points: int = 400):
+        n = np.asarray(plane_F, dtype=np.float64)
+        if n.shape != (4,) or not np.all(np.isfinite(n)) or abs(np.linalg.norm(n[:3]) - 1) > 1e-6:
+            raise ValueError(f"plane_F must be [a, b, c, d] with a unit normal, got {plane_F}")
+        self.X_UF = np.eye(4)
+        self.X_UF[:3, :3] = _rotation_onto_z(n[:3])  # U: F turned so that the plane's normal is +z
+        self._table = TableFilter([0.0, 0.0, 1.0, n[3]], retreat_m, closing, clearance_m, num_points)
+
+    def check(self, grasps_F) -> TableCheck:
+        g = check_grasps(grasps_F, name="grasps_F").double().numpy()
+        return self._table.check(transform_grasps(self.X_UF, g) if len(g) else g)
+
+    def keep(self, grasps_F) -> np.ndarray:
+        return self.check(grasps_F).keep
+
+
+def _rotation_onto_z(n: np.ndarray) -> np.ndarray:
+    """A rotation R (3, 3) with R n = +z for a unit vector n (about the axis n x z; a half turn about x for -z)."""
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(n @ z)
+    if c < -1 + 1e-12:
+        return np.diag([1.0, -1.0, -1.0])
+    v = np.cross(n, z)
+    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + K + K @ K / (1 + c)
 
 
 def retreated(X_WH: np.ndarray, distance_m: float) -> np.ndarray:

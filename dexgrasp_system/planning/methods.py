@@ -196,7 +196,7 @@ def parse_method(name: str) -> MethodSpec:
 PLANNER_OVERRIDES = {"egd_lambda": float, "esr_steps": int, "esr_delta": float, "esr_top_k": int,
                      "esr_depth_scale_m": float, "ddim_steps": int, "cr_top_k": int, "pg_lambda": float,
                      "pg_t_max": int, "pg_max_step": float, "pool": int, "step_noise_scale": float,
-                     "init_noise_scale": float, "guidance_scale": float}
+                     "init_noise_scale": float, "guidance_scale": float, "table_rounds": int}
 
 
 def variant_base(name: str) -> str:

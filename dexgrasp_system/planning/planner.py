@@ -69,6 +69,9 @@ def generator_checkpoint(method: str) -> str:
     return KINDS[FAMILIES[parse_method(method).family].generator].checkpoint
 
 
+TABLE_ROUNDS_STREAM = 0x7AB1E5  # the random stream of PlannerConfig.table_rounds' extra draws (xor the seed)
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)  # must match the sampler's training
@@ -124,6 +127,13 @@ class PlannerConfig:
     # The station's selector ranks its candidates the same way; `bench grasps` with `METHOD@pool=5` measures
     # what that ranking buys on the grasps themselves.
     pool: int = 1
+    # With a candidate filter (plan(candidate_filter=...); the station passes its table check, planning/
+    # grasp_filter.PlaneFilter), plan() draws up to table_rounds batches of pool x num_grasps samples and
+    # continues with the first pool x num_grasps the filter passes, then (if too few pass) the others, in the
+    # order drawn. Why: the sampler's O frame is the camera's and its grasps ignore the table (their hand axes
+    # average 0 along the table's normal on toy_plane), so on a low, flat object 195-200 of 200 cut it.
+    # 1: one batch, the filter unused (the paper's sampler).
+    table_rounds: int = 1
     cr_top_k: int = 32  # -cr refines this many of the best-scored grasps (the rest follow them, unrefined)
     cr_completion: bool = True  # -cr also keeps the hand out of the ShapeCompleter's unseen surface, when loaded
     # -pg, physics guidance (planning/physics_guidance.py; beyond the paper): CR's energy steers the last
@@ -157,6 +167,8 @@ class PlannerConfig:
             raise ValueError(f"{self.esr_depth_scale_m=} must be finite and >= 0 (0: ESR's target is D alone)")
         if isinstance(self.pool, bool) or not isinstance(self.pool, int) or self.pool < 1:
             raise ValueError(f"{self.pool=} must be an integer >= 1")
+        if isinstance(self.table_rounds, bool) or not isinstance(self.table_rounds, int) or self.table_rounds < 1:
+            raise ValueError(f"{self.table_rounds=} must be an integer >= 1")
         if self.cr_top_k < 1:
             raise ValueError(f"{self.cr_top_k=} must be >= 1")
         if not math.isfinite(self.pg_lambda) or self.pg_lambda < 0:
@@ -318,10 +330,11 @@ class GraspPlanner:
                              "planner was not given (load trained weights, e.g. GraspPlanner.from_pretrained)")
 
     def plan(self, p_OP, num_grasps: int = 200, method: str = DEFAULT_METHOD, seed: int = 0,
-             support_plane_O=None) -> PlanResult:
+             support_plane_O=None, candidate_filter=None) -> PlanResult:
         """Cloud p_OP (N, 3), metres in O (segmented, centred at its centroid) -> num_grasps grasps.
         ``support_plane_O``: the table [a, b, c, d] in O (a x + b y + c z + d = 0, normal up), which the
-        ``-cr`` methods keep the hand above; None: no table term."""
+        ``-cr`` methods keep the hand above; None: no table term. ``candidate_filter``: grasps_O (B, 25) ->
+        keep (B,) bool, what PlannerConfig.table_rounds samples until it has enough of; None: unused."""
         t_start = time.perf_counter()
         spec = parse_method(method)
         self._check_models(spec)
@@ -369,7 +382,12 @@ class GraspPlanner:
         if len(guides) == 2:
             def guidance(x_t, t):
                 return guides[0](x_t, t) + guides[1](x_t, t)
-        x = fam.sample(gen_model, bps, cloud.to(device), int(num_grasps) * c.pool, spec, generator, guidance, c)
+        n_draw = int(num_grasps) * c.pool
+        x = fam.sample(gen_model, bps, cloud.to(device), n_draw, spec, generator, guidance, c)
+        if candidate_filter is not None and c.table_rounds > 1:  # the extra rounds from a stream of their own,
+            extra = torch.Generator(device=device).manual_seed(int(seed) ^ TABLE_ROUNDS_STREAM)  # so ESR's is the same
+            x = self._filtered_draws(x, lambda: fam.sample(gen_model, bps, cloud.to(device), n_draw, spec,
+                                                            extra, guidance, c), candidate_filter, c.table_rounds)
         t2 = _now(device)
 
         # DexEvaluator broadcasts one cloud row (its K-wide term is computed once per call); FFHNet's
@@ -404,6 +422,23 @@ class GraspPlanner:
                    "cloud_refine": t5 - t4, "total": t5 - t_start}
         return PlanResult(grasps_O.cpu().numpy(), scores.double().cpu().numpy(), spec.name, int(seed),
                           {k: 1000.0 * v for k, v in timings.items()})
+
+    def _filtered_draws(self, x: torch.Tensor, draw, keep_fn, rounds: int) -> torch.Tensor:
+        """PlannerConfig.table_rounds: from the first batch ``x`` (B, 25, normalised) and up to rounds - 1 more
+        from ``draw()``, the first B that ``keep_fn`` passes, then the others, each in the order drawn."""
+        n = len(x)
+        kept, rest = [], []
+        for r in range(rounds):
+            batch = x if r == 0 else draw()
+            grasps_O = self.normalizer.denormalize(orthonormalize_rot6d(batch).double()).cpu().numpy()
+            keep = torch.as_tensor(np.asarray(keep_fn(grasps_O), dtype=bool), device=batch.device)
+            if keep.shape != (len(batch),):
+                raise ValueError(f"candidate_filter returned shape {tuple(keep.shape)}, expected ({len(batch)},)")
+            kept.append(batch[keep])
+            rest.append(batch[~keep])
+            if sum(len(k) for k in kept) >= n:
+                break
+        return torch.cat(kept + rest)[:n]
 
     def warm_up(self, method: str, num_grasps: int = 2) -> float | None:
         """Pays a method's one-time costs now, not in its first real plan: the solver library's import and

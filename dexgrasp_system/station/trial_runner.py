@@ -131,10 +131,12 @@ def make_planner(method: str, seed: int, weights: str | None = None, info: dict 
                               f"{weights or 'dexgrasp_system/weights'} (loaded methods: "
                               f"{', '.join(planner.available_methods()) or 'none'}); run `make train`")
     planner.warm_up(method)  # before the trial's clock: the first plan of a process pays imports and set-up
+    table_filter = _table_filter_factory() if planner.config.table_rounds > 1 else None
 
     def plan(p_OP, plane_O=None):
+        keep = None if plane_O is None or table_filter is None else table_filter(plane_O).keep
         result = planner.plan(np.asarray(p_OP, dtype=np.float32), num_grasps=200, method=method, seed=seed,
-                              support_plane_O=plane_O)
+                              support_plane_O=plane_O, candidate_filter=keep)
         if info is not None:
             info["scores"] = result.scores
             info["timings_ms"] = dict(result.timings_ms)
@@ -142,6 +144,18 @@ def make_planner(method: str, seed: int, weights: str | None = None, info: dict 
 
     plan.takes_support_plane = True  # the -cr and -pg methods keep the hand above the observed table
     return plan
+
+
+def _table_filter_factory():
+    """plane_O -> the station selector's own table check (station/grasp_selector.py: the IK config's retreat and
+    clearance, the closing protocol's targets) for that plane in O, for PlannerConfig.table_rounds."""
+    from dexgrasp_system.planning.grasp_filter import PlaneFilter
+    from dexgrasp_system.planning.ik_config import load_ik_config
+    from dexgrasp_system.sim.protocol import load_protocol
+    from dexgrasp_system.station.trial_motion import load_trial_config
+
+    ik, protocol = load_ik_config(), load_protocol(load_trial_config().closing_protocol)
+    return lambda plane_O: PlaneFilter(plane_O, ik.pregrasp_retreat_m, protocol.closing_targets, ik.table_clearance_m)
 
 
 def make_meshcat(spec: TrialSpec, scenario):
