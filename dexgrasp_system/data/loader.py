@@ -52,8 +52,10 @@ NEIGHBOURS_SOURCE = "neighbours"  # data.neighbours: small random steps around t
 NEIGHBOURS_CODE = REFINED_CODE + 1
 RELAXED_SOURCE = "relaxed"  # data.relax: every strict positive, its fingers opened to start clear where that holds
 RELAXED_CODE = NEIGHBOURS_CODE + 1
+TABLETOP_SOURCE = "tabletop"  # data.tabletop: strict-held grasps from the top, clear of a table at the object's base
+TABLETOP_CODE = RELAXED_CODE + 1
 LOADER_SOURCES: tuple[str, ...] = (*SOURCE_NAMES, DENSE_SOURCE, SAMPLED_SOURCE, REFINED_SOURCE, NEIGHBOURS_SOURCE,
-                                   RELAXED_SOURCE)
+                                   RELAXED_SOURCE, TABLETOP_SOURCE)
 # The sources kept in files beside the shards, each labelled under strict alone: (the job that makes them,
 # python -m dexgrasp_system.data.<job>, whose <path> and <read> functions find and read an object's file; what
 # the warnings call the file; its source code)
@@ -63,6 +65,7 @@ _SOURCE_FILES = {
     REFINED_SOURCE: ("flywheel", "refined_path", "read_refined", "refined", REFINED_CODE),
     NEIGHBOURS_SOURCE: ("neighbours", "neighbours_path", "read_neighbours", "neighbours", NEIGHBOURS_CODE),
     RELAXED_SOURCE: ("relax", "relaxed_path", "read_relaxed", "relaxed", RELAXED_CODE),
+    TABLETOP_SOURCE: ("tabletop", "tabletop_path", "read_tabletop", "tabletop", TABLETOP_CODE),
 }
 SOURCE_JOBS = {source: f[0] for source, f in _SOURCE_FILES.items()}
 _STRICT_ONLY = tuple(_SOURCE_FILES)
@@ -191,8 +194,8 @@ class ObjectGrasps:
 
 
 def _extra_grasps(root: Path, source: str, set_name: str, shard_path: Path):
-    """(grasps_M, strict labels, source code, parent, path) of an object's dense, sampled, refined, neighbours or
-    relaxed file, None if it has none (or a stale one, made from another shard: warned)."""
+    """(grasps_M, strict labels, source code, parent, path) of an object's dense, sampled, refined, neighbours,
+    relaxed or tabletop file, None if it has none (or a stale one, made from another shard: warned)."""
     job, path_name, read_name, kind, code = _SOURCE_FILES[source]
     module = importlib.import_module(f"dexgrasp_system.data.{job}")  # lazy: `python -m ...data.<job>` runs clean
     where, read = getattr(module, path_name), getattr(module, read_name)
@@ -207,6 +210,8 @@ def _extra_grasps(root: Path, source: str, set_name: str, shard_path: Path):
     n = len(d["grasps_M"])
     if source in (DENSE_SOURCE, RELAXED_SOURCE):  # every row is a strict positive, with its shard row
         return d["grasps_M"], np.ones(n, bool), code, d["parent"], file
+    if source == TABLETOP_SOURCE:  # every row a strict positive of its own (no shard row)
+        return d["grasps_M"], np.ones(n, bool), code, np.full(n, -1, np.int32), file
     return d["grasps_M"], d["strict"].astype(bool), code, np.full(n, -1, np.int32), file
 
 
@@ -224,7 +229,9 @@ class GraspDataset(Dataset):
     labels), and the source ``neighbours`` the object's neighbours file (data.neighbours: small random steps
     around the sampled grasps, with their `strict` labels), likewise. The source ``relaxed`` adds the object's
     relaxed file (data.relax: each strict positive, its fingers opened to start clear of the object where that
-    still holds, else as it was; all positive, ``parent`` its shard row), protocol `strict` only.
+    still holds, else as it was; all positive, ``parent`` its shard row), protocol `strict` only; the source
+    ``tabletop`` the object's tabletop file (data.tabletop: held grasps from the top, clear of a table at its
+    base; all positive, ``parent`` -1), likewise.
     """
 
     def __init__(self, root: str | Path | None = None, sets=("train",), protocol: str = "dexdiffuser",
