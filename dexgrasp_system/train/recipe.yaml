@@ -46,8 +46,9 @@
 #   41.2 % (+662 of 6760, standard error 54), station (dexs-bps-esr2-ddpms, 2 seeds) 69 of 90 against 71
 #   (dexs-bps-esr2-cr-ddpms: 68 against 73); it ships since 2026-12-25 (README Training, bench fidelity). Both
 #   stages on relaxed positives did worse (bench fidelity 53.4 %, -26 of 320, standard error 9), and 8000 fine-tune
-#   steps were level (60.6 %, -3 of 320, standard error 8). This fine-tune
-#   from today's first stage (make train end to end) was not run.
+#   steps were level (60.6 %, -3 of 320, standard error 8). This fine-tune from make train's first stage on
+#   today's data (37b839a; --resume skips the finished stage, 16 min): bench fidelity 55.3 % / 0.31 cm (-20 of
+#   320, standard error 12), 55.2 % strict on 48 unseen objects against 57.3 % (-41 of 1920, standard error 23).
 sampler: {steps: 20000, lr: 1.0e-3, lr_schedule: cosine, dropout: 0.0, prediction: sample, film: true,
           views_per_batch: null,
           finetune: {steps: 4000, lr: 3.0e-4, cond_drop: 0.15, views_per_batch: null, generator_sources: [relaxed]}}
