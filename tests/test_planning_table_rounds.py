@@ -141,7 +141,7 @@ def test_the_stations_planner_filters_with_the_selectors_own_table_check():
     """trial_runner's filter for table_rounds is the check station/grasp_selector.py applies afterwards: the
     IK config's retreat and clearance and the trial's closing protocol, for the plane in O."""
     from dexgrasp_system.station.trial_motion import load_trial_config
-    from dexgrasp_system.station.trial_runner import _table_filter_factory
+    from dexgrasp_system.station.trial_runner import table_filter_factory
 
     g_W = _grasps_W(30, 1)
     selector = TableFilter((0, 0, 1, 0), IK.pregrasp_retreat_m,
@@ -149,6 +149,6 @@ def test_the_stations_planner_filters_with_the_selectors_own_table_check():
     X_OW = RigidTransform(RollPitchYaw(-1.9, 0.2, 0.4), [0.0, 0.05, 0.7]).GetAsMatrix4()
     n_O = X_OW[:3, :3] @ np.array([0.0, 0.0, 1.0])
     plane_O = np.append(n_O, -n_O @ X_OW[:3, 3])
-    keep = _table_filter_factory()(plane_O).keep(transform_grasps(X_OW, g_W))
+    keep = table_filter_factory()(plane_O).keep(transform_grasps(X_OW, g_W))
     np.testing.assert_array_equal(keep, selector.check(g_W).keep)
     assert 0 < keep.sum() < len(keep)

@@ -63,10 +63,10 @@ def main():
     from dexgrasp_system.grasp.frames import grasp_poses
     from dexgrasp_system.planning import GraspPlanner
     from dexgrasp_system.planning.planner import DEFAULT_WEIGHTS_DIR
-    from dexgrasp_system.station.trial_runner import _table_filter_factory
+    from dexgrasp_system.station.trial_runner import table_filter_factory
 
     p_OP, plane_O = capture_view(a.object, a.yaw, a.cache, a.weights)
-    keep = _table_filter_factory()(plane_O).keep
+    keep = table_filter_factory()(plane_O).keep
     planner = GraspPlanner.shared(a.weights or DEFAULT_WEIGHTS_DIR)
     print(f"`{a.object}` at yaw {a.yaw:g}: the table's normal in O {np.round(plane_O[:3], 3).tolist()}\n")
     print("| method | seed | grasps | clear the table | mean of the hand's x, y, z axes along the table's normal "

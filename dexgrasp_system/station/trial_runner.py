@@ -131,7 +131,7 @@ def make_planner(method: str, seed: int, weights: str | None = None, info: dict 
                               f"{weights or 'dexgrasp_system/weights'} (loaded methods: "
                               f"{', '.join(planner.available_methods()) or 'none'}); run `make train`")
     planner.warm_up(method)  # before the trial's clock: the first plan of a process pays imports and set-up
-    table_filter = _table_filter_factory() if planner.config.table_rounds > 1 else None
+    table_filter = table_filter_factory() if planner.config.table_rounds > 1 else None
 
     def plan(p_OP, plane_O=None):
         keep = None if plane_O is None or table_filter is None else table_filter(plane_O).keep
@@ -146,7 +146,7 @@ def make_planner(method: str, seed: int, weights: str | None = None, info: dict 
     return plan
 
 
-def _table_filter_factory():
+def table_filter_factory():
     """plane_O -> the station selector's own table check (station/grasp_selector.py: the IK config's retreat and
     clearance, the closing protocol's targets) for that plane in O, for PlannerConfig.table_rounds."""
     from dexgrasp_system.planning.grasp_filter import PlaneFilter
