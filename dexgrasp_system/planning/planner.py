@@ -131,9 +131,12 @@ class PlannerConfig:
     # grasp_filter.PlaneFilter), plan() draws up to table_rounds batches of pool x num_grasps samples and
     # continues with the first pool x num_grasps the filter passes, then (if too few pass) the others, in the
     # order drawn. Why: the sampler's O frame is the camera's and its grasps ignore the table (their hand axes
-    # average 0 along the table's normal on toy_plane), so on a low, flat object 195-200 of 200 cut it.
-    # 1: one batch, the filter unused (the paper's sampler).
-    table_rounds: int = 1
+    # average 0 along the table's normal on toy_plane), so the station's table filter dropped a median 110 of 200
+    # candidates after ESR, ranking and CR had been spent on them (195-200 on a low, flat object). With 10,
+    # two seeds of bench station (README, Table IV): dexs-bps-esr2-cr-ddpms 74 of 90 against 68, make run's
+    # dexs-bps-esr2-ddpms 69 against 69, for about 0.3 s more planning. 1: one batch, the filter unused (the
+    # paper's sampler). Without a filter (bench grasps, a bare plan()) it changes nothing.
+    table_rounds: int = 10
     cr_top_k: int = 32  # -cr refines this many of the best-scored grasps (the rest follow them, unrefined)
     cr_completion: bool = True  # -cr also keeps the hand out of the ShapeCompleter's unseen surface, when loaded
     # -pg, physics guidance (planning/physics_guidance.py; beyond the paper): CR's energy steers the last
