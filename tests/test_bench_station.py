@@ -150,6 +150,10 @@ def test_station_methods_take_planner_overrides_and_refuse_bad_ones(tmp_path, mo
     seen = {}
 
     class Planner:  # the shared planner's stand-in: records the config changes and the method planned
+        from dexgrasp_system.planning.planner import PlannerConfig
+
+        config = PlannerConfig()  # table_rounds > 1 by default: the station passes its table check
+
         def with_config(self, **changes):
             seen["changes"] = changes
             return self
@@ -160,14 +164,17 @@ def test_station_methods_take_planner_overrides_and_refuse_bad_ones(tmp_path, mo
         def warm_up(self, method):
             seen["warm"] = method
 
-        def plan(self, p_OP, num_grasps, method, seed, support_plane_O=None):
+        def plan(self, p_OP, num_grasps, method, seed, support_plane_O=None, candidate_filter=None):
             seen["plan"] = method
+            seen["filter"] = candidate_filter is not None
             return type("R", (), {"grasps_O": np.zeros((1, 25)), "scores": None, "timings_ms": {"total": 1.0}})()
 
     monkeypatch.setattr(GraspPlanner, "shared", classmethod(lambda cls, d=None: Planner()))
     plan = trial_runner.make_planner("dexs-bps-esr2-ddpms@step_noise_scale=0.5+init_noise_scale=0.8", seed=0)
     plan(np.zeros((4, 3)))
     assert seen == {"changes": {"step_noise_scale": 0.5, "init_noise_scale": 0.8}, "warm": "dexs-bps-esr2-ddpms",
-                    "plan": "dexs-bps-esr2-ddpms"}
+                    "plan": "dexs-bps-esr2-ddpms", "filter": False}  # no table observed: no table check
+    plan(np.zeros((4, 3)), [0.0, -0.6, -0.8, 0.02])  # a table in O: the station's check goes with the plan
+    assert seen["filter"] is True
     with pytest.raises(trial_runner.TrialSetupError, match="bad planner override"):
         trial_runner.make_planner("dexs-bps-esr2-ddpms@pool=-", seed=0)

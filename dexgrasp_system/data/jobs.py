@@ -86,11 +86,13 @@ def interleaved_shards(root: Path, sets) -> list[tuple[str, Path]]:
 
 
 def objects_to_do(root: Path, sets, max_objects: int | None, read: Callable[[Path], dict | None],
-                  path_of: Callable[[Path, str, str], Path], expected: dict) -> tuple[list, list]:
-    """(order, todo) of a per-object job: the sets' shards, families interleaved, the first ``max_objects``; and
-    those of them whose job file (``path_of(root, set, object)``, read by ``read``) is missing, corrupt or stale,
-    i.e. lacks a value of ``expected`` or was made from another version of its shard. ValueError without shards."""
-    order = interleaved_shards(root, sets)[:max_objects]
+                  path_of: Callable[[Path, str, str], Path], expected: dict,
+                  keep: Callable[[Path], bool] | None = None) -> tuple[list, list]:
+    """(order, todo) of a per-object job: the sets' shards (those ``keep(shard path)`` passes, if given), families
+    interleaved, the first ``max_objects``; and those of them whose job file (``path_of(root, set, object)``, read
+    by ``read``) is missing, corrupt or stale, i.e. lacks a value of ``expected`` or was made from another version
+    of its shard. ValueError without shards."""
+    order = [(s, p) for s, p in interleaved_shards(root, sets) if keep is None or keep(p)][:max_objects]
     todo = [(s, p) for s, p in order
             if not up_to_date(read, path_of(root, s, p.stem), {**expected, "shard_sha256": expected_sha256(p)})]
     return order, todo

@@ -32,14 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from dexgrasp_system.data.densify import write_dense
-from dexgrasp_system.data.jobs import (
-    interleaved_shards,
-    job_main,
-    load_job_config,
-    read_job_file,
-    run_objects,
-    up_to_date,
-)
+from dexgrasp_system.data.jobs import job_main, load_job_config, objects_to_do, read_job_file, run_objects
 from dexgrasp_system.data.manifest import default_root
 from dexgrasp_system.data.shards import expected_sha256, read_shard
 
@@ -114,11 +107,9 @@ def run_tabletop(root: str | Path | None = None, sets=("train",), config: Tablet
     ``max_objects`` of them, families interleaved); returns a summary."""
     root = Path(root) if root is not None else default_root()
     config = config or load_config()
-    order = [(s, p) for s, p in interleaved_shards(root, sets) if _family(p) in config.families][:max_objects]
-    expected = {"version": TABLETOP_VERSION, "config": json.loads(json.dumps(asdict(config)))}
-    todo = [(s, p) for s, p in order
-            if not up_to_date(read_tabletop, tabletop_path(root, s, p.stem), {**expected,
-                                                                               "shard_sha256": expected_sha256(p)})]
+    order, todo = objects_to_do(root, sets, max_objects, read_tabletop, tabletop_path,
+                                {"version": TABLETOP_VERSION, "config": json.loads(json.dumps(asdict(config)))},
+                                keep=lambda p: _family(p) in config.families)
     summary = {"objects": len(order), "skipped": len(order) - len(todo), "done": 0, "synthesised": 0,
                "held": 0, "failed": {}}
     t0 = time.perf_counter()
