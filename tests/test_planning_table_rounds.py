@@ -18,7 +18,7 @@ from dexgrasp_system.models.bps import BpsBasis
 from dexgrasp_system.models.dexevaluator import DexEvaluator, DexEvaluatorConfig
 from dexgrasp_system.models.dexsampler import DexSampler, DexSamplerConfig
 from dexgrasp_system.models.diffusion import DiffusionConfig
-from dexgrasp_system.planning.grasp_filter import PlaneFilter, TableFilter, _rotation_onto_z
+from dexgrasp_system.planning.grasp_filter import PlaneFilter, TableFilter, rotation_onto_z
 from dexgrasp_system.planning.ik_config import load_ik_config
 from dexgrasp_system.planning.planner import GraspPlanner, PlannerConfig
 from dexgrasp_system.sim.protocol import load_protocol
@@ -44,7 +44,7 @@ def _grasps_W(n: int, seed: int) -> np.ndarray:
 @pytest.mark.parametrize("n", [(0.0, 0.0, 1.0), (0.0, 0.0, -1.0), (0.0, -0.786, -0.618), (0.6, 0.0, 0.8)])
 def test_the_rotation_takes_the_normal_onto_z(n):
     n = np.asarray(n) / np.linalg.norm(n)
-    R = _rotation_onto_z(n)
+    R = rotation_onto_z(n)
     np.testing.assert_allclose(R @ n, [0, 0, 1], atol=1e-12)
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
     assert np.linalg.det(R) == pytest.approx(1.0)

@@ -61,13 +61,9 @@ def rotation_to_up(up_M) -> np.ndarray:
     if u[2] <= 0.5:
         raise ValueError(f"the table's up vector {tuple(u.round(4))} is {np.degrees(np.arccos(u[2])):.0f} deg "
                          "from M's +z; a resting pose that far from upright is not one this module supports")
-    axis = np.cross(u, [0.0, 0.0, 1.0])
-    s, c = np.linalg.norm(axis), u[2]
-    if s < 1e-12:
-        return np.eye(3)
-    k = axis / s
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + s * K + (1 - c) * K @ K  # Rodrigues
+    from dexgrasp_system.planning.grasp_filter import rotation_onto_z
+
+    return rotation_onto_z(u)
 
 
 def _resting(obj, X_SM: np.ndarray):

@@ -94,7 +94,7 @@ class PlaneFilter:
         if n.shape != (4,) or not np.all(np.isfinite(n)) or abs(np.linalg.norm(n[:3]) - 1) > 1e-6:
             raise ValueError(f"plane_F must be [a, b, c, d] with a unit normal, got {plane_F}")
         self.X_UF = np.eye(4)
-        self.X_UF[:3, :3] = _rotation_onto_z(n[:3])  # U: F turned so that the plane's normal is +z
+        self.X_UF[:3, :3] = rotation_onto_z(n[:3])  # U: F turned so that the plane's normal is +z
         self._table = TableFilter([0.0, 0.0, 1.0, n[3]], retreat_m, closing, clearance_m, num_points)
 
     def check(self, grasps_F) -> TableCheck:
@@ -105,7 +105,7 @@ class PlaneFilter:
         return self.check(grasps_F).keep
 
 
-def _rotation_onto_z(n: np.ndarray) -> np.ndarray:
+def rotation_onto_z(n: np.ndarray) -> np.ndarray:
     """A rotation R (3, 3) with R n = +z for a unit vector n (about the axis n x z; a half turn about x for -z)."""
     z = np.array([0.0, 0.0, 1.0])
     c = float(n @ z)
