@@ -21,6 +21,7 @@ from dexgrasp_system.data.shards import (
     checksum_path,
     failure_codes,
     read_shard,
+    read_shard_spec,
     shard_path,
     verify_shard,
     write_shard,
@@ -182,3 +183,12 @@ def test_the_committed_dataset_matches_its_manifest():
         s = read_shard(root / e["file"])
         for P in LABEL_PROTOCOLS:
             assert s.labels[P].shape == (s.num_grasps,) and np.array_equal(s.failure[P] == 0, s.labels[P])
+
+
+def test_the_spec_alone_is_the_shards_and_a_broken_file_is_named(dataset, tmp_path):
+    path = shard_path(dataset, "train", "box_a")
+    assert read_shard_spec(path) == read_shard(path).spec
+    bad = tmp_path / "junk.npz"
+    bad.write_bytes(b"not an npz")
+    with pytest.raises(ShardError, match="junk.npz"):
+        read_shard_spec(bad)

@@ -216,6 +216,17 @@ def verify_shard(path: str | Path) -> str:
     return actual
 
 
+def read_shard_spec(path: str | Path) -> ObjectSpec:
+    """The ObjectSpec of a shard alone: one member of the file, unverified (for choosing which shards a job
+    works on; the job reads and verifies the shard itself). ShardError naming the file when it cannot be read."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return ObjectSpec.from_json(str(z["spec_json"]))
+    except (zipfile.BadZipFile, KeyError, ValueError, OSError, EOFError, json.JSONDecodeError) as e:
+        raise ShardError(path, f"not a readable shard (corrupt, truncated or incomplete?): {e}") from e
+
+
 def read_shard(path: str | Path, verify: bool = True) -> Shard:
     """Loads a shard (no pickle). With ``verify``, its checksum is checked first. Raises ShardError naming
     the file when it is missing, corrupt, truncated, or of another format version."""

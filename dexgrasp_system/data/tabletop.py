@@ -34,7 +34,7 @@ import numpy as np
 from dexgrasp_system.data.densify import write_dense
 from dexgrasp_system.data.jobs import job_main, load_job_config, objects_to_do, read_job_file, run_objects
 from dexgrasp_system.data.manifest import default_root
-from dexgrasp_system.data.shards import expected_sha256, read_shard
+from dexgrasp_system.data.shards import expected_sha256, read_shard, read_shard_spec
 
 CONFIG_PATH = Path(__file__).resolve().parent / "tabletop.yaml"
 TABLETOP_VERSION = 1  # bump when what a tabletop file means changes
@@ -97,10 +97,6 @@ def tabletop_object(shard_path: str, config: TabletopConfig) -> tuple[dict, dict
     return arrays, stats
 
 
-def _family(shard_path: Path) -> str:
-    return read_shard(shard_path).spec.family
-
-
 def run_tabletop(root: str | Path | None = None, sets=("train",), config: TabletopConfig | None = None,
                  num_workers: int = 1, max_objects: int | None = None, progress: bool = True) -> dict:
     """Makes every missing or stale tabletop file of the sets' shards of the config's families (the first
@@ -109,7 +105,7 @@ def run_tabletop(root: str | Path | None = None, sets=("train",), config: Tablet
     config = config or load_config()
     order, todo = objects_to_do(root, sets, max_objects, read_tabletop, tabletop_path,
                                 {"version": TABLETOP_VERSION, "config": json.loads(json.dumps(asdict(config)))},
-                                keep=lambda p: _family(p) in config.families)
+                                keep=lambda p: read_shard_spec(p).family in config.families)
     summary = {"objects": len(order), "skipped": len(order) - len(todo), "done": 0, "synthesised": 0,
                "held": 0, "failed": {}}
     t0 = time.perf_counter()
